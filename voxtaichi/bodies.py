@@ -1,0 +1,292 @@
+"""Compile voxel bodies into EvoGym's point-mass/spring model, padded into one batch.
+
+This is the simulator's static "system" (brax's `System`): per robot the points, springs,
+voxels, surface sides and actuators, in exactly EvoGym's creation order, so that point indices,
+action order and the initial positions match EvoGym's bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from voxtaichi.morphology import H_ACT, RIGID, SOFT, V_ACT, validate_body
+from voxtaichi.physics import constants as c
+
+# Corner order of a voxel (TL, TR, BR, BL) and side order (top, right, bottom, left), as EvoGym.
+TL, TR, BR, BL = range(4)
+TOP, RIGHT, BOTTOM, LEFT = range(4)
+
+
+@dataclass(frozen=True)
+class CompiledBody:
+    """One robot in EvoGym's representation (arrays indexed in EvoGym's order).
+
+    Attributes:
+        body: int8 [R, C] material grid, row 0 on top.
+        positions: float64 [P, 2] initial point positions.
+        spring_ends: int32 [S, 2] endpoints (a, b); surface bottom/left sides are re-oriented
+            so that every surface side rotated by +90 degrees points outward.
+        rest_lengths: float64 [S]; stiffness: float64 [S].
+        voxel_corners: int32 [V, 4] point indices (TL, TR, BR, BL) of non-empty cells, row-major.
+        voxel_sides: int32 [V, 4] spring indices (top, right, bottom, left).
+        voxel_surface: bool [V, 4] whether each side lies on the surface.
+        voxel_cells: int32 [V, 2] (row, col) of each voxel.
+        voxel_rigid: bool [V].
+        actuator_voxels: int32 [A] voxel indices of actuators (row-major = action order).
+        spring_actuators: int32 [S, 2] actuator indices driving each spring (-1 for none).
+    """
+
+    body: np.ndarray
+    positions: np.ndarray
+    spring_ends: np.ndarray
+    rest_lengths: np.ndarray
+    stiffness: np.ndarray
+    voxel_corners: np.ndarray
+    voxel_sides: np.ndarray
+    voxel_surface: np.ndarray
+    voxel_cells: np.ndarray
+    voxel_rigid: np.ndarray
+    actuator_voxels: np.ndarray
+    spring_actuators: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return len(self.positions)
+
+    @property
+    def n_springs(self) -> int:
+        return len(self.rest_lengths)
+
+    @property
+    def n_voxels(self) -> int:
+        return len(self.voxel_corners)
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.actuator_voxels)
+
+    @property
+    def surface_voxels(self) -> np.ndarray:
+        return np.flatnonzero(self.voxel_surface.any(axis=1)).astype(np.int32)
+
+    @property
+    def rigid_sides(self) -> np.ndarray:
+        """Spring indices of rigid voxels' sides, row-major, each voxel top/right/bottom/left."""
+        return self.voxel_sides[self.voxel_rigid].reshape(-1).astype(np.int32)
+
+
+def compile_body(body, min_actuators: int = 3) -> CompiledBody:
+    """Build EvoGym's points and springs for `body` placed in Walker-v0 at cell (1, 1).
+
+    Args:
+        body: int [R, C] material grid (row 0 on top).
+        min_actuators: viability threshold passed to validation.
+
+    Raises:
+        InvalidBodyError: the body breaks a viability rule.
+    """
+    grid = validate_body(body, min_actuators=min_actuators)
+    n_rows, n_cols = grid.shape
+    filled = grid != 0
+    cs = c.VOXEL_SIZE
+    x0, y0 = c.ROBOT_CELL_X * cs, c.ROBOT_CELL_Y * cs
+    y_top = y0 + n_rows * cs
+
+    def linked(r, col, dr, dc):
+        rr, cc = r + dr, col + dc
+        return 0 <= rr < n_rows and 0 <= cc < n_cols and filled[r, col] and filled[rr, cc]
+
+    points: list[tuple[float, float]] = []
+    springs: list[list] = []          # [a, b, rest, k]
+    corner = {}                       # (r, col) -> [tl, tr, br, bl]
+    side = {}                         # (r, col) -> [top, right, bottom, left]
+
+    def new_point(r, col):
+        points.append((x0 + col * cs, y_top - r * cs))
+        return len(points) - 1
+
+    def new_spring(a, b):
+        springs.append([a, b, abs(cs), c.K_RIGID_SIDE])
+        return len(springs) - 1
+
+    for r in range(n_rows):
+        for col in range(n_cols):
+            if not filled[r, col]:
+                continue
+            up, left = linked(r, col, -1, 0), linked(r, col, 0, -1)
+            right = linked(r, col, 0, 1)
+            # a diagonal cell shares a corner only through a connected orthogonal neighbour
+            up_left = (up and linked(r - 1, col, 0, -1)) or (left and linked(r, col - 1, -1, 0))
+            up_right = (up and linked(r - 1, col, 0, 1)) or (right and linked(r, col + 1, -1, 0))
+            tl = tr = None
+            if up:
+                tl, tr = corner[r - 1, col][BL], corner[r - 1, col][BR]
+            if left:
+                tl = corner[r, col - 1][TR]
+            if up_left:
+                tl = corner[r - 1, col - 1][BR]
+            if up_right:
+                tr = corner[r - 1, col + 1][BL]
+            tl = new_point(r, col) if tl is None else tl
+            tr = new_point(r, col + 1) if tr is None else tr
+            bl = corner[r, col - 1][BR] if left else new_point(r + 1, col)
+            br = new_point(r + 1, col + 1)
+            corner[r, col] = [tl, tr, br, bl]
+            top = side[r - 1, col][BOTTOM] if up else new_spring(tl, tr)
+            bottom = new_spring(bl, br)
+            lft = side[r, col - 1][RIGHT] if left else new_spring(tl, bl)
+            rgt = new_spring(tr, br)
+            side[r, col] = [top, rgt, bottom, lft]
+
+    diag = math.sqrt(cs * cs + cs * cs)
+    for r in range(n_rows):
+        for col in range(n_cols):
+            if not filled[r, col]:
+                continue
+            material = grid[r, col]
+            if material == RIGID:
+                k_diag = c.K_RIGID_DIAG
+            else:
+                k_side = c.K_SOFT_SIDE if material == SOFT else c.K_ACT_SIDE
+                k_diag = c.K_SOFT_DIAG if material == SOFT else c.K_ACT_DIAG
+                for s in side[r, col]:
+                    springs[s][3] = k_side
+            tl, tr, br, bl = corner[r, col]
+            springs.append([tr, bl, diag, k_diag])
+            springs.append([tl, br, diag, k_diag])
+
+    cells = [(r, col) for r in range(n_rows) for col in range(n_cols) if filled[r, col]]
+    surface = np.array([[not linked(r, col, -1, 0), not linked(r, col, 0, 1),
+                         not linked(r, col, 1, 0), not linked(r, col, 0, -1)]
+                        for r, col in cells], dtype=bool).reshape(-1, 4)
+    for v, cell in enumerate(cells):
+        # outward orientation: surface bottom sides run BR->BL, surface left sides BL->TL
+        for s_idx in (BOTTOM, LEFT):
+            if surface[v, s_idx]:
+                s = side[cell][s_idx]
+                springs[s][0], springs[s][1] = springs[s][1], springs[s][0]
+
+    actuators = [v for v, (r, col) in enumerate(cells) if grid[r, col] in (H_ACT, V_ACT)]
+    spring_actuators = np.full((len(springs), 2), -1, dtype=np.int32)
+    for a_idx, v in enumerate(actuators):
+        sides = side[cells[v]]
+        driven = (sides[TOP], sides[BOTTOM]) if grid[cells[v]] == H_ACT else (sides[LEFT], sides[RIGHT])
+        for s in driven:
+            slot = 0 if spring_actuators[s, 0] < 0 else 1
+            spring_actuators[s, slot] = a_idx
+
+    springs_arr = np.array(springs, dtype=object)
+    return CompiledBody(
+        body=grid,
+        positions=np.array(points, dtype=np.float64),
+        spring_ends=springs_arr[:, :2].astype(np.int32),
+        rest_lengths=springs_arr[:, 2].astype(np.float64),
+        stiffness=springs_arr[:, 3].astype(np.float64),
+        voxel_corners=np.array([corner[cell] for cell in cells], dtype=np.int32),
+        voxel_sides=np.array([side[cell] for cell in cells], dtype=np.int32),
+        voxel_surface=surface,
+        voxel_cells=np.array(cells, dtype=np.int32).reshape(-1, 2),
+        voxel_rigid=np.array([grid[cell] == RIGID for cell in cells], dtype=bool),
+        actuator_voxels=np.array(actuators, dtype=np.int32),
+        spring_actuators=spring_actuators,
+    )
+
+
+@dataclass(frozen=True)
+class Bodies:
+    """A batch of compiled robots padded to the largest one (leading axis: robot).
+
+    Padding entries are zero / -1 and excluded by the `n_*` counts.
+    """
+
+    compiled: tuple[CompiledBody, ...]
+    n_points: np.ndarray           # int32 [N]
+    n_springs: np.ndarray          # int32 [N]
+    n_voxels: np.ndarray           # int32 [N]
+    n_surface: np.ndarray          # int32 [N]
+    n_rigid_sides: np.ndarray      # int32 [N]
+    n_actuators: np.ndarray        # int32 [N]
+    positions: np.ndarray          # float64 [N, P, 2]
+    spring_ends: np.ndarray        # int32 [N, S, 2]
+    rest_lengths: np.ndarray       # float64 [N, S]
+    stiffness: np.ndarray          # float64 [N, S]
+    spring_actuators: np.ndarray   # int32 [N, S, 2]
+    voxel_corners: np.ndarray      # int32 [N, V, 4]
+    voxel_sides: np.ndarray        # int32 [N, V, 4]
+    voxel_surface: np.ndarray      # bool  [N, V, 4]
+    voxel_cells: np.ndarray        # int32 [N, V, 2]
+    surface_voxels: np.ndarray     # int32 [N, V] voxel indices of surface voxels
+    rigid_sides: np.ndarray        # int32 [N, 4V]
+    actuator_cells: np.ndarray     # int32 [N, R*C] flat cell index of each actuator (-1 pad)
+
+    @property
+    def size(self) -> int:
+        return len(self.compiled)
+
+    @property
+    def max_points(self) -> int:
+        return self.positions.shape[1]
+
+    @property
+    def max_springs(self) -> int:
+        return self.rest_lengths.shape[1]
+
+    @property
+    def max_voxels(self) -> int:
+        return self.voxel_corners.shape[1]
+
+
+def _pad(arrays, fill, dtype):
+    n = max(1, max(len(a) for a in arrays))
+    tail = arrays[0].shape[1:]
+    out = np.full((len(arrays), n) + tail, fill, dtype=dtype)
+    for i, a in enumerate(arrays):
+        out[i, :len(a)] = a
+    return out
+
+
+def compile_bodies(bodies, min_actuators: int = 3) -> Bodies:
+    """Compile a sequence of bodies (or an int array [N, R, C]) into one padded batch.
+
+    Raises:
+        InvalidBodyError: naming the index of the first invalid body.
+    """
+    from voxtaichi.morphology import InvalidBodyError
+
+    compiled = []
+    for i, body in enumerate(bodies):
+        try:
+            compiled.append(compile_body(body, min_actuators=min_actuators))
+        except InvalidBodyError as err:
+            raise InvalidBodyError(f"body {i}: {err}") from None
+    if not compiled:
+        raise ValueError("no bodies given")
+    n_cells = max(cb.body.size for cb in compiled)
+    act_cells = [np.array([cb.voxel_cells[v, 0] * cb.body.shape[1] + cb.voxel_cells[v, 1]
+                           for v in cb.actuator_voxels], dtype=np.int32).reshape(-1)
+                 for cb in compiled]
+    act_cells = [np.concatenate([a, np.full(n_cells - len(a), -1, np.int32)]) for a in act_cells]
+    return Bodies(
+        compiled=tuple(compiled),
+        n_points=np.array([cb.n_points for cb in compiled], dtype=np.int32),
+        n_springs=np.array([cb.n_springs for cb in compiled], dtype=np.int32),
+        n_voxels=np.array([cb.n_voxels for cb in compiled], dtype=np.int32),
+        n_surface=np.array([len(cb.surface_voxels) for cb in compiled], dtype=np.int32),
+        n_rigid_sides=np.array([len(cb.rigid_sides) for cb in compiled], dtype=np.int32),
+        n_actuators=np.array([cb.n_actuators for cb in compiled], dtype=np.int32),
+        positions=_pad([cb.positions for cb in compiled], 0.0, np.float64),
+        spring_ends=_pad([cb.spring_ends for cb in compiled], 0, np.int32),
+        rest_lengths=_pad([cb.rest_lengths for cb in compiled], 1.0, np.float64),
+        stiffness=_pad([cb.stiffness for cb in compiled], 0.0, np.float64),
+        spring_actuators=_pad([cb.spring_actuators for cb in compiled], -1, np.int32),
+        voxel_corners=_pad([cb.voxel_corners for cb in compiled], 0, np.int32),
+        voxel_sides=_pad([cb.voxel_sides for cb in compiled], 0, np.int32),
+        voxel_surface=_pad([cb.voxel_surface for cb in compiled], False, bool),
+        voxel_cells=_pad([cb.voxel_cells for cb in compiled], 0, np.int32),
+        surface_voxels=_pad([cb.surface_voxels for cb in compiled], 0, np.int32),
+        rigid_sides=_pad([cb.rigid_sides.reshape(-1) for cb in compiled], 0, np.int32),
+        actuator_cells=np.stack(act_cells),
+    )

@@ -1,0 +1,315 @@
+"""EvoGym voxel bodies: validation, base-5 morphology ids, viability and one-voxel neighbourhoods."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
+N_MATERIALS = 5
+ACTUATORS = (H_ACT, V_ACT)
+MAX_SIDE = 3  # 5**(3*3) ids still fit a lookup table; bigger grids would not.
+
+# _ALT[d] = the four codes other than d, ascending: the one-voxel edits of a cell holding d.
+_ALT = np.array([[c for c in range(N_MATERIALS) if c != d] for d in range(N_MATERIALS)], np.int64)
+_CHUNK = 1 << 17  # ids per batch in neighbours(): bounds the [chunk, 4*R*C] candidate arrays.
+
+
+class InvalidBodyError(ValueError):
+    """A body breaks one of EvoGym's rules; the message names the rule."""
+
+
+def parse_grid(text: str) -> tuple[int, int]:
+    """Parses a CLI grid such as "3x3" or "2x3" (rows x cols).
+
+    Raises:
+        ValueError: if the text is not "RxC" with 1 <= R, C <= 3.
+    """
+    parts = str(text).strip().lower().split("x")
+    try:
+        grid = tuple(int(p) for p in parts)
+    except ValueError:
+        grid = ()
+    if len(grid) != 2 or not all(1 <= s <= MAX_SIDE for s in grid):
+        raise ValueError(f"invalid grid {text!r}: expected 'RxC' with 1<=R,C<={MAX_SIDE}, e.g. '3x3'")
+    return grid
+
+
+def _grid(grid) -> tuple[int, int]:
+    """Normalises a grid given as "RxC" text or an (R, C) pair, so every API accepts both."""
+    if isinstance(grid, str):
+        return parse_grid(grid)
+    try:
+        r, c = (int(s) for s in grid)
+    except (TypeError, ValueError):
+        raise ValueError(f"invalid grid {grid!r}: expected (R, C) or 'RxC'") from None
+    return parse_grid(f"{r}x{c}")
+
+
+def _asarray(bodies) -> np.ndarray:
+    """np.asarray, reporting ragged nested lists as an InvalidBodyError."""
+    try:
+        return np.asarray(bodies)
+    except ValueError:
+        raise InvalidBodyError("invalid body: rows have unequal lengths") from None
+
+
+def _as_batch(bodies) -> tuple[np.ndarray, tuple[int, ...]]:
+    """Checks one body [R, C] or a batch [N, R, C]; returns int8 [N, R, C] and the leading shape."""
+    a = _asarray(bodies)
+    return (_as_codes(a[None], 3), ()) if a.ndim == 2 else (_as_codes(a, 3), a.shape[:1])
+
+
+def _as_codes(bodies, ndim: int) -> np.ndarray:
+    """Checks the form of bodies (shape, integer dtype, codes 0..4), not their structure.
+
+    Args:
+        bodies: array-like of shape [R, C] (ndim=2) or [N, R, C] (ndim=3).
+        ndim: expected number of dimensions.
+
+    Returns:
+        An int8 copy, so later arithmetic cannot overflow or alias the caller's data.
+    """
+    a = _asarray(bodies)
+    shape_txt = "[R, C]" if ndim == 2 else "[N, R, C]"
+    if a.ndim != ndim or not all(1 <= s <= MAX_SIDE for s in a.shape[-2:]):
+        raise InvalidBodyError(f"invalid body: expected a {ndim}-D integer array of shape {shape_txt} "
+                               f"with 1<=R,C<={MAX_SIDE}, got shape {a.shape}")
+    if a.dtype.kind == "f":
+        if not np.all(np.isfinite(a) & (a == np.round(a))):
+            raise InvalidBodyError("invalid body: float material codes must be integral")
+    elif a.dtype.kind not in "iu":
+        raise InvalidBodyError(f"invalid body: material codes must be integers, got dtype {a.dtype}")
+    bad = np.argwhere((a < 0) | (a >= N_MATERIALS))
+    if len(bad):
+        where = ", ".join(f"{n} {i}" for n, i in zip(("body", "row", "col")[3 - ndim:], bad[0]))
+        raise InvalidBodyError(f"invalid body: material codes must be in 0..{N_MATERIALS - 1}, "
+                               f"got {a[tuple(bad[0])]:g} at {where}")
+    return a.astype(np.int8)
+
+
+def _n_groups(occupied: np.ndarray) -> int:
+    """Counts the 4-connected groups of True cells in a small 2-D mask (flood fill)."""
+    rows, cols = occupied.shape
+    seen = ~occupied
+    groups = 0
+    for start in zip(*np.nonzero(~seen)):
+        if seen[start]:
+            continue
+        groups += 1
+        stack = [start]
+        seen[start] = True
+        while stack:
+            r, c = stack.pop()
+            for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                if 0 <= nr < rows and 0 <= nc < cols and not seen[nr, nc]:
+                    seen[nr, nc] = True
+                    stack.append((nr, nc))
+    return groups
+
+
+def validate_body(body, min_actuators: int = 3) -> np.ndarray:
+    """Checks a body against EvoGym's rules, so bad bodies fail before reaching the simulator.
+
+    Args:
+        body: [R, C] array-like of material codes; float arrays are accepted only if integral.
+        min_actuators: minimum number of actuator voxels (codes 3 or 4); 0 disables the rule.
+
+    Returns:
+        An int8 copy of the body.
+
+    Raises:
+        InvalidBodyError: naming the first rule broken (form, empty, connectivity, actuators);
+            row/col positions in messages are 0-based.
+    """
+    b = _as_codes(body, 2)
+    occupied = b != EMPTY
+    if not occupied.any():
+        raise InvalidBodyError("invalid body: body is empty (all voxels are 0)")
+    groups = _n_groups(occupied)
+    if groups != 1:
+        raise InvalidBodyError(f"invalid body: voxels are not 4-connected ({groups} separate groups)")
+    n_act = int(np.isin(b, ACTUATORS).sum())
+    if n_act < min_actuators:
+        raise InvalidBodyError(f"invalid body: needs at least {min_actuators} actuator voxels "
+                               f"(codes 3 or 4), has {n_act}")
+    return b
+
+
+def parse_body(text: str, min_actuators: int = 3) -> np.ndarray:
+    """Parses and validates a CLI body such as "3,3,3/3,0,3/3,0,3" (rows '/', cells ',').
+
+    Raises:
+        InvalidBodyError: if the text is malformed or the body breaks a rule.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise InvalidBodyError(f"invalid body text {text!r}: expected rows separated by '/' "
+                               "and cells by ',', e.g. '3,3,3/3,0,3/3,0,3'")
+    rows = [row.split(",") for row in text.strip().split("/")]
+    for r, row in enumerate(rows):
+        if len(row) != len(rows[0]):
+            raise InvalidBodyError(f"invalid body text {text!r}: row {r} has {len(row)} cells, "
+                                   f"row 0 has {len(rows[0])}")
+        for c, cell in enumerate(row):
+            if not cell.strip().isdigit():
+                raise InvalidBodyError(f"invalid body text {text!r}: cell {cell.strip()!r} at "
+                                       f"row {r}, col {c} is not a material code 0..4")
+    return validate_body([[int(cell) for cell in row] for row in rows], min_actuators)
+
+
+def format_body(body) -> str:
+    """Formats a body as CLI text, the inverse of parse_body (e.g. "3,3,3/3,0,3/3,0,3")."""
+    return "/".join(",".join(str(v) for v in row) for row in _as_codes(body, 2))
+
+
+def _weights(n_cells: int) -> np.ndarray:
+    """Place values 5**(n-1-p) of cell p in a row-major body: the first cell is most significant."""
+    return N_MATERIALS ** np.arange(n_cells - 1, -1, -1, dtype=np.int64)
+
+
+def morphology_ids(bodies) -> np.ndarray:
+    """Ids of bodies [N, R, C] (base-5 read row-major), as int64 [N]."""
+    b = _as_codes(bodies, 3)
+    return b.reshape(-1, b.shape[1] * b.shape[2]).astype(np.int64) @ _weights(b.shape[1] * b.shape[2])
+
+
+def morphology_id(body) -> int:
+    """Id of one body [R, C]: int("".join(map(str, body.flat)), 5)."""
+    return int(morphology_ids(_as_codes(body, 2)[None])[0])
+
+
+def _check_ids(ids, grid: tuple[int, int]) -> np.ndarray:
+    """Returns ids as int64 [N], raising ValueError for non-integers or ids outside the grid."""
+    a = np.asarray(ids)
+    if a.shape == (0,):
+        a = a.astype(np.int64)  # np.asarray([]) is float64
+    if a.dtype.kind not in "iu" or a.ndim != 1:
+        raise ValueError(f"morphology ids must be a 1-D integer array, got dtype {a.dtype}, shape {a.shape}")
+    n_ids = N_MATERIALS ** (grid[0] * grid[1])
+    bad = (a < 0) | (a >= n_ids)
+    if bad.any():
+        raise ValueError(f"morphology id {a[bad][0]} out of range for grid {grid[0]}x{grid[1]} "
+                         f"(valid 0..{n_ids - 1})")
+    return a.astype(np.int64)
+
+
+def _digits(ids: np.ndarray, n_cells: int) -> np.ndarray:
+    """Decodes valid int64 ids [N] into row-major material codes int8 [N, n_cells]."""
+    return (ids[:, None] // _weights(n_cells) % N_MATERIALS).astype(np.int8)
+
+
+def bodies_from_ids(ids, grid) -> np.ndarray:
+    """Bodies int8 [N, R, C] for ids [N] on grid (R, C) or "RxC"."""
+    grid = _grid(grid)
+    ids = _check_ids(ids, grid)
+    return _digits(ids, grid[0] * grid[1]).reshape(len(ids), *grid)
+
+
+def body_from_id(mid: int, grid) -> np.ndarray:
+    """Body int8 [R, C] for one id on grid (R, C) or "RxC"."""
+    return bodies_from_ids([mid], grid)[0]
+
+
+@functools.lru_cache(maxsize=None)
+def _connected_table(grid: tuple[int, int]) -> np.ndarray:
+    """connected[mask]: whether occupancy bitmask (bit p = cell p) is non-empty and 4-connected.
+
+    Connectivity depends only on occupancy, so 2**(R*C) <= 512 flood fills cover every body.
+    """
+    n_cells = grid[0] * grid[1]
+    masks = np.arange(2**n_cells)[:, None] >> np.arange(n_cells) & 1
+    table = np.array([_n_groups(m.reshape(grid).astype(bool)) == 1 for m in masks])
+    table.setflags(write=False)
+    return table
+
+
+def _viable_codes(codes: np.ndarray, grid: tuple[int, int], min_actuators: int) -> np.ndarray:
+    """Viability of flattened bodies int8 [N, R*C]: connectivity table lookup plus actuator count."""
+    mask = (codes != EMPTY) @ (1 << np.arange(codes.shape[1], dtype=np.int64))
+    return _connected_table(grid)[mask] & ((codes >= H_ACT).sum(1) >= min_actuators)
+
+
+def is_viable(bodies, min_actuators: int = 3) -> np.ndarray:
+    """Viability (4-connected and >= min_actuators actuators) of bodies [N, R, C] or one [R, C].
+
+    Returns:
+        bool array of shape bodies.shape[:-2]. Bad codes or shapes still raise InvalidBodyError.
+    """
+    b, shape = _as_batch(bodies)
+    return _viable_codes(b.reshape(-1, b.shape[1] * b.shape[2]), b.shape[1:], min_actuators).reshape(shape)
+
+
+@functools.lru_cache(maxsize=None)
+def _viable_table(grid: tuple[int, int], min_actuators: int) -> np.ndarray:
+    """viable[id] over all 5**(R*C) ids of a grid (1.95 MB for 3x3), for O(1) lookups."""
+    n_cells = grid[0] * grid[1]
+    table = np.zeros(N_MATERIALS**n_cells, bool)
+    for start in range(0, len(table), _CHUNK * 8):  # chunked to bound the digits array
+        ids = np.arange(start, min(start + _CHUNK * 8, len(table)), dtype=np.int64)
+        table[ids] = _viable_codes(_digits(ids, n_cells), grid, min_actuators)
+    table.setflags(write=False)
+    return table
+
+
+def enumerate_viable(grid, min_actuators: int = 3) -> np.ndarray:
+    """Sorted int64 ids of every viable body on grid (R, C) or "RxC" (1,305,840 for 3x3)."""
+    return np.flatnonzero(_viable_table(_grid(grid), min_actuators)).astype(np.int64)
+
+
+def neighbours(ids, grid, min_actuators: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Viable bodies one voxel edit away from each id, in CSR form.
+
+    A neighbour changes exactly one cell to any other code, i.e. id + (new - old) * 5**pos,
+    so all 4*R*C candidates per id are computed at once and checked in the viable table.
+
+    Returns:
+        (offsets int64 [M+1], neighbour_ids int64 [K]); row i is
+        neighbour_ids[offsets[i]:offsets[i+1]], sorted ascending.
+    """
+    grid = _grid(grid)
+    ids = _check_ids(ids, grid)
+    n_cells = grid[0] * grid[1]
+    table = _viable_table(grid, min_actuators)
+    steps = _weights(n_cells)[:, None]
+    counts, chunks = [], []
+    for start in range(0, len(ids), _CHUNK):
+        chunk = ids[start:start + _CHUNK]
+        codes = _digits(chunk, n_cells)
+        cand = chunk[:, None, None] + (_ALT[codes] - codes[..., None]) * steps
+        cand = np.sort(cand.reshape(len(chunk), -1), axis=1)
+        ok = table[cand]
+        counts.append(ok.sum(1))
+        chunks.append(cand[ok])
+    offsets = np.zeros(len(ids) + 1, np.int64)
+    np.cumsum(np.concatenate(counts or [np.zeros(0, np.int64)]), out=offsets[1:])
+    return offsets, np.concatenate(chunks or [np.zeros(0, np.int64)])
+
+
+def neighbours_of(body_or_id, grid=None, min_actuators: int = 3) -> np.ndarray:
+    """Sorted viable one-voxel neighbours of one body [R, C] (grid inferred) or one id (grid needed)."""
+    if np.ndim(body_or_id) == 0:
+        if grid is None:
+            raise ValueError("neighbours_of(id) needs the grid, e.g. grid='3x3'")
+        mid = body_or_id
+    else:
+        body = _as_codes(body_or_id, 2)
+        grid, mid = body.shape, morphology_id(body)
+    return neighbours([mid], grid, min_actuators)[1]
+
+
+def count_materials(bodies) -> dict[str, np.ndarray]:
+    """Voxel counts per body, used as MAP-Elites descriptors and landscape-table columns.
+
+    Args:
+        bodies: [N, R, C] or one [R, C].
+
+    Returns:
+        dict of int64 arrays of shape bodies.shape[:-2]: n_active (codes 3, 4),
+        n_passive (codes 1, 2) and n_voxels (all non-empty).
+    """
+    b, shape = _as_batch(bodies)
+    n_active = (b >= H_ACT).sum((1, 2))
+    n_voxels = (b != EMPTY).sum((1, 2))
+    return {"n_active": n_active.reshape(shape), "n_passive": (n_voxels - n_active).reshape(shape),
+            "n_voxels": n_voxels.reshape(shape)}

@@ -1,0 +1,1 @@
+"""EvoGym's soft-body physics in Taichi."""

@@ -1,0 +1,1 @@
+"""Tasks computed read-only from simulator state."""
