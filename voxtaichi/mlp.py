@@ -45,4 +45,5 @@ def mlp_forward(weights: np.ndarray, obs: np.ndarray, grid, hidden: int = HIDDEN
     w1, b1, w2, b2 = unflatten(weights, grid, hidden)
     h = np.maximum(np.einsum("nij,nj->ni", w1, obs) + b1, 0.0)
     z = np.einsum("nij,nj->ni", w2, h) + b2
-    return 1.0 / (1.0 + np.exp(-z))
+    with np.errstate(over="ignore"):            # exp overflow is the sigmoid's limit 0
+        return 1.0 / (1.0 + np.exp(-z))

@@ -19,6 +19,7 @@ from voxtaichi.tasks import walker
 
 _CACHE: "OrderedDict[tuple, Simulator]" = OrderedDict()
 _CACHE_SIZE = 4
+MIN_CAPACITY = 256          # batches up to this size share one compiled simulator
 
 
 def grid_capacity(grid: tuple[int, int]) -> tuple[int, int, int]:
@@ -39,7 +40,7 @@ def simulator_for(bodies: Bodies, precision: str = "f64", arch: str = "cpu",
     generation = runtime.ensure(arch, precision)
     grid = tuple(int(x) for x in np.max([cb.body.shape for cb in bodies.compiled], axis=0))
     dims = grid_capacity(grid)
-    capacity = 1 << max(0, int(np.ceil(np.log2(bodies.size))))
+    capacity = max(MIN_CAPACITY, 1 << max(0, int(np.ceil(np.log2(bodies.size)))))
     key = (capacity, dims, steps_per_call, precision, arch, generation)
     sim = _CACHE.pop(key, None)
     if sim is None:
@@ -88,11 +89,12 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
     env_steps = np.zeros(n, dtype=np.int64)
     com_log = np.full((n, n_control_steps + 1, 2), np.nan)
     com_log[:, 0] = com
+    n_slots = pos.shape[1]
     positions = None
     if record_positions:
-        positions = np.full((n, n_env + 1, bodies.max_points, 2), np.nan)
+        positions = np.full((n, n_env + 1, n_slots, 2), np.nan)
         positions[:, 0] = walker.reported(pos)
-    absent = np.arange(bodies.max_points)[None, :] >= n_points[:, None]
+    absent = np.arange(n_slots)[None, :] >= n_points[:, None]
     live = np.ones(n, dtype=bool)
     t = 0
     for k in range(n_control_steps):
@@ -148,7 +150,8 @@ def rollout_open_loop(bodies, actions, action_repeat: int = 5, max_env_steps: in
             are ignored. Each row is held for `action_repeat` env steps.
 
     Returns:
-        dict: positions [N, T+1, P, 2] (EvoGym point order, NaN for absent points and after
+        dict: positions [N, T+1, P, 2] (P = points of the full grid, 16 for 3x3; EvoGym point
+        order, NaN for absent points and after
         termination), rewards [N, T] (Walker-v0's, without the per-control-step penalty; NaN
         after termination), done_at int [N] (-1 if none), fitness [N] (rewards minus 0.05 per
         control step executed), env_steps int [N].

@@ -104,10 +104,8 @@ def contact_forces(p, vp, a, b, va, vb, depth):
 
 
 @ti.func
-def spring_force(pa, pb, rest, k):
-    """Force on endpoint b of a spring (endpoint a receives its negative)."""
-    u = pa - pb
-    d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
+def spring_force(u, d, rest, k):
+    """Force on endpoint b of a spring with u = P_a - P_b, d = |u| (a receives its negative)."""
     return u * ((d - rest) * k / d)
 
 

@@ -1,0 +1,90 @@
+"""evo.mlp: sizes, PyTorch-style initialisation, the NumPy forward pass and its torch twin."""
+
+import numpy as np
+import pytest
+import torch
+
+from evo import mlp
+
+
+@pytest.mark.parametrize("grid, sizes", [("3x3", (34, 32, 9, 1417)), ((2, 2), (20, 32, 4, 804)),
+                                         ("2x3", (26, 32, 6, 1062)), ("1x1", (10, 32, 1, 385))])
+def test_mlp_dims(grid, sizes):
+    d = mlp.mlp_dims(grid)
+    assert (d.obs_dim, d.hidden_dim, d.action_dim, d.n_params) == sizes
+    assert sum(int(np.prod(s)) for s in d.shapes) == d.n_params
+
+
+def test_bad_grid_raises():
+    with pytest.raises(ValueError):
+        mlp.mlp_dims("4x4")
+
+
+def test_layout_matches_nn_linear_parameter_order():
+    d = mlp.mlp_dims("3x3")
+    ref = torch.nn.Sequential(torch.nn.Linear(34, 32), torch.nn.ReLU(), torch.nn.Linear(32, 9)).double()
+    flat = torch.nn.utils.parameters_to_vector(ref.parameters()).detach().numpy()
+    w1, b1, w2, b2 = d.split(flat[None])
+    np.testing.assert_array_equal(w1[0], ref[0].weight.detach().numpy())
+    np.testing.assert_array_equal(b1[0], ref[0].bias.detach().numpy())
+    np.testing.assert_array_equal(w2[0], ref[2].weight.detach().numpy())
+    np.testing.assert_array_equal(b2[0], ref[2].bias.detach().numpy())
+    module = mlp.to_torch(flat, "3x3")
+    assert [tuple(p.shape) for p in module.parameters()] == [(32, 34), (32,), (9, 32), (9,)]
+    np.testing.assert_array_equal(mlp.from_torch(module), flat)
+
+
+def test_init_matches_nn_linear_bounds_and_is_row_major():
+    d = mlp.mlp_dims("3x3")
+    w = mlp.init_weights(np.random.default_rng(0), 400, "3x3")
+    assert w.shape == (400, 1417) and w.dtype == np.float64
+    w1, b1, w2, b2 = d.split(w)
+    for part, fan_in in ((w1, 34), (b1, 34), (w2, 32), (b2, 32)):
+        bound = 1 / np.sqrt(fan_in)
+        assert np.abs(part).max() <= bound
+        assert np.abs(part).max() > 0.99 * bound  # fills the whole interval
+        assert abs(part.mean()) < 0.1 * bound
+    a = mlp.init_weights(np.random.default_rng(5), 3, "2x2")
+    rng = np.random.default_rng(5)
+    b = np.concatenate([mlp.init_weights(rng, 1, "2x2") for _ in range(3)])
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("grid", ["3x3", "2x3", "1x2"])
+def test_numpy_forward_agrees_with_torch(grid):
+    rng = np.random.default_rng(1)
+    d = mlp.mlp_dims(grid)
+    w = mlp.init_weights(rng, 5, grid) * 3.0
+    obs = rng.normal(size=(5, d.obs_dim))
+    actions = mlp.mlp_actions(w, obs)
+    assert actions.shape == (5, d.action_dim)
+    assert np.all((actions > 0.6) & (actions < 1.6))
+    for i in range(5):
+        ref = mlp.to_torch(w[i], grid)(torch.from_numpy(obs[i])).detach().numpy()
+        np.testing.assert_allclose(actions[i], ref, rtol=0, atol=1e-12)
+
+
+def test_numpy_forward_matches_simulator_policy():
+    from voxtaichi.mlp import mlp_forward
+
+    rng = np.random.default_rng(2)
+    w = mlp.init_weights(rng, 4, "3x3")
+    obs = rng.normal(size=(4, 34))
+    np.testing.assert_array_equal(mlp.mlp_actions(w, obs), 0.6 + mlp_forward(w, obs, (3, 3)))
+
+
+def test_torch_module_is_differentiable():
+    w = mlp.init_weights(np.random.default_rng(3), 1, "2x2")[0]
+    module = mlp.to_torch(w, "2x2")
+    module(torch.ones(20, dtype=torch.float64)).sum().backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in module.parameters())
+
+
+def test_forward_rejects_mismatched_shapes():
+    w = mlp.init_weights(np.random.default_rng(0), 2, "3x3")
+    with pytest.raises(ValueError):
+        mlp.mlp_actions(w, np.zeros((3, 34)))
+    with pytest.raises(ValueError):
+        mlp.mlp_actions(w, np.zeros((2, 33)))
+    with pytest.raises(ValueError):
+        mlp.to_torch(w[0, :-1], "3x3")

@@ -1,0 +1,361 @@
+"""evo.sweep, evo.records and evo.landscape_io: storage, resume, determinism, import/export."""
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from evo import landscape_io, records
+from evo.records import LandscapeFileError, fitness_matrix, load_landscape
+from evo.sweep import (SweepConfig, SweepConfigError, estimate_cost, run_sweep, select_ids)
+from voxtaichi.morphology import InvalidBodyError, bodies_from_ids, enumerate_viable
+
+TESTS_DIR = Path(__file__).resolve().parent
+ROOT = TESTS_DIR.parent
+
+
+def toy_evaluate(bodies, weights, precision="f64", arch="cpu"):
+    """Cheap deterministic stand-in for the simulator: each row depends on its own body and weights."""
+    code = bodies.reshape(len(bodies), -1).astype(np.float64) @ (np.arange(bodies[0].size) + 1.0)
+    direction = np.cos(np.arange(weights.shape[1])[None, :] * (0.1 + 0.01 * code[:, None]))
+    fitness = np.tanh(np.sum(weights * direction, axis=1) / 10.0) - 0.001 * code
+    return {"fitness": fitness, "env_steps": np.full(len(weights), 500)}
+
+
+def slow_toy_evaluate(bodies, weights, precision="f64", arch="cpu"):
+    """toy_evaluate plus a pause per call, so a subprocess sweep can be killed midway."""
+    time.sleep(0.02)
+    return toy_evaluate(bodies, weights, precision, arch)
+
+
+def toy_config(**overrides):
+    base = dict(grid="2x2", generations=4, pop_size=5, batch_size=4, chunk_size=5,
+                save_controllers=True, limit=23)
+    return SweepConfig(**{**base, **overrides})
+
+
+def quiet_run(config, out_dir, **kwargs):
+    lines = []
+    kwargs.setdefault("evaluate", toy_evaluate)
+    kwargs.setdefault("episodes_per_s", 1000.0)
+    summary = run_sweep(config, out_dir, progress=False, log=lines.append, **kwargs)
+    return summary, lines
+
+
+def assert_same_rows(a: pd.DataFrame, b: pd.DataFrame):
+    assert list(a.columns) == list(b.columns)
+    scalars = [c for c in a.columns if not isinstance(a[c].dtype, pd.ArrowDtype)]
+    pd.testing.assert_frame_equal(a[scalars].reset_index(drop=True), b[scalars].reset_index(drop=True))
+    for column in set(a.columns) - set(scalars):
+        np.testing.assert_array_equal(fitness_matrix(a, column), fitness_matrix(b, column))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reference")
+    quiet_run(toy_config(), out)
+    return load_landscape(out, with_weights=True)
+
+
+# --- configuration, selection, cost -------------------------------------------------------------
+
+def test_selection_ids_sample_limit():
+    assert len(select_ids(SweepConfig(grid="2x2"))) == 112
+    ids = select_ids(SweepConfig(grid="2x2", sample=10, seed=3))
+    assert len(ids) == 10 and np.all(np.diff(ids) > 0) and np.isin(ids, enumerate_viable("2x2")).all()
+    assert np.array_equal(ids, select_ids(SweepConfig(grid="2x2", sample=10, seed=3)))
+    assert not np.array_equal(ids, select_ids(SweepConfig(grid="2x2", sample=10, seed=4)))
+    assert select_ids(SweepConfig(grid="2x2", limit=7)).tolist() == enumerate_viable("2x2")[:7].tolist()
+    assert select_ids(SweepConfig(grid="3x3", ids=(118, 93, 93))).tolist() == [93, 118]
+    with pytest.raises(InvalidBodyError, match="not viable"):
+        select_ids(SweepConfig(grid="3x3", ids=(0, 93)))
+    with pytest.raises(ValueError):
+        SweepConfig(batch_size=0)
+
+
+def test_cost_of_the_paper_sweep():
+    cost = estimate_cost(SweepConfig(), episodes_per_s=1e5)
+    assert cost.n_morphologies == 1_305_840
+    assert cost.episodes == 1_305_840 * (20 + 300 * 21) == 8_252_908_800
+    assert cost.env_steps == cost.episodes * 500
+    assert cost.substeps == cost.env_steps * 30
+    assert cost.seconds == pytest.approx(cost.episodes / 1e5)
+    assert "8,252,908,800 episodes" in cost.describe()
+
+
+# --- storage and loading ------------------------------------------------------------------------
+
+def test_sweep_writes_chunked_parquet_dataset(tmp_path, reference):
+    summary, lines = quiet_run(toy_config(), tmp_path)
+    assert summary.n_run == 23 and summary.n_chunks_written == 5 and summary.complete
+    assert any("episodes" in line and "estimated" in line for line in lines)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    chunks = [records.chunk_name(lo, min(lo + 5, 23)) for lo in range(0, 23, 5)]
+    assert names == ["manifest.json"] + chunks
+    schema = pq.read_schema(tmp_path / names[1])
+    assert schema.field("morphology_id").type == pa.int64()
+    assert schema.field("fitness_per_generation").type == pa.list_(pa.float32())
+    assert schema.field("best_weights").type == pa.list_(pa.float64())
+    frame = load_landscape(tmp_path, with_weights=True)
+    assert frame["morphology_id"].tolist() == enumerate_viable("2x2")[:23].tolist()
+    assert (frame["grid"] == "2x2").all() and (frame["seed"] == 0).all()
+    assert (frame["n_active"] >= 3).all() and (frame["n_active"] + frame["n_passive"] <= 4).all()
+    traj = fitness_matrix(frame)
+    assert traj.shape == (23, 4) and traj.dtype == np.float32
+    np.testing.assert_array_equal(traj[:, -1], frame["best_fitness"].to_numpy().astype(np.float32))
+    assert_same_rows(frame, reference)
+    assert "best_weights" not in load_landscape(tmp_path).columns
+
+
+def test_best_weights_reproduce_best_fitness(reference):
+    bodies = bodies_from_ids(reference["morphology_id"].to_numpy(), "2x2")
+    again = toy_evaluate(bodies, fitness_matrix(reference, "best_weights"))["fitness"]
+    np.testing.assert_array_equal(again, reference["best_fitness"].to_numpy())
+
+
+def test_results_ignore_batch_and_chunk_sizes(tmp_path, reference):
+    for i, (batch, chunk) in enumerate([(1, 100), (7, 2), (23, 3)]):
+        quiet_run(toy_config(batch_size=batch, chunk_size=chunk), tmp_path / str(i))
+        assert_same_rows(load_landscape(tmp_path / str(i), with_weights=True), reference)
+
+
+def test_second_run_does_nothing_and_says_so(tmp_path):
+    quiet_run(toy_config(), tmp_path)
+    before = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    summary, lines = quiet_run(toy_config(batch_size=9), tmp_path)   # layout-only change: same sweep
+    assert summary.n_run == 0 and summary.complete
+    assert any("nothing to do" in line for line in lines)
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == before
+
+
+def test_different_config_is_refused_naming_fields(tmp_path):
+    quiet_run(toy_config(), tmp_path)
+    fields = r"sigma: stored 0\.1, requested 0\.2.*seed: stored 0, requested 1"
+    with pytest.raises(SweepConfigError, match=fields):
+        quiet_run(toy_config(sigma=0.2, seed=1), tmp_path)
+    with pytest.raises(SweepConfigError, match="evaluator"):
+        quiet_run(toy_config(), tmp_path, evaluate=slow_toy_evaluate)
+
+
+def test_resume_after_losing_chunks_with_another_chunk_size(tmp_path, reference):
+    quiet_run(toy_config(), tmp_path)
+    for name in [records.chunk_name(5, 10), records.chunk_name(15, 20), records.chunk_name(20, 23)]:
+        (tmp_path / name).unlink()
+    (tmp_path / "part-x.parquet.tmp-123").write_bytes(b"partial")   # debris of a killed write
+    summary, _ = quiet_run(toy_config(chunk_size=2), tmp_path)
+    assert summary.n_done_before == 10 and summary.n_run == 13
+    assert not list(tmp_path.glob("*.tmp-*"))
+    assert_same_rows(load_landscape(tmp_path, with_weights=True), reference)
+
+
+def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
+    config = toy_config(batch_size=2, chunk_size=2, generations=6)
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
+        from test_sweep import slow_toy_evaluate, toy_config
+        from evo.sweep import run_sweep
+        run_sweep(toy_config(batch_size=2, chunk_size=2, generations=6), sys.argv[1],
+                  evaluate=slow_toy_evaluate, progress=False, episodes_per_s=1000.0)
+    """)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-c", script, str(out)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out.exists() and records.chunk_files(out)):
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_before = len(records.chunk_files(out))
+    assert 0 < n_before < 12                                    # killed midway
+    resumed = subprocess.run([sys.executable, "-c", script, str(out)], cwd=ROOT,
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "already done" in resumed.stderr
+    quiet_run(config, tmp_path / "whole")   # same rows as slow_toy_evaluate, without the pauses
+    assert_same_rows(load_landscape(out, with_weights=True),
+                     load_landscape(tmp_path / "whole", with_weights=True))
+
+
+def test_ray_executor_matches_local(tmp_path, reference):
+    pytest.importorskip("ray")
+    summary, _ = quiet_run(toy_config(batch_size=6), tmp_path, executor="ray", num_cpus=2)
+    assert summary.complete
+    assert_same_rows(load_landscape(tmp_path, with_weights=True), reference)
+
+
+def test_calibration_reports_measured_throughput(tmp_path):
+    lines = []
+    summary = run_sweep(toy_config(limit=4), tmp_path, evaluate=toy_evaluate, progress=False,
+                        log=lines.append)
+    assert summary.cost.episodes_per_s > 0 and summary.cost.seconds > 0
+    assert "episodes/s" in lines[0]
+
+
+def test_corrupt_or_foreign_files_get_clear_errors(tmp_path):
+    quiet_run(toy_config(limit=10), tmp_path)
+    victim = tmp_path / records.chunk_name(5, 10)
+    victim.write_bytes(b"not parquet at all")
+    with pytest.raises(LandscapeFileError, match=victim.name):
+        load_landscape(tmp_path)
+    pq.write_table(pa.table({"x": [1, 2]}), victim)
+    with pytest.raises(LandscapeFileError, match="not a landscape chunk"):
+        load_landscape(tmp_path)
+    with pytest.raises(LandscapeFileError):
+        quiet_run(toy_config(limit=10), tmp_path)
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(LandscapeFileError, match="manifest"):
+        load_landscape(tmp_path)
+    with pytest.raises(LandscapeFileError, match="no such"):
+        load_landscape(tmp_path / "missing")
+
+
+# --- the real simulator -------------------------------------------------------------------------
+
+def _real_evaluator():
+    voxtaichi = pytest.importorskip("voxtaichi")
+    if not hasattr(voxtaichi, "evaluate_mlp"):
+        pytest.skip("voxtaichi.evaluate_mlp is not available")
+    return voxtaichi.evaluate_mlp
+
+
+# 6 ids x (4 or 5 candidates) = 24 or 30 robots: both fill one 32-robot simulator, compiled once.
+REAL = dict(grid="2x2", pop_size=4, generations=2, batch_size=6, chunk_size=4, save_controllers=True,
+            ids=tuple(int(i) for i in enumerate_viable("2x2")[::19][:6]))
+
+
+def test_real_simulator_sweep_and_bitwise_reevaluation(tmp_path):
+    evaluate = _real_evaluator()
+    summary, lines = quiet_run(SweepConfig(**REAL), tmp_path, evaluate=None)
+    assert summary.complete and summary.n_chunks_written == 2
+    frame = load_landscape(tmp_path, with_weights=True)
+    best = frame["best_fitness"].to_numpy()
+    assert np.isfinite(best).all() and (best > -10).all() and (best < 5).all()
+    # each best controller, re-run 5 times at other batch positions, gives its fitness bit for bit
+    bodies = np.repeat(bodies_from_ids(frame["morphology_id"].to_numpy(), "2x2"), 5, axis=0)
+    weights = np.repeat(fitness_matrix(frame, "best_weights"), 5, axis=0)
+    again = evaluate(bodies[::-1].copy(), weights[::-1].copy())["fitness"][::-1]
+    np.testing.assert_array_equal(again, np.repeat(best, 5))
+
+
+@pytest.mark.slow
+def test_real_simulator_ray_and_batch_size_invariance(tmp_path):
+    _real_evaluator()
+    quiet_run(SweepConfig(**REAL), tmp_path / "local", evaluate=None)
+    quiet_run(SweepConfig(**{**REAL, "batch_size": 3}), tmp_path / "small", evaluate=None)
+    quiet_run(SweepConfig(**REAL), tmp_path / "ray", evaluate=None, executor="ray", num_cpus=2)
+    local = load_landscape(tmp_path / "local", with_weights=True)
+    assert_same_rows(local, load_landscape(tmp_path / "small", with_weights=True))
+    assert_same_rows(local, load_landscape(tmp_path / "ray", with_weights=True))
+
+
+# --- the paper's published files ----------------------------------------------------------------
+
+def published_files(tmp_path, n=40, as_lists=False):
+    rng = np.random.default_rng(0)
+    ids = rng.choice(enumerate_viable("3x3"), n, replace=False)
+    traj = -5 + np.cumsum(rng.random((n, 300)) * (rng.random((n, 300)) < 0.05), axis=1)
+    raw = {int(i): (t.tolist() if as_lists else t) for i, t in zip(ids, traj)}
+    updated = {int(i): float(t[-1] + (0.5 if k % 3 == 0 else 0.0))
+               for k, (i, t) in enumerate(zip(ids, traj))}
+    np.save(tmp_path / "raw_results.npy", raw, allow_pickle=True)
+    with open(tmp_path / "updated_results.pkl", "wb") as f:
+        pickle.dump(updated, f)
+    return raw, updated
+
+
+@pytest.mark.parametrize("as_lists", [False, True])
+def test_import_export_round_trip(tmp_path, as_lists):
+    raw, updated = published_files(tmp_path, as_lists=as_lists)
+    n = landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "imported",
+                                      tmp_path / "updated_results.pkl", chunk_size=16)
+    assert n == 40 and len(records.chunk_files(tmp_path / "imported")) == 3
+    frame = load_landscape(tmp_path / "imported")
+    ids = sorted(raw)
+    assert frame["morphology_id"].tolist() == ids
+    np.testing.assert_array_equal(frame["best_fitness"], [max(raw[i]) for i in ids])
+    np.testing.assert_array_equal(frame["updated_fitness"], [updated[i] for i in ids])
+    np.testing.assert_array_equal(fitness_matrix(frame), np.array([raw[i] for i in ids], np.float32))
+    assert frame["seed"].isna().all() and (frame["grid"] == "3x3").all()
+
+    landscape_io.export_landscape(tmp_path / "imported", tmp_path / "out.npy", tmp_path / "out.pkl")
+    raw_back = np.load(tmp_path / "out.npy", allow_pickle=True).item()
+    with open(tmp_path / "out.pkl", "rb") as f:
+        updated_back = pickle.load(f)
+    assert sorted(raw_back) == ids and updated_back == updated
+    for i in ids:
+        assert raw_back[i].dtype == np.float64 and raw_back[i].shape == (300,)
+        np.testing.assert_array_equal(raw_back[i], np.float32(raw[i]).astype(np.float64))
+    landscape_io.import_landscape(tmp_path / "out.npy", tmp_path / "again", tmp_path / "out.pkl")
+    again = load_landscape(tmp_path / "again")
+    np.testing.assert_array_equal(fitness_matrix(again), fitness_matrix(frame))
+    np.testing.assert_array_equal(again["updated_fitness"], frame["updated_fitness"])
+
+
+def test_export_of_a_sweep_without_updates_uses_best_fitness(tmp_path, reference):
+    quiet_run(toy_config(), tmp_path / "sweep")
+    landscape_io.export_landscape(tmp_path / "sweep", tmp_path / "raw.npy", tmp_path / "up.pkl")
+    with open(tmp_path / "up.pkl", "rb") as f:
+        exported = pickle.load(f)
+    ids = reference["morphology_id"].tolist()
+    assert exported == dict(zip(ids, reference["best_fitness"].tolist()))
+    raw = np.load(tmp_path / "raw.npy", allow_pickle=True).item()
+    np.testing.assert_array_equal(np.stack([raw[i] for i in reference["morphology_id"]]),
+                                  fitness_matrix(reference).astype(np.float64))
+
+
+def _write_raw(path, obj):
+    np.save(path, obj, allow_pickle=True)
+    return path
+
+
+@pytest.mark.parametrize("payload, message", [
+    (np.arange(5.0), "expected a pickled dict"),
+    ({"93": [1.0, 2.0]}, "keys must be non-negative integer"),
+    ({93: [1.0, 2.0], 94: [1.0]}, "id 94 .* of length 1, expected 2"),
+    ({93: [1.0, 2.0], 94: "fast"}, "id 94 has str"),
+    ({93: [[1.0], [2.0]]}, "id 93"),
+    ({}, "empty"),
+])
+def test_malformed_raw_results_raise(tmp_path, payload, message):
+    path = _write_raw(tmp_path / "raw_results.npy", payload)
+    with pytest.raises(landscape_io.MalformedFileError, match=message):
+        landscape_io.import_landscape(path, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_malformed_files_raise(tmp_path):
+    (tmp_path / "garbage.npy").write_bytes(b"\x00\x01 this is not numpy")
+    with pytest.raises(landscape_io.MalformedFileError, match="not a readable"):
+        landscape_io.import_landscape(tmp_path / "garbage.npy", tmp_path / "out")
+    with pytest.raises(landscape_io.MalformedFileError, match="no such file"):
+        landscape_io.import_landscape(tmp_path / "absent.npy", tmp_path / "out")
+    with pytest.raises(landscape_io.MalformedFileError, match="not viable"):
+        landscape_io.import_landscape(_write_raw(tmp_path / "nv.npy", {0: [1.0]}), tmp_path / "out")
+    with pytest.raises(landscape_io.MalformedFileError, match="out of range"):
+        landscape_io.import_landscape(_write_raw(tmp_path / "big.npy", {5**9: [1.0]}), tmp_path / "out")
+    raw, updated = published_files(tmp_path)
+    first = next(iter(updated))
+    for name, bad in [("missing", dict(list(updated.items())[1:])), ("text", {**updated, first: "x"})]:
+        with open(tmp_path / f"{name}.pkl", "wb") as f:
+            pickle.dump(bad, f)
+        with pytest.raises(landscape_io.MalformedFileError, match="ids differ|values must be numbers"):
+            landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / name,
+                                          tmp_path / f"{name}.pkl")
+    landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
+    with pytest.raises(LandscapeFileError, match="not empty"):
+        landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
+    with pytest.raises(SweepConfigError, match="kind"):
+        quiet_run(SweepConfig(grid="3x3", limit=2), tmp_path / "ok")

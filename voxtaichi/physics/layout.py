@@ -1,0 +1,32 @@
+"""Robot-local struct types of the fast driver, sized by the batch's padding.
+
+`body` holds a robot's static description, `state` what persists between substeps and `scratch`
+per-substep intermediates; sizes are compile-time constants, so Taichi keeps them in local
+arrays that never alias global fields.
+"""
+
+import taichi as ti
+
+
+class LocalLayout:
+    """Struct types for robots of at most `n_points` points, `n_springs` springs, `n_voxels`."""
+
+    def __init__(self, n_points: int, n_springs: int, n_voxels: int, real):
+        self.real = real
+        mat = ti.types.matrix
+        vec = ti.types.vector
+        self.body_type = ti.types.struct(
+            n_points=ti.i32, n_springs=ti.i32, n_surface=ti.i32, n_rigid=ti.i32,
+            a=vec(n_springs, ti.i32), b=vec(n_springs, ti.i32), rest0=vec(n_springs, real),
+            k=vec(n_springs, real), act=mat(n_springs, 2, ti.i32),
+            corner=mat(n_voxels, 4, ti.i32), side=mat(n_voxels, 4, ti.i32),
+            surf=mat(n_voxels, 4, ti.i32), cell=mat(n_voxels, 2, ti.i32),
+            surface_voxel=vec(n_voxels, ti.i32), rigid=vec(4 * n_voxels, ti.i32))
+        self.state_type = ti.types.struct(
+            x=mat(n_points, 2, real), v=mat(n_points, 2, real), x_prev=mat(n_points, 2, real),
+            v_true=mat(n_points, 2, real), rest=vec(n_springs, real), goal=vec(n_springs, real))
+        self.scratch_type = ti.types.struct(
+            contact=mat(n_points, 2, real), force=mat(n_points, 2, real),
+            xs=mat(n_points, 2, real), vs=mat(n_points, 2, real), sum_x=mat(n_points, 2, real),
+            sum_v=mat(n_points, 2, real), spring_corr=mat(n_springs, 2, real), length=vec(n_springs, real),
+            box=mat(n_voxels, 4, real))

@@ -1,0 +1,328 @@
+"""One EvoGym substep of one robot, on robot-local state (Taichi functions).
+
+The fast driver copies a robot's body description and state into local structs (`body`, `st`,
+`tmp`; see `voxtaichi.physics.layout`) once per kernel call and runs every substep on them:
+locals cannot alias global fields, which makes this several times faster than field access.
+Every function here takes those structs by reference (`ti.template()`).
+
+Order of a substep (EvoGym's): contact forces from the substep's start, rest lengths, RK4,
+length clamps, true velocity, instability check.
+"""
+
+import taichi as ti
+
+from voxtaichi.physics import constants as c
+BOX_MARGIN = 1e-7
+
+from voxtaichi.physics.formulas import (
+    boxes_overlap, clamp_correction, contact_forces, line_distance, point_force,
+    point_in_voxel, relaxed_rest_length, segments_intersect, spring_force, voxel_box)
+
+
+@ti.func
+def row(m: ti.template(), i):
+    return ti.Vector([m[i, 0], m[i, 1]])
+
+
+@ti.func
+def set_row(m: ti.template(), i, value):
+    m[i, 0] = value[0]
+    m[i, 1] = value[1]
+
+
+@ti.func
+def add_row(m: ti.template(), i, value):
+    m[i, 0] += value[0]
+    m[i, 1] += value[1]
+
+
+@ti.func
+def ground_corner(g, k):
+    """Corner k (TL, TR, BR, BL) of Walker's ground cell g, computed as EvoGym computes it."""
+    col = g
+    if k == 1 or k == 2:
+        col = g + 1
+    y = 0.1 - 0.0 * c.VOXEL_SIZE
+    if k >= 2:
+        y = 0.1 - 1.0 * c.VOXEL_SIZE
+    return ti.Vector([0.0 + ti.cast(col, float) * c.VOXEL_SIZE, y])
+
+
+@ti.func
+def apply_actions(body: ti.template(), st: ti.template(), action: ti.template()):
+    """Goal length of each actuated side: mean clipped action (actuator order) x rest length."""
+    for s in range(body.n_springs):
+        if body.act[s, 0] >= 0:
+            total = 0.0
+            count = 0
+            for j in ti.static(range(2)):
+                if body.act[s, j] >= 0:
+                    total += ti.min(ti.max(action[body.act[s, j]], c.ACTION_LOW), c.ACTION_HIGH)
+                    count += 1
+            st.goal[s] = total * (body.rest0[s] / count)
+
+
+@ti.func
+def substep(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
+    """Advance the robot by one substep; returns True where EvoGym reports instability (or
+    the state is no longer finite)."""
+    crowded = collide(body, st, tmp)
+    for s in range(body.n_springs):
+        u = row(st.x, body.a[s]) - row(st.x, body.b[s])
+        d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
+        tmp.length[s] = d               # reused by the first RK4 stage (same positions)
+        st.rest[s] = relaxed_rest_length(d, st.goal[s])
+    integrate(body, st, tmp)
+    clamp_lengths(body, st, tmp)
+    finite = True
+    for p in range(body.n_points):
+        x = row(st.x, p)
+        set_row(st.v_true, p, (x - row(st.x_prev, p)) / c.DT)
+        set_row(st.x_prev, p, x)
+        v = row(st.v, p)
+        if not (ti.abs(x[0]) < 1e30 and ti.abs(x[1]) < 1e30 and ti.abs(v[0]) < 1e30
+                and ti.abs(v[1]) < 1e30):
+            finite = False
+    return crowded or not finite
+
+
+# ------------------------------------------------------------------ RK4
+@ti.func
+def accelerations(body: ti.template(), st: ti.template(), tmp: ti.template(), first):
+    """tmp.force = accelerations at the stage state (tmp.xs, tmp.vs); the `first` stage
+    reuses the spring lengths measured for the rest-length update."""
+    for p in range(body.n_points):
+        set_row(tmp.force, p, ti.Vector([0.0, 0.0]))
+    for s in range(body.n_springs):
+        u = row(tmp.xs, body.a[s]) - row(tmp.xs, body.b[s])
+        d = tmp.length[s]
+        if not first:
+            d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
+        f = spring_force(u, d, st.rest[s], body.k[s])
+        add_row(tmp.force, body.a[s], -f)
+        add_row(tmp.force, body.b[s], f)
+    for p in range(body.n_points):
+        set_row(tmp.force, p, point_force(row(tmp.force, p), row(tmp.vs, p), row(tmp.contact, p),
+                                          tmp.xs[p, 1]))
+
+
+@ti.func
+def integrate(body: ti.template(), st: ti.template(), tmp: ti.template()):
+    """Classic RK4 on (x, v): update = (((k1 + 2 k2) + 2 k3) + k4) / 6."""
+    for p in range(body.n_points):
+        for d in ti.static(range(2)):
+            tmp.xs[p, d] = st.x[p, d]
+            tmp.vs[p, d] = st.v[p, d]
+    for stage in range(4):
+        accelerations(body, st, tmp, stage == 0)
+        weight = 2.0 if stage == 1 or stage == 2 else 1.0
+        half = 0.5 if stage < 2 else 1.0
+        for p in range(body.n_points):
+            for d in ti.static(range(2)):
+                kx = tmp.vs[p, d] * c.DT
+                kv = tmp.force[p, d] * c.DT
+                if stage == 0:
+                    tmp.sum_x[p, d] = kx
+                    tmp.sum_v[p, d] = kv
+                else:
+                    tmp.sum_x[p, d] = tmp.sum_x[p, d] + weight * kx
+                    tmp.sum_v[p, d] = tmp.sum_v[p, d] + weight * kv
+                if stage < 3:
+                    tmp.xs[p, d] = st.x[p, d] + kx * half
+                    tmp.vs[p, d] = st.v[p, d] + kv * half
+    for p in range(body.n_points):
+        for d in ti.static(range(2)):
+            st.x[p, d] = st.x[p, d] + tmp.sum_x[p, d] / 6.0
+            st.v[p, d] = st.v[p, d] + tmp.sum_v[p, d] / 6.0
+
+
+# ------------------------------------------------------------------ length clamps
+@ti.func
+def clamp_lengths(body: ti.template(), st: ti.template(), tmp: ti.template()):
+    """EvoGym's edge-length constraints: all springs at once, then rigid sides in sequence."""
+    any_active = False
+    for s in range(body.n_springs):
+        u = row(st.x, body.a[s]) - row(st.x, body.b[s])
+        corr, active = clamp_correction(u, ti.sqrt(u[0] * u[0] + u[1] * u[1]), body.rest0[s],
+                                        c.SOFT_CLAMP_LO, c.SOFT_CLAMP_HI, True)
+        set_row(tmp.spring_corr, s, corr * c.SOFT_CLAMP_GAIN)
+        if active:
+            any_active = True
+    if any_active:
+        for s in range(body.n_springs):
+            add_row(st.x, body.a[s], -row(tmp.spring_corr, s))
+        for s in range(body.n_springs):
+            add_row(st.x, body.b[s], row(tmp.spring_corr, s))
+    for i in range(body.n_rigid):
+        s = body.rigid[i]
+        ia, ib = body.a[s], body.b[s]
+        u = row(st.x, ia) - row(st.x, ib)
+        corr, active = clamp_correction(u, ti.sqrt(u[0] * u[0] + u[1] * u[1]), body.rest0[s],
+                                        c.RIGID_CLAMP_LO, c.RIGID_CLAMP_HI, False)
+        if active:
+            corr = corr * c.RIGID_CLAMP_GAIN
+            add_row(st.x, ia, -corr)
+            add_row(st.x, ib, corr)
+
+
+# ------------------------------------------------------------------ contacts
+@ti.func
+def corner(body: ti.template(), st: ti.template(), v, k):
+    return row(st.x, body.corner[v, k])
+
+
+@ti.func
+def is_corner_of(body: ti.template(), p, v) -> bool:
+    return (body.corner[v, 0] == p or body.corner[v, 1] == p or body.corner[v, 2] == p
+            or body.corner[v, 3] == p)
+
+
+@ti.func
+def near_box(x, box) -> bool:
+    """Cheap pre-filter of the inside test: x lies in the box grown by BOX_MARGIN. A point
+    farther out is outside the voxel by a margin no round-off can bridge."""
+    return (box[0] - BOX_MARGIN <= x[0] and x[0] <= box[2] + BOX_MARGIN
+            and box[1] - BOX_MARGIN <= x[1] and x[1] <= box[3] + BOX_MARGIN)
+
+
+@ti.func
+def collide(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
+    """This substep's contact forces into tmp.contact. Every overlapping pair of surface-voxel
+    boxes is processed: robot-robot pairs in both orders (self contacts count twice, as in
+    EvoGym), robot-ground pairs once. Returns EvoGym's crowding test: more overlapping
+    non-neighbouring surface-voxel pairs than surface voxels."""
+    n_surf = body.n_surface
+    for p in range(body.n_points):
+        set_row(tmp.contact, p, ti.Vector([0.0, 0.0]))
+    for i in range(n_surf):
+        v = body.surface_voxel[i]
+        box = voxel_box(corner(body, st, v, 0), corner(body, st, v, 1), corner(body, st, v, 2),
+                        corner(body, st, v, 3))
+        for d in ti.static(range(4)):
+            tmp.box[i, d] = box[d]
+    crowding = 0
+    for i in range(n_surf):
+        vi = body.surface_voxel[i]
+        box_i = ti.Vector([tmp.box[i, 0], tmp.box[i, 1], tmp.box[i, 2], tmp.box[i, 3]])
+        # partners of voxel i: every surface voxel, then the ground cells near its box
+        g_lo, g_hi = 0, -1
+        if box_i[1] <= 0.1 and box_i[3] >= 0.0 and box_i[2] >= 0.0 \
+                and box_i[0] <= c.GROUND_CELLS * c.VOXEL_SIZE:
+            g_lo = ti.max(ti.cast(ti.floor(box_i[0] / c.VOXEL_SIZE), ti.i32) - 1, 0)
+            g_hi = ti.min(ti.cast(ti.floor(box_i[2] / c.VOXEL_SIZE), ti.i32) + 1, c.GROUND_CELLS - 1)
+        for t in range(n_surf + ti.max(0, g_hi - g_lo + 1)):
+            on_ground = t >= n_surf
+            vj, g = -1, -1
+            box_j = ti.Vector([0.0, 0.0, 0.0, 0.0])
+            if on_ground:
+                g = g_lo + t - n_surf
+                box_j = ti.Vector([ground_corner(g, 0)[0], 0.0, ground_corner(g, 1)[0], 0.1])
+            else:
+                vj = body.surface_voxel[t]
+                box_j = ti.Vector([tmp.box[t, 0], tmp.box[t, 1], tmp.box[t, 2], tmp.box[t, 3]])
+            if (on_ground or t != i) and boxes_overlap(box_i, box_j):
+                if not on_ground and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
+                                      or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
+                    crowding += 1
+                # robot-robot: corners of vi in vj, applied twice (the pair (j, i) comes later);
+                # robot-ground: corners of vi in the cell, then corners of the cell in vi
+                for direction in range(2 if on_ground else 1):
+                    for k in range(4):
+                        p, x = -1, ground_corner(g, k)
+                        main_v, main_g, ref_v, ref_g, ref_box = -1, g, vi, -1, box_i
+                        if direction == 0:
+                            p = body.corner[vi, k]
+                            x = row(st.x, p)
+                            main_v, main_g, ref_v, ref_g, ref_box = vi, -1, vj, g, box_j
+                        if near_box(x, ref_box) and (on_ground or not is_corner_of(body, p, vj)):
+                            point_contact(body, st, tmp, p, x, main_v, k, main_g, ref_v, ref_g,
+                                          1 if on_ground else 2)
+    return crowding > n_surf
+
+
+@ti.func
+def voxel_corner(body: ti.template(), st: ti.template(), v, g, k):
+    """Corner k (TL, TR, BR, BL) of robot voxel v, or of ground cell g when v < 0."""
+    x = ground_corner(g, k)
+    if v >= 0:
+        x = row(st.x, body.corner[v, k])
+    return x
+
+
+@ti.func
+def voxel_side(body: ti.template(), st: ti.template(), v, g, e):
+    """Side e (top, right, bottom, left) of robot voxel v, or of ground cell g when v < 0:
+    (start, end, is_surface, start index, end index), ground points having index -1.
+    Surface sides are oriented so that rotating them by +90 degrees points outward; interior
+    sides keep EvoGym's orientation (ground: TL->TR, TR->BR, BR->BL, TL->BL)."""
+    ia, ib = -1, -1
+    surface = True
+    ea = ti.Vector([0.0, 0.0])
+    eb = ti.Vector([0.0, 0.0])
+    if v >= 0:
+        s = body.side[v, e]
+        ia, ib = body.a[s], body.b[s]
+        ea, eb = row(st.x, ia), row(st.x, ib)
+        surface = body.surf[v, e] != 0
+    else:
+        start, stop = 0, 3
+        if e < 3:
+            start, stop = e, e + 1
+        elif g == 0:
+            start, stop = 3, 0
+        ea, eb = ground_corner(g, start), ground_corner(g, stop)
+        if e == 1:
+            surface = g == c.GROUND_CELLS - 1
+        elif e == 3:
+            surface = g == 0
+    return ea, eb, surface, ia, ib
+
+
+@ti.func
+def point_contact(body: ti.template(), st: ti.template(), tmp: ti.template(), p, x, main_v, k,
+                  main_g, ref_v, ref_g, repeat):
+    """EvoGym's contact of corner k (robot point p, or a ground point at x when p < 0) of a
+    main voxel (robot voxel main_v, or ground cell main_g when main_v < 0) with a reference
+    voxel (robot voxel ref_v, or ground cell ref_g when ref_v < 0).
+
+    If x is inside the reference voxel, the reference's surface sides that cross one of the
+    two main-voxel sides meeting at x are candidates; the nearest (first on ties) carries the
+    contact force. Forces go to robot points only, `repeat` times.
+    """
+    if point_in_voxel(x, voxel_corner(body, st, ref_v, ref_g, 0),
+                      voxel_corner(body, st, ref_v, ref_g, 1),
+                      voxel_corner(body, st, ref_v, ref_g, 2),
+                      voxel_corner(body, st, ref_v, ref_g, 3)):
+        side1 = 0 if k < 2 else 2                 # the two main sides meeting at corner k
+        side2 = 3 if k == 0 or k == 3 else 1
+        m1a, m1b, _s1, _a1, _b1 = voxel_side(body, st, main_v, main_g, side1)
+        m2a, m2b, _s2, _a2, _b2 = voxel_side(body, st, main_v, main_g, side2)
+        best = -1
+        best_d = 0.0
+        for e in range(4):
+            ea, eb, surface, _ia, _ib = voxel_side(body, st, ref_v, ref_g, e)
+            if surface and (segments_intersect(m1a, m1b, ea, eb)
+                            or segments_intersect(m2a, m2b, ea, eb)):
+                d = line_distance(x, ea, eb)
+                if best < 0 or d < best_d:
+                    best, best_d = e, d
+        if best >= 0:
+            ea, eb, _s, ia, ib = voxel_side(body, st, ref_v, ref_g, best)
+            zero = ti.Vector([0.0, 0.0])
+            vp, va, vb = zero, zero, zero
+            if p >= 0:
+                vp = row(st.v_true, p)
+            if ia >= 0:
+                va, vb = row(st.v_true, ia), row(st.v_true, ib)
+            to_p, to_a, to_b, fr = contact_forces(x, vp, ea, eb, va, vb, best_d)
+            for _rep in range(repeat):
+                if p >= 0:
+                    add_row(tmp.contact, p, to_p)
+                if ia >= 0:
+                    add_row(tmp.contact, ia, -to_a)
+                    add_row(tmp.contact, ib, -to_b)
+                if p >= 0:
+                    add_row(tmp.contact, p, fr)
+                if ia >= 0:
+                    add_row(tmp.contact, ia, -fr / 2.0)
+                    add_row(tmp.contact, ib, -fr / 2.0)
