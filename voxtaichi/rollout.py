@@ -57,7 +57,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
                  n_control_steps: int, action_repeat: int = walker.ACTION_REPEAT,
                  max_env_steps: int = walker.MAX_ENV_STEPS,
                  control_penalty: float = walker.CONTROL_PENALTY, obs_dim: int | None = None,
-                 record_positions: bool = False, precision: str = "f64",
+                 record_positions: bool = False, observe: bool = True, precision: str = "f64",
                  arch: str = "cpu") -> dict:
     """Run one Walker-v0 episode per robot; `policy(k, obs)` gives control step k's actions.
 
@@ -70,6 +70,8 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         control_penalty: subtracted from the fitness after every control step executed.
         obs_dim: zero-pad observations to this width.
         record_positions: also return reported positions after every env step.
+        observe: compute observations for the policy (open-loop policies pass False and
+            receive None).
 
     Returns:
         dict with rewards [N, T] (NaN after termination), done_at int [N] (env step of
@@ -101,7 +103,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         steps = min(action_repeat, n_env - t)
         if steps <= 0 or not live.any():
             break
-        obs = walker.observation(pos, vel, n_points, obs_dim)
+        obs = walker.observation(pos, vel, n_points, obs_dim) if observe else None
         sim.set_actions(policy(k, obs))
         history = sim.step(steps)
         status, time = sim.status_and_time()
@@ -122,8 +124,10 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         fitness[in_control] -= control_penalty
         com_log[in_control, k + 1] = com[in_control]
         t += steps
-        sim.stop(~live)
-        pos, vel = sim.stored()
+        if (in_control & ~live).any():
+            sim.stop(~live)
+        if observe:
+            pos, vel = sim.stored()
     out = dict(rewards=rewards, done_at=done_at, env_steps=env_steps, fitness=fitness, com=com_log)
     if record_positions:
         positions[np.broadcast_to(absent[:, None, :], positions.shape[:3])] = np.nan
@@ -169,7 +173,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = 5, max_env_steps: in
         return np.take_along_axis(actions[:, k], cells, axis=1)
 
     out = run_episodes(batch, policy, actions.shape[1], action_repeat, max_env_steps,
-                       record_positions=True, precision=precision, arch=arch)
+                       record_positions=True, observe=False, precision=precision, arch=arch)
     return {key: out[key] for key in ("positions", "rewards", "done_at", "fitness", "env_steps")}
 
 
