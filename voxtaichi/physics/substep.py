@@ -88,11 +88,9 @@ def substep(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
 
 # ------------------------------------------------------------------ RK4
 @ti.func
-def accelerations(body: ti.template(), st: ti.template(), tmp: ti.template(), first):
-    """tmp.force = accelerations at the stage state (tmp.xs, tmp.vs); the `first` stage
-    reuses the spring lengths measured for the rest-length update."""
-    for p in range(body.n_points):
-        set_row(tmp.force, p, ti.Vector([0.0, 0.0]))
+def spring_forces(body: ti.template(), st: ti.template(), tmp: ti.template(), first):
+    """Accumulate spring forces at the stage positions tmp.xs into tmp.force (which starts at
+    zero); the `first` stage reuses the lengths measured for the rest-length update."""
     for s in range(body.n_springs):
         u = row(tmp.xs, body.a[s]) - row(tmp.xs, body.b[s])
         d = tmp.length[s]
@@ -101,9 +99,6 @@ def accelerations(body: ti.template(), st: ti.template(), tmp: ti.template(), fi
         f = spring_force(u, d, st.rest[s], body.k[s])
         add_row(tmp.force, body.a[s], -f)
         add_row(tmp.force, body.b[s], f)
-    for p in range(body.n_points):
-        set_row(tmp.force, p, point_force(row(tmp.force, p), row(tmp.vs, p), row(tmp.contact, p),
-                                          tmp.xs[p, 1]))
 
 
 @ti.func
@@ -113,23 +108,25 @@ def integrate(body: ti.template(), st: ti.template(), tmp: ti.template()):
         for d in ti.static(range(2)):
             tmp.xs[p, d] = st.x[p, d]
             tmp.vs[p, d] = st.v[p, d]
+            tmp.force[p, d] = 0.0
     for stage in range(4):
-        accelerations(body, st, tmp, stage == 0)
+        spring_forces(body, st, tmp, stage == 0)
         weight = 2.0 if stage == 1 or stage == 2 else 1.0
         half = 0.5 if stage < 2 else 1.0
         for p in range(body.n_points):
+            accel = point_force(row(tmp.force, p), row(tmp.vs, p), row(tmp.contact, p), tmp.xs[p, 1])
             for d in ti.static(range(2)):
                 kx = tmp.vs[p, d] * c.DT
-                kv = tmp.force[p, d] * c.DT
+                kv = accel[d] * c.DT
+                tmp.force[p, d] = 0.0
                 if stage == 0:
                     tmp.sum_x[p, d] = kx
                     tmp.sum_v[p, d] = kv
                 else:
                     tmp.sum_x[p, d] = tmp.sum_x[p, d] + weight * kx
                     tmp.sum_v[p, d] = tmp.sum_v[p, d] + weight * kv
-                if stage < 3:
-                    tmp.xs[p, d] = st.x[p, d] + kx * half
-                    tmp.vs[p, d] = st.v[p, d] + kv * half
+                tmp.xs[p, d] = st.x[p, d] + kx * half
+                tmp.vs[p, d] = st.v[p, d] + kv * half
     for p in range(body.n_points):
         for d in ti.static(range(2)):
             st.x[p, d] = st.x[p, d] + tmp.sum_x[p, d] / 6.0
@@ -204,13 +201,13 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
     for i in range(n_surf):
         vi = body.surface_voxel[i]
         box_i = ti.Vector([tmp.box[i, 0], tmp.box[i, 1], tmp.box[i, 2], tmp.box[i, 3]])
-        # partners of voxel i: every surface voxel, then the ground cells near its box
+        # partners of voxel i: the later surface voxels, then the ground cells near its box
         g_lo, g_hi = 0, -1
         if box_i[1] <= 0.1 and box_i[3] >= 0.0 and box_i[2] >= 0.0 \
                 and box_i[0] <= c.GROUND_CELLS * c.VOXEL_SIZE:
             g_lo = ti.max(ti.cast(ti.floor(box_i[0] / c.VOXEL_SIZE), ti.i32) - 1, 0)
             g_hi = ti.min(ti.cast(ti.floor(box_i[2] / c.VOXEL_SIZE), ti.i32) + 1, c.GROUND_CELLS - 1)
-        for t in range(n_surf + ti.max(0, g_hi - g_lo + 1)):
+        for t in range(i + 1, n_surf + ti.max(0, g_hi - g_lo + 1)):
             on_ground = t >= n_surf
             vj, g = -1, -1
             box_j = ti.Vector([0.0, 0.0, 0.0, 0.0])
@@ -220,21 +217,23 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
             else:
                 vj = body.surface_voxel[t]
                 box_j = ti.Vector([tmp.box[t, 0], tmp.box[t, 1], tmp.box[t, 2], tmp.box[t, 3]])
-            if (on_ground or t != i) and boxes_overlap(box_i, box_j):
+            if boxes_overlap(box_i, box_j):
                 if not on_ground and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
                                       or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
-                    crowding += 1
-                # robot-robot: corners of vi in vj, applied twice (the pair (j, i) comes later);
-                # robot-ground: corners of vi in the cell, then corners of the cell in vi
-                for direction in range(2 if on_ground else 1):
+                    crowding += 2                 # ordered pairs: (i, j) and (j, i)
+                # corners of i inside j, then corners of j inside i; robot-robot contacts are
+                # applied twice since EvoGym visits both orders of the pair
+                for direction in range(2):
                     for k in range(4):
-                        p, x = -1, ground_corner(g, k)
-                        main_v, main_g, ref_v, ref_g, ref_box = -1, g, vi, -1, box_i
-                        if direction == 0:
-                            p = body.corner[vi, k]
+                        main_v, main_g, ref_v, ref_g, ref_box = vi, -1, vj, g, box_j
+                        if direction == 1:
+                            main_v, main_g, ref_v, ref_g, ref_box = vj, g, vi, -1, box_i
+                        p = -1
+                        x = ground_corner(main_g, k)
+                        if main_v >= 0:
+                            p = body.corner[main_v, k]
                             x = row(st.x, p)
-                            main_v, main_g, ref_v, ref_g, ref_box = vi, -1, vj, g, box_j
-                        if near_box(x, ref_box) and (on_ground or not is_corner_of(body, p, vj)):
+                        if near_box(x, ref_box) and (on_ground or not is_corner_of(body, p, ref_v)):
                             point_contact(body, st, tmp, p, x, main_v, k, main_g, ref_v, ref_g,
                                           1 if on_ground else 2)
     return crowding > n_surf
