@@ -20,6 +20,7 @@ from voxtaichi.tasks import walker
 _CACHE: "OrderedDict[tuple, Simulator]" = OrderedDict()
 _CACHE_SIZE = 4
 MIN_CAPACITY = 256          # batches up to this size share one compiled simulator
+STEPS_PER_CALL = 50         # env steps one kernel call may run (open-loop: 10 control steps)
 
 
 def grid_capacity(grid: tuple[int, int]) -> tuple[int, int, int]:
@@ -31,7 +32,7 @@ def grid_capacity(grid: tuple[int, int]) -> tuple[int, int, int]:
 
 
 def simulator_for(bodies: Bodies, precision: str = "f64", arch: str = "cpu",
-                  steps_per_call: int = walker.ACTION_REPEAT) -> Simulator:
+                  steps_per_call: int = STEPS_PER_CALL) -> Simulator:
     """A cached simulator that fits `bodies` (capacity rounded up to a power of two), loaded.
 
     Kernels compile once per simulator instance, so reusing instances keeps repeated batch
@@ -64,7 +65,8 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
     Args:
         bodies: compiled batch of N robots.
         policy: maps (control step index, observation float [N, obs_dim]) to actions
-            float [N, A] in row-major actuator order; it is called once per control step.
+            float [N, A] in row-major actuator order; it is called once per control step, in
+            order (without observations, several control steps run in one kernel call).
         n_control_steps: most control steps; each holds its action for `action_repeat` env steps.
         max_env_steps: time limit in env steps.
         control_penalty: subtracted from the fitness after every control step executed.
@@ -81,7 +83,9 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
     """
     n = bodies.size
     n_env = min(max_env_steps, n_control_steps * action_repeat)
-    sim = simulator_for(bodies, precision, arch, action_repeat)
+    sim = simulator_for(bodies, precision, arch, max(STEPS_PER_CALL, action_repeat))
+    # closed loop: one control step per kernel call; open loop: as many as fit in one call
+    per_call = 1 if observe else max(1, sim.max_steps_per_call // action_repeat)
     n_points = bodies.n_points
     pos, vel = sim.stored()
     com = walker.center_of_mass(pos, n_points)
@@ -99,16 +103,19 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
     absent = np.arange(n_slots)[None, :] >= n_points[:, None]
     live = np.ones(n, dtype=bool)
     t = 0
-    for k in range(n_control_steps):
-        steps = min(action_repeat, n_env - t)
+    for k0 in range(0, n_control_steps, per_call):
+        controls = range(k0, min(k0 + per_call, n_control_steps))
+        steps = min(action_repeat * len(controls), n_env - t)
         if steps <= 0 or not live.any():
             break
         obs = walker.observation(pos, vel, n_points, obs_dim) if observe else None
-        sim.set_actions(policy(k, obs))
-        history = sim.step(steps)
+        sim.set_actions(np.stack([policy(k, obs) for k in controls], axis=1))
+        history = sim.step(steps, action_repeat)
         status, time = sim.status_and_time()
-        in_control = live.copy()
+        live_at_call = live.copy()
         for r in range(steps):
+            if r % action_repeat == 0:
+                in_control = live.copy()
             unstable = live & (status == UNSTABLE) & (time == t + r)
             com_after = walker.center_of_mass(history[:, r], n_points)
             reward, terminated, _ = walker.step_rewards(com[:, 0], com_after[:, 0], unstable)
@@ -121,10 +128,12 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
             ended = live & terminated
             done_at[ended] = t + r + 1
             live &= ~terminated
-        fitness[in_control] -= control_penalty
-        com_log[in_control, k + 1] = com[in_control]
+            if r % action_repeat == action_repeat - 1 or r == steps - 1:
+                k = k0 + r // action_repeat
+                fitness[in_control] -= control_penalty
+                com_log[in_control, k + 1] = com[in_control]
         t += steps
-        if (in_control & ~live).any():
+        if (live_at_call & ~live).any():
             sim.stop(~live)
         if observe:
             pos, vel = sim.stored()

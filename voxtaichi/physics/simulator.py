@@ -75,7 +75,7 @@ class Simulator:
         self.goal = ti.field(real, (n, n_spr))
         self.status = ti.field(ti.i32, n)
         self.time = ti.field(ti.i32, n)
-        self.action = ti.field(real, (n, self.n_actions))
+        self.action = ti.field(real, (n, max_steps_per_call, self.n_actions))
         self.history = vec2.field(shape=(n, max_steps_per_call, n_pts))
 
     @classmethod
@@ -136,22 +136,30 @@ class Simulator:
         self._reset()
 
     def set_actions(self, actions: np.ndarray):
-        """Set each robot's actuator actions, float [N, A] in row-major actuator order.
+        """Set the actions of the next `step`: float [N, A] (one action per robot) or
+        [N, K, A] (K consecutive actions, each held for `action_repeat` env steps), actuators
+        in row-major order.
 
         Entries past a robot's actuator count are ignored; values are clipped to [0.6, 1.6]
         when applied, as EvoGym does.
         """
         self._check_live()
         actions = np.asarray(actions, dtype=np.float64)
-        if actions.ndim != 2 or actions.shape[0] != self.n_loaded or actions.shape[1] > self.n_actions:
-            raise ValueError(f"actions must have shape ({self.n_loaded}, <= {self.n_actions}), "
-                             f"got {actions.shape}")
-        full = np.zeros((self.n, self.n_actions), dtype=self.np_real)
-        full[:actions.shape[0], :actions.shape[1]] = actions
+        if actions.ndim == 2:
+            actions = actions[:, None]
+        if actions.ndim != 3 or actions.shape[0] != self.n_loaded \
+                or actions.shape[1] > self.max_steps_per_call or actions.shape[2] > self.n_actions:
+            raise ValueError(f"actions must have shape ({self.n_loaded}, [<= "
+                             f"{self.max_steps_per_call},] <= {self.n_actions}), got {actions.shape}")
+        full = np.zeros((self.n, self.max_steps_per_call, self.n_actions), dtype=self.np_real)
+        full[:actions.shape[0], :actions.shape[1], :actions.shape[2]] = actions
         self.action.from_numpy(full)
 
-    def step(self, n_env_steps: int = 1) -> np.ndarray:
-        """Advance every running robot by `n_env_steps` env steps under the current actions.
+    def step(self, n_env_steps: int = 1, action_repeat: int | None = None) -> np.ndarray:
+        """Advance every running robot by `n_env_steps` env steps.
+
+        Action k of the last `set_actions` drives env steps [k * action_repeat, (k + 1) *
+        action_repeat); by default the first action drives them all.
 
         Returns:
             float [N, n_env_steps, P, 2]: each robot's stored point positions after each env
@@ -160,7 +168,7 @@ class Simulator:
         self._check_live()
         if not 1 <= n_env_steps <= self.max_steps_per_call:
             raise ValueError(f"n_env_steps must be in 1..{self.max_steps_per_call}, got {n_env_steps}")
-        self._advance(n_env_steps)
+        self._advance(n_env_steps, action_repeat or n_env_steps)
         return self.history.to_numpy()[:self.n_loaded, :n_env_steps]
 
     def stop(self, mask: np.ndarray):
@@ -255,7 +263,7 @@ class Simulator:
             self.rest[b, s], self.goal[b, s] = st.rest[s], st.goal[s]
 
     @ti.kernel
-    def _advance(self, n_env_steps: ti.i32):
+    def _advance(self, n_env_steps: ti.i32, action_repeat: ti.i32):
         ti.loop_config(block_dim=2)      # small grains: robots differ widely in cost
         for b in range(self.n):
             if self.status[b] == RUNNING:
@@ -265,10 +273,11 @@ class Simulator:
                 action = ti.Vector.zero(self.layout.real, self.n_actions)
                 self._load_body(b, body)
                 self._load_state(b, body.n_points, body.n_springs, st)
-                for a in range(self.n_actions):
-                    action[a] = self.action[b, a]
-                apply_actions(body, st, action)
                 for k in range(n_env_steps):
+                    if self.status[b] == RUNNING and k % action_repeat == 0:
+                        for a in range(self.n_actions):
+                            action[a] = self.action[b, k // action_repeat, a]
+                        apply_actions(body, st, action)
                     if self.status[b] == RUNNING:
                         for _ in range(c.SUBSTEPS):
                             if substep(body, st, tmp):
