@@ -1,0 +1,1 @@
+"""Landscape analysis and figures, computed from record tables only."""

@@ -1,0 +1,1 @@
+"""evo: controllers, brain trainers, co-optimizers and run records for voxtaichi robots."""

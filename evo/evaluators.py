@@ -1,0 +1,47 @@
+"""The batched evaluator boundary: which callable runs the robots, and its recorded name.
+
+An evaluator is ``evaluate(bodies, weights, precision="f64", arch="cpu") -> dict`` with
+``bodies`` int (N, R, C) on one grid, ``weights`` float64 (N, W) flat MLP controllers
+(``evo.mlp`` layout), returning at least ``fitness`` float64 (N,) where row i answers row i,
+and optionally ``env_steps`` int (N,). Each row's result must depend only on that row and be
+deterministic; the trainers' batch-invariance guarantees rest on it.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable
+
+Evaluator = Callable[..., dict]
+DEFAULT_EVALUATOR = "voxtaichi.evaluate_mlp"
+
+
+def _voxtaichi():
+    import voxtaichi
+
+    return voxtaichi
+
+
+def default_evaluator() -> Evaluator:
+    """voxtaichi.evaluate_mlp, looked up when first needed (a clear error if it is missing)."""
+    evaluate = getattr(_voxtaichi(), "evaluate_mlp", None)
+    if evaluate is None:
+        raise RuntimeError("voxtaichi.evaluate_mlp is not available in this checkout; "
+                           "pass an evaluator explicitly (evaluate=...)")
+    return evaluate
+
+
+def resolve_evaluator(evaluate: Evaluator | None) -> Evaluator:
+    """``evaluate`` itself, or the default simulator evaluator when None."""
+    return default_evaluator() if evaluate is None else evaluate
+
+
+def evaluator_name(evaluate: Evaluator | None) -> str:
+    """A stable name for records, e.g. "voxtaichi.evaluate_mlp" (None means the default)."""
+    if evaluate is None or evaluate is getattr(_voxtaichi(), "evaluate_mlp", None):
+        return DEFAULT_EVALUATOR
+    if isinstance(evaluate, functools.partial):
+        return f"partial({evaluator_name(evaluate.func)})"
+    module = getattr(evaluate, "__module__", None) or type(evaluate).__module__
+    name = getattr(evaluate, "__qualname__", None) or type(evaluate).__qualname__
+    return f"{module}.{name}"

@@ -1,0 +1,140 @@
+"""Where sweep work runs: in this process, or as Ray tasks whose results return to the driver.
+
+An executor maps a picklable function over argument tuples and yields ``(index, result)``
+as results arrive (in any order); only the caller writes files.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any, Callable, Iterator, Sequence
+
+
+class LocalExecutor:
+    """Runs tasks one after another in this process."""
+
+    name = "local"
+
+    def map_unordered(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        """Yields (index, fn(*tasks[index])) in task order."""
+        for index, args in enumerate(tasks):
+            yield index, fn(*args)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _driver_pythonpath() -> str:
+    """The driver's own import roots (not the interpreter's), for workers of a local Ray."""
+    prefixes = {os.path.realpath(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix)}
+    roots = []
+    for entry in [os.getcwd(), *sys.path]:
+        path = os.path.realpath(entry or os.getcwd())
+        if os.path.isdir(path) and not any(path.startswith(p + os.sep) or path == p for p in prefixes):
+            if path not in roots:
+                roots.append(path)
+    extra = os.environ.get("PYTHONPATH")
+    return os.pathsep.join(roots + ([extra] if extra else []))
+
+
+class RayExecutor:
+    """Runs tasks as Ray tasks on a local Ray instance or an existing cluster.
+
+    Args:
+        address: cluster address (e.g. "ray://host:10001" or "auto"); None starts a local
+            instance with ``num_cpus`` CPUs whose workers see this process's import path.
+        num_cpus: CPUs of the local instance (default: all).
+        cpus_per_task: CPUs each task reserves.
+        gpus_per_task: GPUs each task reserves (e.g. 1 with arch="cuda").
+        runtime_env: Ray runtime environment for the job (e.g. {"py_modules": [...]} on a
+            cluster whose nodes lack this code).
+        max_in_flight: most tasks submitted at once (default: twice the task slots).
+    """
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None,
+                 cpus_per_task: float = 1, gpus_per_task: float = 0,
+                 runtime_env: dict | None = None, max_in_flight: int | None = None):
+        self.address, self.num_cpus = address, num_cpus
+        self.cpus_per_task, self.gpus_per_task = cpus_per_task, gpus_per_task
+        self.runtime_env, self.max_in_flight = runtime_env, max_in_flight
+        self._started = False
+
+    def _ensure_ray(self):
+        import ray
+
+        if not ray.is_initialized():
+            runtime_env = dict(self.runtime_env or {})
+            if self.address is None:
+                env_vars = dict(runtime_env.get("env_vars", {}))
+                env_vars.setdefault("PYTHONPATH", _driver_pythonpath())
+                runtime_env["env_vars"] = env_vars
+                ray.init(num_cpus=self.num_cpus, include_dashboard=False, runtime_env=runtime_env,
+                         log_to_driver=True)
+            else:
+                ray.init(address=self.address, runtime_env=runtime_env or None)
+            self._started = True
+        return ray
+
+    def map_unordered(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        """Submits tasks (at most max_in_flight at a time) and yields (index, result) as each ends.
+
+        Raises:
+            Whatever a task raised (as a Ray task error) once its result is fetched.
+        """
+        ray = self._ensure_ray()
+        remote = ray.remote(num_cpus=self.cpus_per_task, num_gpus=self.gpus_per_task,
+                            max_retries=0)(fn)
+        limit = self.max_in_flight
+        if limit is None:
+            slots = ray.cluster_resources().get("CPU", 1) / max(self.cpus_per_task, 1e-9)
+            if self.gpus_per_task:
+                slots = min(slots, ray.cluster_resources().get("GPU", 0) / self.gpus_per_task)
+            limit = max(1, int(2 * slots))
+        pending: dict = {}
+        next_task = 0
+        while next_task < len(tasks) or pending:
+            while next_task < len(tasks) and len(pending) < limit:
+                pending[remote.remote(*tasks[next_task])] = next_task
+                next_task += 1
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                yield pending.pop(ref), ray.get(ref)
+
+    def close(self) -> None:
+        """Shuts Ray down if this executor started it."""
+        if self._started:
+            import ray
+
+            ray.shutdown()
+            self._started = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def make_executor(executor="local", address: str | None = None, num_cpus: int | None = None,
+                  **ray_options):
+    """An executor from a name ("local" or "ray") or an executor instance (returned as is).
+
+    Raises:
+        ValueError: on an unknown name.
+    """
+    if not isinstance(executor, str):
+        return executor
+    if executor == "local":
+        return LocalExecutor()
+    if executor == "ray":
+        return RayExecutor(address=address, num_cpus=num_cpus, **ray_options)
+    raise ValueError(f"executor must be 'local' or 'ray', got {executor!r}")

@@ -1,0 +1,323 @@
+"""Landscape records: the one-row-per-morphology Parquet table, its chunk files and manifest.
+
+A landscape directory holds ``manifest.json`` (how the rows were made) and chunk files
+``part-<lo>-<hi>.parquet``, each holding rows ``lo..hi-1`` (positions in the run's sorted
+id selection), written atomically. Columns:
+
+=======================  ==================  ==============================================
+column                   type                meaning
+=======================  ==================  ==============================================
+morphology_id            int64               base-5 row-major id (voxtaichi.morphology)
+grid                     string              e.g. "3x3"
+n_active                 int64               actuator voxels (codes 3, 4)
+n_passive                int64               passive voxels (codes 1, 2)
+best_fitness             float64             fitness of the best controller, as evaluated
+fitness_per_generation   list<float32>       best fitness after each generation
+seed                     int64 (nullable)    run seed; null for imported data
+best_weights             list<float64>       optional: the best controller's flat weights
+updated_fitness          float64             optional: the paper's updated estimate
+=======================  ==================  ==============================================
+
+This module needs only pyarrow, numpy and pandas, so ``analysis`` can import it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+FORMAT = "voxtaichi-landscape"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+TRAJECTORY = "fitness_per_generation"
+WEIGHTS = "best_weights"
+UPDATED = "updated_fitness"
+
+REQUIRED_COLUMNS = {
+    "morphology_id": pa.int64(),
+    "grid": pa.string(),
+    "n_active": pa.int64(),
+    "n_passive": pa.int64(),
+    "best_fitness": pa.float64(),
+    TRAJECTORY: pa.list_(pa.float32()),
+    "seed": pa.int64(),
+}
+OPTIONAL_COLUMNS = {WEIGHTS: pa.list_(pa.float64()), UPDATED: pa.float64()}
+
+_CHUNK_RE = re.compile(r"^part-(\d{9})-(\d{9})\.parquet$")
+
+
+class LandscapeFileError(ValueError):
+    """A landscape directory or file is missing, corrupt or not in this format; names the file."""
+
+
+def landscape_schema(with_weights: bool = False, with_updated: bool = False) -> pa.Schema:
+    """Schema of a landscape table (required columns, then the optional ones asked for)."""
+    fields = [pa.field(k, v) for k, v in REQUIRED_COLUMNS.items()]
+    if with_weights:
+        fields.append(pa.field(WEIGHTS, OPTIONAL_COLUMNS[WEIGHTS]))
+    if with_updated:
+        fields.append(pa.field(UPDATED, OPTIONAL_COLUMNS[UPDATED]))
+    return pa.schema(fields)
+
+
+def _list_column(matrix: np.ndarray, value_type: pa.DataType) -> pa.ListArray:
+    """(n, k) matrix -> list<value_type> array of n rows, without Python-level loops."""
+    matrix = np.ascontiguousarray(matrix, dtype=value_type.to_pandas_dtype())
+    n, k = matrix.shape
+    offsets = pa.array(np.arange(0, n * k + 1, k, dtype=np.int32) if n else np.zeros(1, np.int32))
+    return pa.ListArray.from_arrays(offsets, pa.array(matrix.reshape(-1), type=value_type))
+
+
+def landscape_table(*, morphology_ids, grid: str, n_active, n_passive, best_fitness,
+                    fitness_per_generation, seed: int | None, best_weights=None,
+                    updated_fitness=None) -> pa.Table:
+    """Builds a landscape table.
+
+    Args:
+        morphology_ids: int (n,).
+        grid: grid text, e.g. "3x3", repeated on every row.
+        n_active, n_passive: int (n,).
+        best_fitness: float64 (n,).
+        fitness_per_generation: float (n, generations), stored as float32.
+        seed: run seed, or None (null) for imported data.
+        best_weights: optional float64 (n, W).
+        updated_fitness: optional float64 (n,).
+
+    Returns:
+        A pyarrow Table with ``landscape_schema`` (plus the optional columns given).
+    """
+    ids = np.asarray(morphology_ids, np.int64)
+    n = len(ids)
+    columns = {
+        "morphology_id": pa.array(ids),
+        "grid": pa.array([grid] * n, pa.string()),
+        "n_active": pa.array(np.asarray(n_active, np.int64)),
+        "n_passive": pa.array(np.asarray(n_passive, np.int64)),
+        "best_fitness": pa.array(np.asarray(best_fitness, np.float64)),
+        TRAJECTORY: _list_column(np.asarray(fitness_per_generation).reshape(n, -1), pa.float32()),
+        "seed": pa.array([seed] * n, pa.int64()),
+    }
+    if best_weights is not None:
+        columns[WEIGHTS] = _list_column(np.asarray(best_weights).reshape(n, -1), pa.float64())
+    if updated_fitness is not None:
+        columns[UPDATED] = pa.array(np.asarray(updated_fitness, np.float64))
+    return pa.table(columns, schema=landscape_schema(best_weights is not None,
+                                                      updated_fitness is not None))
+
+
+def chunk_name(lo: int, hi: int) -> str:
+    """File name of the chunk holding selection positions lo..hi-1."""
+    return f"part-{lo:09d}-{hi:09d}.parquet"
+
+
+def chunk_files(directory) -> list[tuple[int, int, Path]]:
+    """Finished chunk files of a directory as (lo, hi, path), sorted by lo.
+
+    Raises:
+        LandscapeFileError: if two chunks overlap or a name has hi <= lo.
+    """
+    found = []
+    for path in Path(directory).iterdir():
+        match = _CHUNK_RE.match(path.name)
+        if match:
+            lo, hi = int(match[1]), int(match[2])
+            if hi <= lo:
+                raise LandscapeFileError(f"{path}: chunk name has an empty range")
+            found.append((lo, hi, path))
+    found.sort()
+    for (_, hi, a), (lo, _, b) in zip(found, found[1:]):
+        if lo < hi:
+            raise LandscapeFileError(f"{a} and {b} overlap: the directory mixes two runs")
+    return found
+
+
+def remove_partial_files(directory) -> int:
+    """Deletes temporary files left by an interrupted atomic write; returns how many."""
+    removed = 0
+    for path in Path(directory).glob("*.tmp-*"):
+        path.unlink(missing_ok=True)
+        removed += 1
+    return removed
+
+
+def _atomic_replace(path: Path, write) -> None:
+    """Writes via ``write(tmp_path)`` then renames over ``path``: readers never see a partial file."""
+    path = Path(path)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_table_atomic(table: pa.Table, path) -> None:
+    """Writes a Parquet file atomically (temporary file, fsync, os.replace)."""
+    _atomic_replace(Path(path), lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+
+
+def write_manifest(directory, manifest: dict) -> None:
+    """Writes ``manifest.json`` atomically; adds the format name and version."""
+    payload = {"format": FORMAT, "format_version": FORMAT_VERSION, **manifest}
+    text = json.dumps(payload, indent=2, sort_keys=True) + "\n"
+    _atomic_replace(Path(directory) / MANIFEST, lambda tmp: Path(tmp).write_text(text))
+
+
+def read_manifest(directory) -> dict | None:
+    """The manifest of a directory, or None when there is none.
+
+    Raises:
+        LandscapeFileError: if it is not valid JSON or not this format's manifest.
+    """
+    path = Path(directory) / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise LandscapeFileError(f"{path}: not a readable JSON manifest ({e})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise LandscapeFileError(f"{path}: not a {FORMAT} manifest")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise LandscapeFileError(f"{path}: format version {manifest.get('format_version')!r}, "
+                                 f"this code reads {FORMAT_VERSION}")
+    return manifest
+
+
+def check_chunk(path) -> pa.Schema:
+    """Reads a chunk's footer and checks its columns and types.
+
+    Returns:
+        The file's schema.
+
+    Raises:
+        LandscapeFileError: naming the file, if it is not Parquet or lacks a column.
+    """
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowException) as e:
+        raise LandscapeFileError(f"{path}: not a readable Parquet file ({e})") from None
+    expected = {**REQUIRED_COLUMNS, **OPTIONAL_COLUMNS}
+    for name, kind in expected.items():
+        if name in REQUIRED_COLUMNS and name not in schema.names:
+            raise LandscapeFileError(f"{path}: not a landscape chunk (no column {name!r})")
+        if name in schema.names and not schema.field(name).type.equals(kind):
+            raise LandscapeFileError(f"{path}: column {name!r} has type {schema.field(name).type}, "
+                                     f"expected {kind}")
+    return schema
+
+
+def chunk_num_rows(path) -> int:
+    """Rows in a chunk file, from its footer.
+
+    Raises:
+        LandscapeFileError: if the file is not readable Parquet.
+    """
+    try:
+        return pq.read_metadata(path).num_rows
+    except (OSError, pa.ArrowException) as e:
+        raise LandscapeFileError(f"{path}: not a readable Parquet file ({e})") from None
+
+
+def read_column(path, name: str) -> np.ndarray:
+    """One scalar column of a chunk file as a NumPy array.
+
+    Raises:
+        LandscapeFileError: if the file is unreadable or lacks the column.
+    """
+    try:
+        return pq.read_table(path, columns=[name])[name].to_numpy()
+    except (OSError, KeyError, pa.ArrowException) as e:
+        raise LandscapeFileError(f"{path}: cannot read column {name!r} ({e})") from None
+
+
+def read_landscape_table(directory, columns=None, with_weights: bool = False) -> pa.Table:
+    """Reads every chunk of a landscape directory into one Arrow table sorted by morphology_id.
+
+    Args:
+        directory: the landscape directory.
+        columns: names to read (default: all but best_weights).
+        with_weights: also read best_weights when columns is None.
+
+    Raises:
+        LandscapeFileError: if the directory has no manifest or chunks, or a file is
+            corrupt, foreign, or disagrees with the others' columns.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise LandscapeFileError(f"{directory}: no such landscape directory")
+    read_manifest(directory)
+    chunks = chunk_files(directory)
+    if not chunks:
+        raise LandscapeFileError(f"{directory}: no landscape chunk files (part-*.parquet)")
+    schemas = [check_chunk(path) for _, _, path in chunks]
+    names = set(schemas[0].names)
+    for (_, _, path), schema in zip(chunks, schemas):
+        if set(schema.names) != names:
+            raise LandscapeFileError(f"{path}: columns {sorted(schema.names)} differ from "
+                                     f"{chunks[0][2].name}'s {sorted(names)}")
+    if columns is None:
+        columns = [n for n in schemas[0].names if n != WEIGHTS or with_weights]
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise LandscapeFileError(f"{directory}: no column(s) {missing}; has {sorted(names)}")
+    tables = []
+    for _, _, path in chunks:
+        try:
+            tables.append(pq.read_table(path, columns=list(columns)))
+        except (OSError, pa.ArrowException) as e:
+            raise LandscapeFileError(f"{path}: unreadable ({e})") from None
+    table = pa.concat_tables(tables)
+    if "morphology_id" in columns:
+        ids = table["morphology_id"].to_numpy()
+        if len(ids) > 1 and not np.all(ids[1:] > ids[:-1]):  # chunks of one run are already sorted
+            table = table.sort_by("morphology_id")
+    return table
+
+
+def load_landscape(directory, columns=None, with_weights: bool = False) -> pd.DataFrame:
+    """Loads a landscape directory as a DataFrame, one row per morphology, sorted by id.
+
+    Scalar columns are NumPy-backed; list columns (fitness_per_generation, best_weights)
+    stay Arrow-backed (``pd.ArrowDtype``) so loading is zero-copy; ``fitness_matrix``
+    turns one into a dense array.
+
+    Args:
+        directory: the landscape directory.
+        columns: names to read (default: all but best_weights; reading only scalar columns
+            is much faster).
+        with_weights: also read best_weights when columns is None.
+
+    Raises:
+        LandscapeFileError: as for ``read_landscape_table``.
+    """
+    table = read_landscape_table(directory, columns, with_weights)
+    return table.to_pandas(types_mapper=lambda t: pd.ArrowDtype(t) if pa.types.is_list(t) else None)
+
+
+def fitness_matrix(frame: pd.DataFrame, column: str = TRAJECTORY) -> np.ndarray:
+    """A list column of equal-length rows as a dense (n, k) array (float32 for trajectories).
+
+    Raises:
+        ValueError: if rows differ in length or contain nulls.
+    """
+    series = frame[column]
+    arrow = isinstance(series.dtype, pd.ArrowDtype)
+    array = pa.array(series.array) if arrow else pa.array(series.tolist())
+    if isinstance(array, pa.ChunkedArray):
+        array = array.combine_chunks()
+    lengths = np.asarray(array.value_lengths().fill_null(-1))
+    if len(lengths) and (lengths.min() != lengths.max() or lengths.min() < 0):
+        raise ValueError(f"column {column!r} rows differ in length or are null")
+    values = array.flatten().to_numpy(zero_copy_only=False)
+    return values.reshape(len(array), lengths[0] if len(lengths) else 0)
