@@ -15,6 +15,7 @@ import taichi as ti
 from voxtaichi import runtime
 from voxtaichi.bodies import compile_bodies
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
+from voxtaichi.physics import simulator as sim_module
 from voxtaichi.physics import substep as phases
 from voxtaichi.rollout import simulator_for
 
@@ -42,14 +43,16 @@ def main():
     kernels = {}
     for name in PHASES:
         @ti.kernel
-        def bench(reps: ti.i32):
-            for r in range(sim.n):
+        def bench(reps: ti.i32, counts: sim_module.nd, spring_i: sim_module.nd,
+                  spring_f: sim_module.nd, voxel_i: sim_module.nd, rigid: sim_module.nd,
+                  state: sim_module.nd, spring_state: sim_module.nd):
+            for r in range(counts.shape[0]):
                 body = sim.layout.body_type()
                 st = sim.layout.state_type()
                 tmp = sim.layout.scratch_type()
-                sim._load_body(r, body)
+                sim_module._load_body(r, body, counts, spring_i, spring_f, voxel_i, rigid)
                 for _ in range(reps):
-                    sim._load_state(r, body.n_points, body.n_springs, st)
+                    sim_module._load_state(r, body, st, state, spring_state)
                     if ti.static(name == "substep"):
                         phases.substep(body, st, tmp)
                     elif ti.static(name == "collide"):
@@ -58,19 +61,21 @@ def main():
                         phases.integrate(body, st, tmp)
                     elif ti.static(name == "clamp_lengths"):
                         phases.clamp_lengths(body, st, tmp)
-                    sim._save_state(r, body.n_points, body.n_springs, st)
+                    sim_module._save_state(r, body, st, state, spring_state)
         kernels[name] = bench
 
     threads = ti.lang.impl.current_cfg().cpu_max_num_threads
     cost = {}
+    arrays = (sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i, sim.rigid, sim.state,
+              sim.spring_state)
     for name, bench in kernels.items():
-        bench(1)
+        bench(1, *arrays)
         ti.sync()
         total = 0.0
         for state in snapshots:
             sim.set_state(state)
             start = time.perf_counter()
-            bench(args.reps)
+            bench(args.reps, *arrays)
             ti.sync()
             total += time.perf_counter() - start
         cost[name] = total / (len(snapshots) * args.robots * args.reps) * 1e6 * threads

@@ -65,7 +65,7 @@ def test_non_finite_robot_ends_unstable_without_disturbing_others():
     expected = reference.step(5)
     sim = Simulator.for_bodies(batch)
     state = sim.get_state()
-    state["sim_pos"][1, 0] = np.nan
+    state["state"][1, 0, 0] = np.nan          # robot 1, internal positions, point 0
     sim.set_state(state)
     sim.set_actions(actions[:, 0, :9][:, :sim.n_actions])
     history = sim.step(5)

@@ -19,7 +19,7 @@ from voxtaichi.tasks import walker
 
 _CACHE: "OrderedDict[tuple, Simulator]" = OrderedDict()
 _CACHE_SIZE = 4
-MIN_CAPACITY = 256          # batches up to this size share one compiled simulator
+MIN_CAPACITY = 8            # smallest cached batch (capacities are powers of two)
 STEPS_PER_CALL = 50         # env steps one kernel call may run (open-loop: 10 control steps)
 
 
@@ -35,8 +35,8 @@ def simulator_for(bodies: Bodies, precision: str = "f64", arch: str = "cpu",
                   steps_per_call: int = STEPS_PER_CALL) -> Simulator:
     """A cached simulator that fits `bodies` (capacity rounded up to a power of two), loaded.
 
-    Kernels compile once per simulator instance, so reusing instances keeps repeated batch
-    evaluations (training loops) free of compile time.
+    All batches of one grid share the grid's full padding, hence one compiled kernel; caching
+    the instance also saves re-allocating its arrays in training loops.
     """
     generation = runtime.ensure(arch, precision)
     grid = tuple(int(x) for x in np.max([cb.body.shape for cb in bodies.compiled], axis=0))

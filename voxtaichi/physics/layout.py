@@ -13,6 +13,7 @@ class LocalLayout:
 
     def __init__(self, n_points: int, n_springs: int, n_voxels: int, real):
         self.real = real
+        self.n_voxels = n_voxels
         mat = ti.types.matrix
         vec = ti.types.vector
         self.body_type = ti.types.struct(

@@ -3,6 +3,9 @@
 One kernel call advances every running robot by whole env steps (30 substeps each); robots are
 independent (one parallel loop over robots, substeps serial inside), so a robot's trajectory
 never depends on its batch neighbours. No reward, observation or termination logic lives here.
+
+Storage is Taichi ndarrays passed to module-level kernels, so every simulator of the same
+padding and precision shares one compiled kernel, whatever its batch size.
 """
 
 
@@ -19,23 +22,24 @@ RUNNING, UNSTABLE, STOPPED = 0, 1, 2
 
 
 
-@ti.data_oriented
 class Simulator:
     """EvoGym Walker-v0 physics for a padded batch of up to `n_robots` robots.
 
-    Fields are sized once (kernels compile per instance); `load` swaps in new bodies.
-
     Args:
-        n_robots, max_points, max_springs, max_voxels: capacity of the batch.
+        n_robots: capacity of the batch.
+        max_points, max_springs, max_voxels: padding of each robot (compile-time sizes of the
+            kernel's robot-local arrays).
         precision: "f64" (default; EvoGym parity) or "f32".
         arch: Taichi arch name: "cpu" (default), "cuda", "vulkan", "metal".
-        max_steps_per_call: most env steps one `step` call may record.
+        max_steps_per_call: most env steps one `step` call may run and record.
         max_actions: most actuators per robot.
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
                  precision: str = "f64", arch: str = "cpu", max_steps_per_call: int = 5,
                  max_actions: int = 9):
+        if max_actions > max_voxels:
+            raise ValueError(f"max_actions ({max_actions}) exceeds max_voxels ({max_voxels})")
         self.generation = runtime.ensure(arch, precision)
         self.precision, self.arch = precision, arch
         real = runtime.real_type(precision)
@@ -44,39 +48,22 @@ class Simulator:
         self.n, self.dims = n, (n_pts, n_spr, n_vox)
         self.max_steps_per_call, self.n_actions = max_steps_per_call, max_actions
         self.n_loaded = 0
-        self.layout = LocalLayout(n_pts, n_spr, n_vox, real)
-        vec2 = ti.types.vector(2, real)
-
+        self.layout = local_layout(n_pts, n_spr, n_vox, precision)
+        i32 = ti.i32
         # static description
-        self.n_points = ti.field(ti.i32, n)
-        self.n_springs = ti.field(ti.i32, n)
-        self.n_surface = ti.field(ti.i32, n)
-        self.n_rigid = ti.field(ti.i32, n)
-        self.spring_a = ti.field(ti.i32, (n, n_spr))
-        self.spring_b = ti.field(ti.i32, (n, n_spr))
-        self.rest0 = ti.field(real, (n, n_spr))
-        self.stiffness = ti.field(real, (n, n_spr))
-        self.spring_act = ti.Vector.field(2, ti.i32, (n, n_spr))
-        self.corners = ti.field(ti.i32, (n, n_vox, 4))
-        self.sides = ti.field(ti.i32, (n, n_vox, 4))
-        self.surface_side = ti.field(ti.i32, (n, n_vox, 4))
-        self.cell = ti.Vector.field(2, ti.i32, (n, n_vox))
-        self.surface_voxel = ti.field(ti.i32, (n, n_vox))
-        self.rigid_side = ti.field(ti.i32, (n, 4 * n_vox))
-        self.initial = vec2.field(shape=(n, n_pts))
+        self.counts = ti.ndarray(i32, (n, 4))              # points, springs, surface, rigid
+        self.spring_i = ti.ndarray(i32, (n, n_spr, 4))     # a, b, actuator 0, actuator 1
+        self.spring_f = ti.ndarray(real, (n, n_spr, 2))    # rest length, stiffness
+        self.voxel_i = ti.ndarray(i32, (n, n_vox, VOXEL_INTS))
+        self.rigid = ti.ndarray(i32, (n, 4 * n_vox))
+        self.initial = ti.ndarray(real, (n, n_pts, 2))
         # dynamic state
-        self.pos = vec2.field(shape=(n, n_pts))
-        self.vel = vec2.field(shape=(n, n_pts))
-        self.pos_prev = vec2.field(shape=(n, n_pts))
-        self.vel_true = vec2.field(shape=(n, n_pts))
-        self.stored_pos = vec2.field(shape=(n, n_pts))
-        self.stored_vel = vec2.field(shape=(n, n_pts))
-        self.rest = ti.field(real, (n, n_spr))
-        self.goal = ti.field(real, (n, n_spr))
-        self.status = ti.field(ti.i32, n)
-        self.time = ti.field(ti.i32, n)
-        self.action = ti.field(real, (n, max_steps_per_call, self.n_actions))
-        self.history = vec2.field(shape=(n, max_steps_per_call, n_pts))
+        self.state = ti.ndarray(real, (n, 4, n_pts, 2))    # x, v, x_prev, v_true
+        self.spring_state = ti.ndarray(real, (n, n_spr, 2))  # rest length, goal length
+        self.stored_state = ti.ndarray(real, (n, 2, n_pts, 2))  # reported x, v
+        self.status = ti.ndarray(i32, (n, 2))              # status, env steps completed
+        self.action = ti.ndarray(real, (n, max_steps_per_call, max_actions))
+        self.history = ti.ndarray(real, (n, max_steps_per_call, n_pts, 2))
 
     @classmethod
     def for_bodies(cls, bodies: Bodies, **kwargs) -> "Simulator":
@@ -106,34 +93,30 @@ class Simulator:
             out[:a.shape[0], :a.shape[1]] = a
             return out
 
-        def count(a):
-            out = np.zeros(self.n, np.int32)
-            out[:len(a)] = a
-            return out
-
         self.bodies, self.n_loaded = bodies, bodies.size
-        self.n_points.from_numpy(count(bodies.n_points))
-        self.n_springs.from_numpy(count(bodies.n_springs))
-        self.n_surface.from_numpy(count(bodies.n_surface))
-        self.n_rigid.from_numpy(count(bodies.n_rigid_sides))
-        self.spring_a.from_numpy(fit(np.ascontiguousarray(bodies.spring_ends[..., 0]), n_spr))
-        self.spring_b.from_numpy(fit(np.ascontiguousarray(bodies.spring_ends[..., 1]), n_spr))
-        self.rest0.from_numpy(fit(bodies.rest_lengths, n_spr, 1.0).astype(self.np_real))
-        self.stiffness.from_numpy(fit(bodies.stiffness, n_spr).astype(self.np_real))
-        self.spring_act.from_numpy(fit(bodies.spring_actuators, n_spr, -1))
-        self.corners.from_numpy(fit(bodies.voxel_corners, n_vox))
-        self.sides.from_numpy(fit(bodies.voxel_sides, n_vox))
-        self.surface_side.from_numpy(fit(bodies.voxel_surface.astype(np.int32), n_vox))
-        self.cell.from_numpy(fit(bodies.voxel_cells, n_vox))
-        self.surface_voxel.from_numpy(fit(bodies.surface_voxels, n_vox))
-        self.rigid_side.from_numpy(fit(bodies.rigid_sides, 4 * n_vox))
+        counts = np.zeros((self.n, 4), np.int32)
+        counts[:bodies.size] = np.stack([bodies.n_points, bodies.n_springs, bodies.n_surface,
+                                         bodies.n_rigid_sides], axis=1)
+        self.counts.from_numpy(counts)
+        self.spring_i.from_numpy(fit(np.concatenate([bodies.spring_ends, bodies.spring_actuators],
+                                                    axis=2), n_spr, -1))
+        self.spring_f.from_numpy(fit(np.stack([bodies.rest_lengths, bodies.stiffness], axis=2),
+                                     n_spr, 1.0).astype(self.np_real))
+        surface_list = np.zeros(bodies.voxel_corners.shape[:2], np.int32)
+        surface_list[:, :bodies.surface_voxels.shape[1]] = bodies.surface_voxels
+        voxels = np.concatenate([bodies.voxel_corners, bodies.voxel_sides,
+                                 bodies.voxel_surface.astype(np.int32), bodies.voxel_cells,
+                                 surface_list[..., None]], axis=2)
+        self.voxel_i.from_numpy(fit(voxels, n_vox))
+        self.rigid.from_numpy(fit(bodies.rigid_sides, 4 * n_vox))
         self.initial.from_numpy(fit(bodies.positions, n_pts).astype(self.np_real))
         self.reset()
 
     def reset(self):
         """Restore every robot to its initial state (EvoGym's reset is complete)."""
         self._check_live()
-        self._reset()
+        _reset(self.counts, self.initial, self.spring_f, self.state, self.spring_state,
+               self.stored_state, self.status)
 
     def set_actions(self, actions: np.ndarray):
         """Set the actions of the next `step`: float [N, A] (one action per robot) or
@@ -168,7 +151,9 @@ class Simulator:
         self._check_live()
         if not 1 <= n_env_steps <= self.max_steps_per_call:
             raise ValueError(f"n_env_steps must be in 1..{self.max_steps_per_call}, got {n_env_steps}")
-        self._advance(n_env_steps, action_repeat or n_env_steps)
+        _advance(n_env_steps, action_repeat or n_env_steps, self.layout, self.counts,
+                 self.spring_i, self.spring_f, self.voxel_i, self.rigid, self.state,
+                 self.spring_state, self.stored_state, self.status, self.action, self.history)
         return self.history.to_numpy()[:self.n_loaded, :n_env_steps]
 
     def stop(self, mask: np.ndarray):
@@ -176,122 +161,147 @@ class Simulator:
         status = self.status.to_numpy()
         stop = np.zeros(self.n, bool)
         stop[:self.n_loaded] = np.asarray(mask, dtype=bool)
-        status[stop & (status == RUNNING)] = STOPPED
+        status[stop & (status[:, 0] == RUNNING), 0] = STOPPED
         self.status.from_numpy(status)
 
     def stored(self) -> tuple[np.ndarray, np.ndarray]:
         """(positions, velocities) float [N, P, 2] as EvoGym stores them after each env step
-        (P: this simulator's point capacity; entries past a robot's point count are padding)."""
-        m = self.n_loaded
-        return self.stored_pos.to_numpy()[:m], self.stored_vel.to_numpy()[:m]
+        (P: this simulator's point padding; entries past a robot's point count are padding)."""
+        stored = self.stored_state.to_numpy()[:self.n_loaded]
+        return stored[:, 0], stored[:, 1]
 
     def status_and_time(self) -> tuple[np.ndarray, np.ndarray]:
         """Per robot: status (RUNNING, UNSTABLE, STOPPED) and env steps completed."""
-        m = self.n_loaded
-        return self.status.to_numpy()[:m], self.time.to_numpy()[:m]
+        status = self.status.to_numpy()[:self.n_loaded]
+        return status[:, 0], status[:, 1]
+
+    _STATE = ("state", "spring_state", "stored_state", "status")
 
     def get_state(self) -> dict:
-        """The stored state (what EvoGym reports) plus the internal substep state."""
+        """Everything that changes while simulating, as NumPy arrays (all slots)."""
         self._check_live()
-        return dict(pos=self.stored_pos.to_numpy(), vel=self.stored_vel.to_numpy(),
-                    sim_pos=self.pos.to_numpy(), sim_vel=self.vel.to_numpy(),
-                    pos_prev=self.pos_prev.to_numpy(), vel_true=self.vel_true.to_numpy(),
-                    rest=self.rest.to_numpy(), goal=self.goal.to_numpy(),
-                    status=self.status.to_numpy(), time=self.time.to_numpy())
+        return {name: getattr(self, name).to_numpy() for name in self._STATE}
 
     def set_state(self, state: dict):
         """Restore a state returned by `get_state`."""
         self._check_live()
-        for name, f in (("pos", self.stored_pos), ("vel", self.stored_vel), ("sim_pos", self.pos),
-                        ("sim_vel", self.vel), ("pos_prev", self.pos_prev),
-                        ("vel_true", self.vel_true), ("rest", self.rest), ("goal", self.goal),
-                        ("status", self.status), ("time", self.time)):
-            f.from_numpy(np.asarray(state[name]))
+        for name in self._STATE:
+            getattr(self, name).from_numpy(np.asarray(state[name]))
 
-    # ------------------------------------------------------------------ kernels
-    @ti.kernel
-    def _reset(self):
-        for b, p in self.pos:
-            self.pos[b, p] = self.initial[b, p]
-            self.vel[b, p] = ti.Vector([0.0, 0.0])
-            self.pos_prev[b, p] = self.initial[b, p]
-            self.vel_true[b, p] = ti.Vector([0.0, 0.0])
-            self.stored_pos[b, p] = self.initial[b, p]
-            self.stored_vel[b, p] = ti.Vector([0.0, 0.0])
-        for b, s in self.rest:
-            self.rest[b, s] = self.rest0[b, s]
-            self.goal[b, s] = self.rest0[b, s]
-        for b in self.status:
-            self.status[b] = RUNNING if self.n_points[b] > 0 else STOPPED
-            self.time[b] = 0
 
-    @ti.func
-    def _load_body(self, b, body: ti.template()):
-        body.n_points, body.n_springs = self.n_points[b], self.n_springs[b]
-        body.n_surface, body.n_rigid = self.n_surface[b], self.n_rigid[b]
-        for s in range(body.n_springs):
-            body.a[s], body.b[s] = self.spring_a[b, s], self.spring_b[b, s]
-            body.rest0[s], body.k[s] = self.rest0[b, s], self.stiffness[b, s]
-            body.act[s, 0], body.act[s, 1] = self.spring_act[b, s][0], self.spring_act[b, s][1]
-        for v in range(self.dims[2]):
-            for j in ti.static(range(4)):
-                body.corner[v, j] = self.corners[b, v, j]
-                body.side[v, j] = self.sides[b, v, j]
-                body.surf[v, j] = self.surface_side[b, v, j]
-            body.cell[v, 0], body.cell[v, 1] = self.cell[b, v][0], self.cell[b, v][1]
-            body.surface_voxel[v] = self.surface_voxel[b, v]
-        for i in range(body.n_rigid):
-            body.rigid[i] = self.rigid_side[b, i]
+VOXEL_INTS = 15          # per voxel: corners (4), sides (4), surface flags (4), cell (2), and
+                         # at index 14 the voxel index of the i-th surface voxel
 
-    @ti.func
-    def _load_state(self, b, n_points, n_springs, st: ti.template()):
-        for p in range(n_points):
+_LAYOUTS: dict = {}
+
+
+def local_layout(n_points: int, n_springs: int, n_voxels: int, precision: str) -> LocalLayout:
+    """One layout object per size, so that kernels instantiated on it are shared."""
+    key = (n_points, n_springs, n_voxels, precision)
+    if key not in _LAYOUTS:
+        _LAYOUTS[key] = LocalLayout(n_points, n_springs, n_voxels, runtime.real_type(precision))
+    return _LAYOUTS[key]
+
+
+# ---------------------------------------------------------------------- kernels
+nd = ti.types.ndarray()
+
+
+@ti.kernel
+def _reset(counts: nd, initial: nd, spring_f: nd, state: nd, spring_state: nd,
+           stored_state: nd, status: nd):
+    for b in range(counts.shape[0]):
+        for p in range(initial.shape[1]):
             for d in ti.static(range(2)):
-                st.x[p, d], st.v[p, d] = self.pos[b, p][d], self.vel[b, p][d]
-                st.x_prev[p, d], st.v_true[p, d] = self.pos_prev[b, p][d], self.vel_true[b, p][d]
-        for s in range(n_springs):
-            st.rest[s], st.goal[s] = self.rest[b, s], self.goal[b, s]
+                x = initial[b, p, d]
+                state[b, 0, p, d], state[b, 1, p, d] = x, 0.0
+                state[b, 2, p, d], state[b, 3, p, d] = x, 0.0
+                stored_state[b, 0, p, d], stored_state[b, 1, p, d] = x, 0.0
+        for s in range(spring_f.shape[1]):
+            spring_state[b, s, 0] = spring_f[b, s, 0]
+            spring_state[b, s, 1] = spring_f[b, s, 0]
+        status[b, 0] = RUNNING if counts[b, 0] > 0 else STOPPED
+        status[b, 1] = 0
 
-    @ti.func
-    def _save_state(self, b, n_points, n_springs, st: ti.template()):
-        for p in range(n_points):
-            self.pos[b, p] = ti.Vector([st.x[p, 0], st.x[p, 1]])
-            self.vel[b, p] = ti.Vector([st.v[p, 0], st.v[p, 1]])
-            self.pos_prev[b, p] = ti.Vector([st.x_prev[p, 0], st.x_prev[p, 1]])
-            self.vel_true[b, p] = ti.Vector([st.v_true[p, 0], st.v_true[p, 1]])
-        for s in range(n_springs):
-            self.rest[b, s], self.goal[b, s] = st.rest[s], st.goal[s]
 
-    @ti.kernel
-    def _advance(self, n_env_steps: ti.i32, action_repeat: ti.i32):
-        ti.loop_config(block_dim=2)      # small grains: robots differ widely in cost
-        for b in range(self.n):
-            if self.status[b] == RUNNING:
-                body = self.layout.body_type()
-                st = self.layout.state_type()
-                tmp = self.layout.scratch_type()
-                action = ti.Vector.zero(self.layout.real, self.n_actions)
-                self._load_body(b, body)
-                self._load_state(b, body.n_points, body.n_springs, st)
-                for k in range(n_env_steps):
-                    if self.status[b] == RUNNING and k % action_repeat == 0:
-                        for a in range(self.n_actions):
-                            action[a] = self.action[b, k // action_repeat, a]
-                        apply_actions(body, st, action)
-                    if self.status[b] == RUNNING:
-                        for _ in range(c.SUBSTEPS):
-                            if substep(body, st, tmp):
-                                self.status[b] = UNSTABLE
-                                break
-                        if self.status[b] == RUNNING:
-                            self.time[b] += 1
-                            for p in range(body.n_points):
-                                self.stored_pos[b, p] = ti.Vector([st.x[p, 0], st.x[p, 1]])
-                                self.stored_vel[b, p] = ti.Vector([st.v[p, 0], st.v[p, 1]])
-                    for p in range(body.n_points):
-                        self.history[b, k, p] = self.stored_pos[b, p]
-                self._save_state(b, body.n_points, body.n_springs, st)
-            else:
-                for k in range(n_env_steps):
-                    for p in range(self.n_points[b]):
-                        self.history[b, k, p] = self.stored_pos[b, p]
+@ti.func
+def _load_body(b, body: ti.template(), counts: ti.template(), spring_i: ti.template(),
+               spring_f: ti.template(), voxel_i: ti.template(), rigid: ti.template()):
+    body.n_points, body.n_springs = counts[b, 0], counts[b, 1]
+    body.n_surface, body.n_rigid = counts[b, 2], counts[b, 3]
+    for s in range(body.n_springs):
+        body.a[s], body.b[s] = spring_i[b, s, 0], spring_i[b, s, 1]
+        body.act[s, 0], body.act[s, 1] = spring_i[b, s, 2], spring_i[b, s, 3]
+        body.rest0[s], body.k[s] = spring_f[b, s, 0], spring_f[b, s, 1]
+    for v in range(voxel_i.shape[1]):
+        for j in ti.static(range(4)):
+            body.corner[v, j] = voxel_i[b, v, j]
+            body.side[v, j] = voxel_i[b, v, 4 + j]
+            body.surf[v, j] = voxel_i[b, v, 8 + j]
+        body.cell[v, 0], body.cell[v, 1] = voxel_i[b, v, 12], voxel_i[b, v, 13]
+        body.surface_voxel[v] = voxel_i[b, v, 14]
+    for i in range(body.n_rigid):
+        body.rigid[i] = rigid[b, i]
+
+
+@ti.func
+def _load_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
+                spring_state: ti.template()):
+    for p in range(body.n_points):
+        for d in ti.static(range(2)):
+            st.x[p, d], st.v[p, d] = state[b, 0, p, d], state[b, 1, p, d]
+            st.x_prev[p, d], st.v_true[p, d] = state[b, 2, p, d], state[b, 3, p, d]
+    for s in range(body.n_springs):
+        st.rest[s], st.goal[s] = spring_state[b, s, 0], spring_state[b, s, 1]
+
+
+@ti.func
+def _save_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
+                spring_state: ti.template()):
+    for p in range(body.n_points):
+        for d in ti.static(range(2)):
+            state[b, 0, p, d], state[b, 1, p, d] = st.x[p, d], st.v[p, d]
+            state[b, 2, p, d], state[b, 3, p, d] = st.x_prev[p, d], st.v_true[p, d]
+    for s in range(body.n_springs):
+        spring_state[b, s, 0], spring_state[b, s, 1] = st.rest[s], st.goal[s]
+
+
+@ti.kernel
+def _advance(n_env_steps: ti.i32, action_repeat: ti.i32, layout: ti.template(), counts: nd,
+             spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd, state: nd, spring_state: nd,
+             stored_state: nd, status: nd, action: nd, history: nd):
+    ti.loop_config(block_dim=2)          # small grains: robots differ widely in cost
+    for b in range(counts.shape[0]):
+        n_points = counts[b, 0]
+        if status[b, 0] == RUNNING:
+            body = layout.body_type()
+            st = layout.state_type()
+            tmp = layout.scratch_type()
+            act = ti.Vector.zero(layout.real, layout.n_voxels)    # at most one per voxel
+            _load_body(b, body, counts, spring_i, spring_f, voxel_i, rigid)
+            _load_state(b, body, st, state, spring_state)
+            for k in range(n_env_steps):
+                if status[b, 0] == RUNNING and k % action_repeat == 0:
+                    for a in range(action.shape[2]):
+                        act[a] = action[b, k // action_repeat, a]
+                    apply_actions(body, st, act)
+                if status[b, 0] == RUNNING:
+                    for _ in range(c.SUBSTEPS):
+                        if substep(body, st, tmp):
+                            status[b, 0] = UNSTABLE
+                            break
+                    if status[b, 0] == RUNNING:
+                        status[b, 1] += 1
+                        for p in range(n_points):
+                            for d in ti.static(range(2)):
+                                stored_state[b, 0, p, d] = st.x[p, d]
+                                stored_state[b, 1, p, d] = st.v[p, d]
+                for p in range(n_points):
+                    for d in ti.static(range(2)):
+                        history[b, k, p, d] = stored_state[b, 0, p, d]
+            _save_state(b, body, st, state, spring_state)
+        else:
+            for k in range(n_env_steps):
+                for p in range(n_points):
+                    for d in ti.static(range(2)):
+                        history[b, k, p, d] = stored_state[b, 0, p, d]
