@@ -188,7 +188,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = 5, max_env_steps: in
 
 def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
                  max_env_steps: int = 500, action_repeat: int = 5,
-                 return_first_steps: int = 0) -> dict:
+                 return_first_steps: int = 0, record_positions: bool = False) -> dict:
     """The paper's closed loop: MLP controllers on Walker-v0, one per robot.
 
     Args:
@@ -196,6 +196,8 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
         weights: float64 [N, W] flat MLP parameters in nn.Linear order (W = 1417 for 3x3).
         return_first_steps: also return the padded observations and actions of this many
             first control steps (`first_obs` [N, k, obs_dim], `first_actions` [N, k, n_cells]).
+        record_positions: also return `positions` [N, T+1, P, 2] and `rewards` [N, T], as
+            `rollout_open_loop` does (for rendering and analysis).
 
     Returns:
         dict: fitness [N], env_steps int [N], com [N, 101, 2] (COM after each control step,
@@ -222,8 +224,10 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
 
     n_ctrl = -(-max_env_steps // action_repeat)
     out = run_episodes(batch, policy, n_ctrl, action_repeat, max_env_steps, obs_dim=obs_dim,
-                       precision=precision, arch=arch)
+                       record_positions=record_positions, precision=precision, arch=arch)
     result = dict(fitness=out["fitness"], env_steps=out["env_steps"], com=out["com"])
+    if record_positions:
+        result.update(positions=out["positions"], rewards=out["rewards"], done_at=out["done_at"])
     if return_first_steps:
         result["first_obs"] = np.stack(first_obs, axis=1)
         result["first_actions"] = np.stack(first_actions, axis=1)
