@@ -125,3 +125,13 @@ def test_bad_shapes_raise_clear_errors():
         voxtaichi.evaluate_mlp(WALKER[None], np.zeros((1, 10)))
     with pytest.raises(ValueError, match="precision"):
         voxtaichi.rollout_open_loop(WALKER[None], np.ones((1, 2, 9)), precision="f16")
+
+
+def test_unavailable_arch_is_refused_not_silently_replaced():
+    import shutil
+    if shutil.which("nvidia-smi"):
+        pytest.skip("a CUDA GPU may be present")
+    with pytest.raises(ValueError, match="not available"):
+        voxtaichi.rollout_open_loop(WALKER[None], np.ones((1, 2, 9)), arch="cuda")
+    out = voxtaichi.rollout_open_loop(WALKER[None], np.ones((1, 2, 9)))   # CPU works again
+    assert np.isfinite(out["fitness"]).all()

@@ -30,7 +30,7 @@ def ensure(arch: str = "cpu", precision: str = "f64", debug: bool = False) -> in
     """Initialise Taichi for (arch, precision) unless it already is; returns the generation.
 
     Raises:
-        ValueError: unknown arch or precision name.
+        ValueError: unknown arch or precision name, or an arch this machine lacks.
     """
     global _current, generation
     if arch not in ARCHS:
@@ -44,6 +44,11 @@ def ensure(arch: str = "cpu", precision: str = "f64", debug: bool = False) -> in
         if threads and arch == "cpu":
             kwargs["cpu_max_num_threads"] = threads
         ti.init(**kwargs)
+        actual = ti.lang.impl.current_cfg().arch
+        if arch != "gpu" and actual != ARCHS[arch]:
+            _current = None
+            raise ValueError(f"arch {arch!r} is not available on this machine (Taichi would "
+                               f"fall back to {actual.name}); use arch='cpu'")
         _current = wanted
         generation += 1
     return generation
