@@ -62,14 +62,12 @@ def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated 
     import numpy as np
 
     import voxtaichi
+    from voxtaichi.gaits import travelling_wave
     from voxtaichi.morphology import parse_body
     from voxtaichi.tasks.walker import center_of_mass
     try:
         grid = parse_body(body)
-        n_ctrl = -(-steps // 5)
-        k = np.arange(n_ctrl)[:, None]
-        cols = np.tile(np.arange(grid.shape[1]), grid.shape[0])[None, :]
-        actions = 1.1 + 0.5 * np.sin(2 * np.pi * (k / period - cols / 4))
+        actions = travelling_wave(grid.shape, -(-steps // 5), period)
         out = voxtaichi.rollout_open_loop(grid[None], actions[None], max_env_steps=steps,
                                           precision=precision, arch=arch)
     except _user_errors() as err:
@@ -155,6 +153,128 @@ def landscape_export(directory: Path = typer.Option(..., "--dir", help="landscap
     except _user_errors() as err:
         _fail(str(err))
     typer.echo(f"exported {n:,} morphologies to {raw}")
+
+
+def _landscape_controller(directory: Path, morphology_id: int):
+    """(grid text, best weights [W]) of one morphology of a sweep directory; reads the
+    weights of the one chunk file that holds it."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from evo.records import (WEIGHTS, LandscapeFileError, check_chunk, chunk_files,
+                             load_landscape, read_column)
+    frame = load_landscape(directory, columns=["morphology_id", "grid"])
+    hit = np.flatnonzero(frame["morphology_id"].to_numpy() == morphology_id)
+    if not hit.size:
+        raise LandscapeFileError(f"{directory}: no morphology {morphology_id} in this landscape")
+    grid = str(frame["grid"].iloc[int(hit[0])])
+    for _, _, path in chunk_files(directory):
+        rows = np.flatnonzero(read_column(path, "morphology_id") == morphology_id)
+        if rows.size:
+            if WEIGHTS not in check_chunk(path).names:
+                raise LandscapeFileError(f"{directory}: no controller weights stored (run the "
+                                         "sweep with --save-controllers)")
+            value = pq.read_table(path, columns=[WEIGHTS]).column(WEIGHTS)[int(rows[0])].as_py()
+            if value is None:
+                raise LandscapeFileError(f"{path}: no weights stored for morphology "
+                                         f"{morphology_id}")
+            return grid, np.asarray(value, dtype=np.float64)
+    raise LandscapeFileError(f"{directory}: no chunk file holds morphology {morphology_id}")
+
+
+@app.command()
+def render(body: Optional[str] = typer.Option(None, help="rows separated by '/', material "
+                                              "codes by ',' (default 3,3,3/3,0,3/3,0,3, or "
+                                              "the body of --morphology)"),
+           weights: Optional[Path] = typer.Option(None, help=".npy file of MLP weights (1417 "
+                                                  "for 3x3); default: the open-loop gait"),
+           landscape: Optional[Path] = typer.Option(None, help="sweep directory holding the "
+                                                    "controller of --morphology"),
+           morphology: Optional[int] = typer.Option(None, help="morphology id in --landscape"),
+           out: Path = typer.Option(Path("walk.gif"), help="output .gif or .mp4"),
+           steps: int = typer.Option(500, help="env steps"),
+           stride: int = typer.Option(2, help="draw every STRIDE-th env step"),
+           fps: float = typer.Option(25.0, help="frames per second"),
+           width: int = typer.Option(480), height: int = typer.Option(240),
+           voxel_px: int = typer.Option(24, help="pixels per voxel"),
+           follow: bool = typer.Option(True, help="camera follows the robot"),
+           period: int = typer.Option(4, help="control steps per cycle of the open-loop gait"),
+           precision: str = typer.Option("f64"), arch: str = typer.Option("cpu")):
+    """Render one Walker-v0 episode to an animated GIF (or MP4 with imageio-ffmpeg)."""
+    from voxtaichi.morphology import body_from_id, format_body, parse_body, parse_grid
+    from voxtaichi.render import FrameConfig, MissingEncoderError, load_weights, render_walk
+    try:
+        if (landscape is None) != (morphology is None):
+            raise ValueError("--landscape and --morphology go together")
+        if weights is not None and landscape is not None:
+            raise ValueError("give --weights or --landscape/--morphology, not both")
+        controller = None
+        if landscape is not None:
+            grid, controller = _landscape_controller(landscape, morphology)
+            own = body_from_id(morphology, parse_grid(grid))
+            if body is not None and format_body(parse_body(body)) != format_body(own):
+                raise ValueError(f"--body {body} is not morphology {morphology} "
+                                 f"({format_body(own)})")
+            body = format_body(own)
+        grid_body = parse_body(body or "3,3,3/3,0,3/3,0,3")
+        if weights is not None:
+            controller = load_weights(weights, grid_body.shape)
+        config = FrameConfig(width=width, height=height, voxel_px=voxel_px, follow=follow)
+        result = render_walk(grid_body, out, controller, max_env_steps=steps, stride=stride,
+                             fps=fps, config=config, period=period, precision=precision,
+                             arch=arch)
+    except _user_errors() + (MissingEncoderError,) as err:
+        _fail(str(err))
+    ended = ("time limit" if result["done_at"] < 0
+             else f"terminated at env step {result['done_at']}")
+    typer.echo(f"wrote {result['path']}: {result['n_frames']} frames, fitness "
+               f"{result['fitness']:.4f} ({result['env_steps']} env steps, {ended}); simulated "
+               f"in {result['sim_seconds']:.1f} s, rendered in {result['render_seconds']:.1f} s")
+
+
+@app.command()
+def draw(body: Optional[list[str]] = typer.Option(None, help="a body (repeat for several)"),
+         ids: Optional[str] = typer.Option(None, help="comma-separated morphology ids"),
+         grid: str = typer.Option("3x3", help="grid of --ids"),
+         landscape: Optional[Path] = typer.Option(None, help="draw the --top best bodies of "
+                                                  "this landscape directory"),
+         top: int = typer.Option(10, help="how many of the landscape's best bodies"),
+         out: Path = typer.Option(Path("bodies.png"), help="output image (.png)"),
+         cols: Optional[int] = typer.Option(None, help="bodies per row"),
+         cell_px: int = typer.Option(20, help="pixels per voxel"),
+         labels: bool = typer.Option(True, help="write ids (and fitness) under the bodies")):
+    """Draw bodies as small coloured grids (rigid black, soft grey, actuators orange/blue)."""
+    import numpy as np
+
+    from voxtaichi.morphology import body_from_id, morphology_id, parse_body, parse_grid
+    from voxtaichi.render import draw_bodies, save_image
+    try:
+        grids, names = [], []
+        for text in body or []:
+            grids.append(parse_body(text, min_actuators=0))
+            names.append(str(morphology_id(grids[-1])))
+        if ids:
+            shape = parse_grid(grid)
+            for token in ids.split(","):
+                if not token.strip().isdigit():
+                    raise ValueError(f"invalid morphology id {token.strip()!r} in --ids")
+                grids.append(body_from_id(int(token), shape))
+                names.append(token.strip())
+        if landscape is not None:
+            from evo.records import load_landscape
+            frame = load_landscape(landscape, columns=["morphology_id", "grid", "best_fitness"])
+            best = frame.sort_values("best_fitness", ascending=False, kind="stable").head(top)
+            for mid, g, fit in zip(best["morphology_id"], best["grid"], best["best_fitness"]):
+                grids.append(body_from_id(int(mid), parse_grid(g)))
+                names.append(f"{mid}\n{fit:.3f}")
+        if not grids:
+            raise ValueError("nothing to draw: give --body, --ids or --landscape")
+        image = draw_bodies(grids, n_cols=cols, cell_px=cell_px,
+                            labels=names if labels else None)
+        save_image(image, out)
+    except _user_errors() as err:
+        _fail(str(err))
+    typer.echo(f"wrote {out}: {len(grids)} bodies, {image.shape[1]}x{image.shape[0]} px")
 
 
 if __name__ == "__main__":

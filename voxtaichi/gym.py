@@ -1,0 +1,363 @@
+"""Gymnasium adapters: EvoGym's Walker-v0 as `voxtaichi/Walker-v0`, and a batched vector env.
+
+Importing this module registers ``voxtaichi/Walker-v0`` (or use the id
+``"voxtaichi.gym:voxtaichi/Walker-v0"``, which imports it)::
+
+    import gymnasium, voxtaichi.gym
+    env = gymnasium.make("voxtaichi/Walker-v0", body="3,3,3/3,0,3/3,0,3")
+    envs = gymnasium.make_vec("voxtaichi/Walker-v0", num_envs=64, body="3,3,3/3,0,3/3,0,3")
+
+One `step` is one EvoGym env step (30 physics substeps) with Walker-v0's reward (centre of
+mass x displacement, -3 on an unstable step, +1 on passing x = 9.9) and termination (unstable
+or goal); `gymnasium.make` adds Walker-v0's 500-step time limit (truncation). The paper's
+action repeat (5 env steps per control step) and per-control-step penalty (0.05) are separate
+wrappers (`voxtaichi.wrappers`, `voxtaichi.wrappers.paper_env`).
+
+Spaces follow EvoGym: observation Box(-inf, inf, (2 + 2 * n_points,), float64), the COM
+velocity then point positions relative to the COM (all x, then all y); action Box(0.6, 1.6,
+(n_actuators,), float64), actuators in row-major cell order.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from voxtaichi.morphology import parse_body, validate_body
+from voxtaichi.physics import constants as c
+from voxtaichi.tasks import walker
+
+ENV_ID = "voxtaichi/Walker-v0"
+RENDER_FPS = 50
+
+
+def as_body(body) -> np.ndarray:
+    """A validated int8 [R, C] body from CLI text ("3,3,3/3,0,3/3,0,3") or an array.
+
+    Raises:
+        InvalidBodyError: the body is malformed or breaks a viability rule.
+    """
+    if body is None:
+        raise TypeError("a body is required, e.g. body='3,3,3/3,0,3/3,0,3'")
+    return parse_body(body) if isinstance(body, str) else validate_body(body)
+
+
+class _WalkerBatch:
+    """Walker-v0 episodes of a batch of robots in one Simulator (shared by both envs).
+
+    Holds the simulator, each robot's centre of mass and the initial state; `step` returns
+    Walker-v0's reward and termination exactly as `voxtaichi.rollout.run_episodes` computes
+    them.
+    """
+
+    def __init__(self, bodies: list[np.ndarray], precision: str, arch: str):
+        from voxtaichi.bodies import compile_bodies
+        from voxtaichi.physics.simulator import Simulator
+        from voxtaichi.rollout import grid_capacity
+
+        self.grid = tuple(int(s) for s in np.max([b.shape for b in bodies], axis=0))
+        self.compiled = compile_bodies(bodies)
+        dims = grid_capacity(self.grid)
+        self.sim = Simulator(len(bodies), *dims, precision=precision, arch=arch,
+                             max_steps_per_call=1, max_actions=dims[2])
+        self.sim.load(self.compiled)
+        self.n_points = self.compiled.n_points
+        self.n_actuators = self.compiled.n_actuators
+        self.max_actuators = int(self.n_actuators.max())
+        self.obs_dim = 2 + 2 * dims[0]            # the grid's full padding (34 for 3x3)
+        self._initial = self.sim.get_state()
+        self.com = walker.center_of_mass(self.sim.stored()[0], self.n_points)
+        self._initial_com = self.com.copy()
+
+    def reset(self, mask: np.ndarray | None = None):
+        """Restore every robot (mask None) or those where `mask` is true to the start."""
+        if mask is None:
+            self.sim.reset()
+            self.com = self._initial_com.copy()
+            return
+        mask = np.asarray(mask, dtype=bool)
+        if not mask.any():
+            return
+        state = self.sim.get_state()
+        for name, value in state.items():
+            value[:len(mask)][mask] = self._initial[name][:len(mask)][mask]
+        self.sim.set_state(state)
+        self.com[mask] = self._initial_com[mask]
+
+    def observe(self, obs_dim: int | None = None) -> np.ndarray:
+        """Walker-v0 observations float64 [N, obs_dim] (default width: the grid's padding)."""
+        pos, vel = self.sim.stored()
+        return walker.observation(pos, vel, self.n_points, obs_dim or self.obs_dim)
+
+    def positions(self) -> np.ndarray:
+        """Reported point positions float [N, P, 2] (rows past a robot's points: padding)."""
+        return walker.reported(self.sim.stored()[0])
+
+    def step(self, actions: np.ndarray):
+        """One env step of every robot; actions float [N, <= max_actuators].
+
+        Returns:
+            (reward float [N], terminated bool [N], unstable bool [N], reached_goal bool [N]).
+        """
+        from voxtaichi.physics.simulator import UNSTABLE
+
+        self.sim.set_actions(actions)
+        after = self.sim.step(1)[:, 0]
+        status, _ = self.sim.status_and_time()
+        unstable = status == UNSTABLE
+        com_after = walker.center_of_mass(after, self.n_points)
+        reward, terminated, reached = walker.step_rewards(self.com[:, 0], com_after[:, 0],
+                                                          unstable)
+        self.com = com_after
+        return reward, terminated, unstable, reached
+
+
+def _check_actions(actions, shape: tuple[int, ...]) -> np.ndarray:
+    actions = np.asarray(actions, dtype=np.float64)
+    if actions.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {actions.shape}")
+    if not np.isfinite(actions).all():
+        raise ValueError("actions must be finite")
+    return actions
+
+
+class WalkerEnv(gymnasium.Env):
+    """EvoGym's Walker-v0 for one robot (one env step per `step`).
+
+    Args:
+        body: int [R, C] material grid or CLI text such as "3,3,3/3,0,3/3,0,3".
+        render_mode: None or "rgb_array".
+        precision: "f64" (default, EvoGym parity) or "f32".
+        arch: Taichi arch ("cpu", "cuda", ...).
+        frame_config: `voxtaichi.render.FrameConfig` of rendered frames.
+
+    Raises:
+        InvalidBodyError: invalid body; ValueError: unknown render mode.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
+
+    def __init__(self, body=None, render_mode: str | None = None, precision: str = "f64",
+                 arch: str = "cpu", frame_config=None):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        self.body = as_body(body)
+        self.render_mode = render_mode
+        self._frame_config = frame_config
+        self._batch = _WalkerBatch([self.body], precision, arch)
+        self.n_points = int(self._batch.n_points[0])
+        self.n_actuators = int(self._batch.n_actuators[0])
+        cells = self._batch.compiled.actuator_cells[0]
+        self.actuator_cells = cells[cells >= 0].copy()   # row-major cell of each action entry
+        self.observation_space = spaces.Box(-np.inf, np.inf, (2 + 2 * self.n_points,),
+                                            np.float64)
+        self.action_space = spaces.Box(c.ACTION_LOW, c.ACTION_HIGH, (self.n_actuators,),
+                                       np.float64)
+        self._renderer = None
+        self._t, self._return = 0, 0.0
+
+    def _obs(self) -> np.ndarray:
+        return self._batch.observe(2 + 2 * self.n_points)[0]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a new episode (Walker-v0 has no randomness: every episode starts alike)."""
+        super().reset(seed=seed)
+        self._batch.reset()
+        self._t, self._return = 0, 0.0
+        return self._obs(), {}
+
+    def step(self, action):
+        """One env step; returns (obs, reward, terminated, truncated=False, info) with info
+        keys `unstable` and `reached_goal` (bool)."""
+        action = _check_actions(action, self.action_space.shape)
+        reward, terminated, unstable, reached = self._batch.step(action[None])
+        self._t += 1
+        self._return += float(reward[0])
+        info = {"unstable": bool(unstable[0]), "reached_goal": bool(reached[0])}
+        return self._obs(), float(reward[0]), bool(terminated[0]), False, info
+
+    def positions(self) -> np.ndarray:
+        """The robot's reported point positions float64 [n_points, 2], simulation units."""
+        return self._batch.positions()[0, :self.n_points].astype(np.float64)
+
+    def render(self):
+        """The current frame, uint8 [H, W, 3] (render_mode "rgb_array"), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        from voxtaichi.render import FrameConfig, Renderer
+        if self._renderer is None:
+            self._renderer = Renderer(self.body, self._frame_config or FrameConfig())
+        return self._renderer.frame(self.positions(), text=(
+            f"step {self._t}   return {self._return:+.3f}",))
+
+    def close(self):
+        self._renderer = None
+
+
+class WalkerVectorEnv(VectorEnv):
+    """Many Walker-v0 robots, possibly of different bodies, stepped in one simulator batch.
+
+    Sub-environments share spaces, so observations are zero-padded to the grid's full point
+    count (34 entries for 3x3 grids: the paper's observation) and actions to the largest
+    actuator count; `info["action_mask"]` bool [num_envs, max_actuators] marks each robot's
+    real action entries (padding entries are ignored). Each robot's observation, reward and
+    termination equal those of its own `WalkerEnv` (padded); episodes are truncated after
+    `max_episode_steps` env steps. Autoreset follows Gymnasium 1.x (`autoreset_mode`:
+    NEXT_STEP, the default, or SAME_STEP with `final_obs`/`final_info` in info).
+
+    Args:
+        bodies: sequence of bodies (arrays or CLI text); or give `body` and `num_envs`.
+        num_envs: number of robots (with `body`; with `bodies` it must equal their number).
+        body: one body for every robot.
+        max_episode_steps: time limit in env steps (Walker-v0: 500).
+        render_mode: None or "rgb_array" (`render` returns one frame per robot).
+        autoreset_mode: an `AutoresetMode` or its value ("NextStep", "SameStep").
+        precision, arch: simulator settings.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, bodies=None, num_envs: int | None = None, body=None,
+                 max_episode_steps: int | None = walker.MAX_ENV_STEPS,
+                 render_mode: str | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 precision: str = "f64", arch: str = "cpu", frame_config=None):
+        if (bodies is None) == (body is None):
+            raise TypeError("give either bodies (one per robot) or body (with num_envs)")
+        if bodies is None:
+            bodies = [body] * (1 if num_envs is None else int(num_envs))
+        else:
+            bodies = list(bodies)
+            if num_envs is not None and int(num_envs) != len(bodies):
+                raise ValueError(f"num_envs ({num_envs}) must equal the number of bodies "
+                                 f"({len(bodies)})")
+        if not bodies:
+            raise ValueError("no bodies given")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {mode}")
+        if max_episode_steps is not None and max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        self.bodies = [as_body(b) for b in bodies]
+        self.metadata = dict(self.metadata, autoreset_mode=mode)
+        self.autoreset_mode = mode
+        self.render_mode = render_mode
+        self.max_episode_steps = max_episode_steps
+        self._frame_config = frame_config
+        self._batch = _WalkerBatch(self.bodies, precision, arch)
+        self.num_envs = len(self.bodies)
+        self.n_points = self._batch.n_points.astype(np.int64)
+        self.n_actuators = self._batch.n_actuators.astype(np.int64)
+        width = self._batch.max_actuators
+        self.action_mask = np.arange(width)[None, :] < self.n_actuators[:, None]
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (self._batch.obs_dim,),
+                                                   np.float64)
+        self.single_action_space = spaces.Box(c.ACTION_LOW, c.ACTION_HIGH, (width,), np.float64)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._renderers = None
+
+    def _info(self) -> dict[str, Any]:
+        return {"action_mask": self.action_mask.copy(),
+                "_action_mask": np.ones(self.num_envs, dtype=bool)}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Reset every robot (options={"reset_mask": bool [num_envs]} resets only those)."""
+        super().reset(seed=seed)
+        mask = None if options is None else options.get("reset_mask")
+        if mask is not None:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.shape != (self.num_envs,):
+                raise ValueError(f"reset_mask must have shape ({self.num_envs},)")
+            self._batch.reset(mask)
+        else:
+            mask = np.ones(self.num_envs, dtype=bool)
+            self._batch.reset()
+        self._elapsed[mask] = 0
+        self._autoreset[mask] = False
+        return self._batch.observe(), self._info()
+
+    def step(self, actions):
+        """One env step of every robot (robots due for an autoreset are reset instead).
+
+        Args:
+            actions: float [num_envs, max_actuators]; entries where `action_mask` is false
+                are ignored.
+
+        Returns:
+            (obs float64 [num_envs, obs_dim], rewards float64 [num_envs], terminations bool,
+            truncations bool, info dict of arrays with `_key` masks: action_mask, unstable,
+            reached_goal, and in SAME_STEP mode final_obs / final_info).
+        """
+        actions = _check_actions(actions, self.action_space.shape)
+        reward, terminated, unstable, reached = self._batch.step(actions)
+        resetting = self._autoreset.copy()
+        self._elapsed += 1
+        if self.max_episode_steps is None:
+            truncated = np.zeros(self.num_envs, dtype=bool)
+        else:
+            truncated = self._elapsed >= self.max_episode_steps
+        if resetting.any():                       # NEXT_STEP: these return the reset obs
+            self._batch.reset(resetting)
+            self._elapsed[resetting] = 0
+            reward[resetting] = 0.0
+            for flags in (terminated, truncated, unstable, reached):
+                flags[resetting] = False
+        obs = self._batch.observe()
+        done = terminated | truncated
+        info = self._info()
+        for key, value in (("unstable", unstable), ("reached_goal", reached)):
+            info[key], info["_" + key] = value.copy(), ~resetting
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            if done.any():
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                for i in np.flatnonzero(done):
+                    final_obs[i] = obs[i].copy()
+                info["final_obs"], info["_final_obs"] = final_obs, done.copy()
+                info["final_info"] = {"unstable": unstable.copy(), "_unstable": done.copy(),
+                                      "reached_goal": reached.copy(),
+                                      "_reached_goal": done.copy()}
+                info["_final_info"] = done.copy()
+                self._batch.reset(done)
+                self._elapsed[done] = 0
+                obs = self._batch.observe()
+        else:
+            self._autoreset = done
+        return obs, reward.astype(np.float64), terminated, truncated, info
+
+    def render(self):
+        """One frame per robot (render_mode "rgb_array"), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        from voxtaichi.render import FrameConfig, Renderer
+        if self._renderers is None:
+            self._renderers = [Renderer(b, self._frame_config or FrameConfig())
+                               for b in self.bodies]
+        pos = self._batch.positions()
+        return tuple(r.frame(pos[i], text=(f"robot {i}   step {self._elapsed[i]}",))
+                     for i, r in enumerate(self._renderers))
+
+    def close_extras(self, **kwargs):
+        self._renderers = None
+
+
+def register() -> None:
+    """Register `voxtaichi/Walker-v0` with Gymnasium (done on import; safe to repeat)."""
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(ENV_ID, entry_point="voxtaichi.gym:WalkerEnv",
+                           vector_entry_point="voxtaichi.gym:WalkerVectorEnv",
+                           max_episode_steps=walker.MAX_ENV_STEPS)
+
+
+register()
