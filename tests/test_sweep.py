@@ -250,7 +250,6 @@ def test_real_simulator_sweep_and_bitwise_reevaluation(tmp_path):
     np.testing.assert_array_equal(again, np.repeat(best, 5))
 
 
-@pytest.mark.slow
 def test_real_simulator_ray_and_batch_size_invariance(tmp_path):
     _real_evaluator()
     quiet_run(SweepConfig(**REAL), tmp_path / "local", evaluate=None)
