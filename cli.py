@@ -277,5 +277,79 @@ def draw(body: Optional[list[str]] = typer.Option(None, help="a body (repeat for
     typer.echo(f"wrote {out}: {len(grids)} bodies, {image.shape[1]}x{image.shape[0]} px")
 
 
+grad_app = typer.Typer(no_args_is_help=True,
+                       help="Gradient-based controller training through the differentiable simulator.")
+app.add_typer(grad_app, name="grad")
+
+
+def _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision):
+    from evo.gradient import GradConfig
+    return GradConfig(iterations=iterations, lr=lr, horizon=horizon, clip_norm=clip,
+                      open_loop=open_loop, truncate=truncate, precision=precision)
+
+
+@grad_app.command("train")
+def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (repeat for several bodies)"),
+               grid: str = typer.Option("3x3"), iterations: int = typer.Option(50),
+               lr: float = typer.Option(0.01, help="Adam learning rate"),
+               horizon: int = typer.Option(500, help="env steps per training episode"),
+               clip: float = typer.Option(1.0, help="gradient norm limit per body (0: none)"),
+               open_loop: bool = typer.Option(False, help="train action sequences, not the MLP"),
+               truncate: int = typer.Option(0, help="backprop window in control steps (0: all)"),
+               seed: int = typer.Option(0), precision: str = typer.Option("f64"),
+               out: Optional[Path] = typer.Option(None, help="write the training log (JSON) here")):
+    """Train each body's controller by Adam on its episode fitness, backpropagated through the
+    physics; print the fitness of every iteration."""
+    import json
+
+    import numpy as np
+
+    from evo.gradient import train_gradient
+    from voxtaichi.morphology import bodies_from_ids
+
+    def log(m):
+        typer.echo(f"iteration {m['iteration']:4d}  fitness {' '.join(f'{f:8.4f}' for f in m['fitness'])}"
+                   f"  |grad| {' '.join(f'{g:.2e}' for g in m['grad_norm'])}  ({m['seconds']:.0f} s)")
+    try:
+        result = train_gradient(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
+                                config=_grad_config(iterations, lr, horizon, clip, open_loop, truncate,
+                                                    precision), callback=log)
+    except _user_errors() as err:
+        _fail(str(err))
+    typer.echo(f"best fitness {' '.join(f'{f:.4f}' for f in result.best_fitness)}")
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result.to_dict()))
+
+
+@grad_app.command("compare")
+def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (repeat for several bodies)"),
+                 grid: str = typer.Option("3x3"),
+                 generations: int = typer.Option(5, help="AFPO generations (sets the budget)"),
+                 pop: int = typer.Option(8, help="AFPO population per body"),
+                 lr: float = typer.Option(0.01), horizon: int = typer.Option(500),
+                 clip: float = typer.Option(1.0), open_loop: bool = typer.Option(False),
+                 truncate: int = typer.Option(0), seed: int = typer.Option(0),
+                 precision: str = typer.Option("f64"), out: Path = typer.Option(Path("runs/grad-compare"))):
+    """Gradient training against the paper's AFPO with the same simulated env steps; writes
+    compare.json and compare.png (best fitness against simulated env steps)."""
+    import numpy as np
+
+    from evo.afpo import AFPOConfig
+    from evo.gradient import compare, save_compare
+    from voxtaichi.morphology import bodies_from_ids
+    try:
+        report = compare(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
+                         afpo=AFPOConfig(pop_size=pop, generations=generations),
+                         grad=_grad_config(0, lr, horizon, clip, open_loop, truncate, precision))
+    except _user_errors() as err:
+        _fail(str(err))
+    for row in report["bodies"]:
+        typer.echo(f"id {row['morphology_id']}: AFPO {row['afpo_best']:.4f}, gradient {row['grad_best']:.4f} "
+                   f"({row['afpo']['env_steps'][-1]:,} / {row['grad']['env_steps'][-1]:,} env steps)")
+    paths = save_compare(report, out)
+    typer.echo(f"wrote {paths[0]} and {paths[1]}")
+
+
 if __name__ == "__main__":
     app()

@@ -123,6 +123,19 @@ def point_force(f_springs, v, contact, y):
 
 
 @ti.func
+def driven_goal(a0, a1, two, rest0):
+    """Goal length of a side driven by one actuator (action a0) or two (a0, then a1 when `two`):
+    the mean of the actions clipped to [0.6, 1.6], times the rest length."""
+    total = 0.0
+    count = 1
+    total += ti.min(ti.max(a0, c.ACTION_LOW), c.ACTION_HIGH)
+    if two:
+        total += ti.min(ti.max(a1, c.ACTION_LOW), c.ACTION_HIGH)
+        count = 2
+    return total * (rest0 / count)
+
+
+@ti.func
 def relaxed_rest_length(d, goal):
     """Rest length after one substep of convergence towards the goal length."""
     return d + (goal - d) * c.CONVERGENCE

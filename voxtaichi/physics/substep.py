@@ -15,7 +15,7 @@ from voxtaichi.physics import constants as c
 BOX_MARGIN = 1e-7
 
 from voxtaichi.physics.formulas import (
-    boxes_overlap, clamp_correction, contact_forces, line_distance, point_force,
+    boxes_overlap, clamp_correction, contact_forces, driven_goal, line_distance, point_force,
     point_in_voxel, relaxed_rest_length, segments_intersect, spring_force, voxel_box)
 
 
@@ -52,21 +52,24 @@ def ground_corner(g, k):
 def apply_actions(body: ti.template(), st: ti.template(), action: ti.template()):
     """Goal length of each actuated side: mean clipped action (actuator order) x rest length."""
     for s in range(body.n_springs):
-        if body.act[s, 0] >= 0:
-            total = 0.0
-            count = 0
-            for j in ti.static(range(2)):
-                if body.act[s, j] >= 0:
-                    total += ti.min(ti.max(action[body.act[s, j]], c.ACTION_LOW), c.ACTION_HIGH)
-                    count += 1
-            st.goal[s] = total * (body.rest0[s] / count)
+        i0, i1 = body.act[s, 0], body.act[s, 1]
+        if i0 >= 0:
+            st.goal[s] = driven_goal(action[i0], action[ti.max(i1, 0)], i1 >= 0, body.rest0[s])
 
 
 @ti.func
 def substep(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
     """Advance the robot by one substep; returns True where EvoGym reports instability (or
     the state is no longer finite)."""
-    crowded = collide(body, st, tmp)
+    return recorded_substep(body, st, tmp, None)
+
+
+@ti.func
+def recorded_substep(body: ti.template(), st: ti.template(), tmp: ti.template(),
+                     rec: ti.template()) -> bool:
+    """`substep`, also listing the substep's contacts in `rec` unless it is None (see
+    `collide`)."""
+    crowded = collide(body, st, tmp, rec)
     for s in range(body.n_springs):
         u = row(st.x, body.a[s]) - row(st.x, body.b[s])
         d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
@@ -182,12 +185,21 @@ def near_box(x, box) -> bool:
             and box[1] - BOX_MARGIN <= x[1] and x[1] <= box[3] + BOX_MARGIN)
 
 
+def recording(rec) -> bool:
+    """Compile-time switch of `collide`: None only applies forces, a record struct also lists
+    the contacts."""
+    return rec is not None
+
+
 @ti.func
-def collide(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
+def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template()) -> bool:
     """This substep's contact forces into tmp.contact. Every overlapping pair of surface-voxel
     boxes is processed: robot-robot pairs in both orders (self contacts count twice, as in
     EvoGym), robot-ground pairs once. Returns EvoGym's crowding test: more overlapping
-    non-neighbouring surface-voxel pairs than surface voxels."""
+    non-neighbouring surface-voxel pairs than surface voxels.
+
+    With a record struct `rec` (`n`, `ids`: see `record_contact`) instead of None, the contacts
+    are also listed in the order their forces are applied, for the differentiable driver."""
     n_surf = body.n_surface
     for p in range(body.n_points):
         set_row(tmp.contact, p, ti.Vector([0.0, 0.0]))
@@ -234,8 +246,8 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
                             p = body.corner[main_v, k]
                             x = row(st.x, p)
                         if near_box(x, ref_box) and (on_ground or not is_corner_of(body, p, ref_v)):
-                            point_contact(body, st, tmp, p, x, main_v, k, main_g, ref_v, ref_g,
-                                          1 if on_ground else 2)
+                            point_contact(body, st, tmp, rec, p, x, main_v, k, main_g, ref_v,
+                                          ref_g, 1 if on_ground else 2)
     return crowding > n_surf
 
 
@@ -264,29 +276,37 @@ def voxel_side(body: ti.template(), st: ti.template(), v, g, e):
         ea, eb = row(st.x, ia), row(st.x, ib)
         surface = body.surf[v, e] != 0
     else:
-        start, stop = 0, 3
-        if e < 3:
-            start, stop = e, e + 1
-        elif g == 0:
-            start, stop = 3, 0
-        ea, eb = ground_corner(g, start), ground_corner(g, stop)
-        if e == 1:
-            surface = g == c.GROUND_CELLS - 1
-        elif e == 3:
-            surface = g == 0
+        ea, eb, surface = ground_side(g, e)
     return ea, eb, surface, ia, ib
 
 
 @ti.func
-def point_contact(body: ti.template(), st: ti.template(), tmp: ti.template(), p, x, main_v, k,
-                  main_g, ref_v, ref_g, repeat):
+def ground_side(g, e):
+    """Side e of ground cell g: (start, end, is_surface)."""
+    start, stop = 0, 3
+    if e < 3:
+        start, stop = e, e + 1
+    elif g == 0:
+        start, stop = 3, 0
+    surface = True
+    if e == 1:
+        surface = g == c.GROUND_CELLS - 1
+    elif e == 3:
+        surface = g == 0
+    return ground_corner(g, start), ground_corner(g, stop), surface
+
+
+@ti.func
+def point_contact(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
+                  p, x, main_v, k, main_g, ref_v, ref_g, repeat):
     """EvoGym's contact of corner k (robot point p, or a ground point at x when p < 0) of a
     main voxel (robot voxel main_v, or ground cell main_g when main_v < 0) with a reference
     voxel (robot voxel ref_v, or ground cell ref_g when ref_v < 0).
 
     If x is inside the reference voxel, the reference's surface sides that cross one of the
     two main-voxel sides meeting at x are candidates; the nearest (first on ties) carries the
-    contact force. Forces go to robot points only, `repeat` times.
+    contact force. Forces go to robot points only, `repeat` times; a record struct `rec` also
+    receives the contact.
     """
     if point_in_voxel(x, voxel_corner(body, st, ref_v, ref_g, 0),
                       voxel_corner(body, st, ref_v, ref_g, 1),
@@ -307,6 +327,8 @@ def point_contact(body: ti.template(), st: ti.template(), tmp: ti.template(), p,
                     best, best_d = e, d
         if best >= 0:
             ea, eb, _s, ia, ib = voxel_side(body, st, ref_v, ref_g, best)
+            if ti.static(recording(rec)):
+                record_contact(rec, p, main_g * 4 + k, ia, ib, ref_g * 4 + best, repeat)
             zero = ti.Vector([0.0, 0.0])
             vp, va, vb = zero, zero, zero
             if p >= 0:
@@ -325,3 +347,19 @@ def point_contact(body: ti.template(), st: ti.template(), tmp: ti.template(), p,
                 if ia >= 0:
                     add_row(tmp.contact, ia, -fr / 2.0)
                     add_row(tmp.contact, ib, -fr / 2.0)
+
+
+CONTACT_INTS = 6         # a recorded contact: see record_contact
+
+
+@ti.func
+def record_contact(rec: ti.template(), p, ground_point, ia, ib, ground_side_id, repeat):
+    """Append a contact to rec.ids (rec.n counts past the capacity, so overflow is visible):
+    (robot point p, or -1 and ground point 4 * cell + corner; reference side endpoints ia, ib,
+    or -1, -1 and ground side 4 * cell + side; repeat count). Identifiers only: positions,
+    depth and forces are re-evaluated from them."""
+    if rec.n < rec.ids.n:
+        rec.ids[rec.n, 0], rec.ids[rec.n, 1] = p, ground_point
+        rec.ids[rec.n, 2], rec.ids[rec.n, 3] = ia, ib
+        rec.ids[rec.n, 4], rec.ids[rec.n, 5] = ground_side_id, repeat
+    rec.n += 1

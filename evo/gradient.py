@@ -1,0 +1,331 @@
+"""Gradient-based controller training through the differentiable simulator, and its comparison
+with the paper's evolutionary trainer (AFPO) at an equal number of simulated env steps.
+
+`train_gradient` trains one controller per body (the paper's MLP, or an open-loop action
+sequence) with Adam on the episode's fitness, backpropagated through the physics
+(`voxtaichi.autograd`). `compare` runs it and `evo.afpo.train_controllers` on the same bodies,
+counts the env steps each simulates and returns both best-so-far fitness curves; `plot_compare`
+draws them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable
+
+import numpy as np
+
+from evo import mlp
+from evo.afpo import AFPOConfig, morphology_rng, train_controllers
+from voxtaichi.tasks import walker
+
+ACTION_REPEAT = walker.ACTION_REPEAT
+
+
+@dataclasses.dataclass(frozen=True)
+class GradConfig:
+    """Settings of gradient-based controller training.
+
+    Attributes:
+        iterations: Adam steps (one simulated training episode each).
+        lr: Adam learning rate.
+        horizon: env steps of a training episode (a multiple of 5; 500 is the paper's episode).
+        clip_norm: each body's gradient is rescaled to at most this norm (0: no clipping).
+        open_loop: train an open-loop action sequence (0.6 + sigmoid(theta), one row per
+            control step) instead of the MLP controller.
+        truncate: backpropagate through windows of this many control steps (0: whole episode).
+        hidden_dim: MLP hidden width.
+        init_scale: open loop: standard deviation of the initial theta.
+        precision: "f64" or "f32".
+    """
+
+    iterations: int = 50
+    lr: float = 0.01
+    horizon: int = walker.MAX_ENV_STEPS
+    clip_norm: float = 1.0
+    open_loop: bool = False
+    truncate: int = 0
+    hidden_dim: int = mlp.HIDDEN_DIM
+    init_scale: float = 1.0
+    precision: str = "f64"
+
+    def __post_init__(self):
+        if self.iterations < 0 or self.horizon < ACTION_REPEAT or self.horizon % ACTION_REPEAT \
+                or self.horizon > walker.MAX_ENV_STEPS or self.truncate < 0 or self.clip_norm < 0:
+            raise ValueError(f"invalid GradConfig {self}: need iterations >= 0, horizon a multiple "
+                             f"of {ACTION_REPEAT} in [{ACTION_REPEAT}, {walker.MAX_ENV_STEPS}], "
+                             "truncate >= 0, clip_norm >= 0")
+        if not self.lr > 0:
+            raise ValueError(f"invalid GradConfig {self}: lr must be > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class GradResult:
+    """Outcome of gradient training for M bodies.
+
+    Attributes:
+        morphology_ids: int64 (M,).
+        fitness: float64 (iterations, M), training-episode fitness before each Adam step.
+        env_steps: int64 (iterations, M), env steps simulated by each training episode.
+        grad_norm: float64 (iterations, M), gradient norm before clipping.
+        best_fitness: float64 (M,), best training fitness; best_params: float64 (M, W) its
+            parameters (MLP weights in `evo.mlp` layout, or open-loop theta [M, K * A]).
+        seconds: wall time.
+    """
+
+    morphology_ids: np.ndarray
+    fitness: np.ndarray
+    env_steps: np.ndarray
+    grad_norm: np.ndarray
+    best_fitness: np.ndarray
+    best_params: np.ndarray
+    seconds: float
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable record (lists), e.g. for `python cli.py grad train --out`."""
+        return {f.name: (v.tolist() if isinstance(v, np.ndarray) else v)
+                for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
+
+
+def mlp_policy(weights, dims: mlp.MLPDims, actuator_cells: np.ndarray):
+    """A batched torch policy: robot i runs the MLP with flat weights[i] (the `evo.mlp`
+    module, vmapped), and its per-cell outputs are gathered into actuator order."""
+    import torch
+    from torch.func import functional_call, vmap
+
+    module = mlp.to_torch(np.zeros(dims.n_params), dims.grid, dims.hidden_dim)
+    names = [name for name, _ in module.named_parameters()]
+    offsets = np.cumsum([0] + [int(np.prod(s)) for s in dims.shapes])
+    cells = torch.from_numpy(np.where(actuator_cells >= 0, actuator_cells, 0).astype(np.int64))
+
+    def forward(flat, obs):
+        params = {name: flat[lo:hi].reshape(shape)
+                  for name, lo, hi, shape in zip(names, offsets[:-1], offsets[1:], dims.shapes)}
+        return functional_call(module, params, (obs,))
+
+    def policy(_k, obs):
+        return torch.gather(vmap(forward)(weights, obs.to(weights.dtype)), 1, cells)
+
+    return policy
+
+
+def open_loop_policy(theta):
+    """Open-loop actions 0.6 + sigmoid(theta[:, k]) for control step k; theta [M, K, A]."""
+    import torch
+
+    return lambda k, _obs: mlp.ACTION_MIN + torch.sigmoid(theta[:, k])
+
+
+def open_loop_cell_actions(bodies: np.ndarray, theta: np.ndarray, horizon: int) -> np.ndarray:
+    """Open-loop parameters (M, K * A) as `voxtaichi.rollout_open_loop` actions (M, K, R * C)."""
+    import torch
+
+    from voxtaichi.bodies import compile_bodies
+
+    cells = compile_bodies(bodies).actuator_cells
+    n_ctrl = horizon // ACTION_REPEAT
+    theta = torch.from_numpy(np.asarray(theta, np.float64).reshape(len(bodies), n_ctrl, -1))
+    policy = open_loop_policy(theta)
+    actions = np.stack([policy(k, None).numpy() for k in range(n_ctrl)], axis=1)
+    out = np.zeros((len(bodies), n_ctrl, cells.shape[1]))
+    for m, row in enumerate(cells):
+        used = row[row >= 0]
+        out[m][:, used] = actions[m][:, :len(used)]
+    return out
+
+
+def _diff_simulator(bodies: np.ndarray, precision: str):
+    from voxtaichi.autograd import simulator_for
+    from voxtaichi.bodies import compile_bodies
+
+    return simulator_for(compile_bodies(bodies), precision=precision, env_steps=ACTION_REPEAT)
+
+
+def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: GradConfig = GradConfig(),
+                   init_params: np.ndarray | None = None, env_step_budget=None,
+                   callback: Callable[[dict], None] | None = None) -> GradResult:
+    """Trains one controller per body by gradient ascent on its episode fitness.
+
+    Each iteration simulates one training episode of `config.horizon` env steps per body,
+    backpropagates its fitness to the parameters (through the observation, the MLP and the
+    physics), rescales each body's gradient to at most `clip_norm` and takes an Adam step.
+    Bodies are independent: each has its own parameters and its own clipping.
+
+    Args:
+        bodies: int (M, R, C), all on one grid.
+        morphology_ids: int (M,); initial parameters are drawn from each morphology's own
+            stream `evo.afpo.morphology_rng(seed, id)` (MLP: `evo.mlp.init_weights`).
+        seed: run seed.
+        config: training settings.
+        init_params: optional float (M, W) starting parameters instead.
+        env_step_budget: optional int (M,): stop before `config.iterations` once every body has
+            simulated at least this many env steps; best_* then only count episodes within it.
+        callback: called after every iteration with a dict (iteration, fitness (M,),
+            env_steps (M,), grad_norm (M,), seconds).
+
+    Returns:
+        The GradResult.
+    """
+    import torch
+
+    from voxtaichi import autograd
+
+    bodies = np.asarray(bodies)
+    ids = np.asarray(morphology_ids, np.int64).reshape(-1)
+    if bodies.ndim != 3 or len(bodies) != len(ids):
+        raise ValueError(f"need bodies (M, R, C) and M morphology ids, got {bodies.shape} and {len(ids)}")
+    sim = _diff_simulator(bodies, config.precision)
+    n_ctrl = config.horizon // ACTION_REPEAT
+    dims = mlp.mlp_dims(bodies.shape[1:], config.hidden_dim)
+    n_params = n_ctrl * sim.n_actions if config.open_loop else dims.n_params
+    rngs = [morphology_rng(seed, i) for i in ids]
+    if init_params is None:
+        init_params = np.stack([r.normal(0.0, config.init_scale, n_params) if config.open_loop
+                                else mlp.init_weights(r, 1, dims.grid, config.hidden_dim)[0] for r in rngs])
+    params = torch.tensor(np.asarray(init_params, np.float64).reshape(len(ids), n_params), requires_grad=True)
+    if config.open_loop:
+        policy = open_loop_policy(params.view(len(ids), n_ctrl, sim.n_actions))
+    else:
+        policy = mlp_policy(params, dims, sim.bodies.actuator_cells[:, :sim.n_actions])
+    optimizer = torch.optim.Adam([params], lr=config.lr)
+    shape = (config.iterations, len(ids))
+    fitness, grad_norm = np.full(shape, np.nan), np.full(shape, np.nan)
+    env_steps = np.zeros(shape, np.int64)
+    best_fitness, best_params = np.full(len(ids), -np.inf), params.detach().numpy().copy()
+    start = time.perf_counter()
+    budget = None if env_step_budget is None else np.asarray(env_step_budget)
+    n_done = 0
+    for it in range(config.iterations):
+        if budget is not None and (env_steps[:it].sum(axis=0) >= budget).all():
+            break
+        n_done = it + 1
+        optimizer.zero_grad()
+        out = autograd.episode(sim, policy, n_ctrl, obs_dim=None if config.open_loop else dims.obs_dim,
+                               truncate=config.truncate)
+        (-out["fitness"].sum()).backward()
+        fit = out["fitness"].detach().numpy()
+        better = fit > best_fitness
+        if budget is not None:              # the best within the budget
+            better &= env_steps[:it].sum(axis=0) + out["env_steps"] <= budget
+        best_fitness[better], best_params[better] = fit[better], params.detach().numpy()[better]
+        with torch.no_grad():
+            norms = params.grad.norm(dim=1)
+            if config.clip_norm > 0:
+                params.grad *= torch.clamp(config.clip_norm / (norms + 1e-12), max=1.0)[:, None]
+        optimizer.step()
+        fitness[it], env_steps[it], grad_norm[it] = fit, out["env_steps"], norms.numpy()
+        if callback is not None:
+            callback(dict(iteration=it, fitness=fit, env_steps=out["env_steps"], grad_norm=norms.numpy(),
+                          seconds=time.perf_counter() - start))
+    return GradResult(morphology_ids=ids, fitness=fitness[:n_done], env_steps=env_steps[:n_done],
+                      grad_norm=grad_norm[:n_done], best_fitness=best_fitness, best_params=best_params,
+                      seconds=time.perf_counter() - start)
+
+
+def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig = AFPOConfig(pop_size=8, generations=5),
+            grad: GradConfig = GradConfig(), callback: Callable[[str, dict], None] | None = None) -> dict:
+    """Gradient training against AFPO on the same bodies with the same simulated env steps.
+
+    Both optimise the fitness of episodes of `grad.horizon` env steps (500: the paper's).
+    AFPO runs first (the paper's trainer, `evo.afpo.train_controllers` with
+    `voxtaichi.evaluate_mlp`); every episode's env steps are counted per body. Gradient training
+    then runs until every body has simulated at least as many env steps (`grad.iterations` is
+    ignored); each body's curve is cut at its AFPO budget. Both
+    curves are best-so-far fitness against cumulative env steps. The best gradient controller
+    of each body is re-evaluated with `voxtaichi.evaluate_mlp` (MLP) or
+    `voxtaichi.rollout_open_loop` (open loop), the evaluators AFPO's fitness comes from.
+
+    Returns:
+        A JSON-serialisable dict: config, per body (morphology_id, body, afpo and grad curves
+        as {env_steps, best_fitness}, final best fitness of both, the re-evaluated gradient
+        fitness, seconds of both).
+    """
+    import voxtaichi
+
+    bodies = np.asarray(bodies)
+    ids = np.asarray(morphology_ids, np.int64).reshape(-1)
+    n_bodies = len(ids)
+    afpo_steps, afpo_best = [], []
+
+    def counting(batch, weights, **kw):
+        out = voxtaichi.evaluate_mlp(batch, weights, max_env_steps=grad.horizon, **kw)
+        afpo_steps.append(np.asarray(out["env_steps"]).reshape(n_bodies, -1).sum(axis=1))
+        return out
+
+    def afpo_log(metrics):
+        afpo_best.append(metrics["best_fitness"])
+        if callback is not None:
+            callback("afpo", metrics)
+
+    start = time.perf_counter()
+    train_controllers(bodies, ids, counting, seed=seed, config=afpo, precision=grad.precision, callback=afpo_log)
+    afpo_seconds = time.perf_counter() - start
+    afpo_steps = np.cumsum(afpo_steps, axis=0)          # (generations + 1, M)
+    afpo_best = np.stack(afpo_best)
+    budget = afpo_steps[-1]
+    cap = 4 * int(np.ceil(budget.max() / grad.horizon)) + 1      # episodes may end early (instability)
+    result = train_gradient(bodies, ids, seed=seed, config=dataclasses.replace(grad, iterations=cap),
+                            env_step_budget=budget,
+                            callback=None if callback is None else (lambda m: callback("grad", m)))
+    grad_steps = np.cumsum(result.env_steps, axis=0)
+    grad_best = np.maximum.accumulate(result.fitness, axis=0)
+    if grad.open_loop:
+        recheck = voxtaichi.rollout_open_loop(bodies, open_loop_cell_actions(bodies, result.best_params, grad.horizon),
+                                              max_env_steps=grad.horizon, precision=grad.precision)["fitness"]
+    else:
+        recheck = voxtaichi.evaluate_mlp(bodies, result.best_params, precision=grad.precision,
+                                         max_env_steps=grad.horizon)["fitness"]
+    rows = []
+    for m in range(n_bodies):
+        keep = grad_steps[:, m] <= budget[m]
+        keep[0] = True
+        rows.append(dict(
+            morphology_id=int(ids[m]), body=bodies[m].tolist(),
+            afpo=dict(env_steps=afpo_steps[:, m].tolist(), best_fitness=afpo_best[:, m].tolist()),
+            grad=dict(env_steps=grad_steps[keep, m].tolist(), best_fitness=grad_best[keep, m].tolist(),
+                      fitness=result.fitness[keep, m].tolist(), grad_norm=result.grad_norm[keep, m].tolist()),
+            afpo_best=float(afpo_best[-1, m]), grad_best=float(grad_best[keep, m][-1]),
+            grad_best_reevaluated=float(recheck[m])))
+    return dict(config=dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(grad)),
+                afpo_seconds=afpo_seconds, grad_seconds=result.seconds, bodies=rows)
+
+
+def save_compare(report: dict, out_dir) -> tuple:
+    """Write `compare.json` and `compare.png` into out_dir; returns their paths."""
+    import json
+    from pathlib import Path
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = out_dir / "compare.json", out_dir / "compare.png"
+    paths[0].write_text(json.dumps(report, indent=1))
+    plot_compare(report, paths[1])
+    return paths
+
+
+def plot_compare(report: dict, path) -> None:
+    """Best-so-far fitness against simulated env steps, one panel per body (PNG)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = report["bodies"]
+    n_cols = min(3, len(rows))
+    n_rows = -(-len(rows) // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.2 * n_cols, 3.2 * n_rows), squeeze=False)
+    for ax, row in zip(axes.flat, rows):
+        for name, label in (("afpo", "AFPO (evolution)"), ("grad", "gradient (Adam)")):
+            ax.step(row[name]["env_steps"], row[name]["best_fitness"], where="post", label=label)
+        if "fitness" in row["grad"]:
+            ax.plot(row["grad"]["env_steps"], row["grad"]["fitness"], ".", ms=2, alpha=0.4, color="C1")
+        ax.set_title(f"id {row['morphology_id']}  {'/'.join(''.join(map(str, r)) for r in row['body'])}", fontsize=9)
+        ax.set_xlabel("simulated env steps")
+        ax.set_ylabel("best fitness")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(rows):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
