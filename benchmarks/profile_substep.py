@@ -56,7 +56,7 @@ def main():
                     if ti.static(name == "substep"):
                         phases.substep(body, st, tmp)
                     elif ti.static(name == "collide"):
-                        phases.collide(body, st, tmp)
+                        phases.collide(body, st, tmp, None)
                     elif ti.static(name == "integrate"):
                         phases.integrate(body, st, tmp)
                     elif ti.static(name == "clamp_lengths"):
