@@ -188,9 +188,11 @@ def test_truncated_backpropagation_stops_at_windows(sim):
     assert np.abs(full[:, 0] - one[:, 0]).max() > 1e-6
 
 
-def test_compare_gives_both_methods_the_same_env_steps(sim):
+@pytest.mark.parametrize("open_loop", [False, True])
+def test_compare_gives_both_methods_the_same_env_steps(sim, open_loop):
     afpo = AFPOConfig(pop_size=2, generations=2)
-    report = compare(BODIES, np.arange(len(BODIES)), seed=0, afpo=afpo, grad=GradConfig(horizon=10))
+    report = compare(BODIES, np.arange(len(BODIES)), seed=0, afpo=afpo,
+                     grad=GradConfig(horizon=10, open_loop=open_loop, lr=0.1))
     for row in report["bodies"]:
         afpo_steps, grad_steps = row["afpo"]["env_steps"], row["grad"]["env_steps"]
         assert afpo_steps[-1] <= afpo.episodes_per_morphology * 10

@@ -56,7 +56,7 @@ class ControlStep(torch.autograd.Function):
     @staticmethod
     def forward(ctx, sim: DiffSimulator, running: np.ndarray, x, v, vt, action):
         x_env, v_end, vt_end, completed = sim.step(*(_np(a) for a in (x, v, vt, action)), running)
-        ctx.sim, ctx.running = sim, running
+        ctx.sim, ctx.bodies, ctx.running = sim, sim.bodies, running
         ctx.save_for_backward(x, v, vt, action)
         completed = torch.from_numpy(completed)
         ctx.mark_non_differentiable(completed)
@@ -66,6 +66,8 @@ class ControlStep(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad_x_env, grad_v_end, grad_vt_end, _grad_completed):
         x, v, vt, action = ctx.saved_tensors
+        if ctx.sim.bodies is not ctx.bodies:
+            raise RuntimeError("the DiffSimulator was loaded with other bodies between forward and backward")
         grads = ctx.sim.vjp(*(_np(a) for a in (x, v, vt, action, grad_x_env, grad_v_end, grad_vt_end)),
                             running=ctx.running)
         grads = list(grads)
