@@ -330,7 +330,11 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
                  lr: float = typer.Option(0.01), horizon: int = typer.Option(500),
                  clip: float = typer.Option(1.0), open_loop: bool = typer.Option(False),
                  truncate: int = typer.Option(0), seed: int = typer.Option(0),
-                 precision: str = typer.Option("f64"), out: Path = typer.Option(Path("runs/grad-compare"))):
+                 precision: str = typer.Option("f64"),
+                 max_iterations: Optional[int] = typer.Option(
+                     None, help="cap on gradient iterations (default: 4 x AFPO's episodes per body)"),
+                 log_every: int = typer.Option(10, help="print progress every this many generations/iterations"),
+                 out: Path = typer.Option(Path("runs/grad-compare"))):
     """Gradient training against the paper's AFPO with the same simulated env steps; writes
     compare.json and compare.png (best fitness against simulated env steps)."""
     import numpy as np
@@ -338,10 +342,19 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
     from evo.afpo import AFPOConfig
     from evo.gradient import compare, save_compare
     from voxtaichi.morphology import bodies_from_ids
+
+    def log(kind, m):
+        step = m["generation"] if kind == "afpo" else m["iteration"]
+        if step % max(log_every, 1) == 0:
+            best = m["best_fitness"] if kind == "afpo" else m["fitness"]
+            label = "AFPO generation" if kind == "afpo" else "gradient iteration"
+            typer.echo(f"{label} {step:4d}  {'best' if kind == 'afpo' else 'fitness'} "
+                       f"{' '.join(f'{f:8.4f}' for f in best)}")
     try:
         report = compare(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
                          afpo=AFPOConfig(pop_size=pop, generations=generations),
-                         grad=_grad_config(0, lr, horizon, clip, open_loop, truncate, precision))
+                         grad=_grad_config(0, lr, horizon, clip, open_loop, truncate, precision),
+                         max_iterations=max_iterations, callback=log)
     except _user_errors() as err:
         _fail(str(err))
     for row in report["bodies"]:

@@ -142,6 +142,25 @@ def _diff_simulator(bodies: np.ndarray, precision: str):
     return simulator_for(compile_bodies(bodies), precision=precision, env_steps=ACTION_REPEAT)
 
 
+def clip_per_body(grad, clip_norm: float):
+    """Rescale each row (one body's gradient) to norm <= `clip_norm` (0: no limit), in place.
+
+    A row whose norm overflowed to inf or NaN (a chaotic episode) is zeroed rather than
+    rescaled, so one body's overflow never becomes NaN parameters. Returns the norms before
+    clipping (torch, (M,)).
+    """
+    import torch
+
+    with torch.no_grad():
+        norms = grad.norm(dim=1)
+        finite = torch.isfinite(norms)
+        grad[~finite] = 0.0
+        if clip_norm > 0:
+            scale = torch.clamp(clip_norm / (norms + 1e-12), max=1.0)
+            grad *= torch.where(finite, scale, torch.zeros_like(scale))[:, None]
+    return norms
+
+
 def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: GradConfig = GradConfig(),
                    init_params: np.ndarray | None = None, env_step_budget=None,
                    callback: Callable[[dict], None] | None = None) -> GradResult:
@@ -149,8 +168,9 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
 
     Each iteration simulates one training episode of `config.horizon` env steps per body,
     backpropagates its fitness to the parameters (through the observation, the MLP and the
-    physics), rescales each body's gradient to at most `clip_norm` and takes an Adam step.
-    Bodies are independent: each has its own parameters and its own clipping.
+    physics), rescales each body's gradient to at most `clip_norm` and takes an Adam step
+    (a gradient that overflowed to inf or NaN is dropped: that body's step uses zero). Bodies
+    are independent: each has its own parameters and its own clipping.
 
     Args:
         bodies: int (M, R, C), all on one grid.
@@ -209,10 +229,7 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
         if budget is not None:              # the best within the budget
             better &= env_steps[:it].sum(axis=0) + out["env_steps"] <= budget
         best_fitness[better], best_params[better] = fit[better], params.detach().numpy()[better]
-        with torch.no_grad():
-            norms = params.grad.norm(dim=1)
-            if config.clip_norm > 0:
-                params.grad *= torch.clamp(config.clip_norm / (norms + 1e-12), max=1.0)[:, None]
+        norms = clip_per_body(params.grad, config.clip_norm)
         optimizer.step()
         fitness[it], env_steps[it], grad_norm[it] = fit, out["env_steps"], norms.numpy()
         if callback is not None:
@@ -224,14 +241,17 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
 
 
 def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig = AFPOConfig(pop_size=8, generations=5),
-            grad: GradConfig = GradConfig(), callback: Callable[[str, dict], None] | None = None) -> dict:
+            grad: GradConfig = GradConfig(), max_iterations: int | None = None,
+            callback: Callable[[str, dict], None] | None = None) -> dict:
     """Gradient training against AFPO on the same bodies with the same simulated env steps.
 
     Both optimise the fitness of episodes of `grad.horizon` env steps (500: the paper's).
     AFPO runs first (the paper's trainer, `evo.afpo.train_controllers` with
     `voxtaichi.evaluate_mlp`); every episode's env steps are counted per body. Gradient training
     then runs until every body has simulated at least as many env steps (`grad.iterations` is
-    ignored); each body's curve is cut at its AFPO budget. Both
+    ignored), or for `max_iterations` (default: 4 x AFPO's episodes; episodes that end early,
+    unstable, make a body's budget take more iterations); each body's curve is cut at its AFPO
+    budget. Both
     curves are best-so-far fitness against cumulative env steps. The best gradient controller
     of each body is re-evaluated with `voxtaichi.evaluate_mlp` (MLP) or
     `voxtaichi.rollout_open_loop` (open loop), the evaluators AFPO's fitness comes from.
@@ -264,7 +284,7 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
     afpo_steps = np.cumsum(afpo_steps, axis=0)          # (generations + 1, M)
     afpo_best = np.stack(afpo_best)
     budget = afpo_steps[-1]
-    cap = 4 * int(np.ceil(budget.max() / grad.horizon)) + 1      # episodes may end early (instability)
+    cap = max_iterations or 4 * afpo.episodes_per_morphology
     result = train_gradient(bodies, ids, seed=seed, config=dataclasses.replace(grad, iterations=cap),
                             env_step_budget=budget,
                             callback=None if callback is None else (lambda m: callback("grad", m)))

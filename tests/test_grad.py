@@ -9,7 +9,7 @@ import voxtaichi
 from conftest import DATA
 from evo import mlp
 from evo.afpo import AFPOConfig
-from evo.gradient import GradConfig, compare, mlp_policy, open_loop_policy
+from evo.gradient import GradConfig, clip_per_body, compare, mlp_policy, open_loop_policy
 from voxtaichi import autograd
 from voxtaichi.bodies import compile_bodies
 from voxtaichi.tasks import walker
@@ -200,3 +200,15 @@ def test_compare_gives_both_methods_the_same_env_steps(sim, open_loop):
         for curve in (row["afpo"]["best_fitness"], row["grad"]["best_fitness"]):
             assert np.all(np.diff(curve) >= 0)
         assert row["grad_best"] == pytest.approx(row["grad_best_reevaluated"], abs=1e-9)
+
+
+def test_clipping_limits_each_body_and_zeroes_overflowed_gradients():
+    grad = torch.tensor([[3.0, 4.0], [0.3, 0.4], [float("inf"), 1.0], [float("nan"), 0.0]], dtype=torch.float64)
+    norms = clip_per_body(grad, 1.0)
+    assert norms[:2].tolist() == pytest.approx([5.0, 0.5])
+    assert grad[0].norm().item() == pytest.approx(1.0)           # rescaled to the limit
+    assert grad[1].tolist() == pytest.approx([0.3, 0.4])          # under the limit: untouched
+    assert grad[2:].eq(0).all() and torch.isfinite(grad).all()    # overflow: no step, no NaN
+    unclipped = torch.tensor([[30.0, 40.0], [float("inf"), 0.0]], dtype=torch.float64)
+    clip_per_body(unclipped, 0.0)
+    assert unclipped.tolist() == [[30.0, 40.0], [0.0, 0.0]]
