@@ -93,6 +93,55 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="batch sizes"),
                   control_steps, arch=arch)
 
 
+def _read_ids(path: Optional[Path]):
+    """Morphology ids from a text or .npy file (None: no file)."""
+    import numpy as np
+    if path is None:
+        return None
+    return tuple(int(i) for i in (np.load(path) if path.suffix == ".npy"
+                                  else np.loadtxt(path, dtype=np.int64, ndmin=1)))
+
+
+@app.command()
+def screen(grid: str = typer.Option("3x3"),
+           ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
+           sample: Optional[int] = typer.Option(1000, help="random sample of this many ids (0: all)"),
+           seed: int = typer.Option(0, help="seeds the sample"),
+           top: int = typer.Option(15, help="print this many best bodies"),
+           batch_size: int = typer.Option(1024), precision: str = typer.Option("f64"),
+           arch: str = typer.Option("cpu"),
+           out: Optional[Path] = typer.Option(None, help="write every body's result here (CSV)")):
+    """Rank bodies without training: best fitness over 12 open-loop travelling-wave gaits.
+
+    A cheap proxy of morphological potential (minutes for 1,000 bodies on a laptop), e.g. to
+    pick promising bodies for `grad compare` when no landscape has been swept.
+    """
+    import pandas as pd
+
+    from evo.sweep import SweepConfig, select_ids
+    from voxtaichi.gaits import gait_family, screen_gaits
+    from voxtaichi.morphology import bodies_from_ids, format_body
+    try:
+        config = SweepConfig(grid=grid, seed=seed, ids=_read_ids(ids), sample=sample or None)
+        chosen = select_ids(config)
+        bodies = bodies_from_ids(chosen, config.grid)
+        result = screen_gaits(bodies, batch_size=batch_size, precision=precision, arch=arch, progress=True)
+    except _user_errors() as err:
+        _fail(str(err))
+    family = gait_family()
+    table = pd.DataFrame(dict(
+        morphology_id=chosen, body=[format_body(b) for b in bodies], fitness=result["fitness"],
+        gait=[" ".join(f"{k}={v}" for k, v in family[g].items()) for g in result["gait"]]))
+    table = table.sort_values(["fitness", "morphology_id"], ascending=[False, True], ignore_index=True)
+    table.index += 1
+    typer.echo(table.head(top).to_string(index_names=False))
+    typer.echo(f"{len(table):,} bodies: median best-gait fitness {table.fitness.median():.4f}")
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        table.rename_axis("rank").to_csv(out)
+        typer.echo(f"wrote {out}")
+
+
 @app.command()
 def sweep(grid: str = typer.Option("3x3"), generations: int = typer.Option(300),
           pop: int = typer.Option(20, help="AFPO population per morphology"),
@@ -115,14 +164,10 @@ def sweep(grid: str = typer.Option("3x3"), generations: int = typer.Option(300),
 
     from evo.sweep import SweepConfig, run_sweep
     try:
-        chosen = None
-        if ids is not None:
-            chosen = tuple(int(i) for i in (np.load(ids) if ids.suffix == ".npy"
-                                            else np.loadtxt(ids, dtype=np.int64, ndmin=1)))
         config = SweepConfig(grid=grid, generations=generations, pop_size=pop, seed=seed,
                              precision=precision, arch=arch, batch_size=batch_size,
                              chunk_size=chunk_size, save_controllers=save_controllers,
-                             ids=chosen, sample=sample, limit=limit)
+                             ids=_read_ids(ids), sample=sample, limit=limit)
         run_sweep(config, out, executor=executor, address=address)
     except _user_errors() as err:
         _fail(str(err))

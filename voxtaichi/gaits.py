@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def travelling_wave(grid, n_control_steps: int, period: int = 4) -> np.ndarray:
+def travelling_wave(grid, n_control_steps: int, period: int = 4, direction: int = 1,
+                    axis: str = "col") -> np.ndarray:
     """A travelling wave: every cell oscillates between 0.6 and 1.6, its phase a quarter cycle
     behind the column to its left, so that most walkers move forward.
 
@@ -13,19 +14,74 @@ def travelling_wave(grid, n_control_steps: int, period: int = 4) -> np.ndarray:
         grid: (rows, cols) of the body grid.
         n_control_steps: number of control steps (each held for the action repeat).
         period: control steps per gait cycle.
+        direction: +1 (phase lags by a quarter cycle per column or row) or -1 (leads).
+        axis: "col" (the wave runs along the columns, left to right) or "row" (top to bottom).
 
     Returns:
         float64 [n_control_steps, rows * cols]: one action per grid cell in row-major order
         (as `voxtaichi.rollout_open_loop` takes them; non-actuator cells are ignored).
 
     Raises:
-        ValueError: if `period` is not positive or `n_control_steps` is negative.
+        ValueError: if `period` is not positive, `n_control_steps` is negative, or `direction` or
+            `axis` is not one of the above.
     """
     rows, cols = (int(s) for s in grid)
     if period <= 0:
         raise ValueError(f"period must be a positive number of control steps, got {period}")
     if n_control_steps < 0:
         raise ValueError(f"n_control_steps must be >= 0, got {n_control_steps}")
+    if direction not in (1, -1):
+        raise ValueError(f"direction must be +1 or -1, got {direction}")
+    if axis not in ("col", "row"):
+        raise ValueError(f"axis must be 'col' or 'row', got {axis!r}")
     k = np.arange(n_control_steps)[:, None]
-    col = np.tile(np.arange(cols), rows)[None, :]
-    return 1.1 + 0.5 * np.sin(2 * np.pi * (k / period - col / 4))
+    rank = np.tile(np.arange(cols), rows) if axis == "col" else np.repeat(np.arange(rows), cols)
+    return 1.1 + 0.5 * np.sin(2 * np.pi * (k / period - direction * rank[None, :] / 4))
+
+
+GAIT_PERIODS = (2, 4, 8)
+
+
+def gait_family(periods=GAIT_PERIODS) -> list[dict]:
+    """The travelling waves `screen_gaits` tries: every period, both directions, both axes.
+
+    Returns:
+        list of keyword dicts for `travelling_wave` (period, direction, axis); 12 by default.
+    """
+    return [dict(period=int(p), direction=d, axis=a) for p in periods for d in (1, -1) for a in ("col", "row")]
+
+
+def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision: str = "f64",
+                 arch: str = "cpu", progress: bool = False) -> dict:
+    """A cheap proxy of a body's potential: its best Walker-v0 fitness over `gait_family`.
+
+    No controller is trained: each body runs one full (500 env step) open-loop episode per gait,
+    so a body that walks under some travelling wave ranks high. Results do not depend on
+    `batch_size` (robots are simulated independently).
+
+    Args:
+        bodies: int [N, R, C] material grids.
+
+    Returns:
+        dict: fitness float64 [N] (best over the gaits), gait int [N] (index into
+        `gait_family(periods)`), all float64 [N, G] (every gait's fitness).
+    """
+    from voxtaichi.rollout import rollout_open_loop
+    from voxtaichi.tasks import walker
+
+    bodies = np.asarray(bodies)
+    family = gait_family(periods)
+    n_ctrl = walker.MAX_ENV_STEPS // walker.ACTION_REPEAT
+    fitness = np.empty((len(bodies), len(family)))
+    tasks = [(g, start) for g in range(len(family)) for start in range(0, len(bodies), batch_size)]
+    if progress:
+        from tqdm import tqdm
+        tasks = tqdm(tasks, desc="gait screen", unit="batch")
+    for g, start in tasks:
+        chunk = bodies[start:start + batch_size]
+        wave = travelling_wave(bodies.shape[1:], n_ctrl, **family[g])
+        out = rollout_open_loop(chunk, np.broadcast_to(wave, (len(chunk),) + wave.shape),
+                                precision=precision, arch=arch)
+        fitness[start:start + len(chunk), g] = out["fitness"]
+    best = np.argmax(fitness, axis=1) if len(bodies) else np.zeros(0, np.int64)
+    return dict(fitness=fitness[np.arange(len(bodies)), best], gait=best, all=fitness)
