@@ -409,5 +409,37 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
     typer.echo(f"wrote {paths[0]} and {paths[1]}")
 
 
+@grad_app.command("summary")
+def grad_summary(compare_dirs: list[Path] = typer.Option(..., "--compare", help="a grad compare output directory (repeat)"),
+                 landscape: Optional[Path] = typer.Option(None, help="a sweep of the same bodies at a larger AFPO budget"),
+                 screen_csv: Optional[Path] = typer.Option(None, "--screen", help="`python cli.py screen --out` CSV"),
+                 out: Path = typer.Option(Path("runs/grad-summary.png"), help="figure; the table goes next to it (.csv)")):
+    """Final fitness of every method per body (table) and best fitness against env steps (figure)."""
+    import pandas as pd
+
+    from analysis.grad_summary import afpo_curves, load_compare, plot_budget_curves, summary_table
+    try:
+        reports = [load_compare(d) for d in compare_dirs]
+        ids = [row["morphology_id"] for row in reports[0]["bodies"]]
+        long_afpo, long_label = None, ""
+        if landscape is not None:
+            long_afpo = afpo_curves(landscape, ids)
+            generations = len(next(iter(long_afpo.values()))[1])
+            long_label = f"AFPO, {generations} generations"
+        screen_table = pd.read_csv(screen_csv) if screen_csv is not None else None
+        table = summary_table(reports, long_afpo, long_label, screen_table)
+    except (*_user_errors(), KeyError) as err:
+        _fail(str(err))
+    wide = table.pivot_table(index=["morphology_id", "body"], columns="method", values="fitness", sort=False)
+    steps = table.groupby("method", sort=False).env_steps.max()
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        typer.echo(wide.round(4).to_string())
+    typer.echo("env steps per body: " + "; ".join(f"{m}: {s:,}" for m, s in steps.items()))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plot_budget_curves(reports, out, long_afpo, long_label, screen_table)
+    table.to_csv(out.with_suffix(".csv"), index=False)
+    typer.echo(f"wrote {out} and {out.with_suffix('.csv')}")
+
+
 if __name__ == "__main__":
     app()
