@@ -342,6 +342,7 @@ def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (re
                open_loop: bool = typer.Option(False, help="train action sequences, not the MLP"),
                truncate: int = typer.Option(0, help="backprop window in control steps (0: all)"),
                seed: int = typer.Option(0), precision: str = typer.Option("f64"),
+               init_gait: bool = typer.Option(False, help="open loop: start from each body's best travelling wave"),
                out: Optional[Path] = typer.Option(None, help="write the training log (JSON) here")):
     """Train each body's controller by Adam on its episode fitness, backpropagated through the
     physics; print the fitness of every iteration."""
@@ -349,16 +350,23 @@ def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (re
 
     import numpy as np
 
-    from evo.gradient import train_gradient
+    from evo.gradient import gait_start, train_gradient
     from voxtaichi.morphology import bodies_from_ids
 
     def log(m):
         typer.echo(f"iteration {m['iteration']:4d}  fitness {' '.join(f'{f:8.4f}' for f in m['fitness'])}"
                    f"  |grad| {' '.join(f'{g:.2e}' for g in m['grad_norm'])}  ({m['seconds']:.0f} s)")
     try:
-        result = train_gradient(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
-                                config=_grad_config(iterations, lr, horizon, clip, open_loop, truncate,
-                                                    precision), callback=log)
+        if init_gait and not open_loop:
+            raise ValueError("--init-gait starts open-loop training: add --open-loop")
+        bodies = bodies_from_ids(np.array(morphology), grid)
+        config = _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision)
+        start = None
+        if init_gait:
+            start, gait_fitness = gait_start(bodies, horizon, precision)
+            typer.echo(f"starting from the best travelling waves (full-episode fitness "
+                       f"{' '.join(f'{f:.4f}' for f in gait_fitness)})")
+        result = train_gradient(bodies, morphology, seed=seed, config=config, init_params=start, callback=log)
     except _user_errors() as err:
         _fail(str(err))
     typer.echo(f"best fitness {' '.join(f'{f:.4f}' for f in result.best_fitness)}")

@@ -18,6 +18,7 @@ import numpy as np
 
 from evo import mlp
 from evo.afpo import AFPOConfig, morphology_rng, train_controllers
+from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 from voxtaichi.tasks import walker
 
 ACTION_REPEAT = walker.ACTION_REPEAT
@@ -133,6 +134,44 @@ def open_loop_cell_actions(bodies: np.ndarray, theta: np.ndarray, horizon: int) 
         used = row[row >= 0]
         out[m][:, used] = actions[m][:, :len(used)]
     return out
+
+
+def open_loop_theta(bodies: np.ndarray, cell_actions: np.ndarray, margin: float = 1e-3) -> np.ndarray:
+    """The inverse of `open_loop_cell_actions`: open-loop parameters (M, K * R * C) whose actions
+    are `cell_actions` (M, K, R * C), each clipped to [0.6 + margin, 1.6 - margin] first (the
+    sigmoid never reaches the bounds). Lets gradient training start from a known gait."""
+    from voxtaichi.bodies import compile_bodies
+
+    bodies = np.asarray(bodies)
+    cell_actions = np.asarray(cell_actions, np.float64)
+    n_cells = bodies.shape[1] * bodies.shape[2]
+    if cell_actions.ndim != 3 or cell_actions.shape[0] != len(bodies) or cell_actions.shape[2] != n_cells:
+        raise ValueError(f"cell_actions must have shape [M={len(bodies)}, K, {n_cells}], got {cell_actions.shape}")
+    span = ACTION_HIGH - ACTION_LOW
+    fraction = np.clip((cell_actions - ACTION_LOW) / span, margin / span, 1 - margin / span)
+    logits = np.log(fraction) - np.log1p(-fraction)
+    theta = np.zeros(cell_actions.shape)
+    for m, row in enumerate(compile_bodies(bodies).actuator_cells):
+        used = row[row >= 0]
+        theta[m][:, :len(used)] = logits[m][:, used]
+    return theta.reshape(len(bodies), -1)
+
+
+def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64") -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop starting parameters: each body's best travelling wave (`voxtaichi.gaits`).
+
+    Returns:
+        (theta (M, K * R * C) for `train_gradient(init_params=...)`, the waves' fitness (M,)
+        over full episodes, as `python cli.py screen` ranks them).
+    """
+    from voxtaichi.gaits import gait_family, screen_gaits, travelling_wave
+
+    bodies = np.asarray(bodies)
+    screened = screen_gaits(bodies, precision=precision)
+    family = gait_family()
+    waves = np.stack([travelling_wave(bodies.shape[1:], horizon // ACTION_REPEAT, **family[g])
+                      for g in screened["gait"]])
+    return open_loop_theta(bodies, waves), screened["fitness"]
 
 
 def _diff_simulator(bodies: np.ndarray, precision: str):

@@ -212,3 +212,20 @@ def test_clipping_limits_each_body_and_zeroes_overflowed_gradients():
     unclipped = torch.tensor([[30.0, 40.0], [float("inf"), 0.0]], dtype=torch.float64)
     clip_per_body(unclipped, 0.0)
     assert unclipped.tolist() == [[30.0, 40.0], [0.0, 0.0]]
+
+
+def test_gait_start_reproduces_the_travelling_wave():
+    from evo.gradient import gait_start, open_loop_cell_actions
+    from voxtaichi.gaits import gait_family, screen_gaits, travelling_wave
+
+    bodies = np.array([[[3, 3, 3], [3, 0, 3], [3, 0, 3]], [[0, 4, 4], [3, 3, 0], [1, 0, 0]]])
+    theta, fitness = gait_start(bodies, walker.MAX_ENV_STEPS)
+    np.testing.assert_array_equal(fitness, screen_gaits(bodies)["fitness"])
+    actions = open_loop_cell_actions(bodies, theta, walker.MAX_ENV_STEPS)
+    waves = [travelling_wave((3, 3), 100, **gait_family()[g]) for g in screen_gaits(bodies)["gait"]]
+    for m, cells in enumerate(compile_bodies(bodies).actuator_cells):
+        used = cells[cells >= 0]                      # the wave, its extremes pulled 1e-3 inside the range
+        np.testing.assert_allclose(actions[m][:, used], np.clip(waves[m][:, used], 0.601, 1.599), atol=1e-12)
+    with pytest.raises(ValueError, match="cell_actions must have shape"):
+        from evo.gradient import open_loop_theta
+        open_loop_theta(bodies, actions[:, :, :4])
