@@ -393,6 +393,7 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
     import numpy as np
 
     from evo.afpo import AFPOConfig
+    from analysis.grad_summary import plot_compare
     from evo.gradient import compare, save_compare
     from voxtaichi.morphology import bodies_from_ids
 
@@ -413,8 +414,9 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
     for row in report["bodies"]:
         typer.echo(f"id {row['morphology_id']}: AFPO {row['afpo_best']:.4f}, gradient {row['grad_best']:.4f} "
                    f"({row['afpo']['env_steps'][-1]:,} / {row['grad']['env_steps'][-1]:,} env steps)")
-    paths = save_compare(report, out)
-    typer.echo(f"wrote {paths[0]} and {paths[1]}")
+    path = save_compare(report, out)
+    plot_compare(report, out / "compare.png")
+    typer.echo(f"wrote {path} and {out / 'compare.png'}")
 
 
 @grad_app.command("summary")

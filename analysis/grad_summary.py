@@ -1,4 +1,5 @@
-"""Gradient training against evolution across budgets: one table and one figure per study.
+"""Gradient training against evolution: the figure of one `grad compare` report, and one table
+and one figure across methods and budgets.
 
 Inputs are the artefacts the command line writes: `grad compare` reports (compare.json, one
 per gradient setting, all against the same AFPO run), optionally a sweep of the same bodies
@@ -16,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from evo.records import TRAJECTORY, load_landscape, read_manifest
+from voxtaichi.morphology import format_body
 
 EPISODE_STEPS = 500
 
@@ -84,7 +86,7 @@ def summary_table(reports: list[dict], long_afpo: dict | None = None, long_label
             raise ValueError("the grad compare reports are of different bodies")
     for m, body_id in enumerate(ids):
         base = first["bodies"][m]
-        body = "/".join("".join(map(str, r)) for r in base["body"])
+        body = format_body(base["body"])
         rows.append(dict(morphology_id=body_id, body=body, method="AFPO (same budget)",
                          env_steps=base["afpo"]["env_steps"][-1], fitness=base["afpo_best"]))
         for report in reports:
@@ -104,18 +106,53 @@ def summary_table(reports: list[dict], long_afpo: dict | None = None, long_label
     return pd.DataFrame(rows)
 
 
-def plot_budget_curves(reports: list[dict], path, long_afpo: dict | None = None, long_label: str = "",
-                       screen: pd.DataFrame | None = None) -> None:
-    """Best-so-far fitness against simulated env steps (log scale), one panel per body."""
+def _body_panels(rows: list[dict], panel_size=(4.4, 3.3)):
+    """A figure with one labelled panel per body row of a report: (figure, axes in row order)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    n_cols = min(3, len(rows))
+    n_rows = -(-len(rows) // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(panel_size[0] * n_cols, panel_size[1] * n_rows),
+                             squeeze=False)
+    for ax, row in zip(axes.flat, rows):
+        ax.set_title(f"id {row['morphology_id']}  {format_body(row['body'])}", fontsize=9)
+        ax.set_xlabel("simulated env steps")
+        ax.set_ylabel("best fitness")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(rows):]:
+        ax.axis("off")
+    return fig, list(axes.flat)[:len(rows)]
+
+
+def _save(fig, path) -> None:
+    import matplotlib.pyplot as plt
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_compare(report: dict, path) -> None:
+    """One `grad compare` report: best-so-far fitness of both methods against simulated env
+    steps, and each gradient training episode's fitness (dots), one panel per body (PNG)."""
+    fig, axes = _body_panels(report["bodies"], (4.2, 3.2))
+    for ax, row in zip(axes, report["bodies"]):
+        for name, label in (("afpo", "AFPO (evolution)"), ("grad", "gradient (Adam)")):
+            ax.step(row[name]["env_steps"], row[name]["best_fitness"], where="post", label=label)
+        if "fitness" in row["grad"]:
+            ax.plot(row["grad"]["env_steps"], row["grad"]["fitness"], ".", ms=2, alpha=0.4, color="C1")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_budget_curves(reports: list[dict], path, long_afpo: dict | None = None, long_label: str = "",
+                       screen: pd.DataFrame | None = None) -> None:
+    """Best-so-far fitness against simulated env steps (log scale) of several reports, a longer
+    AFPO run and the gait screen, one panel per body (PNG)."""
     bodies = reports[0]["bodies"]
-    n_cols = min(3, len(bodies))
-    n_rows = -(-len(bodies) // n_cols)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.4 * n_cols, 3.3 * n_rows), squeeze=False)
-    for m, (ax, base) in enumerate(zip(axes.flat, bodies)):
+    fig, axes = _body_panels(bodies)
+    for m, (ax, base) in enumerate(zip(axes, bodies)):
         body_id = base["morphology_id"]
         if long_afpo is not None:
             steps, best = long_afpo[body_id]
@@ -131,14 +168,7 @@ def plot_budget_curves(reports: list[dict], path, long_afpo: dict | None = None,
             if len(hit):
                 ax.axhline(float(hit.iloc[0]), color="k", ls="--", lw=1, label="best travelling wave")
         ax.set_xscale("log")
-        ax.set_title(f"id {body_id}  {'/'.join(''.join(map(str, r)) for r in base['body'])}", fontsize=9)
-        ax.set_xlabel("simulated env steps")
-        ax.set_ylabel("best fitness")
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(bodies):]:
-        ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
+    handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.07 + 0.02 * (len(labels) > 3), 1, 1))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)

@@ -4,8 +4,8 @@ with the paper's evolutionary trainer (AFPO) at an equal number of simulated env
 `train_gradient` trains one controller per body (the paper's MLP, or an open-loop action
 sequence) with Adam on the episode's fitness, backpropagated through the physics
 (`voxtaichi.autograd`). `compare` runs it and `evo.afpo.train_controllers` on the same bodies,
-counts the env steps each simulates and returns both best-so-far fitness curves; `plot_compare`
-draws them.
+counts the env steps each simulates and returns both best-so-far fitness curves
+(`analysis.grad_summary.plot_compare` draws them).
 """
 
 from __future__ import annotations
@@ -350,41 +350,14 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
                 afpo_seconds=afpo_seconds, grad_seconds=result.seconds, bodies=rows)
 
 
-def save_compare(report: dict, out_dir) -> tuple:
-    """Write `compare.json` and `compare.png` into out_dir; returns their paths."""
+def save_compare(report: dict, out_dir):
+    """Write `compare.json` into out_dir; returns its path (`analysis.grad_summary.plot_compare`
+    draws it)."""
     import json
     from pathlib import Path
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = out_dir / "compare.json", out_dir / "compare.png"
-    paths[0].write_text(json.dumps(report, indent=1))
-    plot_compare(report, paths[1])
-    return paths
-
-
-def plot_compare(report: dict, path) -> None:
-    """Best-so-far fitness against simulated env steps, one panel per body (PNG)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = report["bodies"]
-    n_cols = min(3, len(rows))
-    n_rows = -(-len(rows) // n_cols)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.2 * n_cols, 3.2 * n_rows), squeeze=False)
-    for ax, row in zip(axes.flat, rows):
-        for name, label in (("afpo", "AFPO (evolution)"), ("grad", "gradient (Adam)")):
-            ax.step(row[name]["env_steps"], row[name]["best_fitness"], where="post", label=label)
-        if "fitness" in row["grad"]:
-            ax.plot(row["grad"]["env_steps"], row["grad"]["fitness"], ".", ms=2, alpha=0.4, color="C1")
-        ax.set_title(f"id {row['morphology_id']}  {'/'.join(''.join(map(str, r)) for r in row['body'])}", fontsize=9)
-        ax.set_xlabel("simulated env steps")
-        ax.set_ylabel("best fitness")
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(rows):]:
-        ax.axis("off")
-    axes.flat[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = out_dir / "compare.json"
+    path.write_text(json.dumps(report, indent=1))
+    return path
