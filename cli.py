@@ -327,6 +327,10 @@ grad_app = typer.Typer(no_args_is_help=True,
 app.add_typer(grad_app, name="grad")
 
 
+def _numbers(values, fmt: str = ".4f") -> str:
+    return " ".join(format(float(v), fmt) for v in values)
+
+
 def _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision):
     from evo.gradient import GradConfig
     return GradConfig(iterations=iterations, lr=lr, horizon=horizon, clip_norm=clip,
@@ -354,8 +358,8 @@ def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (re
     from voxtaichi.morphology import bodies_from_ids
 
     def log(m):
-        typer.echo(f"iteration {m['iteration']:4d}  fitness {' '.join(f'{f:8.4f}' for f in m['fitness'])}"
-                   f"  |grad| {' '.join(f'{g:.2e}' for g in m['grad_norm'])}  ({m['seconds']:.0f} s)")
+        typer.echo(f"iteration {m['iteration']:4d}  fitness {_numbers(m['fitness'], '8.4f')}"
+                   f"  |grad| {_numbers(m['grad_norm'], '.2e')}  ({m['seconds']:.0f} s)")
     try:
         if init_gait and not open_loop:
             raise ValueError("--init-gait starts open-loop training: add --open-loop")
@@ -365,11 +369,11 @@ def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (re
         if init_gait:
             start, gait_fitness = gait_start(bodies, horizon, precision)
             typer.echo(f"starting from the best travelling waves (full-episode fitness "
-                       f"{' '.join(f'{f:.4f}' for f in gait_fitness)})")
+                       f"{_numbers(gait_fitness)})")
         result = train_gradient(bodies, morphology, seed=seed, config=config, init_params=start, callback=log)
     except _user_errors() as err:
         _fail(str(err))
-    typer.echo(f"best fitness {' '.join(f'{f:.4f}' for f in result.best_fitness)}")
+    typer.echo(f"best fitness {_numbers(result.best_fitness)}")
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result.to_dict()))
@@ -403,7 +407,7 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
             best = m["best_fitness"] if kind == "afpo" else m["fitness"]
             label = "AFPO generation" if kind == "afpo" else "gradient iteration"
             typer.echo(f"{label} {step:4d}  {'best' if kind == 'afpo' else 'fitness'} "
-                       f"{' '.join(f'{f:8.4f}' for f in best)}")
+                       f"{_numbers(best, '8.4f')}")
     try:
         report = compare(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
                          afpo=AFPOConfig(pop_size=pop, generations=generations),
@@ -413,7 +417,8 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
         _fail(str(err))
     for row in report["bodies"]:
         typer.echo(f"id {row['morphology_id']}: AFPO {row['afpo_best']:.4f}, gradient {row['grad_best']:.4f} "
-                   f"({row['afpo']['env_steps'][-1]:,} / {row['grad']['env_steps'][-1]:,} env steps)")
+                   f"(re-evaluated {row['grad_best_reevaluated']:.4f}; {row['afpo']['env_steps'][-1]:,} / "
+                   f"{row['grad']['env_steps'][-1]:,} env steps)")
     path = save_compare(report, out)
     plot_compare(report, out / "compare.png")
     typer.echo(f"wrote {path} and {out / 'compare.png'}")
