@@ -71,6 +71,14 @@ def afpo_curves(directory, ids) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     return curves
 
 
+def _screened(screen: pd.DataFrame, body_id: int) -> float:
+    """A body's best travelling-wave fitness from a `python cli.py screen` table."""
+    hit = screen.loc[screen.morphology_id == body_id, "fitness"]
+    if hit.empty:
+        raise ValueError(f"the gait screen has no result for morphology id {body_id}")
+    return float(hit.iloc[0])
+
+
 def summary_table(reports: list[dict], long_afpo: dict | None = None, long_label: str = "",
                   screen: pd.DataFrame | None = None) -> pd.DataFrame:
     """Final fitness of every method per body, with the env steps it simulated.
@@ -98,11 +106,8 @@ def summary_table(reports: list[dict], long_afpo: dict | None = None, long_label
             rows.append(dict(morphology_id=body_id, body=body, method=long_label,
                              env_steps=int(steps[-1]), fitness=float(best[-1])))
         if screen is not None:
-            hit = screen.loc[screen.morphology_id == body_id]
-            if hit.empty:
-                raise ValueError(f"the gait screen has no result for morphology id {body_id}")
             rows.append(dict(morphology_id=body_id, body=body, method="best travelling wave (no training)",
-                             env_steps=12 * EPISODE_STEPS, fitness=float(hit.fitness.iloc[0])))
+                             env_steps=12 * EPISODE_STEPS, fitness=_screened(screen, body_id)))
     return pd.DataFrame(rows)
 
 
@@ -164,9 +169,7 @@ def plot_budget_curves(reports: list[dict], path, long_afpo: dict | None = None,
             ax.step(row["grad"]["env_steps"], row["grad"]["best_fitness"], where="post", color=f"C{k + 1}",
                     label=method_label(report["config"]))
         if screen is not None:
-            hit = screen.loc[screen.morphology_id == body_id, "fitness"]
-            if len(hit):
-                ax.axhline(float(hit.iloc[0]), color="k", ls="--", lw=1, label="best travelling wave")
+            ax.axhline(_screened(screen, body_id), color="k", ls="--", lw=1, label="best travelling wave")
         ax.set_xscale("log")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=8, frameon=False)

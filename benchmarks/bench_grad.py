@@ -27,7 +27,7 @@ import numpy as np
 def _per_env_step(fn, env_steps, min_seconds=1.0):
     fn()
     start, calls = time.perf_counter(), 0
-    while calls == 0 or time.perf_counter() - start < min_seconds:
+    while time.perf_counter() - start < min_seconds:
         fn()
         calls += 1
     return (time.perf_counter() - start) / (calls * env_steps)
@@ -75,10 +75,6 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
         seeds = (rng.normal(size=(n, sim.env_steps, sim.dims[0], 2)),
                  *rng.normal(size=(2, n, sim.dims[0], 2)))
         env = sim.env_steps
-        seconds = 1.0 if timing else 0.0
-        fast = _per_env_step(lambda: sim.step(*state, action), env, seconds)
-        taped = _per_env_step(lambda: sim.forward(*state, action), env, seconds)
-        both = _per_env_step(lambda: (sim.step(*state, action), sim.vjp(*state, action, *seeds)), env, seconds)
 
         dims = mlp.mlp_dims((3, 3))
         weights = torch.tensor(mlp.init_weights(rng, n, (3, 3)), requires_grad=True)
@@ -90,8 +86,15 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
                 out["fitness"].sum().backward()
             return out
 
-        loop_fwd = _per_env_step(lambda: episode(20, False), 20 * env, seconds)
-        loop_both = _per_env_step(lambda: episode(20, True), 20 * env, seconds)
+        row = dict(n=n, precision=precision)
+        if timing:
+            row.update(fast_us=_per_env_step(lambda: sim.step(*state, action), env) * 1e6,
+                       taped_us=_per_env_step(lambda: sim.forward(*state, action), env) * 1e6,
+                       fwd_bwd_us=_per_env_step(lambda: (sim.step(*state, action),
+                                                         sim.vjp(*state, action, *seeds)), env) * 1e6,
+                       loop_fwd_us=_per_env_step(lambda: episode(20, False), 20 * env) * 1e6,
+                       loop_fwd_bwd_us=_per_env_step(lambda: episode(20, True), 20 * env) * 1e6)
+        episode(1, True)                               # warm-up: compiled kernels, first allocations
         saved, rss = {}, {}
         for horizon in (100, 500):
             gc.collect()
@@ -102,9 +105,7 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
             del out
         per_step_kb = saved[500] / (500 * n) / 1024
         kb_substep = sim.nbytes() / (sim.n * sim.n_substeps) / 1024
-        row = dict(n=n, precision=precision, fast_us=fast * 1e6, taped_us=taped * 1e6,
-                   fwd_bwd_us=both * 1e6, loop_fwd_us=loop_fwd * 1e6, loop_fwd_bwd_us=loop_both * 1e6,
-                   fields_mb=sim.nbytes() / 2**20, kb_per_robot_substep=kb_substep,
+        row.update(fields_mb=sim.nbytes() / 2**20, kb_per_robot_substep=kb_substep,
                    saved_kb_per_robot_env_step=per_step_kb, saved_mb_500=saved[500] / 2**20,
                    rss_growth_mb_100=rss[100], rss_growth_mb_500=rss[500],
                    untaped_episode_mb_per_robot=kb_substep * 500 * sim.n_substeps / sim.env_steps / 1024)
