@@ -143,7 +143,8 @@ def screen(grid: str = typer.Option("3x3"),
 
 
 @app.command()
-def sweep(grid: str = typer.Option("3x3"), generations: int = typer.Option(300),
+def sweep(grid: str = typer.Option("3x3"),
+          generations: int = typer.Option(300, help="AFPO generations per morphology, the initial population included"),
           pop: int = typer.Option(20, help="AFPO population per morphology"),
           ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
           sample: Optional[int] = typer.Option(None, help="random sample of this many ids"),

@@ -1,9 +1,24 @@
-"""Age-fitness Pareto optimisation (AFPO) of controllers for many fixed bodies at once.
+"""The landscape's controller trainer: the paper's AFPO, for many fixed bodies at once.
 
-One ``AFPOState`` holds M independent AFPO runs (one per morphology), each with its own
-random stream derived only from ``(seed, morphology_id)``, so a run's result never depends
-on which other morphologies share its batch. Call shape (evosax's, with pyribs' ordering
-contract)::
+It follows the authors' sweep code (``algorithms.AFPO``, ``population.py``, ``brain.CENTRALIZED``)
+rule for rule, so a landscape swept here estimates each body's fitness the way the paper's did:
+
+* Controller: the body's own MLP (2 + 2 * points inputs, 32 ReLU units, one output per
+  actuator, ``nn.Linear`` init for those sizes), stored in the padded layout of ``evo.mlp``
+  with the weights outside the body's network fixed at 0 (``evo.mlp.body_init_bounds``).
+* Generations: ``generations`` counts the initial population, as the paper's
+  ``for gen in range(1, 300)`` does: 20 + 299 * 21 = 6,299 episodes per body, and a fitness
+  curve of 300 values (the best after each selection, the initial population's first).
+* Each generation: one offspring per parent (parent order; N(0, sigma^2) on every weight of
+  the body's network), then ``n_newcomers`` fresh random controllers; selection over
+  parents + offspring + newcomers by ``evo.selection.sweep_select`` (non-strict dominance,
+  ties to the later member, whole domination-count levels, the overflowing level filled at
+  random); then every survivor's age grows by one. Offspring inherit their parent's age,
+  newcomers enter at 0; the initial population is only sorted, not aged.
+
+Every body's run has its own PCG64 stream from ``(seed, morphology_id)``, used for its
+mutations, newcomers and selection draws, so a run never depends on which bodies share its
+batch. Call shape (evosax's, with pyribs' ordering contract)::
 
     trainer = AFPO("3x3", AFPOConfig())
     state = trainer.init(morphology_ids, seed=0)
@@ -11,28 +26,6 @@ contract)::
         cands, state = trainer.ask(state)            # weights (M, K, W)
         fitness = ...                                # (M, K); [m, k] answers cands.weights[m, k]
         state, metrics = trainer.tell(state, cands, fitness)
-
-Generation 0 asks for ``pop_size`` random controllers per morphology. Every later
-generation asks for ``pop_size + n_newcomers`` candidates per morphology: first one
-offspring per parent (parent order; parent + N(0, sigma^2) on every weight), then the
-newcomers (fresh random controllers). A full run costs
-``pop_size + generations * (pop_size + n_newcomers)`` episodes per morphology
-(20 + 300 * 21 = 6320 with the paper's settings).
-
-Selection (exact rules):
-  * The pool is parents + offspring + newcomers. Candidate j dominates i when
-    f_j >= f_i and a_j <= a_i with at least one strict (maximise fitness f, minimise age a).
-  * A candidate's rank is the number of pool members dominating it (as in the paper's
-    code); NaN fitness ranks after every finite candidate, so a NaN is never preferred to a
-    finite candidate and is never reported as best.
-  * The pool is sorted by (rank ascending, fitness descending, age ascending, pool
-    position) and the first ``pop_size`` survive, stored in that order. The fittest
-    candidate always has rank 0, so population index 0 is the best controller so far and
-    the best fitness never decreases.
-
-Ages (exact rules): the initial controllers and newcomers enter with age 0, offspring
-inherit their parent's age, and after each selection every survivor's age grows by one.
-So in generation g >= 1 the newcomer (age 0) is strictly the youngest and always has rank 0.
 """
 
 from __future__ import annotations
@@ -46,6 +39,11 @@ from typing import Callable
 import numpy as np
 
 from evo import mlp
+from evo.selection import sweep_domination_counts, sweep_order, sweep_select
+from voxtaichi.morphology import bodies_from_ids
+
+TRAINER_NAME = "afpo-paper"
+TRAINER_VERSION = 2  # 1 was a deterministic Pareto-count AFPO with 300 rounds after the initial population
 
 _U64 = (1 << 64) - 1
 
@@ -56,7 +54,8 @@ class AFPOConfig:
 
     Attributes:
         pop_size: population size per morphology.
-        generations: generations after the initial population.
+        generations: generations including the initial population (the paper's 300 = the
+            initial population and 299 rounds of offspring).
         sigma: standard deviation of the Gaussian noise added to every weight.
         n_newcomers: random controllers injected per generation.
         hidden_dim: controller hidden width.
@@ -69,16 +68,16 @@ class AFPOConfig:
     hidden_dim: int = mlp.HIDDEN_DIM
 
     def __post_init__(self):
-        if self.pop_size < 1 or self.generations < 0 or self.n_newcomers < 0:
-            raise ValueError(f"invalid AFPOConfig {self}: need pop_size >= 1, generations >= 0, "
+        if self.pop_size < 1 or self.generations < 1 or self.n_newcomers < 0:
+            raise ValueError(f"invalid AFPOConfig {self}: need pop_size >= 1, generations >= 1, "
                              "n_newcomers >= 0")
         if not self.sigma >= 0:
             raise ValueError(f"invalid AFPOConfig {self}: sigma must be >= 0")
 
     @property
     def episodes_per_morphology(self) -> int:
-        """Episodes one morphology costs: pop_size + generations * (pop_size + n_newcomers)."""
-        return self.pop_size + self.generations * (self.pop_size + self.n_newcomers)
+        """Episodes one morphology costs: pop_size + (generations - 1) * (pop_size + n_newcomers)."""
+        return self.pop_size + (self.generations - 1) * (self.pop_size + self.n_newcomers)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -97,6 +96,7 @@ class AFPOState:
         weights: float64 (M, P, W) population, best first (P = 0 before generation 0).
         fitness: float64 (M, P), fitness[m, p] of weights[m, p].
         age: int64 (M, P).
+        init_bound: float64 (M, W), each body's init bounds (0 outside its own network).
         rng_state: uint64 (M, 6), each morphology's PCG64 state.
         ask_id: number of asks so far; the id of the latest ask.
         pending: float64 (M, K, W), the latest asked candidates not yet told, or None.
@@ -108,6 +108,7 @@ class AFPOState:
     weights: np.ndarray
     fitness: np.ndarray
     age: np.ndarray
+    init_bound: np.ndarray
     rng_state: np.ndarray
     ask_id: int = 0
     pending: np.ndarray | None = None
@@ -154,36 +155,19 @@ def morphology_rng(seed: int, morphology_id: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(morphology_id)])))
 
 
-def pareto_order(fitness: np.ndarray, age: np.ndarray) -> np.ndarray:
-    """Sorts each pool row by (domination count, -fitness, age, position), NaN last.
-
-    Args:
-        fitness: float64 (M, K), maximised; NaN marks failed evaluations.
-        age: int64 (M, K), minimised.
-
-    Returns:
-        int64 (M, K): per row, pool positions in selection order.
-    """
-    finite = ~np.isnan(fitness)
-    f = np.where(finite, fitness, -np.inf)
-    fi, fj = f[:, :, None], f[:, None, :]
-    ai, aj = age[:, :, None], age[:, None, :]
-    dominated = (fj >= fi) & (aj <= ai) & ((fj > fi) | (aj < ai)) & finite[:, None, :]
-    rank = np.where(finite, dominated.sum(-1), fitness.shape[1])
-    position = np.broadcast_to(np.arange(fitness.shape[1]), fitness.shape)
-    return np.lexsort((position, age, -f, rank), axis=-1)
-
-
 class AFPO:
     """Controller optimiser for fixed bodies; holds static configuration only.
 
     Args:
-        grid: "RxC" text or (R, C); fixes the controller's layout.
+        grid: "RxC" text or (R, C); fixes the padded controller layout.
         config: AFPO settings.
         n_threads: threads drawing the morphologies' random numbers in ``ask`` (default:
             all CPUs, at most 16); each morphology has its own stream, so results do not
             depend on it.
     """
+
+    name = TRAINER_NAME
+    version = TRAINER_VERSION
 
     def __init__(self, grid, config: AFPOConfig = AFPOConfig(), n_threads: int | None = None):
         self.grid = mlp.grid_shape(grid)
@@ -195,7 +179,8 @@ class AFPO:
         """Starts one run per morphology.
 
         Args:
-            morphology_ids: int (M,) ids; each seeds its own stream with ``seed``.
+            morphology_ids: int (M,) ids of viable bodies of the grid; each seeds its own
+                stream with ``seed``.
             seed: run seed.
 
         Returns:
@@ -204,16 +189,28 @@ class AFPO:
         ids = np.asarray(morphology_ids, np.int64).reshape(-1)
         rng_state = np.array([_pack_rng(morphology_rng(seed, i).bit_generator) for i in ids],
                              np.uint64).reshape(len(ids), 6)
+        bodies = bodies_from_ids(ids, self.grid)
+        bound = np.array([mlp.body_init_bounds(b, self.config.hidden_dim) for b in bodies])
         n_params = self.dims.n_params
         return AFPOState(morphology_ids=_frozen(ids.copy()), seed=int(seed), generation=0,
                          weights=_frozen(np.zeros((len(ids), 0, n_params))),
                          fitness=_frozen(np.zeros((len(ids), 0))),
                          age=_frozen(np.zeros((len(ids), 0), np.int64)),
+                         init_bound=_frozen(bound.reshape(len(ids), n_params)),
                          rng_state=_frozen(rng_state))
 
     def done(self, state: AFPOState) -> bool:
-        """Whether all ``generations`` generations after the initial one have been told."""
-        return state.generation > self.config.generations
+        """Whether all ``generations`` generations (the initial one included) have been told."""
+        return state.generation >= self.config.generations
+
+    def _map_rows(self, fn, m_count: int) -> None:
+        n_threads = min(self.n_threads, m_count)
+        if n_threads > 1:
+            with ThreadPoolExecutor(n_threads) as pool:
+                list(pool.map(fn, range(m_count)))
+        else:
+            for m in range(m_count):
+                fn(m)
 
     def ask(self, state: AFPOState) -> tuple[Candidates, AFPOState]:
         """Proposes the next candidates; a pure function of ``state``.
@@ -233,21 +230,16 @@ class AFPO:
 
         def draw(m: int) -> None:  # touches only row m: safe to run rows in parallel
             rng = _unpack_rng(state.rng_state[m])
+            bound = state.init_bound[m]
             if n_off:
                 offspring = weights[m, :n_off]
                 rng.standard_normal(out=offspring)
-                offspring *= cfg.sigma
+                offspring *= np.where(bound > 0, cfg.sigma, 0.0)  # the body's own weights only
                 offspring += state.weights[m]
-            weights[m, n_off:] = mlp.init_weights(rng, n_new, self.grid, cfg.hidden_dim)
+            weights[m, n_off:] = rng.uniform(-bound, bound, size=(n_new, n_params))
             rng_state[m] = _pack_rng(rng.bit_generator)
 
-        n_threads = min(self.n_threads, m_count)
-        if n_threads > 1:
-            with ThreadPoolExecutor(n_threads) as pool:
-                list(pool.map(draw, range(m_count)))
-        else:
-            for m in range(m_count):
-                draw(m)
+        self._map_rows(draw, m_count)
         ask_id = state.ask_id + 1
         cands = Candidates(weights=_frozen(weights), morphology_ids=state.morphology_ids,
                            generation=state.generation, ask_id=ask_id)
@@ -257,6 +249,10 @@ class AFPO:
     def tell(self, state: AFPOState, candidates: Candidates,
              fitness: np.ndarray) -> tuple[AFPOState, dict[str, np.ndarray]]:
         """Selects survivors from parents and the evaluated candidates.
+
+        Generation 0 only sorts the initial population (``evo.selection.sweep_order``);
+        later generations select with ``evo.selection.sweep_select`` (drawing from each
+        morphology's stream) and then age every survivor by one.
 
         Args:
             state: the state returned by the ask that produced ``candidates``.
@@ -282,23 +278,35 @@ class AFPO:
         expected = state.pending.shape[:2]
         if fitness.shape != expected:
             raise ValueError(f"fitness must have shape (M, K) = {expected}, got {fitness.shape}")
-        n_parents = state.weights.shape[1]
-        n_off = 0 if state.generation == 0 else n_parents
+        m_count, n_parents = state.n_morphologies, state.weights.shape[1]
+        initial = state.generation == 0
         pool_fitness = np.concatenate([state.fitness, fitness], axis=1)
-        new_age = np.zeros((state.n_morphologies, expected[1]), np.int64)
-        new_age[:, :n_off] = state.age
+        new_age = np.zeros(expected, np.int64)
+        new_age[:, :0 if initial else n_parents] = state.age
         pool_age = np.concatenate([state.age, new_age], axis=1)
-        keep = pareto_order(pool_fitness, pool_age)[:, :self.config.pop_size]
-        rows = np.broadcast_to(np.arange(state.n_morphologies)[:, None], keep.shape)
+        keep = np.empty((m_count, pool_fitness.shape[1] if initial else self.config.pop_size), np.int64)
+        rng_state = state.rng_state.copy()
+
+        def select(m: int) -> None:  # touches only row m
+            f, a = pool_fitness[m], pool_age[m]
+            if initial:
+                keep[m] = sweep_order(f, a, sweep_domination_counts(f, a))
+                return
+            rng = _unpack_rng(state.rng_state[m])
+            keep[m] = sweep_select(f, a, self.config.pop_size, rng)
+            rng_state[m] = _pack_rng(rng.bit_generator)
+
+        self._map_rows(select, m_count)
+        rows = np.broadcast_to(np.arange(m_count)[:, None], keep.shape)
         weights = np.empty(keep.shape + (self.dims.n_params,))
         old = keep < n_parents
         weights[old] = state.weights[rows[old], keep[old]]
         weights[~old] = state.pending[rows[~old], keep[~old] - n_parents]
         fitness_kept = np.take_along_axis(pool_fitness, keep, axis=1)
-        age = np.take_along_axis(pool_age, keep, axis=1) + 1
+        age = np.take_along_axis(pool_age, keep, axis=1) + (0 if initial else 1)
         new_state = dataclasses.replace(state, generation=state.generation + 1, pending=None,
                                         weights=_frozen(weights), fitness=_frozen(fitness_kept),
-                                        age=_frozen(age))
+                                        age=_frozen(age), rng_state=_frozen(rng_state))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows give NaN
             mean = np.nanmean(fitness_kept, axis=1)
@@ -324,7 +332,7 @@ class TrainResult:
         morphology_ids: int64 (M,).
         best_fitness: float64 (M,), fitness of best_weights as evaluated.
         fitness_per_generation: float64 (M, generations), best fitness after each
-            generation 1..generations (the initial population is not a column).
+            generation's selection, the initial population's first.
         best_weights: float64 (M, W), exactly the weights that were evaluated.
         n_episodes: episodes run.
         env_steps: env steps run (sum of the evaluator's env_steps; 0 if it reports none).
@@ -387,8 +395,7 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
         if "env_steps" in out:
             env_steps += int(np.sum(out["env_steps"]))
         state, metrics = trainer.tell(state, cands, fitness.reshape(m_count, n_cands))
-        if metrics["generation"] >= 1:
-            history[:, metrics["generation"] - 1] = metrics["best_fitness"]
+        history[:, metrics["generation"]] = metrics["best_fitness"]
         if callback is not None:
             callback(metrics)
     best_fitness, best_weights = trainer.best(state)

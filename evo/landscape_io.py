@@ -193,7 +193,10 @@ def import_landscape(raw_path, out_dir, updated_path=None, grid="3x3",
     """
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
-        raise records.LandscapeFileError(f"{out_dir}: not empty; import into a new directory")
+        stored = records.read_manifest(out_dir) if (out_dir / records.MANIFEST).exists() else None
+        holds = f"holds a {stored.get('kind')} landscape" if isinstance(stored, dict) else "is not empty"
+        raise records.LandscapeFileError(f"{out_dir} {holds}; imported values never mix with "
+                                         "other records: import into a new directory")
     data = read_published(raw_path, updated_path)
     grid = grid_name(grid)
     try:

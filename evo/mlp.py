@@ -15,7 +15,7 @@ import functools
 import numpy as np
 
 from voxtaichi import mlp as _sim_mlp
-from voxtaichi.morphology import parse_grid
+from voxtaichi.morphology import ACTUATORS, parse_grid
 from voxtaichi.physics.constants import ACTION_LOW
 
 HIDDEN_DIM = _sim_mlp.HIDDEN
@@ -120,6 +120,49 @@ def init_weights(rng: np.random.Generator, n: int, grid, hidden_dim: int = HIDDE
     """
     bound = init_bounds(_dims_cached(grid if isinstance(grid, str) else tuple(grid), hidden_dim))
     return rng.uniform(-bound, bound, size=(n, len(bound)))
+
+
+def body_used_mask(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
+    """Which padded weights a body's own network has: bool (n_params,).
+
+    The paper's landscape trainer gives each body an MLP sized for it (``brain.CENTRALIZED``):
+    inputs 2 + 2 * (the body's point count), one output per actuator. In the padded layout
+    that network is W1's first 2 + 2 * points columns (the rest of the observation is
+    zero padding), all of b1, and the W2 rows and b2 entries of the cells holding actuators
+    (row-major, the order EvoGym applies actions in). The other weights never affect the
+    actions.
+
+    Args:
+        body: int (R, C) EvoGym material codes.
+        hidden_dim: hidden width.
+    """
+    from voxtaichi.bodies import compile_body
+
+    body = np.asarray(body)
+    dims = _dims_cached(tuple(body.shape), hidden_dim)
+    n_inputs = 2 + 2 * compile_body(body).n_points
+    actuator_cells = np.isin(body.reshape(-1), ACTUATORS)
+    w1 = np.zeros((dims.hidden_dim, dims.obs_dim), bool)
+    w1[:, :n_inputs] = True
+    b1 = np.ones(dims.hidden_dim, bool)
+    w2 = np.repeat(actuator_cells[:, None], dims.hidden_dim, axis=1)
+    return np.concatenate([w1.reshape(-1), b1, w2.reshape(-1), actuator_cells])
+
+
+def body_init_bounds(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
+    """nn.Linear init bounds of a body's own network, in the padded layout: float64 (n_params,).
+
+    W1 and b1 get 1/sqrt(2 + 2 * points) (the body's own fan-in), W2 and b2 1/sqrt(hidden);
+    weights outside the body's network get 0, so they are drawn as exactly 0.
+    """
+    body = np.asarray(body)
+    dims = _dims_cached(tuple(body.shape), hidden_dim)
+    used = body_used_mask(body, hidden_dim)
+    n_inputs = int(used[:dims.hidden_dim * dims.obs_dim].reshape(dims.hidden_dim, -1)[0].sum())
+    fan_ins = (n_inputs, n_inputs, dims.hidden_dim, dims.hidden_dim)
+    bound = np.concatenate([np.full(int(np.prod(s)), 1.0 / np.sqrt(f))
+                            for s, f in zip(dims.shapes, fan_ins)])
+    return np.where(used, bound, 0.0)
 
 
 @functools.lru_cache(maxsize=64)

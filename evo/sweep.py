@@ -23,7 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from evo import records
-from evo.afpo import AFPOConfig, train_controllers
+from evo.afpo import TRAINER_NAME, TRAINER_VERSION, AFPOConfig, train_controllers
 from evo.evaluators import Evaluator, evaluator_name, resolve_evaluator
 from evo.executors import make_executor
 from evo.mlp import grid_name, init_weights
@@ -49,7 +49,8 @@ class SweepConfig:
 
     Attributes:
         grid: morphology grid, "RxC" (stored canonically, e.g. "3x3").
-        generations: AFPO generations after the initial population.
+        generations: AFPO generations, the initial population included (the paper's 300:
+            6,299 episodes per morphology and a 300-value fitness curve).
         pop_size: AFPO population per morphology.
         sigma: mutation noise standard deviation.
         n_newcomers: random controllers injected per generation.
@@ -138,7 +139,7 @@ class SweepCost:
 
     Attributes:
         n_morphologies: morphologies to train.
-        episodes: episodes, n_morphologies * (pop_size + generations * (pop_size + n_newcomers)).
+        episodes: episodes, n_morphologies * (pop_size + (generations - 1) * (pop_size + n_newcomers)).
         env_steps: env steps if no episode ends early (500 per episode): an upper bound.
         substeps: physics substeps, 30 per env step (upper bound).
         episodes_per_s: throughput the estimate uses, or None.
@@ -269,8 +270,22 @@ class SweepSummary:
 
 
 def _manifest(config: SweepConfig, evaluate, n_total: int) -> dict:
-    return {"kind": "sweep", "config": config.to_dict(), "evaluator": evaluator_name(evaluate),
+    return {"kind": "sweep", "trainer": {"name": TRAINER_NAME, "version": TRAINER_VERSION},
+            "config": config.to_dict(), "evaluator": evaluator_name(evaluate),
             "n_morphologies": n_total}
+
+
+def _trainer_mismatch(stored: dict, out_dir: Path) -> str | None:
+    """Why a stored sweep's trainer cannot be resumed by this one, or None if it can."""
+    trainer = stored.get("trainer") or {"name": "afpo", "version": 1}
+    if trainer == {"name": TRAINER_NAME, "version": TRAINER_VERSION}:
+        return None
+    return (f"{out_dir} holds a sweep made by trainer {trainer.get('name')!r} version "
+            f"{trainer.get('version')} (version 1: a deterministic Pareto-count AFPO, 300 "
+            "generations after the initial population, padded-network init), but this version "
+            f"trains with {TRAINER_NAME!r} version {TRAINER_VERSION} (the paper's AFPO); the two "
+            "estimate fitness differently, so their rows must not be mixed. Sweep into a new "
+            "--out directory (or keep using the old records as they are).")
 
 
 def _normalised(value):
@@ -298,6 +313,9 @@ def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> l
             raise records.LandscapeFileError(f"{out_dir}: has chunk files but no {records.MANIFEST}")
         records.write_manifest(out_dir, manifest)
     else:
+        mismatch = stored.get("kind") == "sweep" and _trainer_mismatch(stored, out_dir)
+        if mismatch:
+            raise SweepConfigError(mismatch)
         diff = _differences(stored, manifest)
         if diff:
             raise SweepConfigError(
@@ -407,7 +425,7 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
     def on_generation(metrics):  # local executor only: shows progress inside a long batch
         running = metrics["best_fitness"]
         running = max(best, float(np.nanmax(running))) if np.isfinite(running).any() else best
-        bar.set_postfix(best=f"{running:.4f}", gen=f"{metrics['generation']}/{config.generations}")
+        bar.set_postfix(best=f"{running:.4f}", gen=f"{metrics['generation'] + 1}/{config.generations}")
 
     runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
     local = getattr(runner, "name", None) == "local"

@@ -1,12 +1,13 @@
-"""evo.afpo: the ask/tell contract, AFPO's selection and age rules, and batch invariance."""
+"""evo.afpo: the ask/tell contract, the paper's generation count, age and selection timing, batch invariance."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from evo.afpo import AFPO, AFPOConfig, pareto_order, train_controllers
-from evo.mlp import init_bounds
+from evo import selection
+from evo.afpo import AFPO, AFPOConfig, _unpack_rng, train_controllers
+from evo.mlp import body_init_bounds
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
 GRID = "2x2"
@@ -33,9 +34,10 @@ def test_ask_tell_shapes_and_episode_count():
         fitness = np.random.default_rng(len(seen)).normal(size=cands.weights.shape[:2])
         state, metrics = opt.tell(state, cands, fitness)
         assert metrics["best_fitness"].shape == (len(IDS),)
-    assert seen == [(5, 6, n_params)] + [(5, 7, n_params)] * 3
-    assert sum(s[1] for s in seen) == cfg.episodes_per_morphology == 6 + 3 * 7
-    assert AFPOConfig().episodes_per_morphology == 20 + 300 * 21
+    # generations counts the initial population: 3 = initial + 2 rounds of offspring
+    assert seen == [(5, 6, n_params)] + [(5, 7, n_params)] * 2
+    assert sum(s[1] for s in seen) == cfg.episodes_per_morphology == 6 + 2 * 7
+    assert AFPOConfig().episodes_per_morphology == 20 + 299 * 21 == 6299
 
 
 def test_tell_must_answer_latest_ask():
@@ -71,44 +73,63 @@ def test_ask_is_pure_and_state_is_frozen():
         state.rng_state[0, 0] = 0
 
 
-def test_offspring_are_parents_plus_gaussian_noise_and_newcomers_are_fresh():
-    cfg = AFPOConfig(pop_size=20, generations=1, sigma=0.1)
+def test_offspring_mutate_only_the_bodys_own_network_and_newcomers_use_its_fan_in():
+    cfg = AFPOConfig(pop_size=20, generations=2, sigma=0.1)
     opt = AFPO("3x3", cfg)
-    state = opt.init([93, 94], seed=1)
+    ids = [93, 1462953]  # 93: three actuators in the bottom row; 1462953: a 7-voxel walker
+    state = opt.init(ids, seed=1)
     cands, state = opt.ask(state)
+    bounds = np.array([body_init_bounds(b) for b in bodies_from_ids(ids, "3x3")])
+    used = bounds > 0
+    assert np.all(np.abs(cands.weights) <= bounds[:, None])
+    assert np.all(cands.weights[~np.broadcast_to(used[:, None], cands.weights.shape)] == 0)
     state, _ = opt.tell(state, cands, np.arange(40.0).reshape(2, 20))
     cands, state = opt.ask(state)
     noise = cands.weights[:, :20] - state.weights
-    assert abs(noise.std() - 0.1) < 0.002 and abs(noise.mean()) < 0.002
+    mask = np.broadcast_to(used[:, None], noise.shape)
+    assert abs(noise[mask].std() - 0.1) < 0.002 and abs(noise[mask].mean()) < 0.002
+    assert np.all(noise[~mask] == 0)                       # weights outside stay exactly 0
     newcomer = cands.weights[:, 20]
-    assert np.all(np.abs(newcomer) <= init_bounds(opt.dims))
-    assert np.abs(newcomer - state.weights[:, 0]).min() > 0
+    assert np.all(np.abs(newcomer) <= bounds) and np.all(newcomer[~used] == 0)
+    assert np.abs(newcomer - state.weights[:, 0])[used].min() > 0
 
 
-def test_pareto_order_rules():
-    fitness = np.array([[1.0, 2.0, 3.0, np.nan, 3.0]])
-    age = np.array([[0, 5, 1, 0, 1]])
-    # idx1 is dominated by idx2 and idx4 (fitter and younger); idx2/idx4 tie exactly -> position
-    np.testing.assert_array_equal(pareto_order(fitness, age)[0], [2, 4, 0, 1, 3])
-    # fitness breaks ties within a rank: both rank 0, the fitter first even though older
-    np.testing.assert_array_equal(pareto_order(np.array([[1.0, 2.0]]), np.array([[0, 3]]))[0], [1, 0])
-
-
-def test_ages_follow_the_documented_rules():
-    cfg = AFPOConfig(pop_size=4, generations=3)
-    opt = AFPO(GRID, cfg)
+def test_initial_population_is_sorted_not_aged_and_ages_grow_after_selection():
+    opt = AFPO(GRID, AFPOConfig(pop_size=4, generations=3))
     state = opt.init(IDS[:1], seed=0)
     cands, state = opt.ask(state)
     state, _ = opt.tell(state, cands, np.array([[0.0, 1.0, 2.0, 3.0]]))
-    np.testing.assert_array_equal(state.age, 1)            # initial controllers: 0, +1
-    np.testing.assert_array_equal(state.fitness, [[3.0, 2.0, 1.0, 0.0]])  # stored best first
+    np.testing.assert_array_equal(state.age, 0)            # sorted, not aged
+    np.testing.assert_array_equal(state.fitness, [[3.0, 2.0, 1.0, 0.0]])
     cands, state = opt.ask(state)
-    # offspring (age 1, inherited) are dominated by their parents; the newcomer (age 0) is
-    # strictly youngest, so it has rank 0 and survives despite the worst fitness
+    # all nine have age 0: a chain by fitness; the offspring tie exactly and the later of
+    # tied members dominates the earlier; the newcomer is last. No level overflows.
     state, _ = opt.tell(state, cands, np.array([[-1.0, -1.0, -1.0, -1.0, -100.0]]))
-    np.testing.assert_array_equal(state.fitness, [[3.0, -100.0, 2.0, 1.0]])
+    np.testing.assert_array_equal(state.fitness, [[3.0, 2.0, 1.0, 0.0]])
+    np.testing.assert_array_equal(state.age, 1)            # aged after selection
+    cands, state = opt.ask(state)
+    # offspring inherit age 1, the newcomer has age 0: it dominates nobody and nobody
+    # dominates it, so it survives on level 0 next to the fittest offspring
+    state, _ = opt.tell(state, cands, np.array([[5.0, -1.0, -1.0, -1.0, -100.0]]))
+    np.testing.assert_array_equal(state.fitness, [[5.0, -100.0, 3.0, 2.0]])
     np.testing.assert_array_equal(state.age, [[2, 1, 2, 2]])
-    assert -100.0 in state.fitness[0]
+    assert opt.done(state)
+
+
+def test_overflowing_level_is_filled_from_the_morphologys_own_stream():
+    opt = AFPO(GRID, AFPOConfig(pop_size=4, generations=2))
+    state = opt.init(IDS[:2], seed=0)
+    cands, state = opt.ask(state)
+    state, _ = opt.tell(state, cands, np.zeros((2, 4)) + [[0.0], [1.0]])
+    cands, state = opt.ask(state)
+    fitness = np.random.default_rng(1).normal(size=(2, 5))
+    before = state
+    state, _ = opt.tell(state, cands, fitness)
+    for m in range(2):  # replay: the same pool and the same stream give the same survivors
+        pool_f = np.concatenate([before.fitness[m], fitness[m]])
+        pool_a = np.concatenate([before.age[m], before.age[m], [0]])
+        keep = selection.sweep_select(pool_f, pool_a, 4, _unpack_rng(before.rng_state[m]))
+        np.testing.assert_array_equal(state.fitness[m], pool_f[keep])
 
 
 def test_nan_fitness_is_never_selected_or_best():
@@ -122,8 +143,7 @@ def test_nan_fitness_is_never_selected_or_best():
         fitness[:, ::2] = np.nan
         state, metrics = opt.tell(state, cands, fitness)
         assert np.isfinite(metrics["best_fitness"]).all()
-        if state.generation > 1:
-            assert np.isfinite(state.fitness).all()
+        assert np.isfinite(state.fitness[:, 0]).all()     # NaN counts as -inf: never first
 
 
 def test_afpo_improves_a_toy_objective():
@@ -134,7 +154,7 @@ def test_afpo_improves_a_toy_objective():
     assert np.all(np.diff(history, axis=1) >= 0)            # best-so-far never decreases
     assert np.all(history[:, -1] > history[:, 0] + 0.01)   # ~0.002 noise scale; clear progress
     np.testing.assert_array_equal(result.best_fitness, history[:, -1])
-    assert result.n_episodes == len(IDS) * (20 + 40 * 21)
+    assert result.n_episodes == len(IDS) * (20 + 39 * 21)
     assert result.env_steps == 500 * result.n_episodes
 
 

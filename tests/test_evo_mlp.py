@@ -88,3 +88,63 @@ def test_forward_rejects_mismatched_shapes():
         mlp.mlp_actions(w, np.zeros((2, 33)))
     with pytest.raises(ValueError):
         mlp.to_torch(w[0, :-1], "3x3")
+
+
+def _own_network(weights, body):
+    """The body's own nn.Sequential (2 + 2 * points inputs, one output per actuator) built from
+    the used entries of a padded controller."""
+    import torch
+
+    from voxtaichi.bodies import compile_body
+
+    n_in = 2 + 2 * compile_body(body).n_points
+    actuators = np.flatnonzero(np.isin(body.reshape(-1), (3, 4)))
+    w1, b1, w2, b2 = mlp.mlp_dims("3x3").split(weights[None])
+    net = torch.nn.Sequential(torch.nn.Linear(n_in, 32), torch.nn.ReLU(),
+                              torch.nn.Linear(32, len(actuators))).double()
+    with torch.no_grad():
+        net[0].weight.copy_(torch.from_numpy(w1[0][:, :n_in]))
+        net[0].bias.copy_(torch.from_numpy(b1[0]))
+        net[2].weight.copy_(torch.from_numpy(w2[0][actuators]))
+        net[2].bias.copy_(torch.from_numpy(b2[0][actuators]))
+    return net, n_in, actuators
+
+
+@pytest.mark.parametrize("body", [[[3, 3, 3], [3, 0, 3], [3, 0, 3]],
+                                  [[0, 0, 0], [0, 0, 0], [3, 4, 3]],
+                                  [[0, 1, 0], [3, 2, 4], [4, 0, 3]]])
+def test_padded_controller_equals_the_bodys_own_network(body):
+    import torch
+
+    from evo.mlp import body_init_bounds, body_used_mask
+    from voxtaichi.mlp import mlp_forward
+
+    body = np.array(body)
+    rng = np.random.default_rng(2)
+    weights = rng.uniform(-1, 1, 1417) * body_used_mask(body)
+    net, n_in, actuators = _own_network(weights, body)
+    obs = rng.normal(size=(50, n_in))
+    padded = np.zeros((50, 34))
+    padded[:, :n_in] = obs
+    ours = 0.6 + mlp_forward(np.repeat(weights[None], 50, axis=0), padded, (3, 3))[:, actuators]
+    theirs = 0.6 + torch.sigmoid(net(torch.from_numpy(obs))).detach().numpy()
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-14)
+    # the unused weights cannot change the actions
+    noisy = weights + rng.normal(size=1417) * ~body_used_mask(body)
+    again = 0.6 + mlp_forward(np.repeat(noisy[None], 50, axis=0), padded, (3, 3))[:, actuators]
+    np.testing.assert_array_equal(again, ours)
+    # init: the used weights are distributed as nn.Linear's for the body's own sizes
+    from scipy import stats
+
+    bound = body_init_bounds(body)
+    draws = rng.uniform(-bound, bound, size=(200, 1417))
+    net_w1 = []
+    torch.manual_seed(0)
+    for _ in range(200):
+        net_w1.append(torch.nn.Linear(n_in, 32).weight.detach().numpy().ravel())
+    w1_ours = draws[:, :32 * 34].reshape(200, 32, 34)[:, :, :n_in].ravel()
+    assert stats.ks_2samp(w1_ours, np.concatenate(net_w1)).pvalue > 0.01
+    assert np.isclose(np.abs(w1_ours).max(), 1 / np.sqrt(n_in), rtol=1e-3)
+    b2 = draws[:, -9:][:, actuators].ravel()
+    assert np.isclose(np.abs(b2).max(), 1 / np.sqrt(32), rtol=1e-2)
+    assert np.all(draws[:, ~body_used_mask(body)] == 0)

@@ -86,11 +86,11 @@ def test_selection_ids_sample_limit():
 def test_cost_of_the_paper_sweep():
     cost = estimate_cost(SweepConfig(), episodes_per_s=1e5)
     assert cost.n_morphologies == 1_305_840
-    assert cost.episodes == 1_305_840 * (20 + 300 * 21) == 8_252_908_800
+    assert cost.episodes == 1_305_840 * (20 + 299 * 21) == 8_225_486_160
     assert cost.env_steps == cost.episodes * 500
     assert cost.substeps == cost.env_steps * 30
     assert cost.seconds == pytest.approx(cost.episodes / 1e5)
-    assert "8,252,908,800 episodes" in cost.describe()
+    assert "8,225,486,160 episodes" in cost.describe()
 
 
 # --- storage and loading ------------------------------------------------------------------------
@@ -354,7 +354,37 @@ def test_malformed_files_raise(tmp_path):
             landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / name,
                                           tmp_path / f"{name}.pkl")
     landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
-    with pytest.raises(LandscapeFileError, match="not empty"):
+    with pytest.raises(LandscapeFileError, match="new directory"):
         landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
     with pytest.raises(SweepConfigError, match="kind"):
         quiet_run(SweepConfig(grid="3x3", limit=2), tmp_path / "ok")
+
+
+def test_manifest_names_the_trainer_and_old_trainer_sweeps_are_refused(tmp_path, reference):
+    import json
+
+    quiet_run(toy_config(), tmp_path / "new")
+    manifest = records.read_manifest(tmp_path / "new")
+    assert manifest["trainer"] == {"name": "afpo-paper", "version": 2}
+    frame = load_landscape(tmp_path / "new")
+    assert fitness_matrix(frame).shape == (23, 4)       # one value per generation, initial included
+    # a directory written by the previous trainer (no trainer entry) is refused, saying why
+    old = dict(manifest)
+    del old["trainer"]
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / records.MANIFEST).write_text(json.dumps(old))
+    with pytest.raises(SweepConfigError, match="version 1.*new --out"):
+        quiet_run(toy_config(), tmp_path / "old")
+    with pytest.raises(LandscapeFileError, match="holds a sweep landscape"):
+        raw, _ = published_files(tmp_path)
+        landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "new")
+
+
+def test_imported_paper_files_and_our_sweep_line_up_generation_for_generation(tmp_path):
+    published_files(tmp_path)
+    landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "imported")
+    imported = fitness_matrix(load_landscape(tmp_path / "imported"))
+    config = SweepConfig(grid="2x2", generations=imported.shape[1], pop_size=2, limit=1)
+    assert config.afpo.episodes_per_morphology == 2 + (imported.shape[1] - 1) * 3
+    quiet_run(config, tmp_path / "ours")
+    assert fitness_matrix(load_landscape(tmp_path / "ours")).shape[1] == imported.shape[1] == 300
