@@ -144,6 +144,7 @@ def screen(grid: str = typer.Option("3x3"),
 
 @app.command()
 def sweep(grid: str = typer.Option("3x3"),
+          trainer: str = typer.Option("afpo-paper", help="controller trainer: afpo-paper (the paper's) or pgpe (evotorch's PGPE, same budget)"),
           generations: int = typer.Option(300, help="AFPO generations per morphology, the initial population included"),
           pop: int = typer.Option(20, help="AFPO population per morphology"),
           ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
@@ -165,7 +166,7 @@ def sweep(grid: str = typer.Option("3x3"),
 
     from evo.sweep import SweepConfig, run_sweep
     try:
-        config = SweepConfig(grid=grid, generations=generations, pop_size=pop, seed=seed,
+        config = SweepConfig(grid=grid, trainer=trainer, generations=generations, pop_size=pop, seed=seed,
                              precision=precision, arch=arch, batch_size=batch_size,
                              chunk_size=chunk_size, save_controllers=save_controllers,
                              ids=_read_ids(ids), sample=sample, limit=limit)

@@ -79,6 +79,14 @@ class AFPOConfig:
         """Episodes one morphology costs: pop_size + (generations - 1) * (pop_size + n_newcomers)."""
         return self.pop_size + (self.generations - 1) * (self.pop_size + self.n_newcomers)
 
+    def make(self, grid) -> "AFPO":
+        """The trainer these settings configure."""
+        return AFPO(grid, self)
+
+    def manifest_entry(self) -> dict:
+        """How a landscape manifest names this trainer (its settings are the sweep's own fields)."""
+        return {"name": TRAINER_NAME, "version": TRAINER_VERSION}
+
 
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
@@ -153,6 +161,29 @@ def _unpack_rng(row: np.ndarray) -> np.random.Generator:
 def morphology_rng(seed: int, morphology_id: int) -> np.random.Generator:
     """The random stream of one morphology's run: PCG64(SeedSequence([seed, id]))."""
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(morphology_id)])))
+
+
+def check_answer(state, candidates: Candidates, fitness) -> np.ndarray:
+    """Checks that ``candidates`` is the latest ask of ``state`` and fitness answers it.
+
+    Returns:
+        fitness as float64 (M, K).
+
+    Raises:
+        ValueError: on a stale or repeated answer, or a fitness of the wrong shape.
+    """
+    if (state.pending is None or not isinstance(candidates, Candidates)
+            or candidates.ask_id != state.ask_id
+            or not (candidates.weights is state.pending
+                    or np.array_equal(candidates.weights, state.pending))):
+        raise ValueError("tell() must answer the latest ask() of this state: got "
+                         f"candidates of ask {getattr(candidates, 'ask_id', None)}, state expects "
+                         f"{state.ask_id if state.pending is not None else 'an ask() first'}")
+    fitness = np.asarray(fitness, np.float64)
+    expected = state.pending.shape[:2]
+    if fitness.shape != expected:
+        raise ValueError(f"fitness must have shape (M, K) = {expected}, got {fitness.shape}")
+    return fitness
 
 
 class AFPO:
@@ -267,17 +298,8 @@ class AFPO:
             ValueError: if ``candidates`` is not the latest ask of ``state`` or fitness has
                 the wrong shape.
         """
-        if (state.pending is None or not isinstance(candidates, Candidates)
-                or candidates.ask_id != state.ask_id
-                or not (candidates.weights is state.pending
-                        or np.array_equal(candidates.weights, state.pending))):
-            raise ValueError("tell() must answer the latest ask() of this state: got "
-                             f"candidates of ask {getattr(candidates, 'ask_id', None)}, state expects "
-                             f"{state.ask_id if state.pending is not None else 'an ask() first'}")
-        fitness = np.asarray(fitness, np.float64)
-        expected = state.pending.shape[:2]
-        if fitness.shape != expected:
-            raise ValueError(f"fitness must have shape (M, K) = {expected}, got {fitness.shape}")
+        fitness = check_answer(state, candidates, fitness)
+        expected = fitness.shape
         m_count, n_parents = state.n_morphologies, state.weights.shape[1]
         initial = state.generation == 0
         pool_fitness = np.concatenate([state.fitness, fitness], axis=1)
@@ -350,10 +372,10 @@ Evaluator = Callable[..., dict]
 
 
 def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *, seed: int,
-                      config: AFPOConfig = AFPOConfig(), precision: str = "f64",
+                      config=AFPOConfig(), precision: str = "f64",
                       arch: str = "cpu", callback: Callable[[dict], None] | None = None
                       ) -> TrainResult:
-    """Runs AFPO for every body, evaluating each generation's candidates in one batch.
+    """Trains a controller for every body, evaluating each generation's candidates in one batch.
 
     Args:
         bodies: int (M, R, C), all on one grid; bodies[m] has id morphology_ids[m].
@@ -361,7 +383,8 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
         evaluate: ``evaluate(bodies (N, R, C), weights (N, W), precision=, arch=) -> dict``
             with ``fitness`` float64 (N,) (row i answers row i) and optionally ``env_steps``.
         seed: run seed.
-        config: AFPO settings.
+        config: the trainer's settings (``AFPOConfig`` or ``evo.es.ESConfig``); its
+            ``make(grid)`` builds the trainer.
         precision, arch: passed to ``evaluate``.
         callback: called after each tell with the metrics dict.
 
@@ -372,7 +395,7 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
         ValueError: if the evaluator returns the wrong number of fitness values.
     """
     bodies = np.asarray(bodies)
-    trainer = AFPO(bodies.shape[1:], config)
+    trainer = config.make(bodies.shape[1:])
     state = trainer.init(morphology_ids, seed)
     m_count = state.n_morphologies
     if bodies.shape[0] != m_count:

@@ -23,7 +23,8 @@ import numpy as np
 import pyarrow as pa
 
 from evo import records
-from evo.afpo import TRAINER_NAME, TRAINER_VERSION, AFPOConfig, train_controllers
+from evo.afpo import AFPOConfig, train_controllers
+from evo.es import ESConfig
 from evo.evaluators import Evaluator, evaluator_name, resolve_evaluator
 from evo.executors import make_executor
 from evo.mlp import grid_name, init_weights
@@ -37,6 +38,7 @@ __all__ = ["SweepConfig", "SweepConfigError", "SweepCost", "SweepSummary", "cali
            "estimate_cost", "load_landscape", "run_sweep", "select_ids", "train_batch"]
 
 LAYOUT_FIELDS = ("batch_size", "chunk_size")  # config fields that never change results
+TRAINERS = ("afpo-paper", "pgpe")
 
 
 class SweepConfigError(ValueError):
@@ -49,11 +51,14 @@ class SweepConfig:
 
     Attributes:
         grid: morphology grid, "RxC" (stored canonically, e.g. "3x3").
-        generations: AFPO generations, the initial population included (the paper's 300:
+        trainer: "afpo-paper" (the paper's AFPO, ``evo.afpo``) or "pgpe" (``evo.es``, the
+            same network and episode budget).
+        generations: trainer generations, the initial population included (the paper's 300:
             6,299 episodes per morphology and a 300-value fitness curve).
         pop_size: AFPO population per morphology.
-        sigma: mutation noise standard deviation.
-        n_newcomers: random controllers injected per generation.
+        sigma: mutation noise standard deviation (PGPE: the initial search deviation).
+        n_newcomers: random controllers injected per generation (AFPO only; PGPE evaluates
+            its centre instead, one episode per generation too).
         seed: run seed; morphology m's stream is SeedSequence([seed, m]); also seeds ``sample``.
         precision: simulator float precision ("f64" or "f32"), passed to the evaluator.
         arch: simulator backend ("cpu", "cuda", ...), passed to the evaluator.
@@ -66,6 +71,7 @@ class SweepConfig:
     """
 
     grid: str = "3x3"
+    trainer: str = "afpo-paper"
     generations: int = 300
     pop_size: int = 20
     sigma: float = 0.1
@@ -91,11 +97,16 @@ class SweepConfig:
         for name in ("sample", "limit"):
             if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        _ = self.afpo  # validates the AFPO fields
+        if self.trainer not in TRAINERS:
+            raise ValueError(f"unknown trainer {self.trainer!r}; choose one of {', '.join(TRAINERS)}")
+        _ = self.trainer_config  # validates the trainer's fields
 
     @property
-    def afpo(self) -> AFPOConfig:
-        """The AFPO settings of this sweep."""
+    def trainer_config(self) -> AFPOConfig | ESConfig:
+        """The controller trainer's settings for this sweep."""
+        if self.trainer == "pgpe":
+            return ESConfig(pop_size=self.pop_size, generations=self.generations,
+                            stdev_init=self.sigma)
         return AFPOConfig(pop_size=self.pop_size, generations=self.generations, sigma=self.sigma,
                           n_newcomers=self.n_newcomers)
 
@@ -184,7 +195,7 @@ def estimate_cost(config: SweepConfig, n_morphologies: int | None = None,
         episodes_per_s: measured throughput for the time estimate, or None.
     """
     n = len(select_ids(config)) if n_morphologies is None else int(n_morphologies)
-    episodes = n * config.afpo.episodes_per_morphology
+    episodes = n * config.trainer_config.episodes_per_morphology
     env_steps = episodes * MAX_ENV_STEPS
     seconds = None if not episodes_per_s else episodes / episodes_per_s
     return SweepCost(n, episodes, env_steps, env_steps * SUBSTEPS,
@@ -229,7 +240,7 @@ def train_batch(ids: np.ndarray, config: SweepConfig, evaluate: Evaluator | None
     """
     bodies = bodies_from_ids(ids, config.grid)
     result = train_controllers(bodies, ids, resolve_evaluator(evaluate), seed=config.seed,
-                               config=config.afpo, precision=config.precision, arch=config.arch,
+                               config=config.trainer_config, precision=config.precision, arch=config.arch,
                                callback=on_generation)
     counts = count_materials(bodies)
     table = records.landscape_table(
@@ -270,22 +281,23 @@ class SweepSummary:
 
 
 def _manifest(config: SweepConfig, evaluate, n_total: int) -> dict:
-    return {"kind": "sweep", "trainer": {"name": TRAINER_NAME, "version": TRAINER_VERSION},
+    return {"kind": "sweep", "trainer": config.trainer_config.manifest_entry(),
             "config": config.to_dict(), "evaluator": evaluator_name(evaluate),
             "n_morphologies": n_total}
 
 
-def _trainer_mismatch(stored: dict, out_dir: Path) -> str | None:
-    """Why a stored sweep's trainer cannot be resumed by this one, or None if it can."""
+def _trainer_mismatch(stored: dict, wanted: dict, out_dir: Path) -> str | None:
+    """Why a stored sweep's trainer cannot be resumed by the requested one, or None if it can."""
     trainer = stored.get("trainer") or {"name": "afpo", "version": 1}
-    if trainer == {"name": TRAINER_NAME, "version": TRAINER_VERSION}:
+    if trainer == wanted:
         return None
+    old = (" (version 1 of the project's trainer: a deterministic Pareto-count AFPO, 300 "
+           "generations after the initial population, padded-network init)"
+           if trainer.get("version") == 1 and trainer.get("name") == "afpo" else "")
     return (f"{out_dir} holds a sweep made by trainer {trainer.get('name')!r} version "
-            f"{trainer.get('version')} (version 1: a deterministic Pareto-count AFPO, 300 "
-            "generations after the initial population, padded-network init), but this version "
-            f"trains with {TRAINER_NAME!r} version {TRAINER_VERSION} (the paper's AFPO); the two "
-            "estimate fitness differently, so their rows must not be mixed. Sweep into a new "
-            "--out directory (or keep using the old records as they are).")
+            f"{trainer.get('version')}{old}, but this run trains with {wanted['name']!r} version "
+            f"{wanted['version']}; they estimate fitness differently, so their rows must not be "
+            "mixed. Sweep into a new --out directory (or keep using the old records as they are).")
 
 
 def _normalised(value):
@@ -299,7 +311,8 @@ def _differences(stored: dict, wanted: dict) -> list[str]:
     a, b = dict(stored.get("config", {})), _normalised(wanted["config"])
     a.update({k: stored.get(k) for k in ("evaluator", "n_morphologies")})
     b.update({k: wanted[k] for k in ("evaluator", "n_morphologies")})
-    names = [k for k in b if k not in LAYOUT_FIELDS] + [k for k in a if k not in b]
+    ignored = (*LAYOUT_FIELDS, "trainer")  # the trainer is compared by its manifest entry
+    names = [k for k in b if k not in ignored] + [k for k in a if k not in b and k not in ignored]
     return [f"{k}: stored {a.get(k)!r}, requested {b.get(k)!r}" for k in names if a.get(k) != b.get(k)]
 
 
@@ -313,7 +326,7 @@ def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> l
             raise records.LandscapeFileError(f"{out_dir}: has chunk files but no {records.MANIFEST}")
         records.write_manifest(out_dir, manifest)
     else:
-        mismatch = stored.get("kind") == "sweep" and _trainer_mismatch(stored, out_dir)
+        mismatch = stored.get("kind") == "sweep" and _trainer_mismatch(stored, manifest["trainer"], out_dir)
         if mismatch:
             raise SweepConfigError(mismatch)
         diff = _differences(stored, manifest)
