@@ -206,13 +206,14 @@ class AFPO:
         self.n_threads = max(1, n_threads or min(os.cpu_count() or 1, 16))
         self.dims = mlp.mlp_dims(self.grid, config.hidden_dim)
 
-    def init(self, morphology_ids, seed: int) -> AFPOState:
+    def init(self, morphology_ids, seed: int, bodies=None) -> AFPOState:
         """Starts one run per morphology.
 
         Args:
-            morphology_ids: int (M,) ids of viable bodies of the grid; each seeds its own
-                stream with ``seed``.
+            morphology_ids: int (M,) ids; each seeds its own stream with ``seed``.
             seed: run seed.
+            bodies: int (M, R, C), the bodies (default: decoded from the ids), which size
+                each controller's own network.
 
         Returns:
             A state whose first ask gives the initial population.
@@ -220,7 +221,7 @@ class AFPO:
         ids = np.asarray(morphology_ids, np.int64).reshape(-1)
         rng_state = np.array([_pack_rng(morphology_rng(seed, i).bit_generator) for i in ids],
                              np.uint64).reshape(len(ids), 6)
-        bodies = bodies_from_ids(ids, self.grid)
+        bodies = bodies_from_ids(ids, self.grid) if bodies is None else np.asarray(bodies)
         bound = np.array([mlp.body_init_bounds(b, self.config.hidden_dim) for b in bodies])
         n_params = self.dims.n_params
         return AFPOState(morphology_ids=_frozen(ids.copy()), seed=int(seed), generation=0,
@@ -395,11 +396,11 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
         ValueError: if the evaluator returns the wrong number of fitness values.
     """
     bodies = np.asarray(bodies)
+    m_count = np.asarray(morphology_ids).size
+    if bodies.ndim != 3 or bodies.shape[0] != m_count:
+        raise ValueError(f"bodies of shape {bodies.shape} for {m_count} morphology ids")
     trainer = config.make(bodies.shape[1:])
-    state = trainer.init(morphology_ids, seed)
-    m_count = state.n_morphologies
-    if bodies.shape[0] != m_count:
-        raise ValueError(f"{bodies.shape[0]} bodies for {m_count} morphology ids")
+    state = trainer.init(morphology_ids, seed, bodies)
     history = np.full((m_count, config.generations), np.nan)
     repeated: dict[int, np.ndarray] = {}
     n_episodes = env_steps = 0

@@ -129,12 +129,15 @@ class PGPE:
         self.config = config
         self.dims = mlp.mlp_dims(self.grid, config.hidden_dim)
 
-    def init(self, morphology_ids, seed: int) -> ESState:
-        """Starts one search per body, centred on an nn.Linear-initialised controller."""
+    def init(self, morphology_ids, seed: int, bodies=None) -> ESState:
+        """Starts one search per body, centred on an nn.Linear-initialised controller.
+
+        Args as ``evo.afpo.AFPO.init``.
+        """
         torch, functional = _torch()
         cfg = self.config
         ids = np.asarray(morphology_ids, np.int64).reshape(-1)
-        bodies = bodies_from_ids(ids, self.grid)
+        bodies = bodies_from_ids(ids, self.grid) if bodies is None else np.asarray(bodies)
         searches, masks, rng_state = [], [], []
         for morphology_id, body in zip(ids, bodies):
             rng = morphology_rng(seed, morphology_id)
