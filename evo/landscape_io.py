@@ -3,10 +3,11 @@
 The paper's data (mertan-a/morphology-fitness-landscape, results/compressed_data.tar.gz):
 
 * ``raw_results.npy``: ``np.save`` of a dict {morphology id: 300 per-generation best
-  fitnesses} (1-D float64 arrays or lists); read with ``allow_pickle=True``.
+  fitnesses} (1-D float64 arrays or lists).
 * ``updated_results.pkl``: a pickled dict {morphology id: float}, the updated estimate.
 
-Both are pickles: only open files from a source you trust. Imported rows get
+Both are pickles. They are read with ``evo.safe_pickle``, which admits only plain data and
+refuses, unrun, a file that names anything else. Imported rows get
 ``best_fitness = max(trajectory)`` (NaN ignored), the trajectory as float32, a null ``seed``
 and, when given, ``updated_fitness``. Export writes float64 arrays, so a trajectory
 survives import -> export rounded to float32, while best_fitness and updated_fitness
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evo import records
+from evo import records, safe_pickle
 from evo.mlp import grid_name
 from voxtaichi.morphology import bodies_from_ids, count_materials, is_viable
 
@@ -57,15 +58,9 @@ def _is_id(key) -> bool:
 def _load_pickled_dict(path: Path, what: str) -> dict:
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            is_npy = f.read(6) == b"\x93NUMPY"
-        if is_npy:
-            obj = np.load(path, allow_pickle=True)
-            if isinstance(obj, np.ndarray) and obj.dtype == object and obj.shape == ():
-                obj = obj.item()
-        else:
-            with open(path, "rb") as f:
-                obj = pickle.load(f)
+        obj = safe_pickle.load(path)
+    except safe_pickle.UnsafePickleError as e:
+        raise MalformedFileError(f"{path}: {e}; not loaded") from None
     except FileNotFoundError:
         raise MalformedFileError(f"{path}: no such file") from None
     except Exception as e:  # pickle and np.load raise many types on garbage input

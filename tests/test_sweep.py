@@ -385,6 +385,6 @@ def test_imported_paper_files_and_our_sweep_line_up_generation_for_generation(tm
     landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "imported")
     imported = fitness_matrix(load_landscape(tmp_path / "imported"))
     config = SweepConfig(grid="2x2", generations=imported.shape[1], pop_size=2, limit=1)
-    assert config.afpo.episodes_per_morphology == 2 + (imported.shape[1] - 1) * 3
+    assert config.trainer_config.episodes_per_morphology == 2 + (imported.shape[1] - 1) * 3
     quiet_run(config, tmp_path / "ours")
     assert fitness_matrix(load_landscape(tmp_path / "ours")).shape[1] == imported.shape[1] == 300
