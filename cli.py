@@ -26,10 +26,12 @@ def _fail(message: str):
 
 def _user_errors():
     """Exceptions that are the user's input, reported as one line instead of a traceback."""
+    from evo.locking import DirectoryLockedError
     from evo.records import LandscapeFileError
     from evo.sweep import SweepConfigError
     from voxtaichi.morphology import InvalidBodyError
-    return (InvalidBodyError, SweepConfigError, LandscapeFileError, ValueError, FileNotFoundError)
+    return (InvalidBodyError, SweepConfigError, LandscapeFileError, DirectoryLockedError,
+            ValueError, FileNotFoundError)
 
 
 @space_app.command("count")

@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
-from evo import records
+from evo import locking, records
 from evo.afpo import AFPOConfig, train_controllers
 from evo.es import ESConfig
 from evo.evaluators import Evaluator, evaluator_name, resolve_evaluator
@@ -408,66 +408,68 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
         SweepConfigError: if out_dir holds a sweep with other result-defining settings
             (the message names each differing field).
         LandscapeFileError: if out_dir holds foreign or corrupt files.
+        DirectoryLockedError: if another process is writing out_dir.
     """
     from tqdm import tqdm
 
     log = log or _default_log
     out_dir = Path(out_dir)
     ids = select_ids(config)
-    done = _prepare(out_dir, config, evaluate, ids)
-    n_done = sum(hi - lo for lo, hi in done)
-    pieces = _pieces(len(ids), done, config.chunk_size)
-    if not pieces:
-        log(f"nothing to do: all {len(ids):,} morphologies of this sweep are already in {out_dir}")
-        return SweepSummary(out_dir, len(ids), n_done, 0, 0, None, 0.0, None)
-    positions = np.concatenate([np.arange(lo, hi) for lo, hi in pieces])
-    if episodes_per_s is None and calibrate_first:
-        episodes_per_s = calibrate(config, ids[positions], evaluate)
-    cost = estimate_cost(config, len(positions), episodes_per_s)
-    resumed = f" ({n_done:,} of {len(ids):,} already done)" if n_done else ""
-    log(f"sweep {config.grid} into {out_dir}{resumed}: {cost.describe()}")
+    with locking.hold_directory(out_dir, "sweep", log):
+        done = _prepare(out_dir, config, evaluate, ids)
+        n_done = sum(hi - lo for lo, hi in done)
+        pieces = _pieces(len(ids), done, config.chunk_size)
+        if not pieces:
+            log(f"nothing to do: all {len(ids):,} morphologies of this sweep are already in {out_dir}")
+            return SweepSummary(out_dir, len(ids), n_done, 0, 0, None, 0.0, None)
+        positions = np.concatenate([np.arange(lo, hi) for lo, hi in pieces])
+        if episodes_per_s is None and calibrate_first:
+            episodes_per_s = calibrate(config, ids[positions], evaluate)
+        cost = estimate_cost(config, len(positions), episodes_per_s)
+        resumed = f" ({n_done:,} of {len(ids):,} already done)" if n_done else ""
+        log(f"sweep {config.grid} into {out_dir}{resumed}: {cost.describe()}")
 
-    batches = [positions[i:i + config.batch_size] for i in range(0, len(positions), config.batch_size)]
-    starts = np.array([lo for lo, _ in pieces])
-    buffers: dict[int, list[pa.Table]] = {}
-    filled = np.zeros(len(pieces), np.int64)
-    best = _stored_best(out_dir, done)
-    bar = tqdm(total=len(ids), initial=n_done, unit="morph", disable=not progress,
-               dynamic_ncols=True, desc="sweep")
+        batches = [positions[i:i + config.batch_size] for i in range(0, len(positions), config.batch_size)]
+        starts = np.array([lo for lo, _ in pieces])
+        buffers: dict[int, list[pa.Table]] = {}
+        filled = np.zeros(len(pieces), np.int64)
+        best = _stored_best(out_dir, done)
+        bar = tqdm(total=len(ids), initial=n_done, unit="morph", disable=not progress,
+                   dynamic_ncols=True, desc="sweep")
 
-    def on_generation(metrics):  # local executor only: shows progress inside a long batch
-        running = metrics["best_fitness"]
-        running = max(best, float(np.nanmax(running))) if np.isfinite(running).any() else best
-        bar.set_postfix(best=f"{running:.4f}", gen=f"{metrics['generation'] + 1}/{config.generations}")
+        def on_generation(metrics):  # local executor only: shows progress inside a long batch
+            running = metrics["best_fitness"]
+            running = max(best, float(np.nanmax(running))) if np.isfinite(running).any() else best
+            bar.set_postfix(best=f"{running:.4f}", gen=f"{metrics['generation'] + 1}/{config.generations}")
 
-    runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
-    local = getattr(runner, "name", None) == "local"
-    tasks = [(ids[b], config, evaluate, on_generation if local else None) for b in batches]
-    written = n_episodes = 0
-    start = time.perf_counter()
-    try:
-        with runner:
-            for index, (table, episodes, _) in runner.map_unordered(train_batch, tasks):
-                n_episodes += episodes
-                owner = np.searchsorted(starts, batches[index], side="right") - 1
-                for piece in np.unique(owner):
-                    buffers.setdefault(piece, []).append(table.filter(pa.array(owner == piece)))
-                    filled[piece] += int(np.sum(owner == piece))
-                    lo, hi = pieces[piece]
-                    if filled[piece] == hi - lo:
-                        chunk = pa.concat_tables(buffers.pop(piece)).sort_by("morphology_id")
-                        records.write_table_atomic(chunk, out_dir / records.chunk_name(lo, hi))
-                        written += 1
-                fitness = table["best_fitness"].to_numpy()
-                if np.isfinite(fitness).any():
-                    best = max(best, float(np.nanmax(fitness)))
-                bar.set_postfix(best=f"{best:.4f}", refresh=False)
-                bar.update(len(batches[index]))
-    finally:
-        bar.close()
-    seconds = time.perf_counter() - start
-    rate = n_episodes / seconds if seconds > 0 else None
-    log(f"sweep done: {len(positions):,} morphologies, {written} chunk files, {_duration(seconds)}"
-        + (f", {rate:,.1f} episodes/s" if rate else ""))
-    return SweepSummary(out_dir, len(ids), n_done, len(positions), written, cost, seconds, rate)
+        runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
+        local = getattr(runner, "name", None) == "local"
+        tasks = [(ids[b], config, evaluate, on_generation if local else None) for b in batches]
+        written = n_episodes = 0
+        start = time.perf_counter()
+        try:
+            with runner:
+                for index, (table, episodes, _) in runner.map_unordered(train_batch, tasks):
+                    n_episodes += episodes
+                    owner = np.searchsorted(starts, batches[index], side="right") - 1
+                    for piece in np.unique(owner):
+                        buffers.setdefault(piece, []).append(table.filter(pa.array(owner == piece)))
+                        filled[piece] += int(np.sum(owner == piece))
+                        lo, hi = pieces[piece]
+                        if filled[piece] == hi - lo:
+                            chunk = pa.concat_tables(buffers.pop(piece)).sort_by("morphology_id")
+                            records.write_table_atomic(chunk, out_dir / records.chunk_name(lo, hi))
+                            written += 1
+                    fitness = table["best_fitness"].to_numpy()
+                    if np.isfinite(fitness).any():
+                        best = max(best, float(np.nanmax(fitness)))
+                    bar.set_postfix(best=f"{best:.4f}", refresh=False)
+                    bar.update(len(batches[index]))
+        finally:
+            bar.close()
+        seconds = time.perf_counter() - start
+        rate = n_episodes / seconds if seconds > 0 else None
+        log(f"sweep done: {len(positions):,} morphologies, {written} chunk files, {_duration(seconds)}"
+            + (f", {rate:,.1f} episodes/s" if rate else ""))
+        return SweepSummary(out_dir, len(ids), n_done, len(positions), written, cost, seconds, rate)
 
