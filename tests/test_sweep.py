@@ -15,7 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from evo import landscape_io, records
+from evo import landscape_io, locking, records
 from evo.records import LandscapeFileError, fitness_matrix, load_landscape
 from evo.sweep import (SweepConfig, SweepConfigError, estimate_cost, run_sweep, select_ids)
 from voxtaichi.morphology import InvalidBodyError, bodies_from_ids, enumerate_viable
@@ -99,7 +99,7 @@ def test_sweep_writes_chunked_parquet_dataset(tmp_path, reference):
     summary, lines = quiet_run(toy_config(), tmp_path)
     assert summary.n_run == 23 and summary.n_chunks_written == 5 and summary.complete
     assert any("episodes" in line and "estimated" in line for line in lines)
-    names = sorted(p.name for p in tmp_path.iterdir())
+    names = sorted(p.name for p in tmp_path.iterdir() if p.name != locking.LOCK)  # the lock file stays
     chunks = [records.chunk_name(lo, min(lo + 5, 23)) for lo in range(0, 23, 5)]
     assert names == ["manifest.json"] + chunks
     schema = pq.read_schema(tmp_path / names[1])
