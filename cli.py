@@ -191,6 +191,26 @@ def landscape_import(raw: Path = typer.Option(..., help="raw_results.npy"),
     typer.echo(f"imported {n:,} morphologies into {out}")
 
 
+@landscape_app.command("verify")
+def landscape_verify(directory: Path = typer.Option(..., "--dir", help="landscape swept with --save-controllers"),
+                     sample: int = typer.Option(20, help="bodies to re-evaluate (0: all)"),
+                     top: bool = typer.Option(True, help="the fittest bodies (--no-top: a seeded random sample)"),
+                     seed: int = typer.Option(0, help="seed of the random sample"),
+                     precision: str = typer.Option("f64"), arch: str = typer.Option("cpu")):
+    """Re-evaluate stored best controllers and compare with the stored fitness."""
+    from evo.verify import reevaluate_landscape
+    try:
+        table = reevaluate_landscape(directory, sample=sample or None, seed=seed, top=top,
+                                     precision=precision, arch=arch)
+    except _user_errors() as err:
+        _fail(str(err))
+    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.15g}"))
+    worst = float(table["difference"].abs().max())
+    typer.echo(f"{len(table)} controllers re-evaluated; largest |difference| {worst:.3g}")
+    if worst > 0:
+        raise typer.Exit(1)
+
+
 @landscape_app.command("export")
 def landscape_export(directory: Path = typer.Option(..., "--dir", help="landscape directory"),
                      raw: Path = typer.Option(..., help="raw_results.npy to write"),

@@ -388,3 +388,18 @@ def test_imported_paper_files_and_our_sweep_line_up_generation_for_generation(tm
     assert config.trainer_config.episodes_per_morphology == 2 + (imported.shape[1] - 1) * 3
     quiet_run(config, tmp_path / "ours")
     assert fitness_matrix(load_landscape(tmp_path / "ours")).shape[1] == imported.shape[1] == 300
+
+
+def test_landscape_verify_reevaluates_stored_controllers_in_a_fresh_process(tmp_path):
+    config = SweepConfig(grid="2x2", generations=2, pop_size=2, limit=3, save_controllers=True)
+    run_sweep(config, tmp_path, progress=False, log=lambda _: None, episodes_per_s=100.0)
+    done = subprocess.run([sys.executable, "cli.py", "landscape", "verify", "--dir", str(tmp_path),
+                           "--sample", "2"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = [line.split() for line in done.stdout.splitlines() if line.strip()[:1].isdigit()]
+    assert len(rows) == 2
+    stored = load_landscape(tmp_path).set_index("morphology_id")["best_fitness"]
+    assert {int(r[0]) for r in rows} == set(stored.sort_values().index[-2:])
+    for mid, before, after, diff in rows:
+        assert float(before) == stored[int(mid)] and float(after) == float(before) and float(diff) == 0
+    assert "2 controllers re-evaluated; largest |difference| 0" in done.stdout

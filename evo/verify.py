@@ -1,0 +1,53 @@
+"""Checks that a landscape's stored controllers reproduce its stored fitness when re-run.
+
+A landscape is only a dataset if its values transfer: anyone holding the controllers can
+re-evaluate them, on another machine or in another process, and get the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from evo import records
+from evo.evaluators import Evaluator, resolve_evaluator
+from voxtaichi.morphology import bodies_from_ids
+
+
+def reevaluate_landscape(directory, sample: int | None = 20, seed: int = 0, top: bool = True,
+                         evaluate: Evaluator | None = None, precision: str = "f64",
+                         arch: str = "cpu") -> pd.DataFrame:
+    """Re-evaluates stored best controllers of a landscape.
+
+    Args:
+        directory: a landscape swept with ``--save-controllers``.
+        sample: how many bodies (None: all).
+        seed: picks the sample when ``top`` is False.
+        top: take the ``sample`` bodies of highest ``best_fitness`` (else a seeded sample).
+        evaluate: the evaluator (default: voxtaichi.evaluate_mlp).
+        precision, arch: passed to the evaluator.
+
+    Returns:
+        One row per body: ``morphology_id``, ``stored`` and ``reevaluated`` fitness,
+        ``difference`` (reevaluated - stored).
+
+    Raises:
+        LandscapeFileError: if the landscape holds no controllers.
+    """
+    frame = records.load_landscape(directory, columns=["morphology_id", "grid", "best_fitness",
+                                                       records.WEIGHTS])
+    if frame.empty:
+        raise records.LandscapeFileError(f"{directory}: the landscape is empty")
+    if sample is not None and sample < len(frame):
+        if top:
+            frame = frame.sort_values("best_fitness", ascending=False, kind="stable").head(sample)
+        else:
+            rows = np.sort(np.random.default_rng(seed).choice(len(frame), sample, replace=False))
+            frame = frame.iloc[rows]
+    weights = np.stack([np.asarray(w, np.float64) for w in frame[records.WEIGHTS]])
+    bodies = bodies_from_ids(frame["morphology_id"].to_numpy(), str(frame["grid"].iloc[0]))
+    fitness = np.asarray(resolve_evaluator(evaluate)(bodies, weights, precision=precision,
+                                                     arch=arch)["fitness"], np.float64)
+    stored = frame["best_fitness"].to_numpy()
+    return pd.DataFrame({"morphology_id": frame["morphology_id"].to_numpy(), "stored": stored,
+                         "reevaluated": fitness, "difference": fitness - stored})
