@@ -396,7 +396,7 @@ def test_landscape_verify_reevaluates_stored_controllers_in_a_fresh_process(tmp_
     done = subprocess.run([sys.executable, "cli.py", "landscape", "verify", "--dir", str(tmp_path),
                            "--sample", "2"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    rows = [line.split() for line in done.stdout.splitlines() if line.strip()[:1].isdigit()]
+    rows = [line.split() for line in done.stdout.splitlines() if line.strip()[:1].isdigit() and len(line.split()) == 4]
     assert len(rows) == 2
     stored = load_landscape(tmp_path).set_index("morphology_id")["best_fitness"]
     assert {int(r[0]) for r in rows} == set(stored.sort_values().index[-2:])
