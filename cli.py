@@ -204,7 +204,7 @@ def landscape_verify(directory: Path = typer.Option(..., "--dir", help="landscap
                                      precision=precision, arch=arch)
     except _user_errors() as err:
         _fail(str(err))
-    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.15g}"))
+    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.17g}"))
     worst = float(table["difference"].abs().max())
     typer.echo(f"{len(table)} controllers re-evaluated; largest |difference| {worst:.3g}")
     if worst > 0:
