@@ -456,5 +456,68 @@ def grad_summary(compare_dirs: list[Path] = typer.Option(..., "--compare", help=
     typer.echo(f"wrote {out} and {out.with_suffix('.csv')}")
 
 
+# ------------------------------------------------------------------------------ analyses
+analyze_app = typer.Typer(no_args_is_help=True, help="The paper's analyses of a landscape and "
+                          "co-optimization records: PNG figures and JSON numbers.")
+app.add_typer(analyze_app, name="analyze")
+
+_ANALYZE_HELP = {
+    "ranking": "Spearman correlation of each generation's fitness with the final one (all, top 50/5/1%).",
+    "distribution": "Histogram of the landscape's fitness; fitness by actuator count and share.",
+    "ruggedness": "Local maxima and mean BFS distances on the morphology graph.",
+    "landscape-update": "How many bodies the runs raise, and by how much (figure and numbers).",
+    "champions": "Run champions against the near-optimal threshold; are they local maxima?",
+    "fitness-change": "Mean fitness change of body-mutation offspring, observed and in the landscape.",
+    "counterfactual": "Selection accuracy: recorded fates against selection replayed on the landscape.",
+    "morph-only": "Morphology-only evolution's champions against the co-optimizers'.",
+    "coop-vs-control": "The top-5 bodies: co-optimized best against control-only runs; lineages.",
+    "all": "Every analysis whose inputs are given, and report.html.",
+}
+
+
+def _analyze_command(name: str):
+    def command(landscape: Optional[Path] = typer.Option(None, help="landscape directory (sweep, import or update)"),
+                runs: Optional[list[Path]] = typer.Option(None, help="a `cli.py coopt` output directory (repeat)"),
+                out: Path = typer.Option(Path("runs/analysis"), help="output directory")):
+        from analysis.inputs import RecordsError
+        from analysis.report import analyze
+        try:
+            result = analyze(name, landscape, runs or [], out)
+        except (*_user_errors(), RecordsError) as err:
+            _fail(str(err))
+        if name == "all":
+            results, skipped, report = result
+            for r in results:
+                typer.echo(f"{r.name}: {', '.join(p.name for p in r.figures)}")
+            for n, reason in skipped.items():
+                typer.echo(f"{n}: not run ({reason})")
+            typer.echo(f"wrote {report}")
+        else:
+            typer.echo(result.summary)
+            typer.echo(f"wrote {out / (name + '.json')} and {', '.join(str(p) for p in result.figures)}")
+    command.__doc__ = _ANALYZE_HELP[name]
+    analyze_app.command(name)(command)
+
+
+for _name in _ANALYZE_HELP:
+    _analyze_command(_name)
+
+
+@landscape_app.command("update")
+def landscape_update(landscape: Path = typer.Option(..., help="the swept landscape directory"),
+                     runs: list[Path] = typer.Option(..., help="a `cli.py coopt` output directory (repeat)"),
+                     out: Path = typer.Option(..., help="new landscape directory")):
+    """Write a landscape whose fitness is raised to the best any co-optimization run observed."""
+    from analysis.inputs import RecordsError
+    from analysis.report import write_update
+    try:
+        manifest = write_update(landscape, runs, out)
+    except (*_user_errors(), RecordsError) as err:
+        _fail(str(err))
+    by = ", ".join(f"{n:,} by {a}" for a, n in manifest["n_updated_by_algorithm"].items())
+    typer.echo(f"updated {manifest['n_updated']:,} of {manifest['n_morphologies']:,} bodies ({by or 'none'}); "
+               f"wrote {out}")
+
+
 if __name__ == "__main__":
     app()

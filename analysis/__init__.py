@@ -1,1 +1,1 @@
-"""Landscape analysis and figures, computed from record tables only."""
+"""The paper's analyses and figures (landscape, co-optimization records, report), from record tables only."""

@@ -1,0 +1,241 @@
+"""A landscape as the analyses see it, and the landscape update (T: each body's best known fitness).
+
+T(body), "the landscape's fitness", is the *updated* landscape: each body's swept
+``best_fitness`` raised to the best fitness any co-optimization run observed for it
+(the paper's update of 94,201 bodies). A landscape that already is an updated one (written by
+``write_updated_landscape``, or imported with the paper's ``updated_results.pkl``) carries T in
+its ``updated_fitness`` column and is used as it is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from evo import records
+
+COOPTIMIZERS = ("afpo", "map-elites", "mip")
+"""Algorithms whose observed fitness updates the landscape (not the two treatments)."""
+
+UPDATE_COLUMNS = ("update_algorithm", "update_run", "update_source")
+_SCALARS = ["morphology_id", "grid", "n_active", "n_passive", "best_fitness"]
+
+
+@dataclass
+class Landscape:
+    """One row per body, sorted by id.
+
+    Attributes:
+        ids: int64 (N,) morphology ids, ascending.
+        grid: e.g. "3x3".
+        initial: float64 (N,) swept ``best_fitness``.
+        n_active, n_passive: int64 (N,) voxel counts.
+        updated: float64 (N,) T when the landscape is an updated one, else None.
+        manifest: the directory's manifest ({} for in-memory landscapes).
+        directory: where it was read from, or None.
+        trajectories: float32 (N, G) fitness per generation, if loaded or given.
+    """
+
+    ids: np.ndarray
+    grid: str
+    initial: np.ndarray
+    n_active: np.ndarray
+    n_passive: np.ndarray
+    updated: np.ndarray | None = None
+    manifest: dict = field(default_factory=dict)
+    directory: Path | None = None
+    trajectories: np.ndarray | None = None
+    update_algorithm: np.ndarray | None = None
+
+    @classmethod
+    def from_frame(cls, frame: pd.DataFrame, manifest: dict | None = None, directory=None) -> "Landscape":
+        """From a ``evo.records.load_landscape`` frame (trajectories kept if the column is there)."""
+        frame = frame.sort_values("morphology_id", kind="stable")
+        grids = frame["grid"].unique()
+        if len(grids) != 1:
+            raise ValueError(f"a landscape holds one grid, this one has {list(grids)}")
+        updated = None
+        if records.UPDATED in frame:
+            updated = frame[records.UPDATED].to_numpy(np.float64)
+        trajectories = records.fitness_matrix(frame) if records.TRAJECTORY in frame else None
+        algorithm = frame["update_algorithm"].to_numpy(object) if "update_algorithm" in frame else None
+        return cls(ids=frame["morphology_id"].to_numpy(np.int64), grid=str(grids[0]),
+                   initial=frame["best_fitness"].to_numpy(np.float64),
+                   n_active=frame["n_active"].to_numpy(np.int64),
+                   n_passive=frame["n_passive"].to_numpy(np.int64), updated=updated,
+                   manifest=dict(manifest or {}), directory=None if directory is None else Path(directory),
+                   trajectories=trajectories, update_algorithm=algorithm)
+
+    @property
+    def is_updated(self) -> bool:
+        return self.updated is not None
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def index_of(self, body_ids) -> np.ndarray:
+        """Row positions int64 of morphology ids.
+
+        Raises:
+            ValueError: naming how many ids (and some of them) the landscape lacks.
+        """
+        body_ids = np.asarray(body_ids, np.int64).reshape(-1)
+        pos = np.minimum(np.searchsorted(self.ids, body_ids), max(len(self.ids) - 1, 0))
+        missing = self.ids[pos] != body_ids if len(self.ids) else np.ones(len(body_ids), bool)
+        if missing.any():
+            bad = np.unique(body_ids[missing])
+            raise ValueError(f"the landscape ({self.grid}, {len(self.ids):,} bodies) lacks {len(bad):,} "
+                             f"bodies the records use, e.g. {bad[:5].tolist()}")
+        return pos
+
+    def load_trajectories(self) -> np.ndarray:
+        """float32 (N, G) fitness per generation (read from the directory once)."""
+        if self.trajectories is None:
+            if self.directory is None:
+                raise ValueError("this landscape has no fitness trajectories")
+            frame = records.load_landscape(self.directory, columns=["morphology_id", records.TRAJECTORY])
+            if not np.array_equal(frame["morphology_id"].to_numpy(np.int64), self.ids):
+                raise ValueError(f"{self.directory}: trajectory rows differ from the scalar rows")
+            self.trajectories = records.fitness_matrix(frame)
+        return self.trajectories
+
+
+def load(directory) -> Landscape:
+    """Reads a landscape directory's scalar columns (trajectories are read on demand).
+
+    Raises:
+        evo.records.LandscapeFileError: if the directory is not a readable landscape.
+    """
+    chunks = records.chunk_files(directory) if Path(directory).is_dir() else []
+    names = records.check_chunk(chunks[0][2]).names if chunks else []
+    columns = _SCALARS + [c for c in (records.UPDATED, *UPDATE_COLUMNS) if c in names]
+    frame = records.load_landscape(directory, columns=columns)
+    return Landscape.from_frame(frame, records.read_manifest(directory) or {}, directory)
+
+
+@dataclass
+class Update:
+    """The landscape update: T and where each value came from.
+
+    Attributes:
+        fitness: float64 (N,) T in landscape order.
+        algorithm: object (N,) the algorithm that raised each body ("initial" if none).
+        run: int64 (N,) that run's index (-1 if none).
+        source: int64 (N,) index of its records directory in the inputs (-1 if none or
+            unknown).
+        raised: bool (N,) whether a run raised the body above its swept value.
+    """
+
+    fitness: np.ndarray
+    algorithm: np.ndarray
+    run: np.ndarray
+    source: np.ndarray
+    raised: np.ndarray
+
+    def counts(self) -> dict:
+        """{"n_updated", "n_updated_by_algorithm"}: bodies whose value a run raised."""
+        algos, n = np.unique(self.algorithm[self.raised].astype(str), return_counts=True)
+        return {"n_updated": int(self.raised.sum()),
+                "n_updated_by_algorithm": {str(a): int(k) for a, k in zip(algos, n)}}
+
+
+def compute_update(landscape: Landscape, body_best: pd.DataFrame | None) -> Update:
+    """T = max(swept best_fitness, best fitness any co-optimizer run observed for the body).
+
+    Args:
+        landscape: the swept landscape (its ``initial`` values are the base).
+        body_best: rows (algorithm, source, run, body_id, best_fitness) of every run; rows of
+            algorithms outside ``COOPTIMIZERS`` are ignored. None: nothing observed.
+
+    Returns:
+        The update; a body keeps its initial value (source -1) unless a run observed a
+        strictly higher one. Ties between runs go to the first (source, run) in order.
+
+    Raises:
+        ValueError: if a run observed a body the landscape lacks.
+    """
+    n = len(landscape)
+    fitness = landscape.initial.copy()
+    algorithm = np.full(n, "initial", object)
+    run, source = np.full(n, -1, np.int64), np.full(n, -1, np.int64)
+    if body_best is not None and len(body_best):
+        rows = body_best[body_best["algorithm"].isin(COOPTIMIZERS)]
+        rows = rows[np.isfinite(rows["best_fitness"].to_numpy(np.float64))]
+        if len(rows):
+            rows = rows.sort_values(["best_fitness", "source", "run"], ascending=[False, True, True],
+                                    kind="stable").drop_duplicates("body_id")
+            pos = landscape.index_of(rows["body_id"].to_numpy(np.int64))
+            value = rows["best_fitness"].to_numpy(np.float64)
+            base = np.where(np.isnan(fitness[pos]), -np.inf, fitness[pos])
+            up = value > base
+            pos = pos[up]
+            fitness[pos] = value[up]
+            algorithm[pos] = rows["algorithm"].to_numpy(object)[up]
+            run[pos] = rows["run"].to_numpy(np.int64)[up]
+            source[pos] = rows["source"].to_numpy(np.int64)[up]
+    return Update(fitness, algorithm, run, source, source >= 0)
+
+
+def stored_update(landscape: Landscape) -> Update:
+    """The update an updated landscape carries: T is its ``updated_fitness``; a body counts as
+    raised where T exceeds the swept value, and its algorithm is the ``update_algorithm``
+    column when ``write_updated_landscape`` wrote one ("unknown" otherwise, e.g. for the
+    paper's imported values). Run and source indices are not carried over (-1)."""
+    if not landscape.is_updated:
+        raise ValueError("the landscape is not an updated one")
+    n = len(landscape)
+    raised = landscape.updated > np.where(np.isnan(landscape.initial), -np.inf, landscape.initial)
+    algorithm = (landscape.update_algorithm.astype(object) if landscape.update_algorithm is not None
+                 else np.where(raised, "unknown", "initial").astype(object))
+    none = np.full(n, -1, np.int64)
+    return Update(landscape.updated.copy(), algorithm, none, none.copy(), raised)
+
+
+def true_fitness(landscape: Landscape, body_best: pd.DataFrame | None) -> Update:
+    """The update that defines T: the landscape's own if it is an updated one (``--runs`` are
+    then not used for T), else ``compute_update`` from the runs' best fitness per body."""
+    return stored_update(landscape) if landscape.is_updated else compute_update(landscape, body_best)
+
+
+def write_updated_landscape(landscape: Landscape, update: Update, out_dir, run_dirs=()) -> dict:
+    """Writes a new landscape directory: the source's rows (trajectories included) plus
+    ``updated_fitness`` (T) and where it came from (``update_algorithm``: "initial" or the
+    algorithm; ``update_run``, ``update_source``: index into the manifest's ``source.runs``;
+    -1 when unchanged). Chunk by chunk, so memory stays at one chunk.
+
+    Returns:
+        The new manifest (kind "update", ``updated: true``, counts per algorithm).
+
+    Raises:
+        LandscapeFileError: if out_dir is not empty or the source is already updated.
+    """
+    if landscape.directory is None:
+        raise ValueError("the landscape to update must be a directory")
+    if landscape.is_updated:
+        raise records.LandscapeFileError(f"{landscape.directory}: already an updated landscape")
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise records.LandscapeFileError(f"{out_dir}: not empty; write the update into a new directory")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    manifest = {"kind": "update", "updated": True, "grid": landscape.grid,
+                "n_morphologies": len(landscape), **update.counts(),
+                "source": {"landscape": str(landscape.directory), "manifest": landscape.manifest,
+                           "runs": [str(d) for d in run_dirs],
+                           "rule": "max(best_fitness, best fitness observed by any afpo, map-elites "
+                                   "or mip run)"}}
+    records.write_manifest(out_dir, manifest)
+    for lo, hi, path in records.chunk_files(landscape.directory):
+        table = pq.read_table(path)
+        table = table.drop_columns([c for c in (records.UPDATED, *UPDATE_COLUMNS) if c in table.column_names])
+        pos = landscape.index_of(table["morphology_id"].to_numpy())
+        table = (table.append_column(records.UPDATED, pa.array(update.fitness[pos], pa.float64()))
+                 .append_column("update_algorithm", pa.array(update.algorithm[pos].astype(str), pa.string()))
+                 .append_column("update_run", pa.array(update.run[pos], pa.int64()))
+                 .append_column("update_source", pa.array(update.source[pos], pa.int64())))
+        records.write_table_atomic(table, out_dir / records.chunk_name(lo, hi))
+    return manifest

@@ -1,0 +1,116 @@
+"""Landscape loading, the landscape update (T), and the co-optimization records adapter."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import inputs, landscape as ls
+from evo import records
+from fake_coopt import write_fake_landscape, write_frames
+
+
+@pytest.fixture()
+def land_dir(tmp_path):
+    return write_fake_landscape(tmp_path / "land", "2x2", generations=5, seed=1)
+
+
+def _body_best(rows):
+    return pd.DataFrame(rows, columns=["algorithm", "source", "run", "body_id", "best_fitness"])
+
+
+def test_load_reads_scalars_and_trajectories_on_demand(land_dir):
+    land = ls.load(land_dir)
+    frame = records.load_landscape(land_dir)
+    assert land.grid == "2x2" and len(land) == 112 and not land.is_updated
+    assert np.array_equal(land.initial, frame.best_fitness) and land.trajectories is None
+    assert land.load_trajectories().shape == (112, 5)
+    with pytest.raises(ValueError, match="lacks 1 bodies"):
+        land.index_of([land.ids[0], 0])
+
+
+def test_update_takes_the_best_coopt_observation(land_dir):
+    land = ls.load(land_dir)
+    a, b, c = land.ids[:3]
+    best = _body_best([("afpo", 0, 0, a, land.initial[0] + 1.0),      # raises a
+                       ("mip", 1, 3, a, land.initial[0] + 2.0),       # raises a more
+                       ("map-elites", 2, 1, b, land.initial[1] - 1.0),  # lower: no change
+                       ("control-only", 3, 0, c, 99.0),                 # treatments never update
+                       ("morph-only", 4, 0, c, 99.0)])
+    up = ls.compute_update(land, best)
+    assert up.fitness[0] == land.initial[0] + 2.0 and up.algorithm[0] == "mip" and up.run[0] == 3
+    assert up.source[0] == 1 and up.raised.tolist()[:3] == [True, False, False]
+    assert np.array_equal(up.fitness[1:], land.initial[1:])
+    assert up.counts() == {"n_updated": 1, "n_updated_by_algorithm": {"mip": 1}}
+    with pytest.raises(ValueError, match="lacks"):
+        ls.compute_update(land, _body_best([("afpo", 0, 0, 0, 1.0)]))
+
+
+def test_updated_landscape_round_trip(land_dir, tmp_path):
+    land = ls.load(land_dir)
+    best = _body_best([("afpo", 0, 2, land.ids[5], 10.0), ("map-elites", 1, 0, land.ids[7], 11.0)])
+    up = ls.compute_update(land, best)
+    manifest = ls.write_updated_landscape(land, up, tmp_path / "upd", ["runs/a", "runs/b"])
+    assert manifest["updated"] and manifest["n_updated"] == 2
+    again = ls.load(tmp_path / "upd")
+    assert again.is_updated and np.array_equal(again.updated, up.fitness)
+    assert np.array_equal(again.initial, land.initial)
+    assert np.array_equal(again.load_trajectories(), land.load_trajectories())
+    stored = ls.true_fitness(again, None)
+    assert stored.counts() == up.counts()
+    assert records.read_manifest(tmp_path / "upd")["source"]["runs"] == ["runs/a", "runs/b"]
+    with pytest.raises(records.LandscapeFileError, match="already an updated"):
+        ls.write_updated_landscape(again, up, tmp_path / "upd2")
+    with pytest.raises(records.LandscapeFileError, match="not empty"):
+        ls.write_updated_landscape(land, up, tmp_path / "upd")
+
+
+def test_imported_updated_values_count_as_updated(land_dir):
+    frame = records.load_landscape(land_dir)
+    frame[records.UPDATED] = frame.best_fitness + np.where(np.arange(len(frame)) < 4, 1.0, 0.0)
+    land = ls.Landscape.from_frame(frame)
+    up = ls.true_fitness(land, _body_best([("afpo", 0, 0, land.ids[9], 50.0)]))  # runs ignored
+    assert up.counts() == {"n_updated": 4, "n_updated_by_algorithm": {"unknown": 4}}
+    assert up.fitness[9] == land.initial[9]
+
+
+def _pool_rows():
+    return pd.DataFrame({"run": [0, 0], "generation": [0, 0], "slot": [1, 0], "uid": [1, 0],
+                         "parent_uid": [-1, -1], "body_id": [93, 94], "mutation": ["initial"] * 2,
+                         "fitness": [1.0, 2.0], "age": [0, 0], "cell": [-1, -1], "selected": [True, True]})
+
+
+def test_records_adapter_reads_the_provisional_layout(tmp_path):
+    write_frames(tmp_path / "a", "afpo", _pool_rows().assign(algorithm="afpo"), "2x2", pop=2)
+    recs = inputs.read_runs([tmp_path / "a"])
+    assert recs.algorithms == ["afpo"] and recs.grids == {"2x2"}
+    (source, pool), = list(recs.pools())
+    assert pool.slot.tolist() == [0, 1] and pool.dtypes["uid"] == np.int64
+    champs = recs.champions()
+    assert champs.columns.tolist() == ["algorithm", "source", "run", "uid", "body_id", "fitness"]
+    assert champs.fitness.tolist() == [2.0]
+    assert set(recs.body_best().body_id) == {93, 94}
+
+
+def test_records_adapter_errors(tmp_path):
+    with pytest.raises(inputs.RecordsError, match="no such records directory"):
+        inputs.read_runs([tmp_path / "missing"])
+    (tmp_path / "x").mkdir()
+    with pytest.raises(inputs.RecordsError, match="no manifest.json"):
+        inputs.read_runs([tmp_path / "x"])
+    (tmp_path / "x" / "manifest.json").write_text(json.dumps({"kind": "sweep"}))
+    with pytest.raises(inputs.RecordsError, match="not a coopt manifest"):
+        inputs.read_runs([tmp_path / "x"])
+    bad = _pool_rows().drop(columns="age")
+    recs = inputs.CooptRecords.from_frames([{"algorithm": "mip", "pool": bad}])
+    with pytest.raises(inputs.RecordsError, match=r"no column\(s\) \['age'\]"):
+        next(recs.pools())
+    twice = pd.concat([_pool_rows(), _pool_rows()])
+    with pytest.raises(inputs.RecordsError, match="occurs twice"):
+        next(inputs.CooptRecords.from_frames([{"algorithm": "mip", "pool": twice}]).pools())
+    odd = _pool_rows().assign(mutation=["initial", "crossover"])
+    with pytest.raises(inputs.RecordsError, match="unknown mutation"):
+        next(inputs.CooptRecords.from_frames([{"algorithm": "mip", "pool": odd}]).pools())
+    with pytest.raises(inputs.RecordsError, match="unknown algorithm"):
+        inputs.CooptRecords.from_frames([{"algorithm": "nsga", "pool": _pool_rows()}])

@@ -1,0 +1,108 @@
+"""ranking, distribution and ruggedness against brute force on 2x2 and hand-made values."""
+
+import json
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from analysis import graph as mg, landscape as ls, landscape_stats as lst
+from fake_coopt import write_fake_landscape
+from test_analysis_graph import _brute_graph
+
+
+@pytest.fixture(scope="module")
+def land(tmp_path_factory):
+    return ls.load(write_fake_landscape(tmp_path_factory.mktemp("land") / "l", "2x2", generations=9, seed=4))
+
+
+def test_ranking_matches_scipy_on_each_subset(land, tmp_path):
+    m = land.load_trajectories()
+    result = lst.ranking(land, tmp_path)
+    numbers = result.numbers
+    assert numbers["n_generations"] == 9 and numbers["n_bodies_in"] == {
+        "top_100": 112, "top_50": 56, "top_5": 6, "top_1": 2}
+    final = m[:, -1].astype(float)
+    for key, fraction in (("top_100", 1.0), ("top_50", 0.5), ("top_5", 0.05)):
+        rows = np.argsort(-final, kind="stable")[:numbers["n_bodies_in"][key]]
+        want = [stats.spearmanr(m[rows, k], m[rows, -1]).statistic for k in range(9)]
+        assert np.allclose(numbers["spearman"][key], want)
+    assert numbers["spearman"]["top_100"][-1] == pytest.approx(1.0)
+    rho = np.asarray(numbers["spearman"]["top_100"])
+    start = numbers["stays_above_0_9_from"]["top_100"] - 1
+    assert np.all(rho[start:] >= 0.9) and (start == 0 or rho[start - 1] < 0.9)
+    saved = json.loads(result.write_json(tmp_path).read_text())
+    assert len(saved["spearman"]["top_1"]) == 9 and (tmp_path / "ranking.png").stat().st_size > 10_000
+
+
+def test_ranking_flat_region_hand_made():
+    m = np.array([[1.0, 3.0, 1.0, 1.0], [2.0, 2.0, 2.0, 2.0], [3.0, 1.0, 3.0, 3.0]])
+    n = lst.ranking_numbers(m, fractions=(1.0,))
+    assert n["spearman"]["top_100"] == pytest.approx([1.0, -1.0, 1.0, 1.0])
+    assert n["stays_above_0_9_from"]["top_100"] == 3
+    assert lst.ranking_numbers(m[:, 2:], fractions=(1.0,))["stays_above_0_9_from"]["top_100"] == 1
+
+
+def test_distribution_matches_pandas(land, tmp_path):
+    result = lst.distribution(land, tmp_path)
+    n = result.numbers
+    frame = pd.DataFrame({"f": land.initial, "a": land.n_active, "v": land.n_active + land.n_passive})
+    assert n["n_bodies"] == 112 and n["max"] == frame.f.max() and n["mean"] == pytest.approx(frame.f.mean())
+    assert n["n_nonfunctional"] == int((frame.f < -4.4).sum())
+    assert n["functional"]["median"] == pytest.approx(frame.f[frame.f >= -4.4].median())
+    assert sum(n["histogram"]["counts"]) == 112
+    for a, group in frame.groupby("a"):
+        assert n["by_n_active"][a]["count"] == len(group) and n["by_n_active"][a]["max"] == group.f.max()
+    assert {k: v["count"] for k, v in n["by_active_share"].items()} == {"3/4": 64, "1/1": 48}
+    assert [p.name for p in result.figures] == ["distribution.png", "distribution_by_actuators.png"]
+
+
+def test_distribution_hand_made():
+    n = lst.distribution_numbers([-5.0, -4.0, -2.0, 1.0], [3, 3, 4, 3], [0, 1, 0, 3])
+    assert n["n_nonfunctional"] == 1 and n["functional"]["mean"] == pytest.approx(-5 / 3)
+    assert n["by_n_active"][4] == {"count": 1, "mean": -2.0, "median": -2.0, "q25": -2.0, "q75": -2.0,
+                                   "min": -2.0, "max": -2.0}
+    assert set(n["by_active_share"]) == {"1/2", "3/4", "1/1"}
+
+
+def test_ruggedness_matches_networkx(land, tmp_path):
+    result = lst.ruggedness(land, tmp_path)
+    n = result.numbers
+    brute = _brute_graph((2, 2))
+    f = dict(zip(land.ids.tolist(), land.initial))
+    lm = {b for b in brute if all(f[m] <= f[b] for m in brute[b])}
+    top, bottom = max(f.values()), min(f.values())
+    near_lm = {b for b in lm if f[b] >= bottom + 0.85 * (top - bottom)}
+    glob = {b for b in brute if f[b] == top}
+
+    def mean_to(targets):
+        d = nx.multi_source_dijkstra_path_length(brute, targets)
+        return np.mean([d[b] for b in brute])
+
+    assert n["n_local_maxima"] == len(lm)
+    assert n["mean_distance_to_nearest_local_max"] == pytest.approx(mean_to(lm))
+    assert n["mean_distance_to_global_max"] == pytest.approx(mean_to(glob))
+    assert n["mean_distance_to_near_optimal_local_max"] == pytest.approx(mean_to(near_lm))
+    assert n["near_optimal_local_max_threshold"] == pytest.approx(bottom + 0.85 * (top - bottom))
+    assert n["near_optimal_threshold"] == pytest.approx(bottom + 0.7 * (top - bottom))
+    assert n["n_near_optimal"] == sum(v >= bottom + 0.7 * (top - bottom) for v in f.values())
+    assert n["n_edges_directed"] == 2 * brute.number_of_edges()
+
+
+def test_ruggedness_hand_made_values():
+    """One local maximum at the top body: all distances are to that body."""
+    g = mg.morphology_graph("2x2")
+    best = 17
+    f = -mg.bfs_distances(g, [best]).astype(float)   # fitness falls with distance: one peak
+    n, d = lst.ruggedness_numbers(g, f)
+    assert n["n_local_maxima"] == 1 and n["global_max_ids"] == [int(g.ids[best])]
+    assert n["mean_distance_to_nearest_local_max"] == n["mean_distance_to_global_max"] == pytest.approx(-f.mean())
+    assert n["n_near_optimal_local_maxima"] == 1
+
+
+def test_graph_analyses_refuse_a_partial_landscape(land, tmp_path):
+    part = ls.Landscape(land.ids[:50], "2x2", land.initial[:50], land.n_active[:50], land.n_passive[:50])
+    with pytest.raises(ValueError, match="every viable 2x2 body; the landscape has 50 of 112"):
+        lst.ruggedness(part, tmp_path)

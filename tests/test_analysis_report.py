@@ -1,0 +1,119 @@
+"""`analyze all` end to end on a 2x2 study (fake records), the report in a real browser, the CLI."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from analysis import report
+from fake_coopt import write_fake_study
+
+ROOT = Path(__file__).resolve().parents[1]
+ISSUE_KEYS = {
+    "ruggedness": ["n_local_maxima", "mean_distance_to_nearest_local_max", "mean_distance_to_global_max",
+                   "mean_distance_to_near_optimal_local_max", "near_optimal_local_max_threshold",
+                   "near_optimal_threshold", "n_near_optimal"],
+    "ranking": ["spearman", "n_bodies_in"],
+    "distribution": ["histogram", "by_n_active", "by_active_share"],
+    "champions": ["near_optimal_threshold", "algorithms", "mann_whitney"],
+    "fitness-change": ["algorithms", "window"],
+    "counterfactual": ["algorithms"],
+    "morph-only": ["algorithms", "mann_whitney", "morph_only_vs"],
+    "coop-vs-control": ["bodies", "n_p_below_0_01"],
+    "landscape-update": ["n_updated", "n_updated_by_algorithm"],
+}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    land, dirs = write_fake_study(root, generations=15, runs=3)
+    results, skipped, path = report.analyze("all", land, dirs, root / "out", cache_dir=root / "cache")
+    return root, land, dirs, results, skipped, path
+
+
+def test_all_writes_every_analysis(study):
+    root, _, _, results, skipped, path = study
+    assert skipped == {} and [r.name for r in results] == list(report.ANALYSES)
+    for r in results:
+        numbers = json.loads((root / "out" / f"{r.name}.json").read_text())
+        assert set(ISSUE_KEYS[r.name]) <= set(numbers), r.name
+        assert r.figures and all(p.exists() and p.stat().st_size > 5_000 for p in r.figures)
+        assert r.summary
+    cf = json.loads((root / "out" / "counterfactual.json").read_text())["algorithms"]
+    assert set(cf) == {"afpo", "map-elites", "mip"}
+    for entry in cf.values():
+        assert len(entry["accuracy"]) == len(entry["accuracy_body"]) == 15
+        assert entry["replay_check"]["reproduced"] == entry["replay_check"]["generations"] == 45
+    text = path.read_text()
+    assert text.count("<section") == len(results) and text.count("data:image/png;base64,") == sum(
+        len(r.figures) for r in results)
+
+
+def test_all_without_runs_skips_the_record_analyses(study, tmp_path):
+    _, land, _, _, _, _ = study
+    results, skipped, path = report.analyze("all", land, [], tmp_path, cache_dir=tmp_path / "cache")
+    assert [r.name for r in results] == list(report.LANDSCAPE_ANALYSES)
+    assert set(skipped) == set(report.RUN_ANALYSES) and "Not run" in path.read_text()
+
+
+def test_an_updated_landscape_is_used_as_t(study, tmp_path):
+    root, land, dirs, _, _, _ = study
+    manifest = report.write_update(land, dirs, tmp_path / "upd")
+    assert manifest["n_updated"] == json.loads((root / "out" / "landscape-update.json").read_text())["n_updated"]
+    again = report.analyze("champions", tmp_path / "upd", dirs[:1], tmp_path / "o", cache_dir=tmp_path / "c")
+    first = json.loads((root / "out" / "champions.json").read_text())
+    assert again.numbers["near_optimal_threshold"] == pytest.approx(first["near_optimal_threshold"])
+    with pytest.raises(ValueError, match="already an updated landscape"):
+        report.write_update(tmp_path / "upd", dirs, tmp_path / "upd2")
+
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def test_report_renders_in_a_headless_browser(study):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    executable = _chromium()
+    _, _, _, results, _, path = study
+    with sync_api.sync_playwright() as p:
+        try:
+            browser = p.chromium.launch(executable_path=executable, args=["--no-sandbox"])
+        except Exception as err:  # no browser binary on this machine
+            pytest.skip(f"no Chromium to launch: {err}")
+        page = browser.new_page()
+        errors = []
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.goto(path.resolve().as_uri())
+        images = page.eval_on_selector_all("img", "els => els.map(e => e.complete && e.naturalWidth > 0)")
+        sections = page.eval_on_selector_all("section h2", "els => els.map(e => e.textContent)")
+        browser.close()
+    assert images and all(images) and len(images) == sum(len(r.figures) for r in results)
+    assert len(sections) == len(results) and not errors
+
+
+def _cli(*args, cache):
+    env = {**os.environ, "VOXTAICHI_CACHE": str(cache)}
+    return subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=600, env=env)
+
+
+def test_cli_analyze(study, tmp_path):
+    root, land, dirs, _, _, _ = study
+    result = _cli("analyze", "counterfactual", "--landscape", str(land), *sum((["--runs", str(d)] for d in dirs[:2]), []),
+                  "--out", str(tmp_path), cache=root / "cache")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "counterfactual.json").exists() and "counterfactual.png" in result.stdout
+    missing = _cli("analyze", "champions", "--landscape", str(land), "--out", str(tmp_path), cache=root / "cache")
+    assert missing.returncode == 2 and "give --runs" in missing.stderr and "Traceback" not in missing.stderr
+    update = _cli("landscape", "update", "--landscape", str(land), "--runs", str(dirs[0]), "--out", str(tmp_path / "u"),
+                  cache=root / "cache")
+    assert update.returncode == 0, update.stderr
+    assert "updated" in update.stdout and (tmp_path / "u" / "manifest.json").exists()
