@@ -117,3 +117,10 @@ def test_cli_analyze(study, tmp_path):
                   cache=root / "cache")
     assert update.returncode == 0, update.stderr
     assert "updated" in update.stdout and (tmp_path / "u" / "manifest.json").exists()
+
+
+def test_analysis_imports_without_taichi():
+    code = ("import sys, analysis.report, analysis.coopt_stats, analysis.landscape_stats, analysis.inputs; "
+            "assert 'taichi' not in sys.modules, 'analysis imported taichi'")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 0, result.stderr
