@@ -2,7 +2,7 @@
 
 For random viable 3x3 bodies driven by random actions, one control step (5 env steps) at a time:
   * fast forward: the forward driver (`Simulator`, what `voxtaichi.rollout` uses);
-  * taped-driver forward: the differentiable driver's own forward (`DiffSimulator.forward`);
+  * taped-driver forward: the differentiable driver's own forward (`DiffSimulator.forward`; `forward_fast` is the fast one);
   * forward + backward: what one control step of a gradient costs (`step`, then `vjp`, which
     re-runs the segment under the tape);
   * closed loop: a torch episode (`voxtaichi.autograd.episode`, the paper's MLP) and its
@@ -64,12 +64,14 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
     from voxtaichi import autograd
     from voxtaichi.bodies import compile_bodies
     from voxtaichi.morphology import bodies_from_ids, enumerate_viable
+    from voxtaichi.physics.cache import thread_cache
+    from voxtaichi.tasks.walker import ACTION_REPEAT
 
     rng = np.random.default_rng(seed)
     rows = []
     for n in sizes:
         bodies = bodies_from_ids(rng.choice(enumerate_viable((3, 3)), n), (3, 3))
-        sim = autograd.simulator_for(compile_bodies(bodies), precision)
+        sim = thread_cache().diff_simulator(compile_bodies(bodies), ACTION_REPEAT, precision)
         state = sim.initial_state()
         action = rng.uniform(0.6, 1.6, (n, sim.n_actions))
         seeds = (rng.normal(size=(n, sim.env_steps, sim.dims[0], 2)),
@@ -88,9 +90,9 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
 
         row = dict(n=n, precision=precision)
         if timing:
-            row.update(fast_us=_per_env_step(lambda: sim.step(*state, action), env) * 1e6,
+            row.update(fast_us=_per_env_step(lambda: sim.forward_fast(*state, action), env) * 1e6,
                        taped_us=_per_env_step(lambda: sim.forward(*state, action), env) * 1e6,
-                       fwd_bwd_us=_per_env_step(lambda: (sim.step(*state, action),
+                       fwd_bwd_us=_per_env_step(lambda: (sim.forward_fast(*state, action),
                                                          sim.vjp(*state, action, *seeds)), env) * 1e6,
                        loop_fwd_us=_per_env_step(lambda: episode(20, False), 20 * env) * 1e6,
                        loop_fwd_bwd_us=_per_env_step(lambda: episode(20, True), 20 * env) * 1e6)

@@ -17,7 +17,7 @@ from voxtaichi.bodies import compile_bodies
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.physics import simulator as sim_module
 from voxtaichi.physics import substep as phases
-from voxtaichi.rollout import simulator_for
+from voxtaichi.physics.cache import thread_cache
 
 PHASES = ("reload", "substep", "collide", "integrate", "clamp_lengths")
 
@@ -32,7 +32,7 @@ def main():
     rng = np.random.default_rng(0)
     batch = compile_bodies(bodies_from_ids(rng.choice(enumerate_viable((3, 3)), args.robots),
                                            (3, 3)))
-    sim = simulator_for(batch, args.precision)
+    sim = thread_cache().simulator(batch, args.precision)
     snapshots = []
     for k in range(100):
         sim.set_actions(rng.uniform(0.6, 1.6, (args.robots, 9)))

@@ -46,6 +46,7 @@ from typing import Callable
 import numpy as np
 
 from evo import mlp
+from evo.evaluators import Evaluator
 
 _U64 = (1 << 64) - 1
 
@@ -336,9 +337,6 @@ class TrainResult:
     best_weights: np.ndarray
     n_episodes: int
     env_steps: int
-
-
-Evaluator = Callable[..., dict]
 
 
 def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *, seed: int,

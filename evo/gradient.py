@@ -115,7 +115,7 @@ def open_loop_policy(theta):
     """Open-loop actions 0.6 + sigmoid(theta[:, k]) for control step k; theta [M, K, A]."""
     import torch
 
-    return lambda k, _obs: mlp.ACTION_MIN + torch.sigmoid(theta[:, k])
+    return lambda k, _obs: ACTION_LOW + torch.sigmoid(theta[:, k])
 
 
 def open_loop_cell_actions(bodies: np.ndarray, theta: np.ndarray, horizon: int) -> np.ndarray:
@@ -175,10 +175,10 @@ def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64") -> tupl
 
 
 def _diff_simulator(bodies: np.ndarray, precision: str):
-    from voxtaichi.autograd import simulator_for
     from voxtaichi.bodies import compile_bodies
+    from voxtaichi.physics.cache import thread_cache
 
-    return simulator_for(compile_bodies(bodies), precision=precision, env_steps=ACTION_REPEAT)
+    return thread_cache().diff_simulator(compile_bodies(bodies), ACTION_REPEAT, precision=precision)
 
 
 def clip_per_body(grad, clip_norm: float):

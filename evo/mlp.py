@@ -1,96 +1,28 @@
-"""The paper's controller for evolution: sizes, PyTorch-style init, batched actions, torch twin.
+"""The paper's controller for evolution: PyTorch-style init and a torch twin.
 
-The flat layout and forward pass are the simulator's (``voxtaichi.mlp``): ``W1`` (hidden x obs,
-row-major), ``b1``, ``W2`` (cells x hidden, row-major), ``b2``, i.e. the order of
-``torch.nn.utils.parameters_to_vector`` over two ``nn.Linear`` layers, and
-``action = 0.6 + sigmoid(W2 @ relu(W1 @ obs + b1) + b2)`` in (0.6, 1.6). This module adds what
-evolution needs on top: named sizes, initialisation, and a torch module with the same layout.
+The flat layout, sizes (``MLPDims``, ``mlp_dims``, ``HIDDEN_DIM``) and forward pass are the
+simulator's (``voxtaichi.mlp``): ``W1`` (hidden x obs, row-major), ``b1``, ``W2`` (cells x
+hidden, row-major), ``b2``, i.e. the order of ``torch.nn.utils.parameters_to_vector`` over two
+``nn.Linear`` layers, and ``action = ACTION_LOW + sigmoid(W2 @ relu(W1 @ obs + b1) + b2)`` in
+(0.6, 1.6). This module adds what evolution needs on top: initialisation, and a torch module
+with the same layout.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import numpy as np
 
-from voxtaichi import mlp as _sim_mlp
-from voxtaichi.morphology import parse_grid
+from voxtaichi.mlp import HIDDEN_DIM, MLPDims, mlp_dims  # noqa: F401  (the controller's sizes)
+from voxtaichi.morphology import grid_shape
 from voxtaichi.physics.constants import ACTION_LOW
-
-HIDDEN_DIM = _sim_mlp.HIDDEN
-ACTION_MIN = ACTION_LOW
-
-
-def grid_shape(grid) -> tuple[int, int]:
-    """Normalises a grid given as "RxC" text or an (R, C) pair to (R, C).
-
-    Raises:
-        ValueError: if the grid is malformed or out of range (see ``parse_grid``).
-    """
-    return parse_grid(grid if isinstance(grid, str) else "x".join(str(int(s)) for s in grid))
 
 
 def grid_name(grid) -> str:
     """Canonical text of a grid, e.g. "3x3" for (3, 3) or " 3X3 "."""
     n_rows, n_cols = grid_shape(grid)
     return f"{n_rows}x{n_cols}"
-
-
-@dataclasses.dataclass(frozen=True)
-class MLPDims:
-    """Layer widths of the controller for one grid (from ``voxtaichi.mlp.mlp_dims``).
-
-    Attributes:
-        grid: (R, C).
-        obs_dim: observation width, 2 + 2 * (R + 1) * (C + 1) (COM velocity plus every
-            point mass of the full grid relative to the COM, zero-padded).
-        hidden_dim: hidden width (32 in the paper).
-        action_dim: one action per grid cell, R * C.
-        n_params: length of one flat weight vector (1417 for 3x3).
-    """
-
-    grid: tuple[int, int]
-    obs_dim: int
-    hidden_dim: int
-    action_dim: int
-    n_params: int
-
-    @property
-    def shapes(self) -> tuple[tuple[int, ...], ...]:
-        """Shapes of W1, b1, W2, b2, in flat-vector order."""
-        h, o, a = self.hidden_dim, self.obs_dim, self.action_dim
-        return (h, o), (h,), (a, h), (a,)
-
-    @property
-    def fan_ins(self) -> tuple[int, ...]:
-        """fan_in of the layer each of W1, b1, W2, b2 belongs to."""
-        return self.obs_dim, self.obs_dim, self.hidden_dim, self.hidden_dim
-
-    def split(self, weights: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Views (W1 (n, hidden, obs), b1 (n, hidden), W2 (n, cells, hidden), b2 (n, cells)).
-
-        Args:
-            weights: float array of shape (n, n_params).
-
-        Raises:
-            ValueError: if the last axis is not n_params long.
-        """
-        return _sim_mlp.unflatten(np.asarray(weights), self.grid, self.hidden_dim)
-
-
-def mlp_dims(grid, hidden_dim: int = HIDDEN_DIM) -> MLPDims:
-    """Controller sizes for robots on a grid.
-
-    Args:
-        grid: "RxC" text or an (R, C) pair.
-        hidden_dim: hidden width.
-
-    Returns:
-        The MLPDims; for "3x3": obs_dim 34, hidden_dim 32, action_dim 9, n_params 1417.
-    """
-    shape = grid_shape(grid)
-    return MLPDims(shape, *_sim_mlp.mlp_dims(shape, hidden_dim))
 
 
 @functools.cache
@@ -127,45 +59,6 @@ def _dims_cached(grid, hidden_dim: int) -> MLPDims:
     return mlp_dims(grid, hidden_dim)
 
 
-def _grid_for(obs_dim: int, n_params: int, hidden_dim: int) -> tuple[int, int]:
-    """A grid (R <= C) whose controller has these widths; raises ValueError if none has.
-
-    Only the widths matter to the forward pass, so R x C and C x R are interchangeable.
-    """
-    n_cells, rest = divmod(n_params - (obs_dim + 1) * hidden_dim, hidden_dim + 1)
-    side_sum = (obs_dim - 2) // 2 - 1 - n_cells  # (R+1)(C+1) = RC + R + C + 1
-    disc = side_sum * side_sum - 4 * n_cells
-    root = int(round(np.sqrt(max(disc, 0))))
-    rows, cols = (side_sum - root) // 2, (side_sum + root) // 2
-    if rest or rows < 1 or rows * cols != n_cells or rows + cols != side_sum:
-        raise ValueError(f"{n_params} weights and obs_dim {obs_dim} fit no grid's controller "
-                         f"with hidden_dim {hidden_dim}")
-    return rows, cols
-
-
-def mlp_actions(weights: np.ndarray, obs: np.ndarray, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
-    """Batched forward pass, one controller per observation row (the simulator's own).
-
-    Args:
-        weights: float64 array of shape (n, n_params), flat controllers.
-        obs: float array of shape (n, obs_dim); row i is fed to controller i.
-        hidden_dim: hidden width.
-
-    Returns:
-        float64 array of shape (n, action_dim): 0.6 + sigmoid(output), in (0.6, 1.6).
-
-    Raises:
-        ValueError: on mismatched batch sizes or widths.
-    """
-    weights, obs = np.asarray(weights, np.float64), np.asarray(obs, np.float64)
-    if obs.ndim != 2 or weights.ndim != 2 or len(obs) != len(weights):
-        raise ValueError(f"expected weights (n, W) and obs (n, obs_dim), got {weights.shape}, "
-                         f"{obs.shape}")
-    grid = _grid_for(obs.shape[1], weights.shape[1], hidden_dim)
-    with np.errstate(over="ignore"):
-        return ACTION_MIN + _sim_mlp.mlp_forward(weights, obs, grid, hidden_dim)
-
-
 @functools.cache
 def _torch_class():
     """Builds the torch module class on first use, so importing evo.mlp never imports torch."""
@@ -183,7 +76,7 @@ def _torch_class():
 
         def forward(self, obs):
             """Maps obs (..., obs_dim) to actions (..., action_dim) in (0.6, 1.6)."""
-            return ACTION_MIN + torch.sigmoid(self.out(torch.relu(self.hidden(obs))))
+            return ACTION_LOW + torch.sigmoid(self.out(torch.relu(self.hidden(obs))))
 
     return MLPController
 
@@ -199,7 +92,8 @@ def to_torch(weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM, dtype=None
 
     Returns:
         A torch.nn.Module whose ``parameters()`` are, in order, W1, b1, W2, b2 (so
-        ``parameters_to_vector`` gives back ``weights``) and whose forward equals mlp_actions.
+        ``parameters_to_vector`` gives back ``weights``) and whose forward equals the
+        simulator's controller (``ACTION_LOW + voxtaichi.mlp.mlp_forward``).
 
     Raises:
         ValueError: if weights has the wrong length.

@@ -5,6 +5,8 @@ import pytest
 import torch
 
 from evo import mlp
+from voxtaichi.mlp import mlp_forward
+from voxtaichi.physics.constants import ACTION_LOW
 
 
 @pytest.mark.parametrize("grid, sizes", [("3x3", (34, 32, 9, 1417)), ((2, 2), (20, 32, 4, 804)),
@@ -56,21 +58,12 @@ def test_numpy_forward_agrees_with_torch(grid):
     d = mlp.mlp_dims(grid)
     w = mlp.init_weights(rng, 5, grid) * 3.0
     obs = rng.normal(size=(5, d.obs_dim))
-    actions = mlp.mlp_actions(w, obs)
+    actions = ACTION_LOW + mlp_forward(w, obs, grid)
     assert actions.shape == (5, d.action_dim)
     assert np.all((actions > 0.6) & (actions < 1.6))
     for i in range(5):
         ref = mlp.to_torch(w[i], grid)(torch.from_numpy(obs[i])).detach().numpy()
         np.testing.assert_allclose(actions[i], ref, rtol=0, atol=1e-12)
-
-
-def test_numpy_forward_matches_simulator_policy():
-    from voxtaichi.mlp import mlp_forward
-
-    rng = np.random.default_rng(2)
-    w = mlp.init_weights(rng, 4, "3x3")
-    obs = rng.normal(size=(4, 34))
-    np.testing.assert_array_equal(mlp.mlp_actions(w, obs), 0.6 + mlp_forward(w, obs, (3, 3)))
 
 
 def test_torch_module_is_differentiable():
@@ -83,8 +76,10 @@ def test_torch_module_is_differentiable():
 def test_forward_rejects_mismatched_shapes():
     w = mlp.init_weights(np.random.default_rng(0), 2, "3x3")
     with pytest.raises(ValueError):
-        mlp.mlp_actions(w, np.zeros((3, 34)))
+        mlp_forward(w, np.zeros((3, 34)), "3x3")
     with pytest.raises(ValueError):
-        mlp.mlp_actions(w, np.zeros((2, 33)))
+        mlp_forward(w, np.zeros((2, 33)), "3x3")
+    with pytest.raises(ValueError):
+        mlp_forward(w[:, :-1], np.zeros((2, 34)), "3x3")
     with pytest.raises(ValueError):
         mlp.to_torch(w[0, :-1], "3x3")

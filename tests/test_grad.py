@@ -12,6 +12,7 @@ from evo.afpo import AFPOConfig
 from evo.gradient import GradConfig, clip_per_body, compare, mlp_policy, open_loop_policy
 from voxtaichi import autograd
 from voxtaichi.bodies import compile_bodies
+from voxtaichi.physics.cache import thread_cache
 from voxtaichi.tasks import walker
 
 WALKER = [[3, 3, 3], [3, 0, 3], [3, 0, 3]]
@@ -23,7 +24,7 @@ BODIES = np.array([WALKER, MIXED, SOFT, UNSTABLE["body"]])
 
 @pytest.fixture(scope="module")
 def sim():
-    return autograd.simulator_for(compile_bodies(BODIES))
+    return thread_cache().diff_simulator(compile_bodies(BODIES), walker.ACTION_REPEAT)
 
 
 def _actuator_actions(sim, cell_actions):
@@ -48,7 +49,7 @@ def test_forward_equals_forward_driver_bit_for_bit(sim):
     live = np.ones(len(BODIES), bool)
     done_at = np.full(len(BODIES), -1)
     for k in range(20):
-        a = sim.step(*fast, actions[:, k], live)
+        a = sim.forward_fast(*fast, actions[:, k], live)
         b = sim.forward(*diff, actions[:, k], live)
         np.testing.assert_array_equal(a[3], b[3])
         np.testing.assert_array_equal(a[0][a[3]], b[0][b[3]])
@@ -84,7 +85,7 @@ def test_segment_gradients_match_finite_differences(sim, where):
     if where == "ground":       # mid-stride: the initial state sits exactly on contact boundaries
         state = sim.initial_state()
         for _ in range(3):
-            x_env, v, vt, _ = sim.step(*state, action, running)
+            x_env, v, vt, _ = sim.forward_fast(*state, action, running)
             state = x_env[:, -1], v, vt
     n_pts = sim.dims[0]
     w_x = rng.normal(size=(len(BODIES), sim.env_steps, n_pts, 2))
@@ -118,9 +119,9 @@ def test_torch_observation_and_com_equal_numpy():
     rng = np.random.default_rng(2)
     n_points = np.array([16, 12, 14])
     pos, vel = rng.normal(size=(2, 3, 16, 2))
-    obs = autograd.observation(torch.from_numpy(pos), torch.from_numpy(vel), n_points, 34)
+    obs = walker.observation(torch.from_numpy(pos), torch.from_numpy(vel), n_points, 34)
     np.testing.assert_array_equal(obs.numpy(), walker.observation(pos, vel, n_points, 34))
-    np.testing.assert_array_equal(autograd.center_of_mass(torch.from_numpy(pos), n_points).numpy(),
+    np.testing.assert_array_equal(walker.center_of_mass(torch.from_numpy(pos), n_points).numpy(),
                                   walker.center_of_mass(pos, n_points))
 
 

@@ -4,14 +4,15 @@ re-initialises Taichi, so they live apart from tests/test_grad.py."""
 import numpy as np
 import pytest
 
-from voxtaichi import autograd, runtime
+from voxtaichi import runtime
 from voxtaichi.bodies import compile_bodies
+from voxtaichi.physics.cache import thread_cache
 
 MIXED = np.array([[[1, 3, 4], [2, 4, 1], [3, 0, 3]]])
 
 
 def _one_segment(precision="f64", validation=False, lift=0.0):
-    sim = autograd.simulator_for(compile_bodies(MIXED), precision=precision, env_steps=1)
+    sim = thread_cache().diff_simulator(compile_bodies(MIXED), 1, precision=precision)
     x, v, vt = sim.initial_state()
     x = x + np.array([0.0, lift], dtype=x.dtype)
     action = np.full((1, sim.n_actions), 1.3)
@@ -38,7 +39,7 @@ def test_f32_forward_and_gradients():
     reference = _one_segment("f64", lift=0.3)[1]
     sim, grads, inputs = _one_segment("f32", lift=0.3)
     assert sim.x.dtype == runtime.real_type("f32")
-    fast, diff = sim.step(*inputs), sim.forward(*inputs)
+    fast, diff = sim.forward_fast(*inputs), sim.forward(*inputs)
     for a, b in zip(fast, diff):
         np.testing.assert_array_equal(a, b)
     for g32, g64 in zip(grads, reference):

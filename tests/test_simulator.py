@@ -7,7 +7,7 @@ import voxtaichi
 from voxtaichi.bodies import compile_bodies, compile_body
 from voxtaichi.morphology import InvalidBodyError, bodies_from_ids, enumerate_viable
 from voxtaichi.physics.simulator import STOPPED, UNSTABLE, Simulator
-from voxtaichi.rollout import simulator_for
+from voxtaichi.physics.cache import thread_cache
 from voxtaichi.tasks import walker
 
 WALKER = np.array([[3, 3, 3], [3, 0, 3], [3, 0, 3]])
@@ -77,7 +77,7 @@ def test_non_finite_robot_ends_unstable_without_disturbing_others():
 
 def test_stopped_robot_stops_changing():
     bodies, actions = _random_batch(2, seed=4)
-    sim = simulator_for(compile_bodies(bodies))
+    sim = thread_cache().simulator(compile_bodies(bodies))
     sim.set_actions(actions[:, 0])
     sim.step(5)
     sim.stop(np.array([True, False]))

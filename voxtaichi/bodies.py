@@ -238,6 +238,19 @@ class Bodies:
     def max_voxels(self) -> int:
         return self.voxel_corners.shape[1]
 
+    @property
+    def grid(self) -> tuple[int, int]:
+        """(rows, cols) of the smallest grid holding every body of the batch."""
+        return tuple(int(s) for s in np.max([cb.body.shape for cb in self.compiled], axis=0))
+
+
+def grid_capacity(grid) -> tuple[int, int, int]:
+    """(points, springs, voxels) of a completely filled (rows, cols) grid: the padding every
+    batch of that grid shares, so that one compiled simulator serves all of them."""
+    rows, cols = grid
+    return ((rows + 1) * (cols + 1), rows * (cols + 1) + (rows + 1) * cols + 2 * rows * cols,
+            rows * cols)
+
 
 def _pad(arrays, fill, dtype):
     n = max(1, max(len(a) for a in arrays))

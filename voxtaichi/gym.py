@@ -56,12 +56,11 @@ class _WalkerBatch:
     """
 
     def __init__(self, bodies: list[np.ndarray], precision: str, arch: str):
-        from voxtaichi.bodies import compile_bodies
+        from voxtaichi.bodies import compile_bodies, grid_capacity
         from voxtaichi.physics.simulator import Simulator
-        from voxtaichi.rollout import grid_capacity
 
-        self.grid = tuple(int(s) for s in np.max([b.shape for b in bodies], axis=0))
         self.compiled = compile_bodies(bodies)
+        self.grid = self.compiled.grid
         dims = grid_capacity(self.grid)
         self.sim = Simulator(len(bodies), *dims, precision=precision, arch=arch,
                              max_steps_per_call=1, max_actions=dims[2])
@@ -69,7 +68,7 @@ class _WalkerBatch:
         self.n_points = self.compiled.n_points
         self.n_actuators = self.compiled.n_actuators
         self.max_actuators = int(self.n_actuators.max())
-        self.obs_dim = 2 + 2 * dims[0]            # the grid's full padding (34 for 3x3)
+        self.obs_dim = walker.grid_observation_dim(self.grid)   # 34 for 3x3
         self._initial = self.sim.get_state()
         self.com = walker.center_of_mass(self.sim.stored()[0], self.n_points)
         self._initial_com = self.com.copy()
@@ -108,12 +107,9 @@ class _WalkerBatch:
 
         self.sim.set_actions(actions)
         after = self.sim.step(1)[:, 0]
-        status, _ = self.sim.status_and_time()
-        unstable = status == UNSTABLE
-        com_after = walker.center_of_mass(after, self.n_points)
-        reward, terminated, reached = walker.step_rewards(self.com[:, 0], com_after[:, 0],
-                                                          unstable)
-        self.com = com_after
+        unstable = self.sim.status_and_time()[0] == UNSTABLE
+        self.com, reward, terminated, reached = walker.env_step(self.com, after, ~unstable,
+                                                                self.n_points)
         return reward, terminated, unstable, reached
 
 
@@ -155,15 +151,15 @@ class WalkerEnv(gymnasium.Env):
         self.n_actuators = int(self._batch.n_actuators[0])
         cells = self._batch.compiled.actuator_cells[0]
         self.actuator_cells = cells[cells >= 0].copy()   # row-major cell of each action entry
-        self.observation_space = spaces.Box(-np.inf, np.inf, (2 + 2 * self.n_points,),
-                                            np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf,
+                                            (walker.observation_dim(self.n_points),), np.float64)
         self.action_space = spaces.Box(c.ACTION_LOW, c.ACTION_HIGH, (self.n_actuators,),
                                        np.float64)
         self._renderer = None
         self._t, self._return = 0, 0.0
 
     def _obs(self) -> np.ndarray:
-        return self._batch.observe(2 + 2 * self.n_points)[0]
+        return self._batch.observe(self.observation_space.shape[0])[0]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start a new episode (Walker-v0 has no randomness: every episode starts alike)."""

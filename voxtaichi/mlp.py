@@ -2,47 +2,103 @@
 
 Layout of the flat parameter vector (PyTorch `nn.Linear` order): W1 [hidden, obs] row-major,
 b1 [hidden], W2 [cells, hidden] row-major, b2 [cells]. For 3x3 grids: 34 -> 32 -> 9, 1417
-parameters. The observation has 2 + 2 * (points of the full grid) entries.
+parameters. The observation is `voxtaichi.tasks.walker.grid_observation_dim(grid)` wide and
+the action is ACTION_LOW + sigmoid(output), inside the action range [0.6, 1.6].
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-HIDDEN = 32
+from voxtaichi.morphology import grid_shape
+from voxtaichi.tasks.walker import grid_observation_dim
+
+HIDDEN_DIM = 32
 
 
-def mlp_dims(grid, hidden: int = HIDDEN) -> tuple[int, int, int, int]:
-    """(obs_dim, hidden, n_out, n_weights) of the controller for bodies of `grid` (rows, cols)."""
-    rows, cols = grid
-    obs_dim = 2 + 2 * (rows + 1) * (cols + 1)
-    n_out = rows * cols
-    return obs_dim, hidden, n_out, hidden * obs_dim + hidden + n_out * hidden + n_out
+@dataclasses.dataclass(frozen=True)
+class MLPDims:
+    """Layer widths of the controller for one grid.
+
+    Attributes:
+        grid: (R, C).
+        obs_dim: observation width, 2 + 2 * (R + 1) * (C + 1) (COM velocity plus every
+            point mass of the full grid relative to the COM, zero-padded).
+        hidden_dim: hidden width (32 in the paper).
+        action_dim: one action per grid cell, R * C.
+        n_params: length of one flat weight vector (1417 for 3x3).
+    """
+
+    grid: tuple[int, int]
+    obs_dim: int
+    hidden_dim: int
+    action_dim: int
+    n_params: int
+
+    @property
+    def shapes(self) -> tuple[tuple[int, ...], ...]:
+        """Shapes of W1, b1, W2, b2, in flat-vector order."""
+        h, o, a = self.hidden_dim, self.obs_dim, self.action_dim
+        return (h, o), (h,), (a, h), (a,)
+
+    @property
+    def fan_ins(self) -> tuple[int, ...]:
+        """fan_in of the layer each of W1, b1, W2, b2 belongs to."""
+        return self.obs_dim, self.obs_dim, self.hidden_dim, self.hidden_dim
+
+    def split(self, weights: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Views (W1 [N, hidden, obs], b1 [N, hidden], W2 [N, cells, hidden], b2 [N, cells]).
+
+        Args:
+            weights: float [N, n_params].
+
+        Raises:
+            ValueError: if the last axis is not n_params long.
+        """
+        weights = np.asarray(weights)
+        if weights.shape[-1] != self.n_params:
+            raise ValueError(f"expected {self.n_params} weights for grid {self.grid}, got "
+                             f"{weights.shape[-1]}")
+        n, (h, o, a) = weights.shape[0], (self.hidden_dim, self.obs_dim, self.action_dim)
+        i = h * o
+        w1 = weights[:, :i].reshape(n, h, o)
+        b1 = weights[:, i:i + h]
+        i += h
+        w2 = weights[:, i:i + a * h].reshape(n, a, h)
+        b2 = weights[:, i + a * h:]
+        return w1, b1, w2, b2
 
 
-def unflatten(weights: np.ndarray, grid, hidden: int = HIDDEN):
-    """Views (W1 [N, h, obs], b1 [N, h], W2 [N, out, h], b2 [N, out]) of flat weights [N, W]."""
-    obs_dim, hidden, n_out, n_weights = mlp_dims(grid, hidden)
-    if weights.shape[-1] != n_weights:
-        raise ValueError(f"expected {n_weights} weights for grid {grid}, got {weights.shape[-1]}")
-    n = weights.shape[0]
-    i = hidden * obs_dim
-    w1 = weights[:, :i].reshape(n, hidden, obs_dim)
-    b1 = weights[:, i:i + hidden]
-    i += hidden
-    w2 = weights[:, i:i + n_out * hidden].reshape(n, n_out, hidden)
-    b2 = weights[:, i + n_out * hidden:]
-    return w1, b1, w2, b2
+def mlp_dims(grid, hidden_dim: int = HIDDEN_DIM) -> MLPDims:
+    """Controller sizes for robots on a grid.
+
+    Args:
+        grid: "RxC" text or an (R, C) pair.
+        hidden_dim: hidden width.
+
+    Returns:
+        The MLPDims; for "3x3": obs_dim 34, hidden_dim 32, action_dim 9, n_params 1417.
+
+    Raises:
+        ValueError: if the grid is malformed or out of range.
+    """
+    rows, cols = grid_shape(grid)
+    obs_dim, n_out = grid_observation_dim((rows, cols)), rows * cols
+    return MLPDims((rows, cols), obs_dim, hidden_dim, n_out,
+                   hidden_dim * obs_dim + hidden_dim + n_out * hidden_dim + n_out)
 
 
-def mlp_forward(weights: np.ndarray, obs: np.ndarray, grid, hidden: int = HIDDEN) -> np.ndarray:
+def mlp_forward(weights: np.ndarray, obs: np.ndarray, grid,
+                hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
     """sigmoid(W2 relu(W1 obs + b1) + b2) for each robot: float [N, cells] in (0, 1).
 
     Args:
         weights: float64 [N, W] flat parameters, one controller per robot.
         obs: float64 [N, obs_dim] padded observations.
     """
-    w1, b1, w2, b2 = unflatten(weights, grid, hidden)
+    w1, b1, w2, b2 = mlp_dims(grid, hidden_dim).split(weights)
     h = np.maximum(np.einsum("nij,nj->ni", w1, obs) + b1, 0.0)
     z = np.einsum("nij,nj->ni", w2, h) + b2
     with np.errstate(over="ignore"):            # exp overflow is the sigmoid's limit 0

@@ -36,8 +36,12 @@ def parse_grid(text: str) -> tuple[int, int]:
     return grid
 
 
-def _grid(grid) -> tuple[int, int]:
-    """Normalises a grid given as "RxC" text or an (R, C) pair, so every API accepts both."""
+def grid_shape(grid) -> tuple[int, int]:
+    """Normalises a grid given as "RxC" text or an (R, C) pair to (R, C), so every API accepts both.
+
+    Raises:
+        ValueError: if the grid is malformed or out of range (see `parse_grid`).
+    """
     if isinstance(grid, str):
         return parse_grid(grid)
     try:
@@ -201,7 +205,7 @@ def _digits(ids: np.ndarray, n_cells: int) -> np.ndarray:
 
 def bodies_from_ids(ids, grid) -> np.ndarray:
     """Bodies int8 [N, R, C] for ids [N] on grid (R, C) or "RxC"."""
-    grid = _grid(grid)
+    grid = grid_shape(grid)
     ids = _check_ids(ids, grid)
     return _digits(ids, grid[0] * grid[1]).reshape(len(ids), *grid)
 
@@ -254,7 +258,7 @@ def _viable_table(grid: tuple[int, int], min_actuators: int) -> np.ndarray:
 
 def enumerate_viable(grid, min_actuators: int = 3) -> np.ndarray:
     """Sorted int64 ids of every viable body on grid (R, C) or "RxC" (1,305,840 for 3x3)."""
-    return np.flatnonzero(_viable_table(_grid(grid), min_actuators)).astype(np.int64)
+    return np.flatnonzero(_viable_table(grid_shape(grid), min_actuators)).astype(np.int64)
 
 
 def neighbours(ids, grid, min_actuators: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -267,7 +271,7 @@ def neighbours(ids, grid, min_actuators: int = 3) -> tuple[np.ndarray, np.ndarra
         (offsets int64 [M+1], neighbour_ids int64 [K]); row i is
         neighbour_ids[offsets[i]:offsets[i+1]], sorted ascending.
     """
-    grid = _grid(grid)
+    grid = grid_shape(grid)
     ids = _check_ids(ids, grid)
     n_cells = grid[0] * grid[1]
     table = _viable_table(grid, min_actuators)

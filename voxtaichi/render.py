@@ -352,7 +352,7 @@ def check_weights(weights, grid, source: str = "weights") -> np.ndarray:
     """
     from voxtaichi.mlp import mlp_dims
 
-    n_weights = mlp_dims(tuple(grid))[3]
+    n_weights = mlp_dims(tuple(grid)).n_params
     weights = np.asarray(weights)
     if weights.ndim == 2 and weights.shape[0] == 1:
         weights = weights[0]

@@ -55,15 +55,14 @@ class ControlPenalty(gymnasium.RewardWrapper, gymnasium.utils.RecordConstructorA
 
 class PaddedObservation(gymnasium.ObservationWrapper, gymnasium.utils.RecordConstructorArgs):
     """Zero-pads observations to `obs_dim` entries (default: the paper's width for the body's
-    grid, 2 + 2 * (R + 1) * (C + 1), i.e. 34 for 3x3)."""
+    grid, `walker.grid_observation_dim`, i.e. 34 for 3x3)."""
 
     def __init__(self, env: gymnasium.Env, obs_dim: int | None = None):
         gymnasium.utils.RecordConstructorArgs.__init__(self, obs_dim=obs_dim)
         gymnasium.ObservationWrapper.__init__(self, env)
         width = env.observation_space.shape[0]
         if obs_dim is None:
-            rows, cols = env.unwrapped.body.shape
-            obs_dim = 2 + 2 * (rows + 1) * (cols + 1)
+            obs_dim = walker.grid_observation_dim(env.unwrapped.body.shape)
         if obs_dim < width:
             raise ValueError(f"obs_dim ({obs_dim}) is smaller than the observation ({width})")
         self.obs_dim = int(obs_dim)

@@ -37,8 +37,10 @@ RIGID_CLAMP_GAIN = 0.5
 PARALLEL_EPS = 0.0001              # |det| below this: segments count as parallel
 DEGENERATE_EDGE = 0.000001
 FAR_DISTANCE = 1000.0
+DIVERGED = 1e30                    # |x| or |v| not below this (or NaN): the state has diverged
 
-ACTION_LOW, ACTION_HIGH = 0.6, 1.6
+ACTION_LOW, ACTION_HIGH = 0.6, 1.6  # actions are clipped to this range (the MLP's output is
+                                    # ACTION_LOW + sigmoid, inside it)
 
 # Walker-v0 world: a 100 x 1 ground of fixed voxels with its bottom-left at cell (0, 0); the
 # robot's body array has its bottom-left at cell (1, 1).

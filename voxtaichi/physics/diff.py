@@ -213,8 +213,9 @@ class DiffSimulator:
         return (self._pad(x, n_pts, (2,)), self._pad(v, n_pts, (2,)), self._pad(vt, n_pts, (2,)),
                 self._pad(action, self.n_actions), run)
 
-    def step(self, x, v, vt, action, running=None):
-        """One segment by the fast forward driver (the one `voxtaichi.rollout` uses).
+    def forward_fast(self, x, v, vt, action, running=None):
+        """One segment by the fast forward driver (the one `voxtaichi.rollout` uses); no
+        gradient, and bit for bit the trajectory of `forward`.
 
         Args:
             x, v, vt: float [N, P, 2] state (positions, RK4 velocities, true velocities).
@@ -240,7 +241,8 @@ class DiffSimulator:
         return x_env, state[:, 1], state[:, 3], completed
 
     def forward(self, x, v, vt, action, running=None):
-        """One segment by this differentiable driver (same arguments and results as `step`)."""
+        """One segment by this differentiable driver (same arguments and results as
+        `forward_fast`)."""
         self._check_live()
         self._run(*self._inputs(x, v, vt, action, running))
         return self._outputs()

@@ -83,8 +83,8 @@ def recorded_substep(body: ti.template(), st: ti.template(), tmp: ti.template(),
         set_row(st.v_true, p, (x - row(st.x_prev, p)) / c.DT)
         set_row(st.x_prev, p, x)
         v = row(st.v, p)
-        if not (ti.abs(x[0]) < 1e30 and ti.abs(x[1]) < 1e30 and ti.abs(v[0]) < 1e30
-                and ti.abs(v[1]) < 1e30):
+        if not (ti.abs(x[0]) < c.DIVERGED and ti.abs(x[1]) < c.DIVERGED
+                and ti.abs(v[0]) < c.DIVERGED and ti.abs(v[1]) < c.DIVERGED):
             finite = False
     return crowded or not finite
 
