@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 
 from evo.records import TRAJECTORY, load_landscape, read_manifest
+from voxtaichi.gaits import gait_family
 from voxtaichi.morphology import format_body
-
-EPISODE_STEPS = 500
+from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
 
 def method_label(config: dict) -> str:
@@ -67,7 +67,7 @@ def afpo_curves(directory, ids) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     for i in ids:
         best = np.asarray(frame.loc[int(i), TRAJECTORY], np.float64)
         generations = np.arange(1, len(best) + 1)
-        curves[int(i)] = ((pop + generations * (pop + newcomers)) * EPISODE_STEPS, best)
+        curves[int(i)] = ((pop + generations * (pop + newcomers)) * MAX_ENV_STEPS, best)
     return curves
 
 
@@ -107,7 +107,7 @@ def summary_table(reports: list[dict], long_afpo: dict | None = None, long_label
                              env_steps=int(steps[-1]), fitness=float(best[-1])))
         if screen is not None:
             rows.append(dict(morphology_id=body_id, body=body, method="best travelling wave (no training)",
-                             env_steps=12 * EPISODE_STEPS, fitness=_screened(screen, body_id)))
+                             env_steps=len(gait_family()) * MAX_ENV_STEPS, fitness=_screened(screen, body_id)))
     return pd.DataFrame(rows)
 
 

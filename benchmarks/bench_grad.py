@@ -65,6 +65,7 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
     from voxtaichi.bodies import compile_bodies
     from voxtaichi.morphology import bodies_from_ids, enumerate_viable
     from voxtaichi.physics.cache import thread_cache
+    from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
     from voxtaichi.tasks.walker import ACTION_REPEAT
 
     rng = np.random.default_rng(seed)
@@ -73,7 +74,7 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
         bodies = bodies_from_ids(rng.choice(enumerate_viable((3, 3)), n), (3, 3))
         sim = thread_cache().diff_simulator(compile_bodies(bodies), ACTION_REPEAT, precision)
         state = sim.initial_state()
-        action = rng.uniform(0.6, 1.6, (n, sim.n_actions))
+        action = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, sim.n_actions))
         seeds = (rng.normal(size=(n, sim.env_steps, sim.dims[0], 2)),
                  *rng.normal(size=(2, n, sim.dims[0], 2)))
         env = sim.env_steps

@@ -32,7 +32,7 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
     for precision in precisions:
         for n in sizes:
             bodies = bodies_from_ids(rng.choice(viable, n), (3, 3))
-            actions = rng.uniform(0.6, 1.6, (n, n_control_steps, 9))
+            actions = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, n_control_steps, 9))
             voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch)
             start = time.perf_counter()
             out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch)

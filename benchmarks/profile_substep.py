@@ -18,6 +18,7 @@ from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.physics import simulator as sim_module
 from voxtaichi.physics import substep as phases
 from voxtaichi.physics.cache import thread_cache
+from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 
 PHASES = ("reload", "substep", "collide", "integrate", "clamp_lengths")
 
@@ -35,7 +36,7 @@ def main():
     sim = thread_cache().simulator(batch, args.precision)
     snapshots = []
     for k in range(100):
-        sim.set_actions(rng.uniform(0.6, 1.6, (args.robots, 9)))
+        sim.set_actions(rng.uniform(ACTION_LOW, ACTION_HIGH, (args.robots, 9)))
         sim.step(5)
         if k % 20 == 10:
             snapshots.append(sim.get_state())

@@ -217,18 +217,6 @@ def check_chunk(path) -> pa.Schema:
     return schema
 
 
-def chunk_num_rows(path) -> int:
-    """Rows in a chunk file, from its footer.
-
-    Raises:
-        LandscapeFileError: if the file is not readable Parquet.
-    """
-    try:
-        return pq.read_metadata(path).num_rows
-    except (OSError, pa.ArrowException) as e:
-        raise LandscapeFileError(f"{path}: not a readable Parquet file ({e})") from None
-
-
 def read_column(path, name: str) -> np.ndarray:
     """One scalar column of a chunk file as a NumPy array.
 

@@ -22,8 +22,11 @@ def test_waves_lag_a_quarter_cycle_per_column_or_row():
     leading = travelling_wave((2, 3), 8, period=4, direction=-1)
     assert np.allclose(leading[:-1, 1], leading[1:, 0])                 # one column right: one step earlier
     assert along_cols.min() >= 0.6 and along_cols.max() <= 1.6
+    np.testing.assert_allclose(along_cols[4:], along_cols[:-4], atol=1e-12)   # period 4 control steps
     with pytest.raises(ValueError, match="axis"):
         travelling_wave((3, 3), 4, axis="diagonal")
+    with pytest.raises(ValueError, match="period"):
+        travelling_wave((3, 3), 5, period=0)
 
 
 def test_screen_takes_each_bodys_best_gait_independent_of_batch_size():

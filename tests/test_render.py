@@ -1,4 +1,4 @@
-"""Rendering: episode frames and GIFs, morphology pictures, the default gait, and the CLI."""
+"""Rendering: episode frames and GIFs, morphology pictures, and the CLI."""
 
 import subprocess
 import sys
@@ -12,7 +12,6 @@ from PIL import Image
 import voxtaichi
 from voxtaichi import render
 from voxtaichi.bodies import compile_body
-from voxtaichi.gaits import travelling_wave
 from voxtaichi.morphology import H_ACT, RIGID, SOFT, V_ACT, InvalidBodyError, parse_body
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,18 +47,6 @@ def _ground_left_edge(frame):
     row = frame[CFG.height - CFG.ground_px + CFG.voxel_px // 2].astype(int)
     dark = np.flatnonzero((np.abs(row - render.COLORS[RIGID]) <= 12).all(axis=1))
     return int(dark[0])
-
-
-# ---------------------------------------------------------------------- gait
-def test_travelling_wave_is_periodic_and_lags_by_column():
-    a = travelling_wave((3, 3), 12, period=4)
-    assert a.shape == (12, 9)
-    assert a.min() >= 0.6 - 1e-12 and a.max() <= 1.6 + 1e-12
-    np.testing.assert_allclose(a[4:], a[:-4], atol=1e-12)          # period 4 control steps
-    np.testing.assert_allclose(a[1:, 1], a[:-1, 0], atol=1e-12)    # column 1 lags a step
-    np.testing.assert_array_equal(a[:, 0], a[:, 3])                # same column, next row
-    with pytest.raises(ValueError):
-        travelling_wave((3, 3), 5, period=0)
 
 
 # ---------------------------------------------------------------------- frames

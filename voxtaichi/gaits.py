@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
+
 
 def travelling_wave(grid, n_control_steps: int, period: int = 4, direction: int = 1,
                     axis: str = "col") -> np.ndarray:
@@ -36,7 +38,8 @@ def travelling_wave(grid, n_control_steps: int, period: int = 4, direction: int 
         raise ValueError(f"axis must be 'col' or 'row', got {axis!r}")
     k = np.arange(n_control_steps)[:, None]
     rank = np.tile(np.arange(cols), rows) if axis == "col" else np.repeat(np.arange(rows), cols)
-    return 1.1 + 0.5 * np.sin(2 * np.pi * (k / period - direction * rank[None, :] / 4))
+    mid, half = (ACTION_LOW + ACTION_HIGH) / 2, (ACTION_HIGH - ACTION_LOW) / 2
+    return mid + half * np.sin(2 * np.pi * (k / period - direction * rank[None, :] / 4))
 
 
 GAIT_PERIODS = (2, 4, 8)

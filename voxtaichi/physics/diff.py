@@ -368,6 +368,15 @@ class DiffSimulator:
             xs, vs = self.xs[t, stage - 1, b, p], self.vs[t, stage - 1, b, p]
         return xs, vs
 
+    # Phase order of a substep (EvoGym's): contact forces, rest lengths, RK4 (per stage: spring
+    # forces, then points), soft length clamp, rigid clamp, true velocity and instability. It is
+    # written twice, in substep.recorded_substep (fast driver) and DiffSimulator._substep (autodiff
+    # driver), because Taichi cannot share it: the fast driver runs a robot's phases as serial
+    # loops on robot-local structs inside one parallel loop over robots (runtime RK4 stage loop,
+    # early exit on instability), while reverse-mode autodiff needs every phase as its own
+    # top-level loop of a kernel over time-indexed global fields (each element written once per
+    # loop), and one ti.func cannot be both. The formulas are shared (formulas.py); the order is
+    # guarded by tests/test_grad.py::test_forward_equals_forward_driver_bit_for_bit.
     @ti.kernel
     def _substep(self, t: ti.i32):
         """One substep, slot t -> t + 1, in EvoGym's order; each loop is one phase."""

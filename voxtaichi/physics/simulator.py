@@ -20,6 +20,11 @@ from voxtaichi.physics.substep import apply_actions, substep
 
 RUNNING, UNSTABLE, STOPPED = 0, 1, 2
 
+# A robot's voxels packed as int rows (`voxel_i[b, v]`): corner points (TL, TR, BR, BL), side
+# springs (top, right, bottom, left), surface flags of those sides, grid cell (row, col), and
+# at VOXEL_SURFACE_LIST the voxel index of the v-th surface voxel.
+VOXEL_CORNERS, VOXEL_SIDES, VOXEL_SURFACE, VOXEL_CELL, VOXEL_SURFACE_LIST = 0, 4, 8, 12, 14
+VOXEL_INTS = 15
 
 
 class Simulator:
@@ -189,9 +194,6 @@ class Simulator:
             getattr(self, name).from_numpy(np.asarray(state[name]))
 
 
-VOXEL_INTS = 15          # per voxel: corners (4), sides (4), surface flags (4), cell (2), and
-                         # at index 14 the voxel index of the i-th surface voxel
-
 _LAYOUTS: dict = {}
 
 
@@ -235,11 +237,12 @@ def _load_body(b, body: ti.template(), counts: ti.template(), spring_i: ti.templ
         body.rest0[s], body.k[s] = spring_f[b, s, 0], spring_f[b, s, 1]
     for v in range(voxel_i.shape[1]):
         for j in ti.static(range(4)):
-            body.corner[v, j] = voxel_i[b, v, j]
-            body.side[v, j] = voxel_i[b, v, 4 + j]
-            body.surf[v, j] = voxel_i[b, v, 8 + j]
-        body.cell[v, 0], body.cell[v, 1] = voxel_i[b, v, 12], voxel_i[b, v, 13]
-        body.surface_voxel[v] = voxel_i[b, v, 14]
+            body.corner[v, j] = voxel_i[b, v, VOXEL_CORNERS + j]
+            body.side[v, j] = voxel_i[b, v, VOXEL_SIDES + j]
+            body.surf[v, j] = voxel_i[b, v, VOXEL_SURFACE + j]
+        body.cell[v, 0] = voxel_i[b, v, VOXEL_CELL]
+        body.cell[v, 1] = voxel_i[b, v, VOXEL_CELL + 1]
+        body.surface_voxel[v] = voxel_i[b, v, VOXEL_SURFACE_LIST]
     for i in range(body.n_rigid):
         body.rigid[i] = rigid[b, i]
 

@@ -12,11 +12,11 @@ length clamps, true velocity, instability check.
 import taichi as ti
 
 from voxtaichi.physics import constants as c
-BOX_MARGIN = 1e-7
-
 from voxtaichi.physics.formulas import (
     boxes_overlap, clamp_correction, contact_forces, driven_goal, line_distance, point_force,
     point_in_voxel, relaxed_rest_length, segments_intersect, spring_force, voxel_box)
+
+BOX_MARGIN = 1e-7
 
 
 @ti.func
@@ -64,6 +64,15 @@ def substep(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
     return recorded_substep(body, st, tmp, None)
 
 
+# Phase order of a substep (EvoGym's): contact forces, rest lengths, RK4 (per stage: spring
+# forces, then points), soft length clamp, rigid clamp, true velocity and instability. It is
+# written twice, in substep.recorded_substep (fast driver) and DiffSimulator._substep (autodiff
+# driver), because Taichi cannot share it: the fast driver runs a robot's phases as serial
+# loops on robot-local structs inside one parallel loop over robots (runtime RK4 stage loop,
+# early exit on instability), while reverse-mode autodiff needs every phase as its own
+# top-level loop of a kernel over time-indexed global fields (each element written once per
+# loop), and one ti.func cannot be both. The formulas are shared (formulas.py); the order is
+# guarded by tests/test_grad.py::test_forward_equals_forward_driver_bit_for_bit.
 @ti.func
 def recorded_substep(body: ti.template(), st: ti.template(), tmp: ti.template(),
                      rec: ti.template()) -> bool:
