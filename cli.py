@@ -5,18 +5,38 @@ Run `python cli.py --help`; every command has its own `--help`.
 
 from __future__ import annotations
 
+import enum
+import shlex
 import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="EvoGym-faithful soft-robot simulation and brain-body co-optimization.")
-space_app = typer.Typer(no_args_is_help=True, help="The morphology space of a grid.")
-landscape_app = typer.Typer(no_args_is_help=True, help="Landscape files: import and export.")
+from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES
+from voxtaichi.tasks.walker import ACTION_REPEAT, CONTROL_PENALTY, MAX_ENV_STEPS
+
+# Plain help: paragraphs re-wrapped to the terminal, no type placeholders such as <bool>.
+TYPER = dict(no_args_is_help=True, rich_markup_mode=None)
+app = typer.Typer(add_completion=False, **TYPER,
+                  help="EvoGym-faithful soft-robot simulation, the landscape sweep and gradient "
+                       "training (python cli.py COMMAND --help).")
+space_app = typer.Typer(**TYPER, help="The morphology space of a grid.")
+landscape_app = typer.Typer(**TYPER, help="Landscape files: import and export.")
 app.add_typer(space_app, name="space")
 app.add_typer(landscape_app, name="landscape")
+
+Precision = enum.Enum("Precision", {name: name for name in PRECISION_NAMES}, type=str)
+Arch = enum.Enum("Arch", {name: name for name in ARCH_NAMES}, type=str)
+Executor = enum.Enum("Executor", {name: name for name in ("local", "ray")}, type=str)
+
+
+def _precision_option():
+    return typer.Option(Precision.f64.value, help="float precision (f64: EvoGym parity)")
+
+
+def _arch_option():
+    return typer.Option(Arch.cpu.value, help="Taichi backend")
 
 
 def _fail(message: str):
@@ -24,17 +44,33 @@ def _fail(message: str):
     raise typer.Exit(2)
 
 
+def _note(message: str):
+    """Progress on stderr (stdout carries the results)."""
+    typer.echo(message, err=True)
+
+
+def _int_list(text: str, option: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(s) for s in text.split(","))
+    except ValueError:
+        _fail(f"{option} must be comma-separated integers, e.g. 1,64,1024; got {text!r}")
+
+
 def _user_errors():
     """Exceptions that are the user's input, reported as one line instead of a traceback."""
     from evo.records import LandscapeFileError
     from evo.sweep import SweepConfigError
     from voxtaichi.morphology import InvalidBodyError
-    return (InvalidBodyError, SweepConfigError, LandscapeFileError, ValueError, FileNotFoundError)
+    return (InvalidBodyError, SweepConfigError, LandscapeFileError, ValueError, FileNotFoundError,
+            FileExistsError, NotADirectoryError)
 
 
 @space_app.command("count")
 def space_count(grid: str = typer.Option("3x3", help="grid as ROWSxCOLS")):
-    """Count the viable morphologies of a grid (4-connected, at least 3 actuators)."""
+    """Count the viable morphologies of a grid.
+
+    Viable: 4-connected voxels with at least 3 actuators.
+    """
     import time
 
     from voxtaichi.morphology import enumerate_viable, parse_grid
@@ -51,46 +87,65 @@ def space_count(grid: str = typer.Option("3x3", help="grid as ROWSxCOLS")):
 @app.command()
 def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated by '/', "
                                       "material codes by ','"),
-             steps: int = typer.Option(500, help="env steps"),
-             period: int = typer.Option(4, help="control steps per gait cycle"),
-             precision: str = typer.Option("f64"), arch: str = typer.Option("cpu")):
-    """Run one Walker-v0 episode with a default open-loop gait; print fitness and distance.
+             steps: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps"),
+             period: int = typer.Option(4, min=1, help="control steps per gait cycle"),
+             precision: Precision = _precision_option(), arch: Arch = _arch_option()):
+    """Run one Walker-v0 episode with a default open-loop gait.
+
+    Prints the fitness and the distance walked.
 
     The gait: actuators oscillate between 0.6 and 1.6 with a phase that advances by a quarter
     cycle per column, a travelling wave that makes most walkers move forward.
-    """
-    import numpy as np
 
+    The fitness is the distance the centre of mass walked (simulation units: 1.0 is 10 voxels),
+    minus 0.05 per control step (5 env steps), plus 1 on passing the goal line, minus 3 when the
+    simulation goes unstable. Standing still for 500 env steps scores -5.0; a robot that walks
+    scores -5.0 plus its distance.
+    """
     import voxtaichi
     from voxtaichi.gaits import travelling_wave
     from voxtaichi.morphology import parse_body
-    from voxtaichi.tasks.walker import center_of_mass
+    from voxtaichi.tasks.walker import fitness_terms
     try:
         grid = parse_body(body)
-        actions = travelling_wave(grid.shape, -(-steps // 5), period)
+        actions = travelling_wave(grid.shape, -(-steps // ACTION_REPEAT), period)
         out = voxtaichi.rollout_open_loop(grid[None], actions[None], max_env_steps=steps,
-                                          precision=precision, arch=arch)
+                                          precision=precision.value, arch=arch.value)
     except _user_errors() as err:
         _fail(str(err))
-    pos = out["positions"][0]
-    n_pts = int(np.sum(~np.isnan(pos[0, :, 0])))
+    terms = {k: v[0] for k, v in fitness_terms(out["positions"], out["env_steps"],
+                                               out["done_at"]).items()}
     last = int(out["env_steps"][0])
-    com = center_of_mass(np.stack([pos[0, :n_pts], pos[last, :n_pts]]), np.array([n_pts] * 2))
     ended = {-1: "time limit"}.get(int(out["done_at"][0]), f"terminated at env step {last}")
+    bonus = (f" + goal bonus {terms['goal_bonus']:.4f}" if terms["goal_bonus"] else "") + \
+            (f" - instability penalty {terms['unstable_penalty']:.4f}"
+             if terms["unstable_penalty"] else "")
     typer.echo(f"body {body}: fitness {out['fitness'][0]:.4f}, distance "
-               f"{com[1, 0] - com[0, 0]:.4f} ({last} env steps, {ended})")
+               f"{terms['distance']:.4f} ({last} env steps, {ended})")
+    typer.echo(f"fitness = distance walked {terms['distance']:.4f} - control penalty "
+               f"{terms['control_penalty']:.4f} ({CONTROL_PENALTY} x {terms['control_steps']} "
+               f"control steps){bonus}; standing still scores "
+               f"{-CONTROL_PENALTY * -(-steps // ACTION_REPEAT):.2f}")
 
 
 @app.command()
-def bench(sizes: str = typer.Option("1,64,1024,8192", help="batch sizes"),
-          precisions: str = typer.Option("f64,f32"),
+def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batch sizes"),
+          precisions: str = typer.Option(",".join(PRECISION_NAMES), help="comma-separated, of "
+                                         + ", ".join(PRECISION_NAMES)),
           control_steps: int = typer.Option(100, help="control steps per episode"),
-          arch: str = typer.Option("cpu")):
-    """Simulator throughput: robot-env-steps/s of full open-loop episodes (random 3x3 bodies)."""
-    sys.path.insert(0, str(Path(__file__).parent))
-    from benchmarks import bench_sim
-    bench_sim.run(tuple(int(s) for s in sizes.split(",")), tuple(precisions.split(",")),
-                  control_steps, arch=arch)
+          arch: Arch = _arch_option()):
+    """Measure simulator throughput on full open-loop episodes.
+
+    Prints robot-env-steps/s of random 3x3 bodies for every batch size and precision.
+    """
+    from benchmarks import bench_sim          # the repository root (this file's folder) is on sys.path
+    try:
+        sizes_, precisions_ = _int_list(sizes, "--sizes"), tuple(precisions.split(","))
+        bench_sim.check(sizes_, precisions_, control_steps, arch.value)
+    except ValueError as err:
+        _fail(str(err))
+    bench_sim.run(sizes_, precisions_, control_steps, arch=arch.value,
+                  log=lambda line: (_note if "warming up" in line else typer.echo)(line))
 
 
 def _read_ids(path: Optional[Path]):
@@ -105,72 +160,92 @@ def _read_ids(path: Optional[Path]):
 @app.command()
 def screen(grid: str = typer.Option("3x3"),
            ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
-           sample: Optional[int] = typer.Option(1000, help="random sample of this many ids (0: all)"),
+           sample: int = typer.Option(1000, min=0, help="random sample of this many ids (0: all)"),
            seed: int = typer.Option(0, help="seeds the sample"),
-           top: int = typer.Option(15, help="print this many best bodies"),
-           batch_size: int = typer.Option(1024), precision: str = typer.Option("f64"),
-           arch: str = typer.Option("cpu"),
+           top: int = typer.Option(15, min=0, help="print this many best bodies"),
+           batch_size: int = typer.Option(1024, min=1), precision: Precision = _precision_option(),
+           arch: Arch = _arch_option(),
            out: Optional[Path] = typer.Option(None, help="write every body's result here (CSV)")):
-    """Rank bodies without training: best fitness over 12 open-loop travelling-wave gaits.
+    """Rank bodies by their best of 12 open-loop gaits.
+
+    No training: each body's fitness is its best over 12 travelling-wave gaits.
 
     A cheap proxy of morphological potential (minutes for 1,000 bodies on a laptop), e.g. to
     pick promising bodies for `grad compare` when no landscape has been swept.
     """
-    import pandas as pd
-
     from evo.sweep import SweepConfig, select_ids
-    from voxtaichi.gaits import gait_family, screen_gaits
-    from voxtaichi.morphology import bodies_from_ids, format_body
+    from voxtaichi.gaits import rank_screen, screen_gaits
+    from voxtaichi.morphology import bodies_from_ids
     try:
         config = SweepConfig(grid=grid, seed=seed, ids=_read_ids(ids), sample=sample or None)
         chosen = select_ids(config)
         bodies = bodies_from_ids(chosen, config.grid)
-        result = screen_gaits(bodies, batch_size=batch_size, precision=precision, arch=arch, progress=True)
+        _note("screening (the first run compiles the simulator's kernels, about 20 s) ...")
+        result = screen_gaits(bodies, batch_size=batch_size, precision=precision.value,
+                              arch=arch.value, progress=True)
     except _user_errors() as err:
         _fail(str(err))
-    family = gait_family()
-    table = pd.DataFrame(dict(
-        morphology_id=chosen, body=[format_body(b) for b in bodies], fitness=result["fitness"],
-        gait=[" ".join(f"{k}={v}" for k, v in family[g].items()) for g in result["gait"]]))
-    table = table.sort_values(["fitness", "morphology_id"], ascending=[False, True], ignore_index=True)
-    table.index += 1
+    table = rank_screen(chosen, bodies, result)
     typer.echo(table.head(top).to_string(index_names=False))
     typer.echo(f"{len(table):,} bodies: median best-gait fitness {table.fitness.median():.4f}")
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        table.rename_axis("rank").to_csv(out)
+        table.to_csv(out)
         typer.echo(f"wrote {out}")
 
 
 @app.command()
-def sweep(grid: str = typer.Option("3x3"), generations: int = typer.Option(300),
-          pop: int = typer.Option(20, help="AFPO population per morphology"),
+def sweep(grid: str = typer.Option("3x3"),
+          generations: int = typer.Option(300, min=0, help="AFPO generations after the initial "
+                                          "population"),
+          pop: int = typer.Option(20, min=1, help="AFPO population per morphology"),
           ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
-          sample: Optional[int] = typer.Option(None, help="random sample of this many ids"),
-          limit: Optional[int] = typer.Option(None, help="first N ids only"),
+          sample: int = typer.Option(0, min=0, help="random sample of this many ids (0: all)"),
+          limit: Optional[int] = typer.Option(None, min=0, help="first N ids only"),
           seed: int = typer.Option(0), out: Path = typer.Option(Path("runs/landscape")),
-          batch_size: int = typer.Option(64, help="morphologies trained together"),
-          chunk_size: int = typer.Option(1000, help="morphologies per stored file"),
-          precision: str = typer.Option("f64"), arch: str = typer.Option("cpu"),
-          executor: str = typer.Option("local", help="local or ray"),
+          batch_size: int = typer.Option(64, min=1, help="morphologies trained together"),
+          chunk_size: int = typer.Option(1000, min=1, help="morphologies per stored file"),
+          precision: Precision = _precision_option(), arch: Arch = _arch_option(),
+          executor: Executor = typer.Option(Executor.local.value, help="where batches run"),
           address: Optional[str] = typer.Option(None, help="address of a running Ray cluster"),
-          save_controllers: bool = typer.Option(False, help="store each best controller")):
-    """Train a controller for every selected morphology and store its fitness trajectory.
+          save_controllers: bool = typer.Option(False, help="store each best controller (for "
+                                                "`render --landscape`)")):
+    """Train a controller for every selected morphology (AFPO).
 
-    Resumable: rerun the same command after an interruption; a different configuration on
-    the same directory is refused.
+    Stores each morphology's best fitness and fitness trajectory.
+
+    Resumable: rerun the same command after an interruption; a different configuration on the
+    same directory is refused, and so is a non-empty directory that holds no sweep.
     """
-    import numpy as np
-
-    from evo.sweep import SweepConfig, run_sweep
-    try:
+    from evo import records
+    from evo.sweep import SweepConfig, run_sweep, select_ids
+    from voxtaichi.runtime import check_names
+    try:                                     # every option is checked before any work
         config = SweepConfig(grid=grid, generations=generations, pop_size=pop, seed=seed,
-                             precision=precision, arch=arch, batch_size=batch_size,
+                             precision=precision.value, arch=arch.value, batch_size=batch_size,
                              chunk_size=chunk_size, save_controllers=save_controllers,
-                             ids=_read_ids(ids), sample=sample, limit=limit)
-        run_sweep(config, out, executor=executor, address=address)
+                             ids=_read_ids(ids), sample=sample or None, limit=limit)
+        check_names(config.arch, config.precision)
+        select_ids(config)
+        records.check_output_dir(out)
     except _user_errors() as err:
         _fail(str(err))
+    created = not out.exists()
+    _note("sweep: timing one batch to estimate the cost (the first run compiles the "
+          "simulator's kernels, about 20 s) ...")
+    try:
+        run_sweep(config, out, executor=executor.value, address=address)
+    except BaseException as err:
+        if created:
+            records.remove_if_empty(out)     # a run that stored nothing leaves nothing behind
+        if isinstance(err, KeyboardInterrupt):
+            kept = len(records.chunk_files(out)) if out.is_dir() else 0
+            _note(f"sweep stopped: {kept} finished chunk file(s) kept in {out}. Resume with the "
+                  f"same command:\n  {shlex.join(['python', *sys.argv])}")
+            raise typer.Exit(130)
+        if isinstance(err, _user_errors()):
+            _fail(str(err))
+        raise
 
 
 @landscape_app.command("import")
@@ -200,33 +275,6 @@ def landscape_export(directory: Path = typer.Option(..., "--dir", help="landscap
     typer.echo(f"exported {n:,} morphologies to {raw}")
 
 
-def _landscape_controller(directory: Path, morphology_id: int):
-    """(grid text, best weights [W]) of one morphology of a sweep directory; reads the
-    weights of the one chunk file that holds it."""
-    import numpy as np
-    import pyarrow.parquet as pq
-
-    from evo.records import (WEIGHTS, LandscapeFileError, check_chunk, chunk_files,
-                             load_landscape, read_column)
-    frame = load_landscape(directory, columns=["morphology_id", "grid"])
-    hit = np.flatnonzero(frame["morphology_id"].to_numpy() == morphology_id)
-    if not hit.size:
-        raise LandscapeFileError(f"{directory}: no morphology {morphology_id} in this landscape")
-    grid = str(frame["grid"].iloc[int(hit[0])])
-    for _, _, path in chunk_files(directory):
-        rows = np.flatnonzero(read_column(path, "morphology_id") == morphology_id)
-        if rows.size:
-            if WEIGHTS not in check_chunk(path).names:
-                raise LandscapeFileError(f"{directory}: no controller weights stored (run the "
-                                         "sweep with --save-controllers)")
-            value = pq.read_table(path, columns=[WEIGHTS]).column(WEIGHTS)[int(rows[0])].as_py()
-            if value is None:
-                raise LandscapeFileError(f"{path}: no weights stored for morphology "
-                                         f"{morphology_id}")
-            return grid, np.asarray(value, dtype=np.float64)
-    raise LandscapeFileError(f"{directory}: no chunk file holds morphology {morphology_id}")
-
-
 @app.command()
 def render(body: Optional[str] = typer.Option(None, help="rows separated by '/', material "
                                               "codes by ',' (default 3,3,3/3,0,3/3,0,3, or "
@@ -236,16 +284,20 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
            landscape: Optional[Path] = typer.Option(None, help="sweep directory holding the "
                                                     "controller of --morphology"),
            morphology: Optional[int] = typer.Option(None, help="morphology id in --landscape"),
-           out: Path = typer.Option(Path("walk.gif"), help="output .gif or .mp4"),
-           steps: int = typer.Option(500, help="env steps"),
-           stride: int = typer.Option(2, help="draw every STRIDE-th env step"),
+           out: Path = typer.Option(Path("runs/walk.gif"), help="output .gif or .mp4"),
+           steps: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps"),
+           stride: int = typer.Option(2, min=1, help="draw every STRIDE-th env step"),
            fps: float = typer.Option(25.0, help="frames per second"),
            width: int = typer.Option(480), height: int = typer.Option(240),
            voxel_px: int = typer.Option(24, help="pixels per voxel"),
            follow: bool = typer.Option(True, help="camera follows the robot"),
-           period: int = typer.Option(4, help="control steps per cycle of the open-loop gait"),
-           precision: str = typer.Option("f64"), arch: str = typer.Option("cpu")):
-    """Render one Walker-v0 episode to an animated GIF (or MP4 with imageio-ffmpeg)."""
+           period: int = typer.Option(4, min=1, help="control steps per cycle of the open-loop gait"),
+           precision: Precision = _precision_option(), arch: Arch = _arch_option()):
+    """Render one Walker-v0 episode to a GIF or MP4.
+
+    MP4 needs imageio-ffmpeg.
+    """
+    from evo.records import read_controller
     from voxtaichi.morphology import body_from_id, format_body, parse_body, parse_grid
     from voxtaichi.render import FrameConfig, MissingEncoderError, load_weights, render_walk
     try:
@@ -255,7 +307,7 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
             raise ValueError("give --weights or --landscape/--morphology, not both")
         controller = None
         if landscape is not None:
-            grid, controller = _landscape_controller(landscape, morphology)
+            grid, controller = read_controller(landscape, morphology)
             own = body_from_id(morphology, parse_grid(grid))
             if body is not None and format_body(parse_body(body)) != format_body(own):
                 raise ValueError(f"--body {body} is not morphology {morphology} "
@@ -266,8 +318,8 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
             controller = load_weights(weights, grid_body.shape)
         config = FrameConfig(width=width, height=height, voxel_px=voxel_px, follow=follow)
         result = render_walk(grid_body, out, controller, max_env_steps=steps, stride=stride,
-                             fps=fps, config=config, period=period, precision=precision,
-                             arch=arch)
+                             fps=fps, config=config, period=period, precision=precision.value,
+                             arch=arch.value)
     except _user_errors() + (MissingEncoderError,) as err:
         _fail(str(err))
     ended = ("time limit" if result["done_at"] < 0
@@ -284,13 +336,14 @@ def draw(body: Optional[list[str]] = typer.Option(None, help="a body (repeat for
          landscape: Optional[Path] = typer.Option(None, help="draw the --top best bodies of "
                                                   "this landscape directory"),
          top: int = typer.Option(10, help="how many of the landscape's best bodies"),
-         out: Path = typer.Option(Path("bodies.png"), help="output image (.png)"),
+         out: Path = typer.Option(Path("runs/bodies.png"), help="output image (.png)"),
          cols: Optional[int] = typer.Option(None, help="bodies per row"),
          cell_px: int = typer.Option(20, help="pixels per voxel"),
          labels: bool = typer.Option(True, help="write ids (and fitness) under the bodies")):
-    """Draw bodies as small coloured grids (rigid black, soft grey, actuators orange/blue)."""
-    import numpy as np
+    """Draw bodies as small coloured grids.
 
+    Rigid black, soft grey, horizontal actuators orange, vertical ones blue.
+    """
     from voxtaichi.morphology import body_from_id, morphology_id, parse_body, parse_grid
     from voxtaichi.render import draw_bodies, save_image
     try:
@@ -306,9 +359,8 @@ def draw(body: Optional[list[str]] = typer.Option(None, help="a body (repeat for
                 grids.append(body_from_id(int(token), shape))
                 names.append(token.strip())
         if landscape is not None:
-            from evo.records import load_landscape
-            frame = load_landscape(landscape, columns=["morphology_id", "grid", "best_fitness"])
-            best = frame.sort_values("best_fitness", ascending=False, kind="stable").head(top)
+            from evo.records import best_morphologies
+            best = best_morphologies(landscape, top)
             for mid, g, fit in zip(best["morphology_id"], best["grid"], best["best_fitness"]):
                 grids.append(body_from_id(int(mid), parse_grid(g)))
                 names.append(f"{mid}\n{fit:.3f}")
@@ -322,8 +374,7 @@ def draw(body: Optional[list[str]] = typer.Option(None, help="a body (repeat for
     typer.echo(f"wrote {out}: {len(grids)} bodies, {image.shape[1]}x{image.shape[0]} px")
 
 
-grad_app = typer.Typer(no_args_is_help=True,
-                       help="Gradient-based controller training through the differentiable simulator.")
+grad_app = typer.Typer(**TYPER, help="Gradient training through the differentiable simulator.")
 app.add_typer(grad_app, name="grad")
 
 
@@ -341,35 +392,48 @@ def _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision):
 def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (repeat for several bodies)"),
                grid: str = typer.Option("3x3"), iterations: int = typer.Option(50),
                lr: float = typer.Option(0.01, help="Adam learning rate"),
-               horizon: int = typer.Option(500, help="env steps per training episode"),
+               horizon: int = typer.Option(MAX_ENV_STEPS, help="env steps per training episode"),
                clip: float = typer.Option(1.0, help="gradient norm limit per body (0: none)"),
                open_loop: bool = typer.Option(False, help="train action sequences, not the MLP"),
                truncate: int = typer.Option(0, help="backprop window in control steps (0: all)"),
-               seed: int = typer.Option(0), precision: str = typer.Option("f64"),
+               seed: int = typer.Option(0), precision: Precision = _precision_option(),
                init_gait: bool = typer.Option(False, help="open loop: start from each body's best travelling wave"),
                out: Optional[Path] = typer.Option(None, help="write the training log (JSON) here")):
-    """Train each body's controller by Adam on its episode fitness, backpropagated through the
-    physics; print the fitness of every iteration."""
+    """Train controllers by gradient ascent through the physics.
+
+    Adam on each body's episode fitness, backpropagated through the physics; prints the
+    fitness of every iteration.
+    """
     import json
 
     import numpy as np
 
-    from evo.gradient import gait_start, train_gradient
+    from evo.gradient import EXPLODING_NORM, exploding, gait_start, train_gradient
     from voxtaichi.morphology import bodies_from_ids
+
+    warned = set()
 
     def log(m):
         typer.echo(f"iteration {m['iteration']:4d}  fitness {_numbers(m['fitness'], '8.4f')}"
                    f"  |grad| {_numbers(m['grad_norm'], '.2e')}  ({m['seconds']:.0f} s)")
+        for i in sorted(set(np.flatnonzero(exploding(m["grad_norm"]))) - warned):
+            warned.add(i)
+            _note(f"warning: morphology {morphology[i]}: gradient norm {m['grad_norm'][i]:.1e} "
+                  f"(> {EXPLODING_NORM:.0e}) at iteration {m['iteration']}: the episode's contact "
+                  "dynamics are chaotic, so the clipped step says little (docs/gradients.md, "
+                  "'Why: exploding gradients'); a shorter --horizon or --truncate 20 helps")
     try:
         if init_gait and not open_loop:
             raise ValueError("--init-gait starts open-loop training: add --open-loop")
         bodies = bodies_from_ids(np.array(morphology), grid)
-        config = _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision)
+        config = _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision.value)
         start = None
         if init_gait:
-            start, gait_fitness = gait_start(bodies, horizon, precision)
+            start, gait_fitness = gait_start(bodies, horizon, precision.value)
             typer.echo(f"starting from the best travelling waves (full-episode fitness "
                        f"{_numbers(gait_fitness)})")
+        _note("compiling the differentiable simulator's kernels and running the first iteration "
+              "(about 20 s the first time) ...")
         result = train_gradient(bodies, morphology, seed=seed, config=config, init_params=start, callback=log)
     except _user_errors() as err:
         _fail(str(err))
@@ -384,16 +448,19 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
                  grid: str = typer.Option("3x3"),
                  generations: int = typer.Option(5, help="AFPO generations (sets the budget)"),
                  pop: int = typer.Option(8, help="AFPO population per body"),
-                 lr: float = typer.Option(0.01), horizon: int = typer.Option(500),
+                 lr: float = typer.Option(0.01), horizon: int = typer.Option(MAX_ENV_STEPS),
                  clip: float = typer.Option(1.0), open_loop: bool = typer.Option(False),
                  truncate: int = typer.Option(0), seed: int = typer.Option(0),
-                 precision: str = typer.Option("f64"),
+                 precision: Precision = _precision_option(),
                  max_iterations: Optional[int] = typer.Option(
                      None, help="cap on gradient iterations (default: 4 x AFPO's episodes per body)"),
                  log_every: int = typer.Option(10, help="print progress every this many generations/iterations"),
                  out: Path = typer.Option(Path("runs/grad-compare"))):
-    """Gradient training against the paper's AFPO with the same simulated env steps; writes
-    compare.json and compare.png (best fitness against simulated env steps)."""
+    """Compare gradient training with AFPO at equal env steps.
+
+    Both train each body with the same simulated env steps; writes compare.json and
+    compare.png (best fitness against simulated env steps).
+    """
     import numpy as np
 
     from evo.afpo import AFPOConfig
@@ -409,9 +476,11 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
             typer.echo(f"{label} {step:4d}  {'best' if kind == 'afpo' else 'fitness'} "
                        f"{_numbers(best, '8.4f')}")
     try:
+        _note("AFPO first, then gradient training (the first run compiles both simulators' "
+              "kernels, about 40 s) ...")
         report = compare(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
                          afpo=AFPOConfig(pop_size=pop, generations=generations),
-                         grad=_grad_config(0, lr, horizon, clip, open_loop, truncate, precision),
+                         grad=_grad_config(0, lr, horizon, clip, open_loop, truncate, precision.value),
                          max_iterations=max_iterations, callback=log)
     except _user_errors() as err:
         _fail(str(err))
@@ -429,7 +498,10 @@ def grad_summary(compare_dirs: list[Path] = typer.Option(..., "--compare", help=
                  landscape: Optional[Path] = typer.Option(None, help="a sweep of the same bodies at a larger AFPO budget"),
                  screen_csv: Optional[Path] = typer.Option(None, "--screen", help="`python cli.py screen --out` CSV"),
                  out: Path = typer.Option(Path("runs/grad-summary.png"), help="figure; the table goes next to it (.csv)")):
-    """Final fitness of every method per body (table) and best fitness against env steps (figure)."""
+    """Tabulate and plot several `grad compare` runs.
+
+    Final fitness of every method per body (table) and best fitness against env steps (figure).
+    """
     import pandas as pd
 
     from analysis.grad_summary import afpo_curves, load_compare, plot_budget_curves, summary_table

@@ -11,7 +11,7 @@ Memory: the differentiable driver's fields (fixed, reused by every control step)
 torch's autograd keeps for backward per env step of horizon (counted with saved-tensor hooks:
 control-step checkpoints, observations, MLP activations) and the resident-memory growth while a
 closed-loop episode's graph is alive (100 and 500 env steps, measured before backward).
-Compile time is excluded (warm-up first). Run: `python benchmarks/bench_grad.py`.
+Compile time is excluded (warm-up first). Run: `python -m benchmarks.bench_grad`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Prints robot-env-steps per second for each batch size and precision, the Taichi CPU threads
 used and the process's peak memory. Compile time is excluded (a one-control-step warm-up run
-compiles first). Run: `python benchmarks/bench_sim.py` or `python cli.py bench`.
+compiles first). Run: `python -m benchmarks.bench_sim` or `python cli.py bench`.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import argparse
 import os
 import resource
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -19,12 +20,37 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+def check(sizes, precisions, n_control_steps: int, arch: str) -> None:
+    """Refuse settings `run` cannot use, before any work.
+
+    Raises:
+        ValueError: a batch size or control-step count below 1, an unknown precision or arch.
+    """
+    from voxtaichi import runtime
+
+    if not sizes or any(int(n) < 1 for n in sizes):
+        raise ValueError(f"batch sizes must be positive integers, got {list(sizes)}")
+    if n_control_steps < 1:
+        raise ValueError(f"control steps must be >= 1, got {n_control_steps}")
+    if not precisions:
+        raise ValueError("no precision given")
+    for precision in precisions:
+        runtime.check_names(arch, precision)
+
+
 def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=100, seed=0,
-        arch="cpu") -> list[dict]:
+        arch="cpu", log: Callable[[str], None] = print) -> list[dict]:
+    """Times one full open-loop episode per batch size and precision; `log` gets each line.
+
+    Raises:
+        ValueError: as `check`, before anything runs.
+    """
+    check(sizes, precisions, n_control_steps, arch)
     import taichi as ti
 
     import voxtaichi
     from voxtaichi.morphology import bodies_from_ids, enumerate_viable
+    from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 
     rng = np.random.default_rng(seed)
     viable = enumerate_viable((3, 3))
@@ -33,6 +59,8 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
         for n in sizes:
             bodies = bodies_from_ids(rng.choice(viable, n), (3, 3))
             actions = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, n_control_steps, 9))
+            log(f"{precision}  N={n:>5}  warming up (the first run of a precision compiles "
+                "the simulator's kernels, about 20 s; Taichi caches them on disk) ...")
             voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch)
             start = time.perf_counter()
             out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch)
@@ -42,9 +70,9 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
             row = dict(precision=precision, n=n, seconds=seconds, env_steps=steps,
                        steps_per_s=steps / seconds, threads=threads, peak_mb=peak_memory_mb())
             rows.append(row)
-            print(f"{precision}  N={n:>5}  {row['steps_per_s']:>10,.0f} robot-env-steps/s  "
-                  f"({steps:,} steps in {seconds:.2f} s, threads={threads}, "
-                  f"peak RSS {row['peak_mb']:,.0f} MB)", flush=True)
+            log(f"{precision}  N={n:>5}  {row['steps_per_s']:>10,.0f} robot-env-steps/s  "
+                f"({steps:,} steps in {seconds:.2f} s, threads={threads}, "
+                f"peak RSS {row['peak_mb']:,.0f} MB)")
     return rows
 
 
@@ -57,7 +85,7 @@ def main():
     args = parser.parse_args()
     print(f"CPU cores: {os.cpu_count()}")
     run(tuple(int(s) for s in args.sizes.split(",")), tuple(args.precisions.split(",")),
-        args.control_steps, arch=args.arch)
+        args.control_steps, arch=args.arch, log=lambda line: print(line, flush=True))
 
 
 if __name__ == "__main__":

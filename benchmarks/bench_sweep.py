@@ -2,7 +2,7 @@
 
 Usage::
 
-    PYTHONPATH=. python benchmarks/bench_sweep.py --grid 3x3 --batch-size 16 --generations 3
+    python -m benchmarks.bench_sweep --grid 3x3 --batch-size 16 --generations 3
 
 Prints episodes/s of (a) the bare evaluator on one generation-sized batch (batch_size
 morphologies x (pop_size + 1) controllers, compiled beforehand), (b) a whole local sweep of

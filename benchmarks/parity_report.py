@@ -3,7 +3,7 @@
 Prints, for f64 and f32: max position error after 1/10/50/100/500 env steps over the 48
 open-loop bodies (median and max over bodies), open-loop and closed-loop fitness error
 quantiles with Spearman correlations, and the closed loop's first-steps observation/action
-errors. Run: `python benchmarks/parity_report.py`.
+errors. Run: `python -m benchmarks.parity_report` (from the repository root).
 """
 
 from pathlib import Path

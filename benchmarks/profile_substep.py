@@ -3,7 +3,7 @@
 Robots are driven with random actions; at several points of the episode each phase is run
 many times from the recorded state (reloaded before every repetition, the reload's own cost
 subtracted), and the cost per robot per substep is printed, averaged over those points.
-Run: `python benchmarks/profile_substep.py`.
+Run: `python -m benchmarks.profile_substep`.
 """
 
 import argparse

@@ -22,6 +22,8 @@ from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 from voxtaichi.tasks import walker
 
 ACTION_REPEAT = walker.ACTION_REPEAT
+EXPLODING_NORM = 1e6    # gradient norms beyond this mean chaotic dynamics (docs/gradients.md,
+                        # "Why: exploding gradients"): the clipped step is little better than noise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -200,6 +202,12 @@ def clip_per_body(grad, clip_norm: float):
     return norms
 
 
+def exploding(grad_norm) -> np.ndarray:
+    """Which gradient norms (before clipping) exploded: beyond EXPLODING_NORM, or not finite."""
+    grad_norm = np.asarray(grad_norm, np.float64)
+    return ~(grad_norm <= EXPLODING_NORM)
+
+
 def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: GradConfig = GradConfig(),
                    init_params: np.ndarray | None = None, env_step_budget=None,
                    callback: Callable[[dict], None] | None = None) -> GradResult:
@@ -296,7 +304,8 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
     `voxtaichi.rollout_open_loop` (open loop), the evaluators AFPO's fitness comes from.
 
     Returns:
-        A JSON-serialisable dict: config, per body (morphology_id, body, afpo and grad curves
+        A JSON-serialisable dict: config (grad.iterations: the gradient iterations run; and the
+        cap, max_iterations), per body (morphology_id, body, afpo and grad curves
         as {env_steps, best_fitness}, final best fitness of both, the re-evaluated gradient
         fitness, seconds of both).
     """
@@ -346,7 +355,9 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
                       fitness=result.fitness[keep, m].tolist(), grad_norm=result.grad_norm[keep, m].tolist()),
             afpo_best=float(afpo_best[-1, m]), grad_best=float(grad_best[keep, m][-1]),
             grad_best_reevaluated=float(recheck[m])))
-    return dict(config=dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(grad)),
+    ran = dataclasses.replace(grad, iterations=len(result.fitness))      # the iterations run
+    return dict(config=dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(ran),
+                            max_iterations=cap),
                 afpo_seconds=afpo_seconds, grad_seconds=result.seconds, bodies=rows)
 
 

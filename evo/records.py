@@ -68,11 +68,11 @@ def landscape_schema(with_weights: bool = False, with_updated: bool = False) -> 
     return pa.schema(fields)
 
 
-def _list_column(matrix: np.ndarray, value_type: pa.DataType) -> pa.ListArray:
-    """(n, k) matrix -> list<value_type> array of n rows, without Python-level loops."""
-    matrix = np.ascontiguousarray(matrix, dtype=value_type.to_pandas_dtype())
-    n, k = matrix.shape
-    offsets = pa.array(np.arange(0, n * k + 1, k, dtype=np.int32) if n else np.zeros(1, np.int32))
+def _list_column(matrix, n: int, value_type: pa.DataType) -> pa.ListArray:
+    """(n, k) matrix (k may be 0) -> list<value_type> array of n rows, without Python loops."""
+    matrix = np.asarray(matrix, dtype=value_type.to_pandas_dtype())
+    matrix = np.ascontiguousarray(matrix.reshape(n, -1) if matrix.size else matrix.reshape(n, 0))
+    offsets = pa.array(np.arange(n + 1, dtype=np.int32) * matrix.shape[1])
     return pa.ListArray.from_arrays(offsets, pa.array(matrix.reshape(-1), type=value_type))
 
 
@@ -102,11 +102,11 @@ def landscape_table(*, morphology_ids, grid: str, n_active, n_passive, best_fitn
         "n_active": pa.array(np.asarray(n_active, np.int64)),
         "n_passive": pa.array(np.asarray(n_passive, np.int64)),
         "best_fitness": pa.array(np.asarray(best_fitness, np.float64)),
-        TRAJECTORY: _list_column(np.asarray(fitness_per_generation).reshape(n, -1), pa.float32()),
+        TRAJECTORY: _list_column(fitness_per_generation, n, pa.float32()),
         "seed": pa.array([seed] * n, pa.int64()),
     }
     if best_weights is not None:
-        columns[WEIGHTS] = _list_column(np.asarray(best_weights).reshape(n, -1), pa.float64())
+        columns[WEIGHTS] = _list_column(best_weights, n, pa.float64())
     if updated_fitness is not None:
         columns[UPDATED] = pa.array(np.asarray(updated_fitness, np.float64))
     return pa.table(columns, schema=landscape_schema(best_weights is not None,
@@ -227,6 +227,74 @@ def read_column(path, name: str) -> np.ndarray:
         return pq.read_table(path, columns=[name])[name].to_numpy()
     except (OSError, KeyError, pa.ArrowException) as e:
         raise LandscapeFileError(f"{path}: cannot read column {name!r} ({e})") from None
+
+
+def read_controller(directory, morphology_id: int) -> tuple[str, np.ndarray]:
+    """One morphology's stored best controller; reads the weights of the one chunk holding it.
+
+    Returns:
+        (grid text, e.g. "3x3"; flat weights float64 [W]).
+
+    Raises:
+        LandscapeFileError: no such morphology, or the sweep stored no controllers
+            (run it with save_controllers / --save-controllers).
+    """
+    frame = load_landscape(directory, columns=["morphology_id", "grid"])
+    hit = np.flatnonzero(frame["morphology_id"].to_numpy() == morphology_id)
+    if not hit.size:
+        raise LandscapeFileError(f"{directory}: no morphology {morphology_id} in this landscape")
+    grid = str(frame["grid"].iloc[int(hit[0])])
+    for _, _, path in chunk_files(directory):
+        rows = np.flatnonzero(read_column(path, "morphology_id") == morphology_id)
+        if rows.size:
+            if WEIGHTS not in check_chunk(path).names:
+                raise LandscapeFileError(f"{directory}: no controller weights stored (run the "
+                                         "sweep with --save-controllers)")
+            value = pq.read_table(path, columns=[WEIGHTS]).column(WEIGHTS)[int(rows[0])].as_py()
+            if value is None:
+                raise LandscapeFileError(f"{path}: no weights stored for morphology "
+                                         f"{morphology_id}")
+            return grid, np.asarray(value, dtype=np.float64)
+    raise LandscapeFileError(f"{directory}: no chunk file holds morphology {morphology_id}")
+
+
+def best_morphologies(directory, n: int) -> pd.DataFrame:
+    """The `n` fittest morphologies of a landscape (ties keep id order).
+
+    Returns:
+        DataFrame with columns morphology_id, grid, best_fitness, best first.
+    """
+    frame = load_landscape(directory, columns=["morphology_id", "grid", "best_fitness"])
+    return frame.sort_values("best_fitness", ascending=False, kind="stable").head(n)
+
+
+def check_output_dir(directory) -> None:
+    """Refuse an output path that cannot become a landscape directory: a file, or a non-empty
+    directory holding no landscape (no manifest). Nothing is created.
+
+    Raises:
+        LandscapeFileError: naming the path and why.
+    """
+    path = Path(directory)
+    if path.exists() and not path.is_dir():
+        raise LandscapeFileError(f"{path} exists and is not a directory")
+    if path.is_dir() and not (path / MANIFEST).exists() and any(path.iterdir()):
+        raise LandscapeFileError(f"{path} is not empty and holds no landscape (no {MANIFEST}); "
+                                 "use a new or empty directory")
+
+
+def remove_if_empty(directory) -> bool:
+    """Delete a landscape directory that holds nothing but its manifest (a run that stored no
+    row), so that a run which never started leaves nothing behind; returns whether it did."""
+    path = Path(directory)
+    if not path.is_dir():
+        return False
+    remove_partial_files(path)
+    if any(p.name != MANIFEST for p in path.iterdir()):
+        return False
+    (path / MANIFEST).unlink(missing_ok=True)
+    path.rmdir()
+    return True
 
 
 def read_landscape_table(directory, columns=None, with_weights: bool = False) -> pa.Table:

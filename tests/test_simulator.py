@@ -60,10 +60,10 @@ def test_fitness_is_rewards_minus_control_penalty():
 def test_non_finite_robot_ends_unstable_without_disturbing_others():
     bodies, actions = _random_batch(3, seed=3)
     batch = compile_bodies(bodies)
-    reference = Simulator.for_bodies(batch)
+    reference = Simulator.for_bodies(batch, max_steps_per_call=5)
     reference.set_actions(actions[:, 0, :9][:, :reference.n_actions])
     expected = reference.step(5)
-    sim = Simulator.for_bodies(batch)
+    sim = Simulator.for_bodies(batch, max_steps_per_call=5)
     state = sim.get_state()
     state["state"][1, 0, 0] = np.nan          # robot 1, internal positions, point 0
     sim.set_state(state)

@@ -88,3 +88,31 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
         fitness[start:start + len(chunk), g] = out["fitness"]
     best = np.argmax(fitness, axis=1) if len(bodies) else np.zeros(0, np.int64)
     return dict(fitness=fitness[np.arange(len(bodies)), best], gait=best, all=fitness)
+
+
+def rank_screen(morphology_ids, bodies, screened: dict, periods=GAIT_PERIODS):
+    """The gait screen as a ranking: one row per body, best first (ties: lower id first).
+
+    Args:
+        morphology_ids: int [N] ids of `bodies`.
+        bodies: int [N, R, C] material grids.
+        screened: what `screen_gaits(bodies, periods)` returned.
+
+    Returns:
+        pandas DataFrame indexed by rank (1 = best) with columns morphology_id, body (CLI
+        text), fitness (best over the gaits) and gait (its parameters, e.g.
+        "period=4 direction=1 axis=col").
+    """
+    import pandas as pd
+
+    from voxtaichi.morphology import format_body
+
+    family = gait_family(periods)
+    table = pd.DataFrame(dict(
+        morphology_id=np.asarray(morphology_ids, np.int64),
+        body=[format_body(b) for b in bodies], fitness=screened["fitness"],
+        gait=[" ".join(f"{k}={v}" for k, v in family[g].items()) for g in screened["gait"]]))
+    table = table.sort_values(["fitness", "morphology_id"], ascending=[False, True],
+                              ignore_index=True)
+    table.index = pd.RangeIndex(1, len(table) + 1, name="rank")
+    return table

@@ -86,10 +86,10 @@ def rigid_chain(bodies: Bodies, n_robots: int, n_points: int, n_steps: int):
 class DiffSimulator:
     """Differentiable EvoGym Walker-v0 physics for a padded batch of robots, one segment at a time.
 
-    A segment is `env_steps` env steps driven by one action per robot (the paper's control step
-    is 5 env steps). Robot state between segments is (x, v, vt): internal positions,
-    RK4 velocities and true velocities, float [N, P, 2] (EvoGym's `x_prev` always equals x
-    between substeps).
+    A segment is `env_steps` env steps driven by one action per robot (the paper's control step:
+    `voxtaichi.tasks.walker.ACTION_REPEAT` env steps). Robot state between segments is
+    (x, v, vt): internal positions, RK4 velocities and true velocities, float [N, P, 2]
+    (EvoGym's `x_prev` always equals x between substeps).
 
     Args:
         n_robots, max_points, max_springs, max_voxels, max_actions: capacity and padding, as
@@ -100,7 +100,7 @@ class DiffSimulator:
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
-                 precision: str = "f64", arch: str = "cpu", env_steps: int = 5,
+                 precision: str = "f64", arch: str = "cpu", *, env_steps: int,
                  max_actions: int = 9, max_contacts: int = 64):
         self.fast = Simulator(n_robots, max_points, max_springs, max_voxels, precision=precision,
                               arch=arch, max_steps_per_call=env_steps, max_actions=max_actions)

@@ -41,7 +41,7 @@ class Simulator:
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
-                 precision: str = "f64", arch: str = "cpu", max_steps_per_call: int = 5,
+                 precision: str = "f64", arch: str = "cpu", max_steps_per_call: int = 1,
                  max_actions: int = 9):
         if max_actions > max_voxels:
             raise ValueError(f"max_actions ({max_actions}) exceeds max_voxels ({max_voxels})")

@@ -269,6 +269,13 @@ class Episodes:
 
 
 # ---------------------------------------------------------------------- summaries
+def _com_x_at(positions: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """COM x [N] after env step `steps[i]` of reported positions [N, T+1, P, 2] (NaN: absent)."""
+    n_points = np.sum(~np.isnan(positions[:, 0, :, 0]), axis=1)
+    at = np.nan_to_num(positions[np.arange(len(positions)), np.asarray(steps)])
+    return center_of_mass(at, n_points)[:, 0]
+
+
 def walked_distance(positions: np.ndarray, env_steps: np.ndarray) -> np.ndarray:
     """Centre-of-mass x displacement [N] from the start to each robot's last env step.
 
@@ -278,8 +285,29 @@ def walked_distance(positions: np.ndarray, env_steps: np.ndarray) -> np.ndarray:
         env_steps: int [N] env steps each robot took.
     """
     positions = np.asarray(positions)
-    n_points = np.sum(~np.isnan(positions[:, 0, :, 0]), axis=1)
-    last = positions[np.arange(len(positions)), np.asarray(env_steps)]
-    start = np.nan_to_num(positions[:, 0])
-    return (center_of_mass(np.nan_to_num(last), n_points)[:, 0]
-            - center_of_mass(start, n_points)[:, 0])
+    return _com_x_at(positions, env_steps) - _com_x_at(positions, np.zeros(len(positions), int))
+
+
+def fitness_terms(positions: np.ndarray, env_steps: np.ndarray, done_at: np.ndarray,
+                  action_repeat: int = ACTION_REPEAT,
+                  control_penalty: float = CONTROL_PENALTY) -> dict:
+    """What each episode's fitness is made of: fitness = distance - control_penalty +
+    goal_bonus - unstable_penalty (equal up to round-off: rewards are summed step by step).
+
+    Args:
+        positions: float [N, T+1, P, 2] reported positions (NaN for absent points).
+        env_steps: int [N] env steps taken; done_at: int [N] env step of termination or -1.
+
+    Returns:
+        dict of [N] arrays: distance (COM x walked, simulation units: 1 = 10 voxels),
+        control_steps (int), control_penalty, goal_bonus (GOAL_BONUS where the COM passed
+        GOAL_X), unstable_penalty (UNSTABLE_PENALTY where EvoGym's instability test ended it).
+    """
+    positions, env_steps = np.asarray(positions), np.asarray(env_steps)
+    ended = np.asarray(done_at) >= 0
+    reached = ended & (_com_x_at(positions, env_steps) > GOAL_X)
+    control_steps = -(-env_steps // action_repeat)
+    return dict(distance=walked_distance(positions, env_steps), control_steps=control_steps,
+                control_penalty=control_penalty * control_steps,
+                goal_bonus=np.where(reached, GOAL_BONUS, 0.0),
+                unstable_penalty=np.where(ended & ~reached, UNSTABLE_PENALTY, 0.0))
