@@ -9,7 +9,8 @@ import voxtaichi
 from conftest import DATA
 from evo import mlp
 from evo.afpo import AFPOConfig
-from evo.gradient import GradConfig, clip_per_body, compare, mlp_policy, open_loop_policy
+from evo.gradient import (GradConfig, clip_per_body, compare, exploding, mlp_policy,
+                          open_loop_policy)
 from voxtaichi import autograd
 from voxtaichi.bodies import compile_bodies
 from voxtaichi.physics.cache import thread_cache
@@ -230,3 +231,7 @@ def test_gait_start_reproduces_the_travelling_wave():
     with pytest.raises(ValueError, match="cell_actions must have shape"):
         from evo.gradient import open_loop_theta
         open_loop_theta(bodies, actions[:, :, :4])
+
+
+def test_exploding_gradient_norms_are_flagged():
+    assert exploding([0.1, 1e5, 1e7, np.inf, np.nan]).tolist() == [False, False, True, True, True]

@@ -8,6 +8,7 @@ from analysis.grad_summary import afpo_curves, plot_budget_curves, summary_table
 from evo.afpo import AFPOConfig
 from evo.gradient import GradConfig, compare
 from evo.sweep import SweepConfig, run_sweep
+from test_grad_cli import _check_figure
 from voxtaichi.morphology import bodies_from_ids
 
 WALKER = 1462953        # 3,3,3/3,0,3/3,0,3
@@ -41,7 +42,7 @@ def test_summary_table_and_figure(study, tmp_path):
     assert table.fitness.iloc[1] == report["bodies"][0]["grad_best_reevaluated"]
     assert table.env_steps.iloc[0] == table.env_steps.iloc[1] == 2500
     plot_budget_curves([report], tmp_path / "f.png", afpo_curves(out, [WALKER]), "AFPO, 3 generations", screen)
-    assert (tmp_path / "f.png").stat().st_size > 10_000
+    _check_figure(tmp_path / "f.png")
     with pytest.raises(ValueError, match="gait screen has no result"):
         summary_table([report], screen=screen.assign(morphology_id=[93]))
     with pytest.raises(ValueError, match="no result for morphology ids \\[93\\]"):

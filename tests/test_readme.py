@@ -1,0 +1,70 @@
+"""Every `python cli.py` command of the README runs as written, in order, in a fresh folder
+(budgets shrunk, nothing else changed), and so does its Python example."""
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Smaller budgets: (pattern, replacement) applied to each command line; nothing else changes.
+BUDGETS = [
+    (r"--generations \d+", "--generations 1"), (r"--pop \d+", "--pop 2"),
+    (r"--iterations \d+", "--iterations 2"), (r"--sample \d+", "--sample 4"),
+    (r"--sizes [\d,]+", "--sizes 1 --precisions f64 --control-steps 2"),
+]
+EXTRA = {"grad train": ["--horizon", "10"], "grad compare": ["--generations", "1", "--pop", "2",
+                                                          "--horizon", "10"],
+         "render": ["--steps", "40"]}
+
+
+def _blocks(language: str) -> list[str]:
+    return re.findall(rf"```{language}\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+
+
+def readme_commands() -> list[str]:
+    """The README's `python cli.py ...` lines, in order, without comments (cluster ones left
+    out: they need a running Ray cluster)."""
+    lines = [line.split("#")[0].strip() for block in _blocks("bash") for line in block.splitlines()]
+    return [line for line in lines if line.startswith("python cli.py") and "--address" not in line]
+
+
+def _shrunk(command: str) -> list[str]:
+    for pattern, replacement in BUDGETS:
+        command = re.sub(pattern, replacement, command)
+    args = shlex.split(command)[2:]
+    for prefix, extra in EXTRA.items():
+        if " ".join(args).startswith(prefix):
+            args += extra
+    return args
+
+
+def test_readme_lists_the_quick_start():
+    commands = readme_commands()
+    assert len(commands) >= 10
+    assert any("sweep" in c and "--save-controllers" in c and "runs/landscape-2x2" in c
+               for c in commands)
+    assert all("--out" not in c or "--out runs/" in c for c in commands)
+
+
+def test_readme_commands_run_in_order_on_a_fresh_folder(tmp_path):
+    for command in readme_commands():
+        args = _shrunk(command)
+        result = subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], cwd=tmp_path,
+                                capture_output=True, text=True, timeout=900)
+        assert result.returncode == 0, (command, result.stdout[-2000:], result.stderr[-2000:])
+        assert "Traceback" not in result.stderr, command
+        if "--out" in args:
+            written = tmp_path / args[args.index("--out") + 1]
+            assert written.exists(), (command, written)
+    assert not (tmp_path / "walk.gif").exists() and (tmp_path / "runs" / "walk.gif").exists()
+
+
+@pytest.mark.parametrize("block", _blocks("python"))
+def test_readme_python_runs(block, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    exec(compile(block, "README.md", "exec"), {})
