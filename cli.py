@@ -231,8 +231,8 @@ def sweep(grid: str = typer.Option("3x3"),
     except _user_errors() as err:
         _fail(str(err))
     created = not out.exists()
-    _note("sweep: timing one batch to estimate the cost (the first run compiles the "
-          "simulator's kernels, about 20 s) ...")
+    _note("sweep: checking what is stored, then timing one batch to estimate the cost (the "
+          "first run compiles the simulator's kernels, about 20 s) ...")
     try:
         run_sweep(config, out, executor=executor.value, address=address)
     except BaseException as err:

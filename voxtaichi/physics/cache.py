@@ -6,7 +6,8 @@ so one instance must never serve two callers at once. Reuse is therefore explici
 and every rollout function takes a `cache` argument defaulting to the calling thread's own
 (`thread_cache()`). Threads and Ray actors that evaluate concurrently thus never share an
 instance; the compiled kernels are shared regardless (they depend only on padding and
-precision), so a separate cache costs only its arrays.
+precision), so a separate cache costs only its arrays. Taichi has one runtime per process
+(`voxtaichi.runtime`), so concurrent threads must agree on arch and precision.
 """
 
 from __future__ import annotations

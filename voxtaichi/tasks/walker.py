@@ -158,7 +158,7 @@ def observation(positions, velocities, n_points: np.ndarray, obs_dim: int | None
     source = ops.concat([rel[..., 0], rel[..., 1], ops.zeros((n, 1), rel)], axis=1)
     packed = ops.take_along(source, ops.asarray(index, source), axis=1)
     obs = ops.concat([vel_com, packed], axis=1)
-    return obs.astype(np.float64) if ops is _NUMPY else obs
+    return obs.astype(np.float64) if ops is _NUMPY else obs   # NumPy: float64, as EvoGym's
 
 
 # ---------------------------------------------------------------------- reward and termination
