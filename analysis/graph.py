@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from voxtaichi.morphology import _grid, enumerate_viable, neighbours
+from voxtaichi.morphology import enumerate_viable, grid_shape, neighbours
 
 CACHE_ENV = "VOXTAICHI_CACHE"
 _CACHE_VERSION = 1
@@ -132,7 +132,7 @@ def morphology_graph(grid, cache_dir=None) -> MorphologyGraph:
         cache_dir: directory for the on-disk cache (``default_cache_dir()`` is the usual
             choice), or None for memory only.
     """
-    return _graph_in_memory(_grid(grid), None if cache_dir is None else str(cache_dir))
+    return _graph_in_memory(grid_shape(grid), None if cache_dir is None else str(cache_dir))
 
 
 def _as_fitness(graph: MorphologyGraph, fitness) -> np.ndarray:

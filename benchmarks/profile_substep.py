@@ -3,7 +3,7 @@
 Robots are driven with random actions; at several points of the episode each phase is run
 many times from the recorded state (reloaded before every repetition, the reload's own cost
 subtracted), and the cost per robot per substep is printed, averaged over those points.
-Run: `python benchmarks/profile_substep.py`.
+Run: `python -m benchmarks.profile_substep`.
 """
 
 import argparse
@@ -17,7 +17,8 @@ from voxtaichi.bodies import compile_bodies
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.physics import simulator as sim_module
 from voxtaichi.physics import substep as phases
-from voxtaichi.rollout import simulator_for
+from voxtaichi.physics.cache import thread_cache
+from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 
 PHASES = ("reload", "substep", "collide", "integrate", "clamp_lengths")
 
@@ -32,10 +33,10 @@ def main():
     rng = np.random.default_rng(0)
     batch = compile_bodies(bodies_from_ids(rng.choice(enumerate_viable((3, 3)), args.robots),
                                            (3, 3)))
-    sim = simulator_for(batch, args.precision)
+    sim = thread_cache().simulator(batch, args.precision)
     snapshots = []
     for k in range(100):
-        sim.set_actions(rng.uniform(0.6, 1.6, (args.robots, 9)))
+        sim.set_actions(rng.uniform(ACTION_LOW, ACTION_HIGH, (args.robots, 9)))
         sim.step(5)
         if k % 20 == 10:
             snapshots.append(sim.get_state())

@@ -39,6 +39,7 @@ from typing import Callable
 import numpy as np
 
 from evo import mlp
+from evo.evaluators import Evaluator
 from evo.selection import sweep_domination_counts, sweep_order, sweep_select
 from voxtaichi.morphology import bodies_from_ids
 
@@ -367,9 +368,6 @@ class TrainResult:
     best_weights: np.ndarray
     n_episodes: int
     env_steps: int
-
-
-Evaluator = Callable[..., dict]
 
 
 def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *, seed: int,

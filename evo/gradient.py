@@ -22,6 +22,8 @@ from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 from voxtaichi.tasks import walker
 
 ACTION_REPEAT = walker.ACTION_REPEAT
+EXPLODING_NORM = 1e6    # gradient norms beyond this mean chaotic dynamics (docs/gradients.md,
+                        # "Why: exploding gradients"): the clipped step is little better than noise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,7 +117,7 @@ def open_loop_policy(theta):
     """Open-loop actions 0.6 + sigmoid(theta[:, k]) for control step k; theta [M, K, A]."""
     import torch
 
-    return lambda k, _obs: mlp.ACTION_MIN + torch.sigmoid(theta[:, k])
+    return lambda k, _obs: ACTION_LOW + torch.sigmoid(theta[:, k])
 
 
 def open_loop_cell_actions(bodies: np.ndarray, theta: np.ndarray, horizon: int) -> np.ndarray:
@@ -175,10 +177,10 @@ def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64") -> tupl
 
 
 def _diff_simulator(bodies: np.ndarray, precision: str):
-    from voxtaichi.autograd import simulator_for
     from voxtaichi.bodies import compile_bodies
+    from voxtaichi.physics.cache import thread_cache
 
-    return simulator_for(compile_bodies(bodies), precision=precision, env_steps=ACTION_REPEAT)
+    return thread_cache().diff_simulator(compile_bodies(bodies), ACTION_REPEAT, precision=precision)
 
 
 def clip_per_body(grad, clip_norm: float):
@@ -198,6 +200,12 @@ def clip_per_body(grad, clip_norm: float):
             scale = torch.clamp(clip_norm / (norms + 1e-12), max=1.0)
             grad *= torch.where(finite, scale, torch.zeros_like(scale))[:, None]
     return norms
+
+
+def exploding(grad_norm) -> np.ndarray:
+    """Which gradient norms (before clipping) exploded: beyond EXPLODING_NORM, or not finite."""
+    grad_norm = np.asarray(grad_norm, np.float64)
+    return ~(grad_norm <= EXPLODING_NORM)
 
 
 def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: GradConfig = GradConfig(),
@@ -296,7 +304,8 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
     `voxtaichi.rollout_open_loop` (open loop), the evaluators AFPO's fitness comes from.
 
     Returns:
-        A JSON-serialisable dict: config, per body (morphology_id, body, afpo and grad curves
+        A JSON-serialisable dict: config (grad.iterations: the gradient iterations run; and the
+        cap, max_iterations), per body (morphology_id, body, afpo and grad curves
         as {env_steps, best_fitness}, final best fitness of both, the re-evaluated gradient
         fitness, seconds of both).
     """
@@ -320,7 +329,7 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
     start = time.perf_counter()
     train_controllers(bodies, ids, counting, seed=seed, config=afpo, precision=grad.precision, callback=afpo_log)
     afpo_seconds = time.perf_counter() - start
-    afpo_steps = np.cumsum(afpo_steps, axis=0)          # (generations + 1, M)
+    afpo_steps = np.cumsum(afpo_steps, axis=0)          # (generations, M)
     afpo_best = np.stack(afpo_best)
     budget = afpo_steps[-1]
     cap = max_iterations or 4 * afpo.episodes_per_morphology
@@ -346,7 +355,9 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
                       fitness=result.fitness[keep, m].tolist(), grad_norm=result.grad_norm[keep, m].tolist()),
             afpo_best=float(afpo_best[-1, m]), grad_best=float(grad_best[keep, m][-1]),
             grad_best_reevaluated=float(recheck[m])))
-    return dict(config=dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(grad)),
+    ran = dataclasses.replace(grad, iterations=len(result.fitness))      # the iterations run
+    return dict(config=dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(ran),
+                            max_iterations=cap),
                 afpo_seconds=afpo_seconds, grad_seconds=result.seconds, bodies=rows)
 
 

@@ -86,10 +86,10 @@ def rigid_chain(bodies: Bodies, n_robots: int, n_points: int, n_steps: int):
 class DiffSimulator:
     """Differentiable EvoGym Walker-v0 physics for a padded batch of robots, one segment at a time.
 
-    A segment is `env_steps` env steps driven by one action per robot (the paper's control step
-    is 5 env steps). Robot state between segments is (x, v, vt): internal positions,
-    RK4 velocities and true velocities, float [N, P, 2] (EvoGym's `x_prev` always equals x
-    between substeps).
+    A segment is `env_steps` env steps driven by one action per robot (the paper's control step:
+    `voxtaichi.tasks.walker.ACTION_REPEAT` env steps). Robot state between segments is
+    (x, v, vt): internal positions, RK4 velocities and true velocities, float [N, P, 2]
+    (EvoGym's `x_prev` always equals x between substeps).
 
     Args:
         n_robots, max_points, max_springs, max_voxels, max_actions: capacity and padding, as
@@ -100,7 +100,7 @@ class DiffSimulator:
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
-                 precision: str = "f64", arch: str = "cpu", env_steps: int = 5,
+                 precision: str = "f64", arch: str = "cpu", *, env_steps: int,
                  max_actions: int = 9, max_contacts: int = 64):
         self.fast = Simulator(n_robots, max_points, max_springs, max_voxels, precision=precision,
                               arch=arch, max_steps_per_call=env_steps, max_actions=max_actions)
@@ -213,8 +213,9 @@ class DiffSimulator:
         return (self._pad(x, n_pts, (2,)), self._pad(v, n_pts, (2,)), self._pad(vt, n_pts, (2,)),
                 self._pad(action, self.n_actions), run)
 
-    def step(self, x, v, vt, action, running=None):
-        """One segment by the fast forward driver (the one `voxtaichi.rollout` uses).
+    def forward_fast(self, x, v, vt, action, running=None):
+        """One segment by the fast forward driver (the one `voxtaichi.rollout` uses); no
+        gradient, and bit for bit the trajectory of `forward`.
 
         Args:
             x, v, vt: float [N, P, 2] state (positions, RK4 velocities, true velocities).
@@ -240,7 +241,8 @@ class DiffSimulator:
         return x_env, state[:, 1], state[:, 3], completed
 
     def forward(self, x, v, vt, action, running=None):
-        """One segment by this differentiable driver (same arguments and results as `step`)."""
+        """One segment by this differentiable driver (same arguments and results as
+        `forward_fast`)."""
         self._check_live()
         self._run(*self._inputs(x, v, vt, action, running))
         return self._outputs()
@@ -366,6 +368,15 @@ class DiffSimulator:
             xs, vs = self.xs[t, stage - 1, b, p], self.vs[t, stage - 1, b, p]
         return xs, vs
 
+    # Phase order of a substep (EvoGym's): contact forces, rest lengths, RK4 (per stage: spring
+    # forces, then points), soft length clamp, rigid clamp, true velocity and instability. It is
+    # written twice, in substep.recorded_substep (fast driver) and DiffSimulator._substep (autodiff
+    # driver), because Taichi cannot share it: the fast driver runs a robot's phases as serial
+    # loops on robot-local structs inside one parallel loop over robots (runtime RK4 stage loop,
+    # early exit on instability), while reverse-mode autodiff needs every phase as its own
+    # top-level loop of a kernel over time-indexed global fields (each element written once per
+    # loop), and one ti.func cannot be both. The formulas are shared (formulas.py); the order is
+    # guarded by tests/test_grad.py::test_forward_equals_forward_driver_bit_for_bit.
     @ti.kernel
     def _substep(self, t: ti.i32):
         """One substep, slot t -> t + 1, in EvoGym's order; each loop is one phase."""
