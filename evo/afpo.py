@@ -94,18 +94,14 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-@dataclasses.dataclass(frozen=True)
-class AFPOState:
-    """Everything that changes during M AFPO runs; arrays are read-only.
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TrainerState:
+    """What every controller trainer's state holds (arrays read-only).
 
     Attributes:
         morphology_ids: int64 (M,).
         seed: the run seed.
         generation: next generation to ask (0 before the initial population is told).
-        weights: float64 (M, P, W) population, best first (P = 0 before generation 0).
-        fitness: float64 (M, P), fitness[m, p] of weights[m, p].
-        age: int64 (M, P).
-        init_bound: float64 (M, W), each body's init bounds (0 outside its own network).
         rng_state: uint64 (M, 6), each morphology's PCG64 state.
         ask_id: number of asks so far; the id of the latest ask.
         pending: float64 (M, K, W), the latest asked candidates not yet told, or None.
@@ -114,10 +110,6 @@ class AFPOState:
     morphology_ids: np.ndarray
     seed: int
     generation: int
-    weights: np.ndarray
-    fitness: np.ndarray
-    age: np.ndarray
-    init_bound: np.ndarray
     rng_state: np.ndarray
     ask_id: int = 0
     pending: np.ndarray | None = None
@@ -125,6 +117,23 @@ class AFPOState:
     @property
     def n_morphologies(self) -> int:
         return len(self.morphology_ids)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class AFPOState(TrainerState):
+    """M AFPO runs: the populations, best first.
+
+    Attributes:
+        weights: float64 (M, P, W) population, best first (P = 0 before generation 0).
+        fitness: float64 (M, P), fitness[m, p] of weights[m, p].
+        age: int64 (M, P).
+        init_bound: float64 (M, W), each body's init bounds (0 outside its own network).
+    """
+
+    weights: np.ndarray
+    fitness: np.ndarray
+    age: np.ndarray
+    init_bound: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)

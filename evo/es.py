@@ -22,7 +22,7 @@ import warnings
 import numpy as np
 
 from evo import mlp
-from evo.afpo import (Candidates, _frozen, _pack_rng, _unpack_rng, check_answer,
+from evo.afpo import (Candidates, TrainerState, _frozen, _pack_rng, _unpack_rng, check_answer,
                       morphology_rng)
 from voxtaichi.morphology import bodies_from_ids
 
@@ -78,37 +78,21 @@ class ESConfig:
         return {"name": TRAINER_NAME, "version": TRAINER_VERSION, "settings": settings}
 
 
-@dataclasses.dataclass(frozen=True)
-class ESState:
-    """Everything that changes during M PGPE runs.
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ESState(TrainerState):
+    """M PGPE searches.
 
     Attributes:
-        morphology_ids: int64 (M,).
-        seed: the run seed.
-        generation: next generation to ask.
         searches: M evotorch PGPEState objects (centre, ClipUp velocity, standard deviations).
         mask: bool (M, W), the weights of each body's own network.
         best_weights: float64 (M, W), the best evaluated controller so far.
         best_fitness: float64 (M,), its fitness (-inf before generation 0 is told).
-        rng_state: uint64 (M, 6), each body's PCG64 state.
-        ask_id: number of asks so far.
-        pending: float64 (M, K, W), the latest asked candidates, or None.
     """
 
-    morphology_ids: np.ndarray
-    seed: int
-    generation: int
     searches: tuple
     mask: np.ndarray
     best_weights: np.ndarray
     best_fitness: np.ndarray
-    rng_state: np.ndarray
-    ask_id: int = 0
-    pending: np.ndarray | None = None
-
-    @property
-    def n_morphologies(self) -> int:
-        return len(self.morphology_ids)
 
 
 def _torch():
