@@ -23,9 +23,6 @@ This module needs only pyarrow, numpy and pandas, so ``analysis`` can import it.
 
 from __future__ import annotations
 
-import json
-import os
-import re
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +30,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from evo import store
+
 FORMAT = "voxtaichi-landscape"
 FORMAT_VERSION = 1
-MANIFEST = "manifest.json"
+MANIFEST = store.MANIFEST
+CHUNK_PREFIX = "part"
 TRAJECTORY = "fitness_per_generation"
 WEIGHTS = "best_weights"
 UPDATED = "updated_fitness"
@@ -51,10 +51,7 @@ REQUIRED_COLUMNS = {
 }
 OPTIONAL_COLUMNS = {WEIGHTS: pa.list_(pa.float64()), UPDATED: pa.float64()}
 
-_CHUNK_RE = re.compile(r"^part-(\d{9})-(\d{9})\.parquet$")
-
-
-class LandscapeFileError(ValueError):
+class LandscapeFileError(store.RecordFileError):
     """A landscape directory or file is missing, corrupt or not in this format; names the file."""
 
 
@@ -115,7 +112,7 @@ def landscape_table(*, morphology_ids, grid: str, n_active, n_passive, best_fitn
 
 def chunk_name(lo: int, hi: int) -> str:
     """File name of the chunk holding selection positions lo..hi-1."""
-    return f"part-{lo:09d}-{hi:09d}.parquet"
+    return store.range_chunk_name(CHUNK_PREFIX, lo, hi)
 
 
 def chunk_files(directory) -> list[tuple[int, int, Path]]:
@@ -124,53 +121,16 @@ def chunk_files(directory) -> list[tuple[int, int, Path]]:
     Raises:
         LandscapeFileError: if two chunks overlap or a name has hi <= lo.
     """
-    found = []
-    for path in Path(directory).iterdir():
-        match = _CHUNK_RE.match(path.name)
-        if match:
-            lo, hi = int(match[1]), int(match[2])
-            if hi <= lo:
-                raise LandscapeFileError(f"{path}: chunk name has an empty range")
-            found.append((lo, hi, path))
-    found.sort()
-    for (_, hi, a), (lo, _, b) in zip(found, found[1:]):
-        if lo < hi:
-            raise LandscapeFileError(f"{a} and {b} overlap: the directory mixes two runs")
-    return found
+    return store.range_chunks(directory, CHUNK_PREFIX, LandscapeFileError)
 
 
-def remove_partial_files(directory) -> int:
-    """Deletes temporary files left by an interrupted atomic write; returns how many."""
-    removed = 0
-    for path in Path(directory).glob("*.tmp-*"):
-        path.unlink(missing_ok=True)
-        removed += 1
-    return removed
-
-
-def _atomic_replace(path: Path, write) -> None:
-    """Writes via ``write(tmp_path)`` then renames over ``path``: readers never see a partial file."""
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def write_table_atomic(table: pa.Table, path) -> None:
-    """Writes a Parquet file atomically (temporary file, fsync, os.replace)."""
-    _atomic_replace(Path(path), lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+remove_partial_files = store.remove_partial_files
+write_table_atomic = store.write_table_atomic
 
 
 def write_manifest(directory, manifest: dict) -> None:
     """Writes ``manifest.json`` atomically; adds the format name and version."""
-    payload = {"format": FORMAT, "format_version": FORMAT_VERSION, **manifest}
-    text = json.dumps(payload, indent=2, sort_keys=True) + "\n"
-    _atomic_replace(Path(directory) / MANIFEST, lambda tmp: Path(tmp).write_text(text))
+    store.write_manifest(directory, manifest, format=FORMAT, version=FORMAT_VERSION)
 
 
 def read_manifest(directory) -> dict | None:
@@ -179,19 +139,8 @@ def read_manifest(directory) -> dict | None:
     Raises:
         LandscapeFileError: if it is not valid JSON or not this format's manifest.
     """
-    path = Path(directory) / MANIFEST
-    if not path.exists():
-        return None
-    try:
-        manifest = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise LandscapeFileError(f"{path}: not a readable JSON manifest ({e})") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise LandscapeFileError(f"{path}: not a {FORMAT} manifest")
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise LandscapeFileError(f"{path}: format version {manifest.get('format_version')!r}, "
-                                 f"this code reads {FORMAT_VERSION}")
-    return manifest
+    return store.read_manifest(directory, format=FORMAT, version=FORMAT_VERSION,
+                               error=LandscapeFileError)
 
 
 def check_chunk(path) -> pa.Schema:
@@ -203,18 +152,8 @@ def check_chunk(path) -> pa.Schema:
     Raises:
         LandscapeFileError: naming the file, if it is not Parquet or lacks a column.
     """
-    try:
-        schema = pq.read_schema(path)
-    except (OSError, pa.ArrowException) as e:
-        raise LandscapeFileError(f"{path}: not a readable Parquet file ({e})") from None
-    expected = {**REQUIRED_COLUMNS, **OPTIONAL_COLUMNS}
-    for name, kind in expected.items():
-        if name in REQUIRED_COLUMNS and name not in schema.names:
-            raise LandscapeFileError(f"{path}: not a landscape chunk (no column {name!r})")
-        if name in schema.names and not schema.field(name).type.equals(kind):
-            raise LandscapeFileError(f"{path}: column {name!r} has type {schema.field(name).type}, "
-                                     f"expected {kind}")
-    return schema
+    return store.check_schema(path, REQUIRED_COLUMNS, OPTIONAL_COLUMNS, what="landscape chunk",
+                              error=LandscapeFileError)
 
 
 def chunk_num_rows(path) -> int:
@@ -260,24 +199,15 @@ def read_landscape_table(directory, columns=None, with_weights: bool = False) ->
     chunks = chunk_files(directory)
     if not chunks:
         raise LandscapeFileError(f"{directory}: no landscape chunk files (part-*.parquet)")
-    schemas = [check_chunk(path) for _, _, path in chunks]
-    names = set(schemas[0].names)
-    for (_, _, path), schema in zip(chunks, schemas):
-        if set(schema.names) != names:
-            raise LandscapeFileError(f"{path}: columns {sorted(schema.names)} differ from "
-                                     f"{chunks[0][2].name}'s {sorted(names)}")
+    paths = [path for _, _, path in chunks]
+    names = store.check_chunks(paths, REQUIRED_COLUMNS, OPTIONAL_COLUMNS, what="landscape chunk",
+                               error=LandscapeFileError)
     if columns is None:
-        columns = [n for n in schemas[0].names if n != WEIGHTS or with_weights]
+        columns = [n for n in names if n != WEIGHTS or with_weights]
     missing = [c for c in columns if c not in names]
     if missing:
         raise LandscapeFileError(f"{directory}: no column(s) {missing}; has {sorted(names)}")
-    tables = []
-    for _, _, path in chunks:
-        try:
-            tables.append(pq.read_table(path, columns=list(columns)))
-        except (OSError, pa.ArrowException) as e:
-            raise LandscapeFileError(f"{path}: unreadable ({e})") from None
-    table = pa.concat_tables(tables)
+    table = store.read_tables(paths, columns, LandscapeFileError)
     if "morphology_id" in columns:
         ids = table["morphology_id"].to_numpy()
         if len(ids) > 1 and not np.all(ids[1:] > ids[:-1]):  # chunks of one run are already sorted
