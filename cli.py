@@ -27,9 +27,11 @@ def _fail(message: str):
 def _user_errors():
     """Exceptions that are the user's input, reported as one line instead of a traceback."""
     from evo.records import LandscapeFileError
+    from evo.store import RecordFileError
     from evo.sweep import SweepConfigError
     from voxtaichi.morphology import InvalidBodyError
-    return (InvalidBodyError, SweepConfigError, LandscapeFileError, ValueError, FileNotFoundError)
+    return (InvalidBodyError, SweepConfigError, LandscapeFileError, RecordFileError, ValueError,
+            FileNotFoundError)
 
 
 @space_app.command("count")
@@ -454,6 +456,107 @@ def grad_summary(compare_dirs: list[Path] = typer.Option(..., "--compare", help=
     plot_budget_curves(reports, out, long_afpo, long_label, screen_table)
     table.to_csv(out.with_suffix(".csv"), index=False)
     typer.echo(f"wrote {out} and {out.with_suffix('.csv')}")
+
+
+coopt_app = typer.Typer(no_args_is_help=True, help="Brain-body co-optimization (AFPO, MIP, "
+                        "MAP-Elites) and the morphology-only and control-only treatments; every "
+                        "selection is recorded (docs/coopt.md).")
+app.add_typer(coopt_app, name="coopt")
+
+_RUNS = typer.Option(None, help="runs 0..N-1 (default 100; control-only 10)")
+_RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --runs")
+_GENERATIONS = typer.Option(None, help="generations after the initial one (default 10,000; "
+                            "morph-only 1,000)")
+_POP = typer.Option(None, help="population; MAP-Elites: initial individuals (default 20; "
+                    "morph-only and control-only 10)")
+_GRID = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3")
+_SEED = typer.Option(0, help="run r draws from the seed sequence (seed, r)")
+_OUT = typer.Option(None, help="records directory (default runs/coopt-ALGORITHM)")
+_PRECISION = typer.Option("f64", help="simulator precision: f64 or f32")
+_ARCH = typer.Option("cpu", help="simulator backend: cpu, cuda, vulkan, metal or gpu")
+_EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over workers)")
+_ADDRESS = typer.Option(None, help="address of a running Ray cluster")
+_CHECKPOINT = typer.Option(100, help="generations between stored chunks and checkpoints")
+_INJECTION = typer.Option(1, help="random individuals added each generation")
+
+
+def _coopt(algorithm: str, options: dict) -> None:
+    """Builds the configuration from a coopt command's options and runs it."""
+    from evo.coopt import CooptConfig
+    from evo.coopt_driver import run_coopt
+    options = dict(options)
+    out = options.pop("out") or Path(f"runs/coopt-{algorithm}")
+    executor, address = options.pop("executor"), options.pop("address")
+    run_ids = options.pop("run_ids")
+    try:
+        if run_ids is not None:
+            tokens = [t.strip() for t in run_ids.split(",")]
+            if not all(t.isdigit() for t in tokens):
+                raise ValueError(f"--run-ids must be comma-separated run indices, got {run_ids!r}")
+            run_ids = tuple(int(t) for t in tokens)
+        config = CooptConfig(algorithm=algorithm, n_runs=options.pop("runs"), run_ids=run_ids,
+                             pop_size=options.pop("pop"), **options)
+        run_coopt(config, out, executor=executor, address=address)
+    except _user_errors() as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        raise typer.Exit(130)
+
+
+@coopt_app.command("afpo")
+def coopt_afpo(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
+               generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+               grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+               precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
+               address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
+               random_injection: int = _INJECTION):
+    """Age-fitness Pareto optimisation of bodies and brains (the authors' co-optimization rule)."""
+    _coopt("afpo", locals())
+
+
+@coopt_app.command("mip")
+def coopt_mip(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
+              generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+              grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+              precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
+              address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
+              random_injection: int = _INJECTION):
+    """Morphological innovation protection: AFPO in which a body mutant starts at age 0."""
+    _coopt("mip", locals())
+
+
+@coopt_app.command("map-elites")
+def coopt_map_elites(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
+                     generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+                     grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                     precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
+                     address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
+                     random_injection: int = _INJECTION):
+    """MAP-Elites over (actuator voxels, passive voxels): 28 cells on 3x3."""
+    _coopt("map-elites", locals())
+
+
+@coopt_app.command("morph-only")
+def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directory (cli.py sweep)"),
+                     updated: bool = typer.Option(False, help="use its updated fitness values"),
+                     runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
+                     generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+                     grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                     checkpoint_every: int = _CHECKPOINT, random_injection: int = _INJECTION):
+    """AFPO over bodies alone, fitness read from a landscape (no simulation: seconds)."""
+    _coopt("morph-only", {**locals(), "executor": "local", "address": None})
+
+
+@coopt_app.command("control-only")
+def coopt_control_only(morphology: int = typer.Option(..., help="id of the fixed body"),
+                       runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
+                       generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+                       grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                       precision: str = _PRECISION, arch: str = _ARCH,
+                       executor: str = _EXECUTOR, address: Optional[str] = _ADDRESS,
+                       checkpoint_every: int = _CHECKPOINT, random_injection: int = _INJECTION):
+    """AFPO of controllers for one fixed body (brain mutations only)."""
+    _coopt("control-only", locals())
 
 
 if __name__ == "__main__":

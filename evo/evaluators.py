@@ -10,6 +10,7 @@ deterministic; the trainers' batch-invariance guarantees rest on it.
 from __future__ import annotations
 
 import functools
+import time
 from typing import Callable
 
 Evaluator = Callable[..., dict]
@@ -45,3 +46,13 @@ def evaluator_name(evaluate: Evaluator | None) -> str:
     module = getattr(evaluate, "__module__", None) or type(evaluate).__module__
     name = getattr(evaluate, "__qualname__", None) or type(evaluate).__qualname__
     return f"{module}.{name}"
+
+
+def episodes_per_second(run_batch: Callable[[], object], n_episodes: int, repeats: int = 2) -> float:
+    """Throughput of a batch of ``n_episodes``: ``run_batch()`` runs ``repeats`` times and the
+    last run is timed, so one-off compilation for the batch's shape is excluded."""
+    for _ in range(max(1, repeats)):
+        start = time.perf_counter()
+        run_batch()
+        seconds = time.perf_counter() - start
+    return n_episodes / max(seconds, 1e-9)

@@ -16,6 +16,10 @@ class LocalExecutor:
 
     name = "local"
 
+    def n_slots(self) -> int:
+        """Tasks that run at once: 1."""
+        return 1
+
     def map_unordered(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
         """Yields (index, fn(*tasks[index])) in task order."""
         for index, args in enumerate(tasks):
@@ -95,10 +99,7 @@ class RayExecutor:
                             max_retries=0)(fn)
         limit = self.max_in_flight
         if limit is None:
-            slots = ray.cluster_resources().get("CPU", 1) / max(self.cpus_per_task, 1e-9)
-            if self.gpus_per_task:
-                slots = min(slots, ray.cluster_resources().get("GPU", 0) / self.gpus_per_task)
-            limit = max(1, int(2 * slots))
+            limit = 2 * self.n_slots()
         pending: dict = {}
         next_task = 0
         while next_task < len(tasks) or pending:
@@ -108,6 +109,14 @@ class RayExecutor:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
                 yield pending.pop(ref), ray.get(ref)
+
+    def n_slots(self) -> int:
+        """Tasks the cluster runs at once (its CPUs, or GPUs, over what one task reserves)."""
+        ray = self._ensure_ray()
+        slots = ray.cluster_resources().get("CPU", 1) / max(self.cpus_per_task, 1e-9)
+        if self.gpus_per_task:
+            slots = min(slots, ray.cluster_resources().get("GPU", 0) / self.gpus_per_task)
+        return max(1, int(slots))
 
     def close(self) -> None:
         """Shuts Ray down if this executor started it."""

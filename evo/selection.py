@@ -186,3 +186,42 @@ def selected_mask(survivors: np.ndarray, pool_size: int) -> np.ndarray:
     survivors = np.asarray(survivors, np.int64)
     mask[survivors[survivors >= 0]] = True
     return mask
+
+
+def n_map_elites_cells(n_grid_cells: int, min_active: int = 3) -> int:
+    """Cells of the MAP-Elites archive over (actuator voxels, passive voxels) of a grid.
+
+    A body has n_active in [min_active, n_grid_cells] and n_passive in
+    [0, n_grid_cells - n_active]: 28 cells for 3x3 (9 cells), 3 for 2x2.
+    """
+    k = n_grid_cells - min_active + 1
+    return max(k, 0) * (max(k, 0) + 1) // 2
+
+
+def map_elites_cell(n_active, n_passive, n_grid_cells: int, min_active: int = 3) -> np.ndarray:
+    """Archive cell id of bodies with these voxel counts, ordered by n_active then n_passive.
+
+    Cell ids run from 0 (min_active actuators, no passive voxel) to
+    ``n_map_elites_cells(...) - 1`` (all cells actuators).
+
+    Args:
+        n_active: int (n,), actuator voxels (codes 3, 4).
+        n_passive: int (n,), passive voxels (codes 1, 2).
+        n_grid_cells: R * C.
+        min_active: fewest actuators of a viable body.
+
+    Returns:
+        int64 (n,).
+
+    Raises:
+        ValueError: if a count pair is impossible on the grid.
+    """
+    a = np.asarray(n_active, np.int64)
+    p = np.asarray(n_passive, np.int64)
+    bad = (a < min_active) | (a > n_grid_cells) | (p < 0) | (a + p > n_grid_cells)
+    if np.any(bad):
+        raise ValueError(f"no archive cell for {int(a[bad].flat[0])} actuator and "
+                         f"{int(p[bad].flat[0])} passive voxels on a {n_grid_cells}-cell grid")
+    before = a - min_active  # columns of smaller n_active, sizes n+1-min_active, n-min_active, ...
+    offset = before * (n_grid_cells + 1 - min_active) - before * (before - 1) // 2
+    return (offset + p).astype(np.int64)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -24,9 +23,10 @@ import pyarrow as pa
 
 from evo import records
 from evo.afpo import AFPOConfig, train_controllers
-from evo.evaluators import Evaluator, evaluator_name, resolve_evaluator
+from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
 from evo.executors import make_executor
 from evo.mlp import grid_name, init_weights
+from evo.progress import default_log, format_duration
 from evo.records import load_landscape  # re-exported: the sweep's reader
 from voxtaichi.morphology import (InvalidBodyError, bodies_from_ids, count_materials,
                                   enumerate_viable, is_viable)
@@ -159,18 +159,9 @@ class SweepCost:
                 f"episodes = {self.episodes:,} episodes, <= {self.env_steps:,} env steps, "
                 f"<= {self.substeps:,} substeps")
         if self.seconds is not None:
-            text += f"; estimated {_duration(self.seconds)} at {self.episodes_per_s:,.1f} episodes/s"
+            text += (f"; estimated {format_duration(self.seconds)} at "
+                     f"{self.episodes_per_s:,.1f} episodes/s")
         return text
-
-
-def _duration(seconds: float) -> str:
-    if seconds < 120:
-        return f"{seconds:.1f} s"
-    if seconds < 7200:
-        return f"{seconds / 60:.1f} min"
-    if seconds < 3 * 86400:
-        return f"{seconds / 3600:.1f} h"
-    return f"{seconds / 86400:.1f} days"
 
 
 def estimate_cost(config: SweepConfig, n_morphologies: int | None = None,
@@ -206,11 +197,9 @@ def calibrate(config: SweepConfig, ids: np.ndarray, evaluate: Evaluator | None =
     n_cands = config.pop_size + config.n_newcomers
     bodies = np.repeat(bodies_from_ids(ids, config.grid), n_cands, axis=0)
     weights = init_weights(np.random.default_rng(0), len(bodies), config.grid)
-    for _ in range(max(1, repeats)):
-        start = time.perf_counter()
-        evaluate(bodies, weights, precision=config.precision, arch=config.arch)
-        seconds = time.perf_counter() - start
-    return len(bodies) / max(seconds, 1e-9)
+    return episodes_per_second(
+        lambda: evaluate(bodies, weights, precision=config.precision, arch=config.arch),
+        len(bodies), repeats)
 
 
 def train_batch(ids: np.ndarray, config: SweepConfig, evaluate: Evaluator | None = None,
@@ -339,12 +328,6 @@ def _stored_best(out_dir: Path, done) -> float:
     return best
 
 
-def _default_log(message: str) -> None:
-    from tqdm import tqdm
-
-    tqdm.write(message, file=sys.stderr)
-
-
 def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | None = None,
               evaluate: Evaluator | None = None, progress: bool = True, *,
               num_cpus: int | None = None, episodes_per_s: float | None = None,
@@ -380,7 +363,7 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
     """
     from tqdm import tqdm
 
-    log = log or _default_log
+    log = log or default_log
     out_dir = Path(out_dir)
     ids = select_ids(config)
     done = _prepare(out_dir, config, evaluate, ids)
@@ -436,7 +419,8 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
         bar.close()
     seconds = time.perf_counter() - start
     rate = n_episodes / seconds if seconds > 0 else None
-    log(f"sweep done: {len(positions):,} morphologies, {written} chunk files, {_duration(seconds)}"
+    log(f"sweep done: {len(positions):,} morphologies, {written} chunk files, "
+        f"{format_duration(seconds)}"
         + (f", {rate:,.1f} episodes/s" if rate else ""))
     return SweepSummary(out_dir, len(ids), n_done, len(positions), written, cost, seconds, rate)
 

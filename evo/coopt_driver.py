@@ -1,0 +1,528 @@
+"""The co-optimization driver: all runs of an invocation in lockstep, one batched evaluation per
+generation, every selection recorded, checkpointed and resumable.
+
+``run_coopt(config, out_dir)`` steps every run of ``config`` one generation at a time: it asks
+each run's optimizer (``evo.coopt``), evaluates all runs' candidates in one batched evaluator
+call (100 runs x 21 = 2,100 robots with the paper's AFPO settings; with Ray the batch is
+split into one contiguous shard per worker), tells each run its slice, and appends the
+generation's pools to the pool table (``evo.coopt_records``). Every ``checkpoint_every``
+generations it writes the stored generations as one chunk file and then a checkpoint of every
+run's full state, both atomically; a rerun of the same command resumes from the checkpoint and
+ends with exactly the files of an uninterrupted run. A run's records depend only on
+(algorithm, configuration, seed, run index): the evaluator answers each row from that row
+alone, so neither the other runs in the batch, nor ``run_ids``, the executor or the number of
+workers change them. Only this process writes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pyarrow as pa
+
+from evo import coopt_records as rec
+from evo import store
+from evo.coopt import CooptConfig, CooptConfigError, CooptState, make_optimizer
+from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
+from evo.executors import make_executor
+from evo.progress import default_log, format_duration
+from voxtaichi.morphology import bodies_from_ids, enumerate_viable
+from voxtaichi.tasks.walker import MAX_ENV_STEPS
+
+EXECUTORS = ("local", "ray")
+
+__all__ = ["CooptCost", "CooptSummary", "LandscapeFitness", "SimulatorFitness", "calibrate",
+           "estimate_cost", "fitness_source", "run_coopt"]
+
+
+# --- where fitness comes from -------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class SimulatorFitness:
+    """Fitness from closed-loop episodes: the evaluator runs body ids with controllers.
+
+    Attributes:
+        grid: the body grid.
+        evaluate: the evaluator (``evo.evaluators``; None: voxtaichi.evaluate_mlp, looked up
+            where the call runs, so a Ray worker imports it itself).
+        precision, arch: passed to the evaluator.
+    """
+
+    grid: str
+    evaluate: Evaluator | None = None
+    precision: str = "f64"
+    arch: str = "cpu"
+    simulates = True
+
+    def __call__(self, body_ids: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(fitness float64 (n,), env_steps int64 (n,)); row i answers body_ids[i], weights[i]."""
+        bodies = bodies_from_ids(body_ids, self.grid)
+        out = resolve_evaluator(self.evaluate)(bodies, weights, precision=self.precision,
+                                               arch=self.arch)
+        fitness = np.asarray(out["fitness"], np.float64)
+        if fitness.shape != (len(body_ids),):
+            raise ValueError(f"evaluator returned fitness of shape {fitness.shape} for "
+                             f"{len(body_ids)} candidates")
+        steps = np.asarray(out.get("env_steps", np.zeros(len(body_ids))), np.int64)
+        return fitness, steps
+
+    def name(self) -> str:
+        return evaluator_name(self.evaluate)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LandscapeFitness:
+    """Fitness looked up in a landscape (morph-only): no simulation.
+
+    Attributes:
+        ids: int64 (n,) sorted morphology ids.
+        fitness: float64 (n,), the fitness of each.
+        source: description for the manifest (directory, column, digest).
+    """
+
+    ids: np.ndarray
+    fitness: np.ndarray
+    source: dict
+    simulates = False
+
+    @classmethod
+    def load(cls, directory, grid: str, updated: bool = False) -> "LandscapeFitness":
+        """Reads a landscape directory (``evo.records``) covering every viable body of ``grid``.
+
+        Raises:
+            LandscapeFileError: if the directory is not a readable landscape.
+            CooptConfigError: if it is of another grid, lacks bodies or updated values.
+        """
+        from evo import records
+
+        column = records.UPDATED if updated else "best_fitness"
+        available = records.load_landscape(directory, columns=["morphology_id", "grid"])
+        if len(available) and set(available["grid"]) != {grid}:
+            raise CooptConfigError(f"{directory}: a landscape of grid(s) "
+                                   f"{sorted(set(available['grid']))}, not {grid}")
+        try:
+            frame = records.load_landscape(directory, columns=["morphology_id", column])
+        except records.LandscapeFileError as e:
+            if updated:
+                raise CooptConfigError(f"{directory}: no updated fitness values (--updated needs "
+                                       f"a landscape with an {records.UPDATED} column)") from None
+            raise e
+        ids = frame["morphology_id"].to_numpy(np.int64)
+        fitness = frame[column].to_numpy(np.float64)
+        missing = np.setdiff1d(enumerate_viable(grid), ids)
+        if len(missing):
+            raise CooptConfigError(
+                f"{directory}: the landscape lacks {len(missing):,} viable {grid} bodies (e.g. "
+                f"{missing[:5].tolist()}); morph-only can reach every body, so it needs a sweep "
+                "of all of them")
+        digest = hashlib.sha256(ids.tobytes() + fitness.tobytes()).hexdigest()
+        return cls(ids, fitness, {"path": str(Path(directory).resolve()), "column": column,
+                                  "n_bodies": int(len(ids)), "sha256": digest})
+
+    def __call__(self, body_ids: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(fitness float64 (n,), zeros int64 (n,)) of the bodies; weights are ignored."""
+        index = np.searchsorted(self.ids, body_ids)
+        index = np.minimum(index, len(self.ids) - 1)
+        if not np.array_equal(self.ids[index], body_ids):
+            raise ValueError(f"bodies not in the landscape: {body_ids[self.ids[index] != body_ids][:5]}")
+        return self.fitness[index], np.zeros(len(body_ids), np.int64)
+
+    def name(self) -> str:
+        return f"landscape:{self.source['column']}"
+
+
+def fitness_source(config: CooptConfig, evaluate: Evaluator | None = None):
+    """The fitness of ``config``: a landscape lookup (morph-only) or the simulator."""
+    if config.algorithm == "morph-only":
+        return LandscapeFitness.load(config.landscape, config.grid, config.updated)
+    return SimulatorFitness(config.grid, evaluate, config.precision, config.arch)
+
+
+def _evaluate_shard(source, body_ids: np.ndarray, weights: np.ndarray):
+    return source(body_ids, weights)
+
+
+def _evaluate(runner, source, n_shards: int, body_ids: np.ndarray, weights: np.ndarray):
+    """Evaluates a batch in ``n_shards`` contiguous shards; results in input order."""
+    if not source.simulates or n_shards <= 1:
+        return source(body_ids, weights)
+    bounds = np.linspace(0, len(body_ids), min(n_shards, len(body_ids)) + 1).astype(int)
+    tasks = [(source, body_ids[a:b], weights[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+    parts: list = [None] * len(tasks)
+    for index, result in runner.map_unordered(_evaluate_shard, tasks):
+        parts[index] = result
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+# --- cost ---------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class CooptCost:
+    """What (the rest of) an invocation costs.
+
+    Attributes:
+        n_runs: runs.
+        n_generations: generations to run (the initial one counts as one).
+        episodes: evaluations; for MAP-Elites an upper bound (a full archive).
+        env_steps: at most 500 per episode (0 without simulation).
+        episodes_per_s: throughput of the estimate, or None.
+        seconds: estimated wall time, or None.
+        upper_bound: whether ``episodes`` is an upper bound (MAP-Elites).
+    """
+
+    n_runs: int
+    n_generations: int
+    episodes: int
+    env_steps: int
+    episodes_per_s: float | None = None
+    seconds: float | None = None
+    upper_bound: bool = False
+
+    def describe(self) -> str:
+        """One human-readable line."""
+        text = (f"{self.n_runs:,} runs x {self.n_generations:,} generations: "
+                f"{'<= ' if self.upper_bound else ''}{self.episodes:,} episodes")
+        text += (f", <= {self.env_steps:,} env steps" if self.env_steps else
+                 " (looked up, no simulation)")
+        if self.seconds is not None:
+            text += (f"; estimated {format_duration(self.seconds)} at "
+                     f"{self.episodes_per_s:,.1f} episodes/s")
+        return text
+
+
+def _episodes_per_generation(config: CooptConfig) -> int:
+    width = config.n_cells if config.algorithm == "map-elites" else config.pop_size
+    return width + config.random_injection
+
+
+def estimate_cost(config: CooptConfig, first_generation: int = 0,
+                  episodes_per_s: float | None = None) -> CooptCost:
+    """Cost of generations ``first_generation..generations`` of every run of ``config``.
+
+    Per run: pop_size initial episodes, then pop_size + random_injection per generation
+    (MAP-Elites: at most n_cells + random_injection).
+    """
+    n_runs = len(config.runs)
+    n_generations = config.generations + 1 - first_generation
+    later = n_generations - (1 if first_generation == 0 else 0)
+    per_run = (config.pop_size if first_generation == 0 else 0) + later * _episodes_per_generation(config)
+    episodes = n_runs * per_run
+    env_steps = episodes * MAX_ENV_STEPS if config.algorithm != "morph-only" else 0
+    seconds = None if not episodes_per_s else episodes / episodes_per_s
+    return CooptCost(n_runs, n_generations, episodes, env_steps, episodes_per_s, seconds,
+                     upper_bound=config.algorithm == "map-elites")
+
+
+def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
+    """Episodes/s of ``source`` on one generation-sized batch of random bodies and controllers."""
+    from evo.mlp import init_weights
+
+    rng = np.random.default_rng(0)
+    n = len(config.runs) * _episodes_per_generation(config)
+    choices = (np.array([config.morphology]) if config.algorithm == "control-only"
+               else enumerate_viable(config.grid))
+    body_ids = choices[rng.integers(0, len(choices), n)]
+    weights = init_weights(rng, n, config.grid) if config.n_params else np.zeros((n, 0))
+    return episodes_per_second(lambda: source(body_ids, weights), n, repeats)
+
+
+# --- directory ----------------------------------------------------------------------------------
+
+def _manifest(config: CooptConfig, source) -> dict:
+    manifest = {"kind": rec.KIND, "algorithm": config.algorithm, "config": config.to_dict(),
+                "runs": list(config.runs), "evaluator": source.name(),
+                "n_params": config.n_params, "n_cells": config.n_cells,
+                "pool_columns": list(rec.POOL_COLUMNS), "complete": False}
+    if isinstance(source, LandscapeFitness):
+        manifest["landscape"] = source.source
+    return manifest
+
+
+def _differences(stored: dict, wanted: dict) -> list[str]:
+    """Fields that make a stored invocation another one, as "name: stored X, requested Y"."""
+    layout = ("checkpoint_every",)
+    a = {k: v for k, v in stored.get("config", {}).items() if k not in layout}
+    b = {k: v for k, v in wanted["config"].items() if k not in layout}
+    for key in ("algorithm", "runs", "evaluator"):
+        a[key], b[key] = stored.get(key), wanted[key]
+    a["landscape data"] = (stored.get("landscape") or {}).get("sha256")
+    b["landscape data"] = (wanted.get("landscape") or {}).get("sha256")
+    a.pop("landscape", None), b.pop("landscape", None)  # the path may move; the data must not
+    names = list(b) + [k for k in a if k not in b]
+    return [f"{k}: stored {a.get(k)!r}, requested {b.get(k)!r}" for k in names if a.get(k) != b.get(k)]
+
+
+def _check_out_dir(out_dir: Path) -> dict | None:
+    """The stored manifest (None for a new or empty directory); refuses files and foreign dirs."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CooptConfigError(f"--out {out_dir} is a file, not a directory")
+    if not out_dir.exists():
+        return None
+    if not (out_dir / store.MANIFEST).exists():
+        if any(out_dir.iterdir()):
+            raise rec.CooptFileError(f"{out_dir}: not empty and not a co-optimization directory; "
+                                     "use a new --out directory")
+        return None
+    return rec.read_coopt_manifest(out_dir)
+
+
+def _save_checkpoint(out_dir: Path, states: list[CooptState]) -> None:
+    arrays = {"generation": np.int64(states[0].generation),
+              "runs": np.array([s.run for s in states], np.int64)}
+    for s in states:
+        arrays.update({f"run{s.run}.{k}": v for k, v in s.to_arrays().items()})
+    store.save_arrays(out_dir / rec.CHECKPOINT, arrays)
+
+
+def _load_checkpoint(out_dir: Path, runs: tuple[int, ...]) -> list[CooptState] | None:
+    path = out_dir / rec.CHECKPOINT
+    if not path.exists():
+        return None
+    arrays = store.load_arrays(path, rec.CooptFileError)
+    try:
+        if tuple(arrays["runs"].tolist()) != tuple(runs):
+            raise rec.CooptFileError(f"{path}: holds runs {arrays['runs'].tolist()}, the manifest "
+                                     f"{list(runs)}")
+        states = []
+        for r in runs:
+            prefix = f"run{r}."
+            states.append(CooptState.from_arrays({k[len(prefix):]: v for k, v in arrays.items()
+                                                  if k.startswith(prefix)}))
+    except (KeyError, ValueError, TypeError) as e:
+        if isinstance(e, rec.CooptFileError):
+            raise
+        raise rec.CooptFileError(f"{path}: not a checkpoint of these runs ({e}); move it aside "
+                                 "and rerun to start over") from None
+    if len({s.generation for s in states}) != 1 or states[0].generation != int(arrays["generation"]):
+        raise rec.CooptFileError(f"{path}: runs at different generations; not a checkpoint of "
+                                 "this driver")
+    return states
+
+
+def _resume_point(out_dir: Path, states: list[CooptState] | None) -> int:
+    """Drops pool chunks beyond the checkpoint (they are recomputed); returns its generation."""
+    generation = 0 if states is None else states[0].generation
+    stored = rec.stored_generations(out_dir)
+    if stored < generation:
+        raise rec.CooptFileError(f"{out_dir}: the checkpoint is at generation {generation} but the "
+                                 f"pool chunks stop at {stored}; the records cannot be completed. "
+                                 "Restore the missing chunk or start a new --out directory")
+    for lo, _, path in rec.pool_chunks(out_dir):
+        if lo >= generation:
+            path.unlink()
+    for lo, hi, path in rec.pool_chunks(out_dir):
+        store.check_schema(path, rec.POOL_COLUMNS, what="pool chunk", error=rec.CooptFileError)
+    return generation
+
+
+# --- the run ------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class CooptSummary:
+    """What a run_coopt call did.
+
+    Attributes:
+        out_dir: the records directory.
+        n_runs: runs of the invocation.
+        first_generation: where this call started (> 0 when it resumed).
+        n_generations_run: generations this call ran.
+        cost: the cost estimate of that work (None if there was nothing to do).
+        seconds: wall time of the generation loop.
+        evaluate_seconds: of which in the evaluator (the rest: asks, tells, records).
+        episodes: evaluations run.
+        env_steps: env steps run.
+        best_fitness: float64 (n_runs,) each run's champion fitness at the end of the call.
+    """
+
+    out_dir: Path
+    n_runs: int
+    first_generation: int
+    n_generations_run: int
+    cost: CooptCost | None
+    seconds: float
+    evaluate_seconds: float
+    episodes: int
+    env_steps: int
+    best_fitness: np.ndarray
+
+    @property
+    def overhead(self) -> float:
+        """Time outside the evaluator relative to time inside it."""
+        return (self.seconds - self.evaluate_seconds) / max(self.evaluate_seconds, 1e-12)
+
+
+def _generation_table(algorithm: str, metrics: list[dict]) -> pa.Table:
+    """The pool rows of one generation of every run (run order, then slot)."""
+    pools = [m["pool"] for m in metrics]
+    sizes = [len(p) for p in pools]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in pools])  # noqa: E731
+    return rec.pool_table(
+        algorithm=algorithm, run=np.repeat([m["run"] for m in metrics], sizes),
+        generation=np.full(sum(sizes), metrics[0]["generation"]),
+        slot=np.concatenate([np.arange(n) for n in sizes]), uid=cat("uid"),
+        parent_uid=cat("parent_uid"), body_id=cat("body_id"), mutation=cat("mutation"),
+        fitness=cat("fitness"), age=cat("age"), cell=cat("cell"),
+        selected=np.concatenate([m["selected"] for m in metrics]))
+
+
+def _write_pool_chunk(out_dir: Path, tables: list[pa.Table], lo: int, hi: int) -> None:
+    table = pa.concat_tables(tables)
+    order = np.lexsort((table["slot"].to_numpy(), table["generation"].to_numpy(),
+                        table["run"].to_numpy()))
+    store.write_table_atomic(table.take(pa.array(order)), out_dir / rec.pool_chunk_name(lo, hi))
+
+
+def _finish(out_dir: Path, config: CooptConfig, optimizer, states, manifest: dict) -> None:
+    """Champions, per-body bests, and the manifest marked complete."""
+    champions = [optimizer.champion(s) for s in states]
+    store.write_table_atomic(rec.champions_table(
+        algorithm=config.algorithm, run=[s.run for s in states],
+        uid=[c.uid[0] for c in champions], body_id=[c.body_id[0] for c in champions],
+        fitness=[c.fitness[0] for c in champions],
+        weights=np.concatenate([c.weights for c in champions])), out_dir / rec.CHAMPIONS)
+    best = None
+    for _, _, path in rec.pool_chunks(out_dir):  # streaming: one chunk at a time
+        part = rec.body_best_table(store.read_tables([path], ["run", "body_id", "fitness"],
+                                                     rec.CooptFileError))
+        if best is not None:
+            part = rec.body_best_table(pa.concat_tables([best, part]).rename_columns(
+                ["run", "body_id", "fitness"]))
+        best = part
+    store.write_table_atomic(best, out_dir / rec.BODY_BEST)
+    store.write_manifest(out_dir, {**manifest, "complete": True}, format=rec.FORMAT,
+                         version=rec.FORMAT_VERSION)
+
+
+def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | None = None,
+              evaluate: Evaluator | None = None, progress: bool = True,
+              num_cpus: int | None = None, workers: int | None = None,
+              episodes_per_s: float | None = None, calibrate_first: bool = True,
+              log: Callable[[str], None] | None = None, **ray_options) -> CooptSummary:
+    """Runs (or resumes) every run of a co-optimization into ``out_dir``.
+
+    Before starting it reports the cost (episodes, env steps) and an estimated time from
+    ``episodes_per_s`` or, if that is None and ``calibrate_first``, from timing one
+    generation-sized batch; a tqdm bar shows the generation, the best fitness so far and the ETA.
+
+    Args:
+        config: the invocation (algorithm, settings, runs).
+        out_dir: records directory (created if missing; resumed if it holds this invocation).
+        executor: "local", "ray" or an executor object (``evo.executors``); Ray splits each
+            generation's batch over its workers. morph-only always looks fitness up here.
+        address: Ray cluster address (None starts a local Ray instance).
+        evaluate: the evaluator (None: voxtaichi.evaluate_mlp); picklable for Ray.
+        progress: show the progress bar.
+        num_cpus: CPUs of a local Ray instance.
+        workers: shards per generation with Ray (default: the cluster's task slots).
+        episodes_per_s: known throughput for the estimate (skips the calibration).
+        calibrate_first: time one batch when ``episodes_per_s`` is None.
+        log: receives the report lines (default: stderr).
+        **ray_options: passed to ``RayExecutor`` (cpus_per_task, gpus_per_task, ...).
+
+    Returns:
+        A CooptSummary.
+
+    Raises:
+        CooptConfigError: if ``out_dir`` holds another invocation (naming each differing
+            field) or an option is invalid.
+        CooptFileError: if ``out_dir`` holds foreign or corrupt files.
+    """
+    from tqdm import tqdm
+
+    log = log or default_log
+    out_dir = Path(out_dir)
+    stored = _check_out_dir(out_dir)
+    source = fitness_source(config, evaluate)
+    manifest = _manifest(config, source)
+    if stored is not None:
+        diff = _differences(stored, manifest)
+        if diff:
+            raise CooptConfigError(f"{out_dir} already holds another co-optimization; differing "
+                                   f"fields: {'; '.join(diff)}. Use a new --out directory or the "
+                                   "stored settings.")
+        if stored.get("complete"):
+            log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
+                f"co-optimization are complete in {out_dir}")
+            return CooptSummary(out_dir, len(config.runs), config.generations + 1, 0, None, 0.0,
+                                0.0, 0, 0, rec.load_champions(out_dir)["fitness"].to_numpy())
+    optimizer = make_optimizer(config)
+    if isinstance(executor, str) and executor not in EXECUTORS:
+        raise CooptConfigError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if episodes_per_s is None and calibrate_first and source.simulates:
+        # before any file is written, so that e.g. an unavailable --arch leaves nothing behind
+        log(f"timing one generation's batch of the evaluator ({config.precision}, "
+            f"{config.arch}) for the estimate...")
+        episodes_per_s = calibrate(config, source)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    store.remove_partial_files(out_dir)
+    if stored is None:
+        store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
+    states = _load_checkpoint(out_dir, config.runs)
+    first = _resume_point(out_dir, states)
+    if states is None:
+        states = [optimizer.init(r) for r in config.runs]
+    cost = estimate_cost(config, first, episodes_per_s)
+    resumed = f", resuming at generation {first}" if first else ""
+    log(f"coopt {config.algorithm} {config.grid} into {out_dir}{resumed}: {cost.describe()}")
+
+    runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
+    total = config.generations + 1
+    bar = tqdm(total=total, initial=first, unit="gen", disable=not progress, dynamic_ncols=True,
+               desc=config.algorithm)
+    tables: list[pa.Table] = []
+    chunk_lo = first
+    generation = first
+    episodes = env_steps = 0
+    evaluate_seconds = 0.0
+    best = np.array([np.nan] * len(states)) if first == 0 else np.array(
+        [optimizer.champion(s).fitness[0] for s in states])
+    start = time.perf_counter()
+    try:
+        with runner:
+            n_shards = 1 if not source.simulates else (workers or runner.n_slots())
+            while generation < total:
+                asks = []
+                for i, s in enumerate(states):
+                    cands, states[i] = optimizer.ask(s)
+                    asks.append(cands)
+                body_ids = np.concatenate([c.individuals.body_id for c in asks])
+                weights = np.concatenate([c.individuals.weights for c in asks])
+                t0 = time.perf_counter()
+                fitness, steps = _evaluate(runner, source, n_shards, body_ids, weights)
+                evaluate_seconds += time.perf_counter() - t0
+                episodes += len(fitness)
+                env_steps += int(steps.sum())
+                metrics, lo = [], 0
+                for i, cands in enumerate(asks):
+                    states[i], m = optimizer.tell(states[i], cands, fitness[lo:lo + len(cands)])
+                    lo += len(cands)
+                    m["run"] = states[i].run
+                    best[i] = m["best_fitness"]
+                    metrics.append(m)
+                tables.append(_generation_table(config.algorithm, metrics))
+                generation += 1
+                if generation % config.checkpoint_every == 0 or generation == total:
+                    _write_pool_chunk(out_dir, tables, chunk_lo, generation)
+                    _save_checkpoint(out_dir, states)
+                    tables, chunk_lo = [], generation
+                bar.set_postfix(best=f"{np.nanmax(best):.4f}" if np.isfinite(best).any() else "nan",
+                                refresh=False)
+                bar.update(1)
+            _finish(out_dir, config, optimizer, states, manifest)
+    except KeyboardInterrupt:
+        log(f"stopped at generation {generation}; rerun the same command to resume from "
+            f"generation {chunk_lo} (the last checkpoint)")
+        raise
+    finally:
+        bar.close()
+    seconds = time.perf_counter() - start
+    log(f"coopt done: {len(states)} runs, generations {first}..{config.generations} in "
+        f"{format_duration(seconds)} ({format_duration(evaluate_seconds)} evaluating); best "
+        f"fitness {np.nanmax(best):.4f}; records in {out_dir}")
+    return CooptSummary(out_dir, len(states), first, total - first, cost, seconds,
+                        evaluate_seconds, episodes, env_steps, best.copy())

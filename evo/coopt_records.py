@@ -1,0 +1,295 @@
+"""Co-optimization records: the pool table, champions, per-body bests, manifest; writers and readers.
+
+A co-optimization directory (``cli.py coopt ... --out DIR``) is a record store
+(``evo.store``) holding:
+
+* ``manifest.json``: format "voxtaichi-coopt", ``format_version`` (the schema version), kind
+  "coopt", the algorithm, the full configuration (seed, grid, pop_size, generations, ...),
+  the run indices, the evaluator, ``complete`` (all runs finished) and, for morph-only, the
+  landscape read and a digest of its fitness values.
+* ``pool-<lo>-<hi>.parquet``: the **pool table** for generations lo..hi-1 of every run, one row
+  per pool member per run per generation, exactly what selection saw:
+
+  ==========  =======  =====================================================================
+  column      type     meaning
+  ==========  =======  =====================================================================
+  algorithm   string   "afpo", "mip", "map-elites", "morph-only" or "control-only"
+  run         int64    run index
+  generation  int64    0 = the initial individuals; g >= 1 = the g-th selection
+  slot        int64    position in the pool (see below)
+  uid         int64    individual id, unique within a run (a per-run counter)
+  parent_uid  int64    the parent's uid; -1 for initial and random individuals
+  body_id     int64    base-5 morphology id (``voxtaichi.morphology``)
+  mutation    string   "initial", "random", "body" or "brain": how the individual was made
+  fitness     float64  its evaluated fitness (NaN for a failed evaluation)
+  age         int64    its age as selection saw it
+  cell        int64    MAP-Elites archive cell, -1 for the other algorithms
+  selected    bool     kept in the population / archive after this generation's selection
+  ==========  =======  =====================================================================
+
+  Pool order: AFPO, MIP and the treatments: the ``pop_size`` parents (ages already grown, in
+  the previous selection's order), their offspring in parent order, then the random
+  individuals; MAP-Elites: the elites before insertion (cell order), then the offspring (elite
+  order), then the random individuals, in insertion order. Generation 0 holds the initial
+  individuals. ``evo.selection.coopt_select(fitness, age, pop_size)`` (AFPO family) or
+  ``map_elites_select(cell, fitness, n_cells, n_elites)`` (n_elites = the rows of the
+  generation whose individual was already in the previous one, ``new_member_mask``) on a
+  generation's rows reproduces ``selected``.
+* ``champions.parquet`` (when complete): per run the best individual at the end, with its
+  controller (float64, re-evaluates bit for bit).
+* ``body_best.parquet`` (when complete): per run and body the best fitness observed.
+* ``checkpoint.npz``: the full state of every run (including random generators) after the
+  last stored generation, for resuming; not a record.
+
+This module needs only numpy, pandas and pyarrow (``analysis`` imports it).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from evo import store
+from evo.population import MUTATIONS
+
+FORMAT = "voxtaichi-coopt"
+FORMAT_VERSION = 1
+KIND = "coopt"
+POOL_PREFIX = "pool"
+CHAMPIONS = "champions.parquet"
+BODY_BEST = "body_best.parquet"
+CHECKPOINT = "checkpoint.npz"
+
+POOL_COLUMNS = {
+    "algorithm": pa.string(), "run": pa.int64(), "generation": pa.int64(), "slot": pa.int64(),
+    "uid": pa.int64(), "parent_uid": pa.int64(), "body_id": pa.int64(), "mutation": pa.string(),
+    "fitness": pa.float64(), "age": pa.int64(), "cell": pa.int64(), "selected": pa.bool_(),
+}
+CHAMPION_COLUMNS = {
+    "algorithm": pa.string(), "run": pa.int64(), "uid": pa.int64(), "body_id": pa.int64(),
+    "fitness": pa.float64(), "weights": pa.list_(pa.float64()),
+}
+BODY_BEST_COLUMNS = {"run": pa.int64(), "body_id": pa.int64(), "best_fitness": pa.float64()}
+
+
+class CooptFileError(store.RecordFileError):
+    """A co-optimization directory or file is missing, corrupt, foreign or incomplete."""
+
+
+def _strings(codes: np.ndarray, names) -> pa.Array:
+    """int codes -> string array (through a dictionary: no Python objects per row)."""
+    dictionary = pa.DictionaryArray.from_arrays(pa.array(np.asarray(codes, np.int32)),
+                                                pa.array(list(names), pa.string()))
+    return dictionary.cast(pa.string())
+
+
+def pool_table(*, algorithm: str, run, generation, slot, uid, parent_uid, body_id, mutation,
+               fitness, age, cell, selected) -> pa.Table:
+    """Builds pool-table rows (columns as documented above).
+
+    Args:
+        algorithm: the algorithm name, the same on every row.
+        run, generation, slot, uid, parent_uid, body_id, age, cell: int (n,).
+        mutation: int (n,) codes into ``evo.population.MUTATIONS``.
+        fitness: float64 (n,).
+        selected: bool (n,).
+    """
+    def ints(values):
+        return pa.array(np.asarray(values, np.int64))
+    n = len(np.asarray(run))
+    return pa.table({
+        "algorithm": _strings(np.zeros(n, np.int32), [algorithm]), "run": ints(run),
+        "generation": ints(generation), "slot": ints(slot), "uid": ints(uid),
+        "parent_uid": ints(parent_uid), "body_id": ints(body_id),
+        "mutation": _strings(mutation, MUTATIONS),
+        "fitness": pa.array(np.asarray(fitness, np.float64)), "age": ints(age),
+        "cell": ints(cell), "selected": pa.array(np.asarray(selected, bool)),
+    }, schema=pa.schema(POOL_COLUMNS.items()))
+
+
+def champions_table(*, algorithm: str, run, uid, body_id, fitness, weights) -> pa.Table:
+    """Champion rows: int (n,) run/uid/body_id, float64 (n,) fitness, float64 (n, W) weights."""
+    weights = np.ascontiguousarray(weights, np.float64)
+    n, n_params = weights.shape
+    offsets = pa.array(np.arange(0, n * n_params + 1, n_params, dtype=np.int32)
+                       if n else np.zeros(1, np.int32))
+    return pa.table({
+        "algorithm": _strings(np.zeros(n, np.int32), [algorithm]),
+        "run": pa.array(np.asarray(run, np.int64)), "uid": pa.array(np.asarray(uid, np.int64)),
+        "body_id": pa.array(np.asarray(body_id, np.int64)),
+        "fitness": pa.array(np.asarray(fitness, np.float64)),
+        "weights": pa.ListArray.from_arrays(offsets, pa.array(weights.reshape(-1))),
+    }, schema=pa.schema(CHAMPION_COLUMNS.items()))
+
+
+def pool_chunks(directory) -> list[tuple[int, int, Path]]:
+    """Stored pool chunks as (first generation, last generation + 1, path), in order.
+
+    Raises:
+        CooptFileError: if two chunks overlap.
+    """
+    return store.range_chunks(directory, POOL_PREFIX, CooptFileError)
+
+
+def pool_chunk_name(lo: int, hi: int) -> str:
+    """File name of the pool chunk of generations lo..hi-1."""
+    return store.range_chunk_name(POOL_PREFIX, lo, hi)
+
+
+def read_coopt_manifest(directory) -> dict:
+    """The manifest of a co-optimization directory.
+
+    Returns:
+        dict with at least ``format``, ``format_version``, ``kind`` ("coopt"), ``algorithm``,
+        ``config`` (CooptConfig fields), ``runs`` (run indices), ``evaluator`` and ``complete``.
+
+    Raises:
+        CooptFileError: if the directory or its manifest is missing, or not co-opt records.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise CooptFileError(f"{directory}: no such co-optimization directory")
+    manifest = store.read_manifest(directory, format=FORMAT, version=FORMAT_VERSION,
+                                   error=CooptFileError)
+    if manifest is None:
+        raise CooptFileError(f"{directory}: no {store.MANIFEST}; not a co-optimization directory")
+    if manifest.get("kind") != KIND:
+        raise CooptFileError(f"{directory / store.MANIFEST}: kind {manifest.get('kind')!r}, "
+                             f"expected {KIND!r}")
+    return manifest
+
+
+def stored_generations(directory) -> int:
+    """Generations 0..n-1 stored contiguously in the pool chunks (n; 0 if none).
+
+    Raises:
+        CooptFileError: if the chunks leave a gap.
+    """
+    end = 0
+    for lo, hi, path in pool_chunks(directory):
+        if lo != end:
+            raise CooptFileError(f"{path}: starts at generation {lo}, but generations "
+                                 f"{end}..{lo - 1} are missing")
+        end = hi
+    return end
+
+
+def _require_complete(directory, manifest: dict, what: str) -> None:
+    if not manifest.get("complete"):
+        raise CooptFileError(f"{directory}: the co-optimization is not finished, so it has no "
+                             f"{what} yet (resume it with the same command)")
+
+
+def load_pool(directory, columns=None, runs=None, allow_partial: bool = False) -> pd.DataFrame:
+    """The pool table of a co-optimization directory, sorted by (run, generation, slot).
+
+    Args:
+        directory: the --out directory of ``cli.py coopt``.
+        columns: column names to load (default: all).
+        runs: load only these run indices (default: all).
+        allow_partial: also load an unfinished invocation (its stored generations);
+            otherwise an unfinished one raises.
+
+    Returns:
+        DataFrame with the columns documented in this module; ``algorithm`` and ``mutation``
+        are Python strings. ``frame.attrs["generations"]`` is the number of generations
+        stored (0..n-1).
+
+    Raises:
+        CooptFileError: if the directory is not co-opt records, is unfinished (unless
+            allow_partial), or a chunk is corrupt or foreign.
+    """
+    manifest = read_coopt_manifest(directory)
+    if not allow_partial:
+        _require_complete(directory, manifest, "complete pool table")
+    n_generations = stored_generations(directory)
+    paths = [path for _, _, path in pool_chunks(directory)]
+    columns = list(POOL_COLUMNS) if columns is None else list(columns)
+    unknown = [c for c in columns if c not in POOL_COLUMNS]
+    if unknown:
+        raise CooptFileError(f"no pool column(s) {unknown}; the columns are {list(POOL_COLUMNS)}")
+    if not paths:
+        frame = pa.schema(POOL_COLUMNS.items()).empty_table().select(columns).to_pandas()
+    else:
+        store.check_chunks(paths, POOL_COLUMNS, what="pool chunk", error=CooptFileError)
+        keys = [k for k in ("run", "generation", "slot") if k not in columns]
+        filters = None if runs is None else [("run", "in", [int(r) for r in runs])]
+        table = store.read_tables(paths, columns + keys, CooptFileError, filters)
+        if len(paths) > 1:
+            order = pc.sort_indices(table, [("run", "ascending"), ("generation", "ascending"),
+                                            ("slot", "ascending")])
+            table = table.take(order)
+        frame = table.select(columns).to_pandas()
+    frame.attrs["generations"] = n_generations
+    return frame
+
+
+def load_champions(directory) -> pd.DataFrame:
+    """Per run the best individual at the end, sorted by run.
+
+    Returns:
+        DataFrame with ``algorithm, run, uid, body_id, fitness, weights``; ``weights`` holds
+        one float64 NumPy array (W,) per row (W = 0 for morph-only), exactly the evaluated
+        controller (``np.stack(frame.weights)`` gives (runs, W)).
+
+    Raises:
+        CooptFileError: if the invocation is unfinished or the file is corrupt.
+    """
+    directory = Path(directory)
+    _require_complete(directory, read_coopt_manifest(directory), "champions")
+    path = directory / CHAMPIONS
+    store.check_schema(path, CHAMPION_COLUMNS, what="champions table", error=CooptFileError)
+    table = store.read_tables([path], list(CHAMPION_COLUMNS), CooptFileError)
+    frame = table.drop_columns(["weights"]).to_pandas()
+    weights = table["weights"].combine_chunks()
+    values = weights.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+    bounds = np.asarray(weights.offsets)
+    frame["weights"] = [values[a:b].copy() for a, b in zip(bounds[:-1], bounds[1:])]
+    return frame.sort_values("run", ignore_index=True)
+
+
+def load_body_best(directory) -> pd.DataFrame:
+    """Per run and body, the best fitness observed (columns ``run, body_id, best_fitness``).
+
+    Sorted by (run, body_id); NaN where every evaluation of the body failed.
+
+    Raises:
+        CooptFileError: if the invocation is unfinished or the file is corrupt.
+    """
+    directory = Path(directory)
+    _require_complete(directory, read_coopt_manifest(directory), "per-body bests")
+    path = directory / BODY_BEST
+    store.check_schema(path, BODY_BEST_COLUMNS, what="body-best table", error=CooptFileError)
+    return store.read_tables([path], list(BODY_BEST_COLUMNS), CooptFileError).to_pandas()
+
+
+def body_best_table(pool: pa.Table | pd.DataFrame) -> pa.Table:
+    """(run, body_id) -> best fitness over pool rows (NaN only if all are NaN), sorted.
+
+    Every evaluated individual appears in the pool of the generation it was made in, so the
+    pool table alone gives every body's best observed fitness.
+    """
+    if isinstance(pool, pd.DataFrame):
+        pool = pa.Table.from_pandas(pool[["run", "body_id", "fitness"]], preserve_index=False)
+    grouped = pool.select(["run", "body_id", "fitness"]).group_by(["run", "body_id"]).aggregate(
+        [("fitness", "max")])
+    table = grouped.rename_columns({"fitness_max": "best_fitness"}).select(
+        ["run", "body_id", "best_fitness"])
+    return table.sort_by([("run", "ascending"), ("body_id", "ascending")])
+
+
+def new_member_mask(pool: pd.DataFrame) -> np.ndarray:
+    """bool (rows,): whether each pool row is new in its generation (not a parent or elite).
+
+    A row is new exactly when its (run, uid) appears in no earlier generation: the initial
+    individuals of generation 0, and the offspring and random individuals of later ones. The
+    rows that are not new are the leading incumbent slots (AFPO parents, MAP-Elites elites).
+    """
+    keys = pd.DataFrame({"run": pool["run"].to_numpy(), "uid": pool["uid"].to_numpy(),
+                         "generation": pool["generation"].to_numpy()})
+    first = keys.groupby(["run", "uid"], sort=False)["generation"].transform("min").to_numpy()
+    return keys["generation"].to_numpy() == first

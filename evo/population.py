@@ -1,0 +1,105 @@
+"""The co-optimizers' population: a struct of arrays over individuals (body id + controller).
+
+Every array leads with the individual axis; a ``Population`` is immutable (its arrays are
+read-only copies), so it can sit inside frozen optimizer state and be checkpointed as is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+MUTATIONS = ("initial", "random", "body", "brain")
+"""How an individual was made, indexed by ``Population.mutation``: one of the initial
+individuals, a random individual injected later, a body mutant, a brain mutant."""
+INITIAL, RANDOM, BODY, BRAIN = range(len(MUTATIONS))
+NO_PARENT = -1
+NO_CELL = -1
+
+_DTYPES = {"uid": np.int64, "parent_uid": np.int64, "body_id": np.int64, "weights": np.float64,
+           "age": np.int64, "mutation": np.int8, "fitness": np.float64, "cell": np.int64}
+
+
+def _frozen_copy(value, dtype) -> np.ndarray:
+    a = np.array(value, dtype=dtype, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Population:
+    """Individuals of one run, in order.
+
+    Attributes:
+        uid: int64 (n,), unique within a run, assigned in order of creation.
+        parent_uid: int64 (n,), the parent's uid; -1 for initial and random individuals.
+        body_id: int64 (n,), base-5 morphology id (``voxtaichi.morphology``).
+        weights: float64 (n, W), flat controllers (``evo.mlp`` layout); W = 0 when the
+            optimizer evolves bodies alone.
+        age: int64 (n,), AFPO age (generations of the oldest ancestor line, see the optimizer).
+        mutation: int8 (n,), index into ``MUTATIONS``.
+        fitness: float64 (n,), NaN before evaluation (and for a failed evaluation).
+        cell: int64 (n,), MAP-Elites cell id, -1 when the optimizer has no archive.
+    """
+
+    uid: np.ndarray
+    parent_uid: np.ndarray
+    body_id: np.ndarray
+    weights: np.ndarray
+    age: np.ndarray
+    mutation: np.ndarray
+    fitness: np.ndarray
+    cell: np.ndarray
+
+    def __post_init__(self):
+        for name, dtype in _DTYPES.items():
+            object.__setattr__(self, name, _frozen_copy(getattr(self, name), dtype))
+        n = len(self.uid)
+        if self.weights.ndim != 2:
+            raise ValueError(f"weights must be (n, W), got shape {self.weights.shape}")
+        for name in _DTYPES:
+            if getattr(self, name).shape[0] != n or (name != "weights" and getattr(self, name).ndim != 1):
+                raise ValueError(f"Population field {name!r} has shape {getattr(self, name).shape}, "
+                                 f"expected ({n}{', W' if name == 'weights' else ''})")
+
+    def __len__(self) -> int:
+        return len(self.uid)
+
+    @property
+    def n_params(self) -> int:
+        """Controller length W."""
+        return self.weights.shape[1]
+
+    @classmethod
+    def empty(cls, n_params: int) -> "Population":
+        """A population of no individuals with controllers of length ``n_params``."""
+        return cls(**{name: np.zeros((0, n_params) if name == "weights" else 0, dtype)
+                      for name, dtype in _DTYPES.items()})
+
+    @classmethod
+    def concat(cls, *parts: "Population") -> "Population":
+        """The individuals of ``parts``, in order (all with the same controller length)."""
+        return cls(**{name: np.concatenate([getattr(p, name) for p in parts])
+                      for name in _DTYPES})
+
+    def take(self, index) -> "Population":
+        """The individuals at ``index`` (int array or bool mask), in that order."""
+        return Population(**{name: getattr(self, name)[index] for name in _DTYPES})
+
+    def replace(self, **fields) -> "Population":
+        """A copy with some fields replaced."""
+        return dataclasses.replace(self, **fields)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The fields as a dict of arrays (read-only views)."""
+        return {name: getattr(self, name) for name in _DTYPES}
+
+    @classmethod
+    def from_arrays(cls, arrays) -> "Population":
+        """Inverse of ``arrays``.
+
+        Raises:
+            KeyError: if a field is missing.
+        """
+        return cls(**{name: arrays[name] for name in _DTYPES})
