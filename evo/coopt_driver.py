@@ -268,7 +268,10 @@ def _check_out_dir(out_dir: Path) -> dict | None:
             raise rec.CooptFileError(f"{out_dir}: not empty and not a co-optimization directory; "
                                      "use a new --out directory")
         return None
-    return rec.read_coopt_manifest(out_dir)
+    try:
+        return rec.read_coopt_manifest(out_dir)
+    except rec.CooptFileError as e:
+        raise rec.CooptFileError(f"{e}; use a new --out directory") from None
 
 
 def _save_checkpoint(out_dir: Path, states: list[CooptState]) -> None:

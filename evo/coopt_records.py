@@ -115,8 +115,7 @@ def champions_table(*, algorithm: str, run, uid, body_id, fitness, weights) -> p
     """Champion rows: int (n,) run/uid/body_id, float64 (n,) fitness, float64 (n, W) weights."""
     weights = np.ascontiguousarray(weights, np.float64)
     n, n_params = weights.shape
-    offsets = pa.array(np.arange(0, n * n_params + 1, n_params, dtype=np.int32)
-                       if n else np.zeros(1, np.int32))
+    offsets = pa.array(np.arange(n + 1, dtype=np.int32) * n_params)
     return pa.table({
         "algorithm": _strings(np.zeros(n, np.int32), [algorithm]),
         "run": pa.array(np.asarray(run, np.int64)), "uid": pa.array(np.asarray(uid, np.int64)),
