@@ -503,37 +503,27 @@ def _coopt(algorithm: str, options: dict) -> None:
         raise typer.Exit(130)
 
 
-@coopt_app.command("afpo")
-def coopt_afpo(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
-               generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
-               grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
-               precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
-               address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
-               random_injection: int = _INJECTION):
-    """Age-fitness Pareto optimisation of bodies and brains (the authors' co-optimization rule)."""
-    _coopt("afpo", locals())
+def _co_optimizer_command(algorithm: str, summary: str) -> None:
+    """Registers `coopt ALGORITHM` for one of the three co-optimizers (the same options)."""
+    def command(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
+                generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+                grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
+                address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
+                random_injection: int = _INJECTION):
+        options = dict(locals())
+        del options["algorithm"]  # the closure's variable, not an option
+        _coopt(algorithm, options)
+    command.__doc__ = summary
+    coopt_app.command(algorithm)(command)
 
 
-@coopt_app.command("mip")
-def coopt_mip(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
-              generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
-              grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
-              precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
-              address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
-              random_injection: int = _INJECTION):
-    """Morphological innovation protection: AFPO in which a body mutant starts at age 0."""
-    _coopt("mip", locals())
-
-
-@coopt_app.command("map-elites")
-def coopt_map_elites(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
-                     generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
-                     grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
-                     precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
-                     address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
-                     random_injection: int = _INJECTION):
-    """MAP-Elites over (actuator voxels, passive voxels): 28 cells on 3x3."""
-    _coopt("map-elites", locals())
+for _algorithm, _summary in [
+        ("afpo", "Age-fitness Pareto optimisation of bodies and brains (the authors' "
+                 "co-optimization rule)."),
+        ("mip", "Morphological innovation protection: AFPO in which a body mutant starts at age 0."),
+        ("map-elites", "MAP-Elites over (actuator voxels, passive voxels): 28 cells on 3x3.")]:
+    _co_optimizer_command(_algorithm, _summary)
 
 
 @coopt_app.command("morph-only")

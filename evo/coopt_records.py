@@ -227,6 +227,15 @@ def load_pool(directory, columns=None, runs=None, allow_partial: bool = False) -
     return frame
 
 
+def _final_table(directory, name: str, columns: dict, what: str) -> pa.Table:
+    """A table written when the invocation finished, checked against its schema."""
+    directory = Path(directory)
+    _require_complete(directory, read_coopt_manifest(directory), what)
+    path = directory / name
+    store.check_schema(path, columns, what=what, error=CooptFileError)
+    return store.read_tables([path], list(columns), CooptFileError)
+
+
 def load_champions(directory) -> pd.DataFrame:
     """Per run the best individual at the end, sorted by run.
 
@@ -238,11 +247,7 @@ def load_champions(directory) -> pd.DataFrame:
     Raises:
         CooptFileError: if the invocation is unfinished or the file is corrupt.
     """
-    directory = Path(directory)
-    _require_complete(directory, read_coopt_manifest(directory), "champions")
-    path = directory / CHAMPIONS
-    store.check_schema(path, CHAMPION_COLUMNS, what="champions table", error=CooptFileError)
-    table = store.read_tables([path], list(CHAMPION_COLUMNS), CooptFileError)
+    table = _final_table(directory, CHAMPIONS, CHAMPION_COLUMNS, "champions table")
     frame = table.drop_columns(["weights"]).to_pandas()
     weights = table["weights"].combine_chunks()
     values = weights.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
@@ -259,11 +264,7 @@ def load_body_best(directory) -> pd.DataFrame:
     Raises:
         CooptFileError: if the invocation is unfinished or the file is corrupt.
     """
-    directory = Path(directory)
-    _require_complete(directory, read_coopt_manifest(directory), "per-body bests")
-    path = directory / BODY_BEST
-    store.check_schema(path, BODY_BEST_COLUMNS, what="body-best table", error=CooptFileError)
-    return store.read_tables([path], list(BODY_BEST_COLUMNS), CooptFileError).to_pandas()
+    return _final_table(directory, BODY_BEST, BODY_BEST_COLUMNS, "body-best table").to_pandas()
 
 
 def body_best_table(pool: pa.Table | pd.DataFrame) -> pa.Table:
