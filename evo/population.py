@@ -21,15 +21,24 @@ _DTYPES = {"uid": np.int64, "parent_uid": np.int64, "body_id": np.int64, "weight
            "age": np.int64, "mutation": np.int8, "fitness": np.float64, "cell": np.int64}
 
 
-def _frozen_copy(value, dtype) -> np.ndarray:
+def _frozen(value, dtype) -> np.ndarray:
+    """``value`` itself if it already is a read-only array of ``dtype``, else a read-only copy."""
+    if isinstance(value, np.ndarray) and value.dtype == dtype and not value.flags.writeable:
+        return value
     a = np.array(value, dtype=dtype, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def _sealed(a: np.ndarray) -> np.ndarray:
+    """An array nobody else can write (fresh, or a view of read-only data), made read-only."""
     a.setflags(write=False)
     return a
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Population:
-    """Individuals of one run, in order.
+    """Individuals of one run, in order. Arrays given are copied unless already read-only.
 
     Attributes:
         uid: int64 (n,), unique within a run, assigned in order of creation.
@@ -53,15 +62,14 @@ class Population:
     cell: np.ndarray
 
     def __post_init__(self):
+        n = None
         for name, dtype in _DTYPES.items():
-            object.__setattr__(self, name, _frozen_copy(getattr(self, name), dtype))
-        n = len(self.uid)
-        if self.weights.ndim != 2:
-            raise ValueError(f"weights must be (n, W), got shape {self.weights.shape}")
-        for name in _DTYPES:
-            if getattr(self, name).shape[0] != n or (name != "weights" and getattr(self, name).ndim != 1):
-                raise ValueError(f"Population field {name!r} has shape {getattr(self, name).shape}, "
-                                 f"expected ({n}{', W' if name == 'weights' else ''})")
+            a = _frozen(getattr(self, name), dtype)
+            object.__setattr__(self, name, a)
+            n = a.shape[0] if n is None and a.ndim else n
+            if a.ndim != (2 if name == "weights" else 1) or a.shape[0] != n:
+                raise ValueError(f"Population field {name!r} has shape {a.shape}, expected "
+                                 f"({n}{', W' if name == 'weights' else ''})")
 
     def __len__(self) -> int:
         return len(self.uid)
@@ -80,12 +88,13 @@ class Population:
     @classmethod
     def concat(cls, *parts: "Population") -> "Population":
         """The individuals of ``parts``, in order (all with the same controller length)."""
-        return cls(**{name: np.concatenate([getattr(p, name) for p in parts])
+        return cls(**{name: _sealed(np.concatenate([getattr(p, name) for p in parts]))
                       for name in _DTYPES})
 
     def take(self, index) -> "Population":
-        """The individuals at ``index`` (int array or bool mask), in that order."""
-        return Population(**{name: getattr(self, name)[index] for name in _DTYPES})
+        """The individuals at ``index`` (int array, bool mask or slice), in that order."""
+        # fancy indexing makes fresh arrays, a slice a view of read-only arrays: no copies
+        return Population(**{name: _sealed(getattr(self, name)[index]) for name in _DTYPES})
 
     def replace(self, **fields) -> "Population":
         """A copy with some fields replaced."""
