@@ -11,7 +11,8 @@ re-running the very batch of the driver's last generation, and the driver's over
 time outside the evaluator over its time inside it (measured in the same run), and the
 bookkeeping seconds per generation measured alone with a free evaluator. It then prints the
 extrapolated time of the paper's budget (3 algorithms x 100 runs x 10,000 generations) on
-this machine and backend, and the size of the pool records per run and generation (a run
+this machine and backend (from each driver's episodes/s; for MAP-Elites with a full archive of
+28 cells, an upper bound), and the size of the pool records per run and generation (a run
 with a cheap stand-in evaluator, so that fitness values are realistic floats).
 """
 
@@ -25,12 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from evo.coopt import CooptConfig
-from evo.coopt_driver import run_coopt
+from evo.coopt_driver import estimate_cost, run_coopt
 from evo.mlp import init_weights
 from evo.progress import format_duration
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
-PAPER_GENERATIONS = 10_000
+PAPER_GENERATIONS = 10_000  # CooptConfig's defaults are the paper's budget
 PAPER_RUNS = 100
 
 
@@ -111,7 +112,12 @@ def main(argv=None) -> None:
         print(f"{algorithm:<11} {driver_rate:12.4f} {1 / raw_seconds:13.4f} "
               f"{summary.overhead:11.1%} {bookkeeping * 1e3:9.1f} ms "
               f"{bookkeeping / per_generation:8.2%}   ({len(bodies):,} robots in the last batch)")
-        paper_seconds += (PAPER_GENERATIONS + 1) * (PAPER_RUNS / args.runs) / driver_rate
+        paper = estimate_cost(CooptConfig(algorithm, grid=args.grid),
+                              episodes_per_s=summary.episodes / summary.seconds)
+        paper_seconds += paper.seconds
+        print(f"{'':<11} {summary.episodes / summary.seconds:12.1f} episodes/s through the "
+              f"driver; the paper's {algorithm}: {'<= ' if paper.upper_bound else ''}"
+              f"{paper.episodes:,} episodes, {format_duration(paper.seconds)}")
     print(f"paper budget (3 algorithms x {PAPER_RUNS} runs x {PAPER_GENERATIONS:,} generations) "
           f"at these rates on this machine ({args.arch}): {format_duration(paper_seconds)}")
 

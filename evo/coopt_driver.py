@@ -315,7 +315,10 @@ def _resume_point(out_dir: Path, states: list[CooptState] | None) -> int:
         raise rec.CooptFileError(f"{out_dir}: the checkpoint is at generation {generation} but the "
                                  f"pool chunks stop at {stored}; the records cannot be completed. "
                                  "Restore the missing chunk or start a new --out directory")
-    for lo, _, path in rec.pool_chunks(out_dir):
+    for lo, hi, path in rec.pool_chunks(out_dir):
+        if lo < generation < hi:
+            raise rec.CooptFileError(f"{path}: spans the checkpoint's generation {generation}; "
+                                     "not written by this driver")
         if lo >= generation:
             path.unlink()
     for lo, hi, path in rec.pool_chunks(out_dir):
