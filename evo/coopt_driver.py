@@ -287,21 +287,21 @@ def _load_checkpoint(out_dir: Path, runs: tuple[int, ...]) -> list[CooptState] |
     if not path.exists():
         return None
     arrays = store.load_arrays(path, rec.CooptFileError)
+    stored_runs = arrays["runs"].tolist() if "runs" in arrays else None
+    if stored_runs != list(runs):
+        raise rec.CooptFileError(f"{path}: holds runs {stored_runs}, the manifest {list(runs)}; "
+                                 "move it aside and rerun to start over")
     try:
-        if tuple(arrays["runs"].tolist()) != tuple(runs):
-            raise rec.CooptFileError(f"{path}: holds runs {arrays['runs'].tolist()}, the manifest "
-                                     f"{list(runs)}")
         states = []
         for r in runs:
             prefix = f"run{r}."
             states.append(CooptState.from_arrays({k[len(prefix):]: v for k, v in arrays.items()
                                                   if k.startswith(prefix)}))
     except (KeyError, ValueError, TypeError) as e:
-        if isinstance(e, rec.CooptFileError):
-            raise
         raise rec.CooptFileError(f"{path}: not a checkpoint of these runs ({e}); move it aside "
                                  "and rerun to start over") from None
-    if len({s.generation for s in states}) != 1 or states[0].generation != int(arrays["generation"]):
+    generations = {s.generation for s in states}
+    if len(generations) != 1 or generations.pop() != int(arrays.get("generation", -1)):
         raise rec.CooptFileError(f"{path}: runs at different generations; not a checkpoint of "
                                  "this driver")
     return states
