@@ -1,31 +1,18 @@
 """The one place that reads co-optimization records (``cli.py coopt`` output directories).
 
-Everything else in ``analysis`` sees only the frames this module returns. What it expects from
-the co-optimization readers (four functions, each taking one output directory):
-
-* ``read_coopt_manifest(dir) -> dict`` with ``kind == "coopt"`` and ``config`` holding at least
-  ``algorithm`` (afpo, mip, map-elites, morph-only, control-only) and ``grid``.
-* ``load_pool(dir) -> DataFrame``: ``POOL_COLUMNS`` (one row per pool member per run per
-  generation, as selection saw it; see ``docs/analysis.md``).
-* ``load_champions(dir) -> DataFrame``: ``run, uid, body_id, fitness`` (one row per run).
-* ``load_body_best(dir) -> DataFrame``: ``run, body_id, best_fitness`` (per run, every body
-  it evaluated).
-
-Until those readers are merged, ``_read_*`` below read a provisional layout (``manifest.json``;
-``pool``, ``champions`` and ``body_best`` each as ``NAME.parquet`` or ``NAME/*.parquet``) that
-the tests write. At merge, replace the four ``_read_*`` bodies by calls to the real readers.
+Everything else in ``analysis`` sees only the frames this module returns, read through
+``evo.coopt_records`` (``read_coopt_manifest``, ``load_pool``, ``load_champions``,
+``load_body_best``) and checked here for the columns and values the analyses rely on.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 
 ALGORITHMS = ("afpo", "map-elites", "mip", "morph-only", "control-only")
 MUTATIONS = ("initial", "random", "body", "brain")
@@ -40,38 +27,34 @@ class RecordsError(ValueError):
     """A co-optimization records directory is missing, unreadable or not in the expected form."""
 
 
-# ----------------------------------------------------------- provisional readers (swap at merge)
-def _read_table(directory: Path, name: str) -> pd.DataFrame:
-    single, folder = directory / f"{name}.parquet", directory / name
-    files = [single] if single.exists() else sorted(folder.glob("*.parquet")) if folder.is_dir() else []
-    if not files:
-        raise RecordsError(f"{directory}: no {name} table ({name}.parquet or {name}/*.parquet)")
+# ------------------------------------------------------------------------------ the readers
+def _reading(read, directory: Path):
+    from evo.store import RecordFileError
+
     try:
-        return pd.concat([pq.read_table(f).to_pandas() for f in files], ignore_index=True)
-    except (OSError, ValueError) as err:
-        raise RecordsError(f"{directory}: unreadable {name} table ({err})") from None
+        return read(directory)
+    except RecordFileError as err:
+        raise RecordsError(str(err)) from None
 
 
 def _read_manifest(directory: Path) -> dict:
-    path = directory / "manifest.json"
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise RecordsError(f"{directory}: no manifest.json; not a `cli.py coopt` output") from None
-    except (OSError, ValueError) as err:
-        raise RecordsError(f"{path}: not a readable JSON manifest ({err})") from None
+    from evo.coopt_records import read_coopt_manifest
+    return _reading(read_coopt_manifest, directory)
 
 
 def _read_pool(directory: Path) -> pd.DataFrame:
-    return _read_table(directory, "pool")
+    from evo.coopt_records import load_pool
+    return _reading(load_pool, directory)
 
 
 def _read_champions(directory: Path) -> pd.DataFrame:
-    return _read_table(directory, "champions")
+    from evo.coopt_records import load_champions
+    return _reading(load_champions, directory)
 
 
 def _read_body_best(directory: Path) -> pd.DataFrame:
-    return _read_table(directory, "body_best")
+    from evo.coopt_records import load_body_best
+    return _reading(load_body_best, directory)
 
 
 # ------------------------------------------------------------------------------ checked frames
@@ -217,7 +200,7 @@ def read_runs(directories) -> CooptRecords:
         if not directory.is_dir():
             raise RecordsError(f"{directory}: no such records directory")
         manifest = _read_manifest(directory)
-        algorithm = (manifest.get("config") or {}).get("algorithm")
+        algorithm = manifest.get("algorithm", (manifest.get("config") or {}).get("algorithm"))
         if manifest.get("kind") != "coopt" or algorithm not in ALGORITHMS:
             raise RecordsError(f"{directory}: not a coopt manifest (kind {manifest.get('kind')!r}, "
                                f"algorithm {algorithm!r})")

@@ -10,11 +10,14 @@ directory layout that ``analysis.inputs`` reads.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+
+from evo import coopt_records as rec, store
+from evo.population import MUTATIONS
 
 from evo.selection import coopt_select, map_elites_select
 from voxtaichi.morphology import bodies_from_ids, count_materials, neighbours
@@ -132,16 +135,28 @@ def body_best_of(pool: pd.DataFrame) -> pd.DataFrame:
 
 
 def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None, **config) -> Path:
-    """Writes given frames in the provisional layout (champions and body_best derived if None)."""
+    """Writes given frames as ``cli.py coopt`` records (``evo.coopt_records``); champions and
+    body_best are derived from the pool when None."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     champions = champions_of(pool) if champions is None else champions
     body_best = body_best_of(pool) if body_best is None else body_best
-    pool.to_parquet(out_dir / "pool.parquet", index=False)
-    champions.to_parquet(out_dir / "champions.parquet", index=False)
-    body_best.to_parquet(out_dir / "body_best.parquet", index=False)
-    manifest = {"kind": "coopt", "config": {"algorithm": algorithm, "grid": grid, **config}}
-    (out_dir / "manifest.json").write_text(json.dumps(manifest))
+    columns = {c: pool[c].to_numpy() for c in rec.POOL_COLUMNS if c != "algorithm"}
+    columns["mutation"] = np.array([MUTATIONS.index(m) for m in pool["mutation"]])
+    n_gen = int(pool["generation"].max()) + 1 if len(pool) else 0
+    store.write_table_atomic(rec.pool_table(algorithm=algorithm, **columns),
+                             out_dir / rec.pool_chunk_name(0, n_gen))
+    store.write_table_atomic(rec.champions_table(
+        algorithm=algorithm, run=champions["run"].to_numpy(), uid=champions["uid"].to_numpy(),
+        body_id=champions["body_id"].to_numpy(), fitness=champions["fitness"].to_numpy(),
+        weights=np.zeros((len(champions), 0))), out_dir / rec.CHAMPIONS)
+    store.write_table_atomic(pa.Table.from_pandas(body_best[list(rec.BODY_BEST_COLUMNS)],
+                                                  schema=pa.schema(rec.BODY_BEST_COLUMNS.items()),
+                                                  preserve_index=False), out_dir / rec.BODY_BEST)
+    manifest = {"kind": rec.KIND, "algorithm": algorithm, "complete": True,
+                "runs": sorted(int(r) for r in pool["run"].unique()),
+                "config": {"algorithm": algorithm, "grid": grid, **config}}
+    store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
     return out_dir
 
 

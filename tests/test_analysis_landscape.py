@@ -100,7 +100,7 @@ def test_records_adapter_errors(tmp_path):
     with pytest.raises(inputs.RecordsError, match="no manifest.json"):
         inputs.read_runs([tmp_path / "x"])
     (tmp_path / "x" / "manifest.json").write_text(json.dumps({"kind": "sweep"}))
-    with pytest.raises(inputs.RecordsError, match="not a coopt manifest"):
+    with pytest.raises(inputs.RecordsError, match="not a voxtaichi-coopt manifest"):
         inputs.read_runs([tmp_path / "x"])
     bad = _pool_rows().drop(columns="age")
     recs = inputs.CooptRecords.from_frames([{"algorithm": "mip", "pool": bad}])
