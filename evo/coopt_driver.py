@@ -26,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 
 from evo import coopt_records as rec
+from evo import locking
 from evo import store
 from evo.coopt import CooptConfig, CooptConfigError, CooptState, make_optimizer
 from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
@@ -264,7 +265,7 @@ def _check_out_dir(out_dir: Path) -> dict | None:
     if not out_dir.exists():
         return None
     if not (out_dir / store.MANIFEST).exists():
-        if any(out_dir.iterdir()):
+        if any(p.name not in locking.FILES for p in out_dir.iterdir()):
             raise rec.CooptFileError(f"{out_dir}: not empty and not a co-optimization directory; "
                                      "use a new --out directory")
         return None
@@ -437,6 +438,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         CooptConfigError: if ``out_dir`` holds another invocation (naming each differing
             field) or an option is invalid.
         CooptFileError: if ``out_dir`` holds foreign or corrupt files.
+        DirectoryLockedError: if another process is writing ``out_dir``.
     """
     from tqdm import tqdm
 
@@ -464,71 +466,72 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         log(f"timing one generation's batch of the evaluator ({config.precision}, "
             f"{config.arch}) for the estimate...")
         episodes_per_s = calibrate(config, source)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    store.remove_partial_files(out_dir)
-    if stored is None:
-        store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
-    states = _load_checkpoint(out_dir, config.runs)
-    first = _resume_point(out_dir, states)
-    if states is None:
-        states = [optimizer.init(r) for r in config.runs]
-    cost = estimate_cost(config, first, episodes_per_s)
-    resumed = f", resuming at generation {first}" if first else ""
-    log(f"coopt {config.algorithm} {config.grid} into {out_dir}{resumed}: {cost.describe()}")
+    with locking.hold_directory(out_dir, f"coopt {config.algorithm}", log):
+        out_dir.mkdir(parents=True, exist_ok=True)
+        store.remove_partial_files(out_dir)
+        if stored is None:
+            store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
+        states = _load_checkpoint(out_dir, config.runs)
+        first = _resume_point(out_dir, states)
+        if states is None:
+            states = [optimizer.init(r) for r in config.runs]
+        cost = estimate_cost(config, first, episodes_per_s)
+        resumed = f", resuming at generation {first}" if first else ""
+        log(f"coopt {config.algorithm} {config.grid} into {out_dir}{resumed}: {cost.describe()}")
 
-    runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
-    total = config.generations + 1
-    bar = tqdm(total=total, initial=first, unit="gen", disable=not progress, dynamic_ncols=True,
-               desc=config.algorithm)
-    tables: list[pa.Table] = []
-    chunk_lo = first
-    generation = first
-    episodes = env_steps = 0
-    evaluate_seconds = 0.0
-    best = np.array([np.nan] * len(states)) if first == 0 else np.array(
-        [optimizer.champion(s).fitness[0] for s in states])
-    start = time.perf_counter()
-    try:
-        with runner:
-            n_shards = 1 if not source.simulates else (workers or runner.n_slots())
-            while generation < total:
-                asks = []
-                for i, s in enumerate(states):
-                    cands, states[i] = optimizer.ask(s)
-                    asks.append(cands)
-                body_ids = np.concatenate([c.individuals.body_id for c in asks])
-                weights = np.concatenate([c.individuals.weights for c in asks])
-                t0 = time.perf_counter()
-                fitness, steps = _evaluate(runner, source, n_shards, body_ids, weights)
-                evaluate_seconds += time.perf_counter() - t0
-                episodes += len(fitness)
-                env_steps += int(steps.sum())
-                metrics, lo = [], 0
-                for i, cands in enumerate(asks):
-                    states[i], m = optimizer.tell(states[i], cands, fitness[lo:lo + len(cands)])
-                    lo += len(cands)
-                    m["run"] = states[i].run
-                    best[i] = m["best_fitness"]
-                    metrics.append(m)
-                tables.append(_generation_table(config.algorithm, metrics))
-                generation += 1
-                if generation % config.checkpoint_every == 0 or generation == total:
-                    _write_pool_chunk(out_dir, tables, chunk_lo, generation)
-                    _save_checkpoint(out_dir, states)
-                    tables, chunk_lo = [], generation
-                bar.set_postfix(best=f"{np.nanmax(best):.4f}" if np.isfinite(best).any() else "nan",
-                                refresh=False)
-                bar.update(1)
-            _finish(out_dir, config, optimizer, states, manifest)
-    except KeyboardInterrupt:
-        log(f"stopped at generation {generation}; rerun the same command to resume from "
-            f"generation {chunk_lo} (the last checkpoint)")
-        raise
-    finally:
-        bar.close()
-    seconds = time.perf_counter() - start
-    log(f"coopt done: {len(states)} runs, generations {first}..{config.generations} in "
-        f"{format_duration(seconds)} ({format_duration(evaluate_seconds)} evaluating); best "
-        f"fitness {np.nanmax(best):.4f}; records in {out_dir}")
-    return CooptSummary(out_dir, len(states), first, total - first, cost, seconds,
-                        evaluate_seconds, episodes, env_steps, best.copy())
+        runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
+        total = config.generations + 1
+        bar = tqdm(total=total, initial=first, unit="gen", disable=not progress, dynamic_ncols=True,
+                   desc=config.algorithm)
+        tables: list[pa.Table] = []
+        chunk_lo = first
+        generation = first
+        episodes = env_steps = 0
+        evaluate_seconds = 0.0
+        best = np.array([np.nan] * len(states)) if first == 0 else np.array(
+            [optimizer.champion(s).fitness[0] for s in states])
+        start = time.perf_counter()
+        try:
+            with runner:
+                n_shards = 1 if not source.simulates else (workers or runner.n_slots())
+                while generation < total:
+                    asks = []
+                    for i, s in enumerate(states):
+                        cands, states[i] = optimizer.ask(s)
+                        asks.append(cands)
+                    body_ids = np.concatenate([c.individuals.body_id for c in asks])
+                    weights = np.concatenate([c.individuals.weights for c in asks])
+                    t0 = time.perf_counter()
+                    fitness, steps = _evaluate(runner, source, n_shards, body_ids, weights)
+                    evaluate_seconds += time.perf_counter() - t0
+                    episodes += len(fitness)
+                    env_steps += int(steps.sum())
+                    metrics, lo = [], 0
+                    for i, cands in enumerate(asks):
+                        states[i], m = optimizer.tell(states[i], cands, fitness[lo:lo + len(cands)])
+                        lo += len(cands)
+                        m["run"] = states[i].run
+                        best[i] = m["best_fitness"]
+                        metrics.append(m)
+                    tables.append(_generation_table(config.algorithm, metrics))
+                    generation += 1
+                    if generation % config.checkpoint_every == 0 or generation == total:
+                        _write_pool_chunk(out_dir, tables, chunk_lo, generation)
+                        _save_checkpoint(out_dir, states)
+                        tables, chunk_lo = [], generation
+                    bar.set_postfix(best=f"{np.nanmax(best):.4f}" if np.isfinite(best).any() else "nan",
+                                    refresh=False)
+                    bar.update(1)
+                _finish(out_dir, config, optimizer, states, manifest)
+        except KeyboardInterrupt:
+            log(f"stopped at generation {generation}; rerun the same command to resume from "
+                f"generation {chunk_lo} (the last checkpoint)")
+            raise
+        finally:
+            bar.close()
+        seconds = time.perf_counter() - start
+        log(f"coopt done: {len(states)} runs, generations {first}..{config.generations} in "
+            f"{format_duration(seconds)} ({format_duration(evaluate_seconds)} evaluating); best "
+            f"fitness {np.nanmax(best):.4f}; records in {out_dir}")
+        return CooptSummary(out_dir, len(states), first, total - first, cost, seconds,
+                            evaluate_seconds, episodes, env_steps, best.copy())

@@ -22,6 +22,7 @@ import filelock
 
 LOCK = ".lock"
 HOLDER = "lock.json"
+FILES = (LOCK, HOLDER)  # what the lock leaves in a directory: not records
 
 
 class DirectoryLockedError(RuntimeError):

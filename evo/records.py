@@ -207,7 +207,7 @@ def best_morphologies(directory, n: int) -> pd.DataFrame:
     return frame.sort_values("best_fitness", ascending=False, kind="stable").head(n)
 
 
-_BOOKKEEPING = {MANIFEST, locking.LOCK, locking.HOLDER}  # files that are not records
+_BOOKKEEPING = {MANIFEST, *locking.FILES}  # files that are not records
 
 
 def check_output_dir(directory) -> None:

@@ -9,6 +9,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from evo import locking
@@ -66,3 +67,27 @@ def test_lock_is_released_after_an_error_inside(tmp_path):
             raise KeyError("boom")
     with locking.hold_directory(tmp_path, "test", log=pytest.fail):  # no takeover notice
         pass
+
+
+def test_a_coopt_run_refuses_a_directory_another_process_holds(tmp_path):
+    from evo import coopt_driver
+    from evo.coopt import CooptConfig
+
+    out = tmp_path / "coopt"
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys, time
+        sys.path.insert(0, {str(ROOT)!r})
+        from evo import locking
+        with locking.hold_directory({str(out)!r}, "coopt afpo"):
+            print("held", flush=True)
+            time.sleep(120)
+    """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        config = CooptConfig(algorithm="afpo", grid="2x2", n_runs=1, generations=1, pop_size=2)
+        with pytest.raises(locking.DirectoryLockedError, match=f"pid {holder.pid}"):
+            coopt_driver.run_coopt(config, out, progress=False, log=lambda _: None,
+                                   episodes_per_s=1.0)
+    finally:
+        holder.kill()
+        holder.wait()
