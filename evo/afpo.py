@@ -40,13 +40,13 @@ import numpy as np
 
 from evo import mlp
 from evo.evaluators import Evaluator
+from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import sweep_domination_counts, sweep_order, sweep_select
 from voxtaichi.morphology import bodies_from_ids
 
 TRAINER_NAME = "afpo-paper"
 TRAINER_VERSION = 2  # 1 was a deterministic Pareto-count AFPO with 300 rounds after the initial population
 
-_U64 = (1 << 64) - 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,24 +153,9 @@ class Candidates:
     ask_id: int
 
 
-def _pack_rng(bit_generator: np.random.PCG64) -> list[int]:
-    s = bit_generator.state
-    st, inc = s["state"]["state"], s["state"]["inc"]
-    return [st >> 64, st & _U64, inc >> 64, inc & _U64, s["has_uint32"], s["uinteger"]]
-
-
-def _unpack_rng(row: np.ndarray) -> np.random.Generator:
-    hi, lo, inc_hi, inc_lo, has_uint32, uinteger = (int(v) for v in row)
-    bit_generator = np.random.PCG64(0)
-    bit_generator.state = {"bit_generator": "PCG64",
-                           "state": {"state": hi << 64 | lo, "inc": inc_hi << 64 | inc_lo},
-                           "has_uint32": has_uint32, "uinteger": uinteger}
-    return np.random.Generator(bit_generator)
-
-
 def morphology_rng(seed: int, morphology_id: int) -> np.random.Generator:
     """The random stream of one morphology's run: PCG64(SeedSequence([seed, id]))."""
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(morphology_id)])))
+    return keyed_rng(seed, morphology_id)
 
 
 def check_answer(state, candidates: Candidates, fitness) -> np.ndarray:
@@ -229,7 +214,7 @@ class AFPO:
             A state whose first ask gives the initial population.
         """
         ids = np.asarray(morphology_ids, np.int64).reshape(-1)
-        rng_state = np.array([_pack_rng(morphology_rng(seed, i).bit_generator) for i in ids],
+        rng_state = np.array([pack_rng(morphology_rng(seed, i)) for i in ids],
                              np.uint64).reshape(len(ids), 6)
         bodies = bodies_from_ids(ids, self.grid) if bodies is None else np.asarray(bodies)
         bound = np.array([mlp.body_init_bounds(b, self.config.hidden_dim) for b in bodies])
@@ -271,7 +256,7 @@ class AFPO:
         rng_state = np.empty_like(state.rng_state)
 
         def draw(m: int) -> None:  # touches only row m: safe to run rows in parallel
-            rng = _unpack_rng(state.rng_state[m])
+            rng = unpack_rng(state.rng_state[m])
             bound = state.init_bound[m]
             if n_off:
                 offspring = weights[m, :n_off]
@@ -279,7 +264,7 @@ class AFPO:
                 offspring *= np.where(bound > 0, cfg.sigma, 0.0)  # the body's own weights only
                 offspring += state.weights[m]
             weights[m, n_off:] = rng.uniform(-bound, bound, size=(n_new, n_params))
-            rng_state[m] = _pack_rng(rng.bit_generator)
+            rng_state[m] = pack_rng(rng)
 
         self._map_rows(draw, m_count)
         ask_id = state.ask_id + 1
@@ -325,9 +310,9 @@ class AFPO:
             if initial:
                 keep[m] = sweep_order(f, a, sweep_domination_counts(f, a))
                 return
-            rng = _unpack_rng(state.rng_state[m])
+            rng = unpack_rng(state.rng_state[m])
             keep[m] = sweep_select(f, a, self.config.pop_size, rng)
-            rng_state[m] = _pack_rng(rng.bit_generator)
+            rng_state[m] = pack_rng(rng)
 
         self._map_rows(select, m_count)
         rows = np.broadcast_to(np.arange(m_count)[:, None], keep.shape)

@@ -22,8 +22,8 @@ import warnings
 import numpy as np
 
 from evo import mlp
-from evo.afpo import (Candidates, TrainerState, _frozen, _pack_rng, _unpack_rng, check_answer,
-                      morphology_rng)
+from evo.afpo import Candidates, TrainerState, _frozen, check_answer, morphology_rng
+from evo.rng import pack_rng, unpack_rng
 from voxtaichi.morphology import bodies_from_ids
 
 TRAINER_NAME = "pgpe"
@@ -133,7 +133,7 @@ class PGPE:
                 optimizer="clipup", optimizer_config={"max_speed": cfg.max_speed},
                 stdev_init=cfg.stdev_init, stdev_max_change=cfg.stdev_max_change, symmetric=True))
             masks.append(bound > 0)
-            rng_state.append(_pack_rng(rng.bit_generator))
+            rng_state.append(pack_rng(rng))
         n_params = self.dims.n_params
         return ESState(morphology_ids=_frozen(ids.copy()), seed=int(seed), generation=0,
                        searches=tuple(searches),
@@ -154,7 +154,7 @@ class PGPE:
         eps = np.empty((n_pairs, n_params))
         rng_state = np.empty_like(state.rng_state)
         for m, search in enumerate(state.searches):
-            rng = _unpack_rng(state.rng_state[m])
+            rng = unpack_rng(state.rng_state[m])
             rng.standard_normal(out=eps)
             eps *= state.mask[m]
             center = search.optimizer_state.center.numpy()
@@ -163,7 +163,7 @@ class PGPE:
             weights[m, 1:cfg.pop_size:2] = center - step
             if with_center:
                 weights[m, -1] = center
-            rng_state[m] = _pack_rng(rng.bit_generator)
+            rng_state[m] = pack_rng(rng)
         ask_id = state.ask_id + 1
         cands = Candidates(weights=_frozen(weights), morphology_ids=state.morphology_ids,
                            generation=state.generation, ask_id=ask_id)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from evo import selection
-from evo.afpo import AFPO, AFPOConfig, _unpack_rng, train_controllers
+from evo.afpo import AFPO, AFPOConfig, train_controllers
+from evo.rng import unpack_rng
 from evo.mlp import body_init_bounds
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
@@ -128,7 +129,7 @@ def test_overflowing_level_is_filled_from_the_morphologys_own_stream():
     for m in range(2):  # replay: the same pool and the same stream give the same survivors
         pool_f = np.concatenate([before.fitness[m], fitness[m]])
         pool_a = np.concatenate([before.age[m], before.age[m], [0]])
-        keep = selection.sweep_select(pool_f, pool_a, 4, _unpack_rng(before.rng_state[m]))
+        keep = selection.sweep_select(pool_f, pool_a, 4, unpack_rng(before.rng_state[m]))
         np.testing.assert_array_equal(state.fitness[m], pool_f[keep])
 
 
