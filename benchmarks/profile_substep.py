@@ -74,11 +74,11 @@ def main():
         total = 0.0
         for state in snapshots:
             sim.set_state(state)
-            start = time.perf_counter()
+            start = time.process_time()
             bench(args.reps, *arrays)
             ti.sync()
-            total += time.perf_counter() - start
-        cost[name] = total / (len(snapshots) * args.robots * args.reps) * 1e6 * threads
+            total += time.process_time() - start
+        cost[name] = total / (len(snapshots) * args.robots * args.reps) * 1e6
     for name in PHASES[1:]:
         print(f"{name:>14}: {cost[name] - cost['reload']:6.3f} us per robot-substep (core time)")
     print(f"{'state reload':>14}: {cost['reload']:6.3f} us (subtracted above)")

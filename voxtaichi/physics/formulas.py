@@ -112,14 +112,31 @@ def spring_force(u, d, rest, k):
 @ti.func
 def point_force(f_springs, v, contact, y):
     """Add drag, gravity, the substep's contact force and the analytic plane y = 0."""
+    accel = free_point_force(f_springs, v, contact)
+    if y < 0.0:
+        accel = plane_force(accel, v, y)
+    return accel
+
+
+@ti.func
+def free_point_force(f_springs, v, contact):
+    """`point_force` without the analytic plane (branch-free, so loops over points vectorize)."""
     f = f_springs + v * (-c.VISCOUS_DRAG)
     f[1] += c.POINT_MASS * (-c.GRAVITY)
     f += contact
-    if y < 0.0:
-        normal = y * (-c.K_PLANE)
-        f[1] += normal
-        f[0] += c.PLANE_FRICTION * (normal * ti.tanh((v[0] * normal) * c.DYN_FRICTION))
     return f / c.POINT_MASS
+
+
+@ti.func
+def plane_force(accel, v, y):
+    """`free_point_force`'s result for a point below the analytic plane (y < 0): its stiff
+    normal and Coulomb-like friction added. EvoGym adds them before dividing by the mass; with
+    unit mass (the division is exact) the order makes no difference."""
+    f = accel
+    normal = y * (-c.K_PLANE)
+    f[1] += normal
+    f[0] += c.PLANE_FRICTION * (normal * ti.tanh((v[0] * normal) * c.DYN_FRICTION))
+    return f
 
 
 @ti.func
@@ -139,6 +156,20 @@ def driven_goal(a0, a1, two, rest0):
 def relaxed_rest_length(d, goal):
     """Rest length after one substep of convergence towards the goal length."""
     return d + (goal - d) * c.CONVERGENCE
+
+
+CLAMP_SURE = 1e-4       # relative margin of `surely_unclamped`, far above round-off (f32 too)
+
+
+@ti.func
+def surely_unclamped(q, rest, lo, hi) -> bool:
+    """A cheap exact pre-test of `clamp_correction`: True only if a spring with squared length
+    q = u.u is inside [lo, hi] x rest by a relative margin no round-off of the sqrt, the
+    division and the comparisons can bridge, so that `clamp_correction` would return no
+    correction under either rule. False says nothing."""
+    r_lo = rest * (lo * (1.0 + CLAMP_SURE))
+    r_hi = rest * (hi * (1.0 - CLAMP_SURE))
+    return r_lo * r_lo < q and q < r_hi * r_hi
 
 
 @ti.func

@@ -29,5 +29,6 @@ class LocalLayout:
         self.scratch_type = ti.types.struct(
             contact=mat(n_points, 2, real), force=mat(n_points, 2, real),
             xs=mat(n_points, 2, real), vs=mat(n_points, 2, real), sum_x=mat(n_points, 2, real),
-            sum_v=mat(n_points, 2, real), spring_corr=mat(n_springs, 2, real), length=vec(n_springs, real),
-            box=mat(n_voxels, 4, real))
+            sum_v=mat(n_points, 2, real), accel=mat(n_points, 2, real),
+            spring_f=mat(n_springs, 2, real), spring_corr=mat(n_springs, 2, real),
+            box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64))

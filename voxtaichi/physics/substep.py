@@ -15,8 +15,9 @@ from voxtaichi.physics import constants as c
 BOX_MARGIN = 1e-7
 
 from voxtaichi.physics.formulas import (
-    boxes_overlap, clamp_correction, contact_forces, driven_goal, line_distance, point_force,
-    point_in_voxel, relaxed_rest_length, segments_intersect, spring_force, voxel_box)
+    boxes_overlap, clamp_correction, contact_forces, driven_goal, free_point_force, line_distance,
+    plane_force, point_in_voxel, relaxed_rest_length, segments_intersect, spring_force,
+    surely_unclamped, voxel_box)
 
 
 @ti.func
@@ -70,67 +71,106 @@ def recorded_substep(body: ti.template(), st: ti.template(), tmp: ti.template(),
     """`substep`, also listing the substep's contacts in `rec` unless it is None (see
     `collide`)."""
     crowded = collide(body, st, tmp, rec)
-    for s in range(body.n_springs):
-        u = row(st.x, body.a[s]) - row(st.x, body.b[s])
-        d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
-        tmp.length[s] = d               # reused by the first RK4 stage (same positions)
-        st.rest[s] = relaxed_rest_length(d, st.goal[s])
+    relax_rest_lengths(body, st, tmp)
     integrate(body, st, tmp)
     clamp_lengths(body, st, tmp)
+    for p in range(ti.static(st.x.n)):         # padding points too: independent, vectorized
+        for d in ti.static(range(2)):
+            st.v_true[p, d] = (st.x[p, d] - st.x_prev[p, d]) / c.DT
+            st.x_prev[p, d] = st.x[p, d]
     finite = True
     for p in range(body.n_points):
-        x = row(st.x, p)
-        set_row(st.v_true, p, (x - row(st.x_prev, p)) / c.DT)
-        set_row(st.x_prev, p, x)
-        v = row(st.v, p)
-        if not (ti.abs(x[0]) < 1e30 and ti.abs(x[1]) < 1e30 and ti.abs(v[0]) < 1e30
-                and ti.abs(v[1]) < 1e30):
+        if not (ti.abs(st.x[p, 0]) < 1e30 and ti.abs(st.x[p, 1]) < 1e30
+                and ti.abs(st.v[p, 0]) < 1e30 and ti.abs(st.v[p, 1]) < 1e30):
             finite = False
     return crowded or not finite
 
 
 # ------------------------------------------------------------------ RK4
+# Loops whose iterations are independent are kept apart from the sums into shared points, so
+# that LLVM's loop vectorizer packs them (AVX2/AVX-512 on this CPU: packed IEEE operations round
+# exactly as scalar ones, and nothing is reassociated); the sums stay serial, in EvoGym's order.
+# Loops over points run over the padding too (a compile-time trip count, no remainder loop):
+# padding points have no springs and no contacts, and nothing reads them.
 @ti.func
-def spring_forces(body: ti.template(), st: ti.template(), tmp: ti.template(), first):
-    """Accumulate spring forces at the stage positions tmp.xs into tmp.force (which starts at
-    zero); the `first` stage reuses the lengths measured for the rest-length update."""
-    for s in range(body.n_springs):
-        u = row(tmp.xs, body.a[s]) - row(tmp.xs, body.b[s])
-        d = tmp.length[s]
-        if not first:
-            d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
-        f = spring_force(u, d, st.rest[s], body.k[s])
+def relax_rest_lengths(body: ti.template(), st: ti.template(), tmp: ti.template()):
+    """Every rest length moves towards its goal from the current length; the first RK4 stage's
+    spring forces (same positions, same lengths) are computed on the way, into tmp.spring_f."""
+    for s in range(body.n_springs):            # independent: vectorized
+        ia, ib = body.a[s], body.b[s]
+        u = ti.Vector([st.x[ia, 0] - st.x[ib, 0], st.x[ia, 1] - st.x[ib, 1]])
+        d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
+        rest = relaxed_rest_length(d, st.goal[s])
+        st.rest[s] = rest
+        set_row(tmp.spring_f, s, spring_force(u, d, rest, body.k[s]))
+
+
+@ti.func
+def compute_spring_forces(body: ti.template(), st: ti.template(), tmp: ti.template()):
+    """Each spring's force on its endpoint b at the stage positions tmp.xs, into tmp.spring_f."""
+    for s in range(body.n_springs):            # independent: vectorized
+        ia, ib = body.a[s], body.b[s]
+        u = ti.Vector([tmp.xs[ia, 0] - tmp.xs[ib, 0], tmp.xs[ia, 1] - tmp.xs[ib, 1]])
+        d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
+        set_row(tmp.spring_f, s, spring_force(u, d, st.rest[s], body.k[s]))
+
+
+@ti.func
+def sum_spring_forces(body: ti.template(), tmp: ti.template()):
+    """tmp.force (zero on entry) += the forces of tmp.spring_f, in EvoGym's order: spring by
+    spring, endpoint a (which receives -f) then b."""
+    for s in range(body.n_springs):            # serial
+        f = row(tmp.spring_f, s)
         add_row(tmp.force, body.a[s], -f)
         add_row(tmp.force, body.b[s], f)
 
 
 @ti.func
+def stage_acceleration(body: ti.template(), tmp: ti.template()):
+    """Accelerations at the stage state (tmp.xs, tmp.vs) into tmp.accel; tmp.force is zeroed
+    for the next stage."""
+    for p in range(ti.static(tmp.xs.n)):       # independent: vectorized
+        set_row(tmp.accel, p, free_point_force(row(tmp.force, p), row(tmp.vs, p),
+                                               row(tmp.contact, p)))
+        set_row(tmp.force, p, ti.Vector([0.0, 0.0]))
+    for p in range(body.n_points):             # rare: the analytic plane y = 0
+        if tmp.xs[p, 1] < 0.0:
+            set_row(tmp.accel, p, plane_force(row(tmp.accel, p), row(tmp.vs, p), tmp.xs[p, 1]))
+
+
+@ti.func
+def stage_update(st: ti.template(), tmp: ti.template(), stage):
+    """k = dt * (v, a) of a stage into the running sums (((k1 + 2 k2) + 2 k3) + k4), and the
+    next stage's state x + k / 2 (x + k after the third stage)."""
+    first = stage == 0
+    weight = 2.0 if stage == 1 or stage == 2 else 1.0
+    half = 0.5 if stage < 2 else 1.0
+    for p in range(ti.static(tmp.xs.n)):       # independent, branch-free: vectorized
+        for d in ti.static(range(2)):
+            kx = tmp.vs[p, d] * c.DT
+            kv = tmp.accel[p, d] * c.DT
+            tmp.sum_x[p, d] = ti.select(first, kx, tmp.sum_x[p, d] + weight * kx)
+            tmp.sum_v[p, d] = ti.select(first, kv, tmp.sum_v[p, d] + weight * kv)
+            tmp.xs[p, d] = st.x[p, d] + kx * half
+            tmp.vs[p, d] = st.v[p, d] + kv * half
+
+
+@ti.func
 def integrate(body: ti.template(), st: ti.template(), tmp: ti.template()):
-    """Classic RK4 on (x, v): update = (((k1 + 2 k2) + 2 k3) + k4) / 6."""
-    for p in range(body.n_points):
+    """Classic RK4 on (x, v): update = (((k1 + 2 k2) + 2 k3) + k4) / 6. The first stage's
+    spring forces come from `relax_rest_lengths`."""
+    for p in range(ti.static(tmp.xs.n)):
         for d in ti.static(range(2)):
             tmp.xs[p, d] = st.x[p, d]
             tmp.vs[p, d] = st.v[p, d]
             tmp.force[p, d] = 0.0
     for stage in range(4):
-        spring_forces(body, st, tmp, stage == 0)
-        weight = 2.0 if stage == 1 or stage == 2 else 1.0
-        half = 0.5 if stage < 2 else 1.0
-        for p in range(body.n_points):
-            accel = point_force(row(tmp.force, p), row(tmp.vs, p), row(tmp.contact, p), tmp.xs[p, 1])
-            for d in ti.static(range(2)):
-                kx = tmp.vs[p, d] * c.DT
-                kv = accel[d] * c.DT
-                tmp.force[p, d] = 0.0
-                if stage == 0:
-                    tmp.sum_x[p, d] = kx
-                    tmp.sum_v[p, d] = kv
-                else:
-                    tmp.sum_x[p, d] = tmp.sum_x[p, d] + weight * kx
-                    tmp.sum_v[p, d] = tmp.sum_v[p, d] + weight * kv
-                tmp.xs[p, d] = st.x[p, d] + kx * half
-                tmp.vs[p, d] = st.v[p, d] + kv * half
-    for p in range(body.n_points):
+        if stage > 0:
+            compute_spring_forces(body, st, tmp)
+        sum_spring_forces(body, tmp)
+        stage_acceleration(body, tmp)
+        stage_update(st, tmp, stage)
+    for p in range(ti.static(tmp.xs.n)):       # independent: vectorized
         for d in ti.static(range(2)):
             st.x[p, d] = st.x[p, d] + tmp.sum_x[p, d] / 6.0
             st.v[p, d] = st.v[p, d] + tmp.sum_v[p, d] / 6.0
@@ -143,8 +183,11 @@ def clamp_lengths(body: ti.template(), st: ti.template(), tmp: ti.template()):
     any_active = False
     for s in range(body.n_springs):
         u = row(st.x, body.a[s]) - row(st.x, body.b[s])
-        corr, active = clamp_correction(u, ti.sqrt(u[0] * u[0] + u[1] * u[1]), body.rest0[s],
-                                        c.SOFT_CLAMP_LO, c.SOFT_CLAMP_HI, True)
+        q = u[0] * u[0] + u[1] * u[1]
+        corr, active = ti.Vector([0.0, 0.0]), False
+        if not surely_unclamped(q, body.rest0[s], c.SOFT_CLAMP_LO, c.SOFT_CLAMP_HI):
+            corr, active = clamp_correction(u, ti.sqrt(q), body.rest0[s], c.SOFT_CLAMP_LO,
+                                            c.SOFT_CLAMP_HI, True)
         set_row(tmp.spring_corr, s, corr * c.SOFT_CLAMP_GAIN)
         if active:
             any_active = True
@@ -157,12 +200,14 @@ def clamp_lengths(body: ti.template(), st: ti.template(), tmp: ti.template()):
         s = body.rigid[i]
         ia, ib = body.a[s], body.b[s]
         u = row(st.x, ia) - row(st.x, ib)
-        corr, active = clamp_correction(u, ti.sqrt(u[0] * u[0] + u[1] * u[1]), body.rest0[s],
-                                        c.RIGID_CLAMP_LO, c.RIGID_CLAMP_HI, False)
-        if active:
-            corr = corr * c.RIGID_CLAMP_GAIN
-            add_row(st.x, ia, -corr)
-            add_row(st.x, ib, corr)
+        q = u[0] * u[0] + u[1] * u[1]
+        if not surely_unclamped(q, body.rest0[s], c.RIGID_CLAMP_LO, c.RIGID_CLAMP_HI):
+            corr, active = clamp_correction(u, ti.sqrt(q), body.rest0[s], c.RIGID_CLAMP_LO,
+                                            c.RIGID_CLAMP_HI, False)
+            if active:
+                corr = corr * c.RIGID_CLAMP_GAIN
+                add_row(st.x, ia, -corr)
+                add_row(st.x, ib, corr)
 
 
 # ------------------------------------------------------------------ contacts
@@ -200,8 +245,18 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.
 
     With a record struct `rec` (`n`, `ids`: see `record_contact`) instead of None, the contacts
     are also listed in the order their forces are applied, for the differentiable driver."""
+    return collide_pairs(body, st, tmp, rec, True)
+
+
+@ti.func
+def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
+                  broad_phase: ti.template()) -> bool:
+    """`collide`, with or without (`broad_phase`, compile time) its broad phase: robot-robot
+    pairs none of whose corner tests can pass are skipped, from bit masks of the points near
+    each surface voxel's box (`near_points`). The contacts found, their order and the forces
+    are the same either way (tests/test_contacts.py)."""
     n_surf = body.n_surface
-    for p in range(body.n_points):
+    for p in range(ti.static(st.x.n)):
         set_row(tmp.contact, p, ti.Vector([0.0, 0.0]))
     for i in range(n_surf):
         v = body.surface_voxel[i]
@@ -209,6 +264,10 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.
                         corner(body, st, v, 3))
         for d in ti.static(range(4)):
             tmp.box[i, d] = box[d]
+    if ti.static(broad_phase and use_point_masks(st)):
+        for j in range(n_surf):            # the points that may lie in j, its corners excepted
+            tmp.near[j] = (near_points(body, st, row4(tmp.box, j))
+                           & ~corner_bits(body, body.surface_voxel[j]))
     crowding = 0
     for i in range(n_surf):
         vi = body.surface_voxel[i]
@@ -233,9 +292,15 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.
                 if not on_ground and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
                                       or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
                     crowding += 2                 # ordered pairs: (i, j) and (j, i)
+                # broad phase: skip the pair when none of its corner tests below can pass
+                visit = True
+                if ti.static(broad_phase and use_point_masks(st)):
+                    if not on_ground:
+                        visit = ((tmp.near[t] & corner_bits(body, vi))
+                                 | (tmp.near[i] & corner_bits(body, vj))) != 0
                 # corners of i inside j, then corners of j inside i; robot-robot contacts are
                 # applied twice since EvoGym visits both orders of the pair
-                for direction in range(2):
+                for direction in range(2 if visit else 0):
                     for k in range(4):
                         main_v, main_g, ref_v, ref_g, ref_box = vi, -1, vj, g, box_j
                         if direction == 1:
@@ -249,6 +314,36 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.
                             point_contact(body, st, tmp, rec, p, x, main_v, k, main_g, ref_v,
                                           ref_g, 1 if on_ground else 2)
     return crowding > n_surf
+
+
+MASK_POINTS = 64        # robots of at most this many points use point bit masks in `collide`
+
+
+def use_point_masks(st) -> bool:
+    return st.x.n <= MASK_POINTS
+
+
+@ti.func
+def row4(m: ti.template(), i):
+    return ti.Vector([m[i, 0], m[i, 1], m[i, 2], m[i, 3]])
+
+
+@ti.func
+def corner_bits(body: ti.template(), v):
+    """Bit mask of voxel v's four corner points."""
+    one = ti.cast(1, ti.i64)
+    return ((one << body.corner[v, 0]) | (one << body.corner[v, 1]) | (one << body.corner[v, 2])
+            | (one << body.corner[v, 3]))
+
+
+@ti.func
+def near_points(body: ti.template(), st: ti.template(), box):
+    """Bit mask of the robot points that pass `near_box` for `box`."""
+    bits = ti.cast(0, ti.i64)
+    for p in range(body.n_points):
+        if near_box(row(st.x, p), box):
+            bits |= ti.cast(1, ti.i64) << p
+    return bits
 
 
 @ti.func
