@@ -5,6 +5,7 @@ Run `python cli.py --help`; every command has its own `--help`.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -85,12 +86,17 @@ def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated 
 def bench(sizes: str = typer.Option("1,64,1024,8192", help="batch sizes"),
           precisions: str = typer.Option("f64,f32"),
           control_steps: int = typer.Option(100, help="control steps per episode"),
-          arch: str = typer.Option("cpu")):
-    """Simulator throughput: robot-env-steps/s of full open-loop episodes (random 3x3 bodies)."""
+          arch: str = typer.Option("cpu"),
+          threads: int = typer.Option(0, help="Taichi CPU threads (0: all)")):
+    """Simulator throughput: robot-env-steps/s (wall and per CPU second) of full open-loop
+    episodes (random 3x3 bodies), and the per-core ratio to EvoGym."""
+    if threads:
+        os.environ["VOXTAICHI_THREADS"] = str(threads)
     sys.path.insert(0, str(Path(__file__).parent))
     from benchmarks import bench_sim
-    bench_sim.run(tuple(int(s) for s in sizes.split(",")), tuple(precisions.split(",")),
-                  control_steps, arch=arch)
+    rows = bench_sim.run(tuple(int(s) for s in sizes.split(",")), tuple(precisions.split(",")),
+                         control_steps, arch=arch)
+    bench_sim.print_evogym_ratio(rows)
 
 
 def _read_ids(path: Optional[Path]):

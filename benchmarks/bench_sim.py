@@ -1,8 +1,12 @@
 """Simulator throughput: full open-loop Walker episodes of random viable 3x3 bodies.
 
-Prints robot-env-steps per second for each batch size and precision, the Taichi CPU threads
-used and the process's peak memory. Compile time is excluded (a one-control-step warm-up run
-compiles first). Run: `python benchmarks/bench_sim.py` or `python cli.py bench`.
+Prints robot-env-steps per second (wall) and per CPU second (all threads' CPU time: the per-core
+figure, which other jobs on a shared machine inflate far less than wall time) for each batch
+size and precision, the Taichi CPU threads used, the first call's time (compilation, or loading
+Taichi's offline cache) and the process's peak memory; then the per-core ratio to EvoGym's
+recorded 540-720 env steps/s on one core (`benchmarks/bench_evogym.py` measures EvoGym itself
+where it installs). Compile time is excluded from the throughput (a one-control-step warm-up
+run compiles first). Run: `python benchmarks/bench_sim.py [--threads 1]` or `python cli.py bench`.
 """
 
 from __future__ import annotations
@@ -10,9 +14,15 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))    # this tree's voxtaichi
+
+import numpy as np  # noqa: E402
+
+EVOGYM_STEPS_PER_S = (540.0, 720.0)    # EvoGym Walker-v0 on one core (benchmarks/bench_evogym.py)
 
 
 def peak_memory_mb() -> float:
@@ -33,17 +43,22 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
         for n in sizes:
             bodies = bodies_from_ids(rng.choice(viable, n), (3, 3))
             actions = rng.uniform(0.6, 1.6, (n, n_control_steps, 9))
-            voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch)
             start = time.perf_counter()
+            voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch)
+            first_call = time.perf_counter() - start
+            start, cpu_start = time.perf_counter(), time.process_time()
             out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch)
-            seconds = time.perf_counter() - start
+            seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
             steps = int(out["env_steps"].sum())
             threads = ti.lang.impl.current_cfg().cpu_max_num_threads if arch == "cpu" else None
-            row = dict(precision=precision, n=n, seconds=seconds, env_steps=steps,
-                       steps_per_s=steps / seconds, threads=threads, peak_mb=peak_memory_mb())
+            row = dict(precision=precision, n=n, seconds=seconds, cpu_seconds=cpu_seconds,
+                       env_steps=steps, steps_per_s=steps / seconds,
+                       steps_per_cpu_s=steps / cpu_seconds, threads=threads,
+                       first_call_s=first_call, peak_mb=peak_memory_mb())
             rows.append(row)
-            print(f"{precision}  N={n:>5}  {row['steps_per_s']:>10,.0f} robot-env-steps/s  "
-                  f"({steps:,} steps in {seconds:.2f} s, threads={threads}, "
+            print(f"{precision}  N={n:>5}  {row['steps_per_s']:>10,.0f} robot-env-steps/s, "
+                  f"{row['steps_per_cpu_s']:>8,.0f} per CPU-s  ({steps:,} steps in {seconds:.2f} s, "
+                  f"threads={threads}, first call {first_call:.1f} s, "
                   f"peak RSS {row['peak_mb']:,.0f} MB)", flush=True)
     return rows
 
@@ -54,10 +69,25 @@ def main():
     parser.add_argument("--precisions", default="f64,f32")
     parser.add_argument("--control-steps", type=int, default=100)
     parser.add_argument("--arch", default="cpu")
+    parser.add_argument("--threads", type=int, default=0, help="Taichi CPU threads (0: all)")
     args = parser.parse_args()
-    print(f"CPU cores: {os.cpu_count()}")
-    run(tuple(int(s) for s in args.sizes.split(",")), tuple(args.precisions.split(",")),
-        args.control_steps, arch=args.arch)
+    if args.threads:
+        os.environ["VOXTAICHI_THREADS"] = str(args.threads)
+    print(f"CPU cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
+    rows = run(tuple(int(s) for s in args.sizes.split(",")), tuple(args.precisions.split(",")),
+               args.control_steps, arch=args.arch)
+    print_evogym_ratio(rows)
+
+
+def print_evogym_ratio(rows):
+    """Per-core ratio of the best f64 per-CPU-second figure to EvoGym's recorded speed."""
+    f64 = [r for r in rows if r["precision"] == "f64" and r["n"] >= 64]
+    if f64:
+        best = max(f64, key=lambda r: r["steps_per_cpu_s"])
+        lo, hi = EVOGYM_STEPS_PER_S
+        print(f"per core (f64, N={best['n']}): {best['steps_per_cpu_s']:,.0f} robot-env-steps per "
+              f"CPU-s = {best['steps_per_cpu_s'] / hi:.0f}x-{best['steps_per_cpu_s'] / lo:.0f}x "
+              f"EvoGym's {lo:.0f}-{hi:.0f} env steps/s on one core")
 
 
 if __name__ == "__main__":

@@ -9,10 +9,11 @@ import taichi as ti
 
 
 class LocalLayout:
-    """Struct types for robots of at most `n_points` points, `n_springs` springs, `n_voxels`."""
+    """Struct types for robots of at most `n_points` points, `n_springs` springs, `n_voxels`;
+    `block_dim`: robots per block of the driver's parallel loop."""
 
-    def __init__(self, n_points: int, n_springs: int, n_voxels: int, real):
-        self.real = real
+    def __init__(self, n_points: int, n_springs: int, n_voxels: int, real, block_dim: int = 2):
+        self.real, self.block_dim = real, block_dim
         self.n_voxels = n_voxels
         mat = ti.types.matrix
         vec = ti.types.vector

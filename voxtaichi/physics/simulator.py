@@ -33,11 +33,13 @@ class Simulator:
         arch: Taichi arch name: "cpu" (default), "cuda", "vulkan", "metal".
         max_steps_per_call: most env steps one `step` call may run and record.
         max_actions: most actuators per robot.
+        block_dim: robots per block of the kernel's parallel loop (default: 2 on the CPU,
+            where robots differ widely in cost, 64 on GPUs).
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
                  precision: str = "f64", arch: str = "cpu", max_steps_per_call: int = 5,
-                 max_actions: int = 9):
+                 max_actions: int = 9, block_dim: int | None = None):
         if max_actions > max_voxels:
             raise ValueError(f"max_actions ({max_actions}) exceeds max_voxels ({max_voxels})")
         self.generation = runtime.ensure(arch, precision)
@@ -48,7 +50,7 @@ class Simulator:
         self.n, self.dims = n, (n_pts, n_spr, n_vox)
         self.max_steps_per_call, self.n_actions = max_steps_per_call, max_actions
         self.n_loaded = 0
-        self.layout = local_layout(n_pts, n_spr, n_vox, precision)
+        self.layout = local_layout(n_pts, n_spr, n_vox, precision, block_dim or default_block_dim(arch))
         i32 = ti.i32
         # static description
         self.counts = ti.ndarray(i32, (n, 4))              # points, springs, surface, rigid
@@ -195,11 +197,21 @@ VOXEL_INTS = 15          # per voxel: corners (4), sides (4), surface flags (4),
 _LAYOUTS: dict = {}
 
 
-def local_layout(n_points: int, n_springs: int, n_voxels: int, precision: str) -> LocalLayout:
-    """One layout object per size, so that kernels instantiated on it are shared."""
-    key = (n_points, n_springs, n_voxels, precision)
+CPU_BLOCK_DIM, GPU_BLOCK_DIM = 2, 64
+
+
+def default_block_dim(arch: str) -> int:
+    return CPU_BLOCK_DIM if arch == "cpu" else GPU_BLOCK_DIM
+
+
+def local_layout(n_points: int, n_springs: int, n_voxels: int, precision: str,
+                 block_dim: int = CPU_BLOCK_DIM) -> LocalLayout:
+    """One layout object per size (and block size), so that kernels instantiated on it are
+    shared."""
+    key = (n_points, n_springs, n_voxels, precision, block_dim)
     if key not in _LAYOUTS:
-        _LAYOUTS[key] = LocalLayout(n_points, n_springs, n_voxels, runtime.real_type(precision))
+        _LAYOUTS[key] = LocalLayout(n_points, n_springs, n_voxels, runtime.real_type(precision),
+                                    block_dim)
     return _LAYOUTS[key]
 
 
@@ -270,7 +282,7 @@ def _save_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
 def _advance(n_env_steps: ti.i32, action_repeat: ti.i32, layout: ti.template(), counts: nd,
              spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd, state: nd, spring_state: nd,
              stored_state: nd, status: nd, action: nd, history: nd):
-    ti.loop_config(block_dim=2)          # small grains: robots differ widely in cost
+    ti.loop_config(block_dim=layout.block_dim)
     for b in range(counts.shape[0]):
         n_points = counts[b, 0]
         if status[b, 0] == RUNNING:
