@@ -32,14 +32,11 @@ DATA = ROOT / "tests" / "data"
 
 def parity(arch: str) -> bool:
     import voxtaichi
+    from benchmarks.parity_report import open_loop_recordings
 
     ok = True
-    d = np.load(DATA / "evogym_walker_openloop.npz")
-    n = int(d["n"])
-    bodies = np.stack([d[f"b{j}_body"] for j in range(n)])
-    actions = np.zeros((n, 100, 9))
-    for j in range(n):
-        actions[j][:, np.flatnonzero(bodies[j].reshape(-1) >= 3)] = d[f"b{j}_actions"]
+    d, bodies, actions = open_loop_recordings()
+    n = len(bodies)
     out = voxtaichi.rollout_open_loop(bodies, actions, precision="f64", arch=arch)
     print(f"[{arch} f64] open loop, {n} bodies: max |position error| after env step")
     for t in (1, 10, 50, 100, 500):

@@ -21,13 +21,21 @@ def _quantiles(err):
     return f"median {q[0]:.1e}, 90% {q[1]:.1e}, max {q[2]:.1e}"
 
 
-def open_loop(precision):
+def open_loop_recordings():
+    """EvoGym's open-loop recordings: (the npz, bodies int [48, 3, 3], actions [48, 100, 9] in
+    row-major cell order)."""
     d = np.load(DATA / "evogym_walker_openloop.npz")
     n = int(d["n"])
     bodies = np.stack([d[f"b{j}_body"] for j in range(n)])
     actions = np.zeros((n, 100, 9))
     for j in range(n):
         actions[j][:, np.flatnonzero(bodies[j].reshape(-1) >= 3)] = d[f"b{j}_actions"]
+    return d, bodies, actions
+
+
+def open_loop(precision):
+    d, bodies, actions = open_loop_recordings()
+    n = len(bodies)
     out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision)
     print(f"[{precision}] open loop, 48 bodies: max |position error| after env step")
     for t in (0, 1, 10, 50, 100, 500):
