@@ -6,6 +6,7 @@ Run `python cli.py --help`; every command has its own `--help`.
 from __future__ import annotations
 
 import enum
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -136,10 +137,12 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
           precisions: str = typer.Option(",".join(PRECISION_NAMES), help="comma-separated, of "
                                          + ", ".join(PRECISION_NAMES)),
           control_steps: int = typer.Option(100, help="control steps per episode"),
-          arch: Arch = _arch_option()):
+          arch: Arch = _arch_option(),
+          threads: int = typer.Option(0, min=0, help="Taichi CPU threads (0: all)")):
     """Measure simulator throughput on full open-loop episodes.
 
-    Prints robot-env-steps/s of random 3x3 bodies for every batch size and precision.
+    Prints robot-env-steps/s (wall and per CPU second) of random 3x3 bodies for every batch
+    size and precision, and the per-core ratio to EvoGym.
     """
     from benchmarks import bench_sim          # the repository root (this file's folder) is on sys.path
     try:
@@ -147,8 +150,11 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
         bench_sim.check(sizes_, precisions_, control_steps, arch.value)
     except ValueError as err:
         _fail(str(err))
-    bench_sim.run(sizes_, precisions_, control_steps, arch=arch.value,
-                  log=lambda line: (_note if "warming up" in line else typer.echo)(line))
+    if threads:
+        os.environ["VOXTAICHI_THREADS"] = str(threads)
+    rows = bench_sim.run(sizes_, precisions_, control_steps, arch=arch.value,
+                         log=lambda line: (_note if "warming up" in line else typer.echo)(line))
+    bench_sim.print_evogym_ratio(rows, log=typer.echo)
 
 
 def _read_ids(path: Optional[Path]):

@@ -9,10 +9,11 @@ import taichi as ti
 
 
 class LocalLayout:
-    """Struct types for robots of at most `n_points` points, `n_springs` springs, `n_voxels`."""
+    """Struct types for robots of at most `n_points` points, `n_springs` springs, `n_voxels`;
+    `block_dim`: robots per block of the driver's parallel loop."""
 
-    def __init__(self, n_points: int, n_springs: int, n_voxels: int, real):
-        self.real = real
+    def __init__(self, n_points: int, n_springs: int, n_voxels: int, real, block_dim: int = 2):
+        self.real, self.block_dim = real, block_dim
         self.n_voxels = n_voxels
         mat = ti.types.matrix
         vec = ti.types.vector
@@ -29,5 +30,6 @@ class LocalLayout:
         self.scratch_type = ti.types.struct(
             contact=mat(n_points, 2, real), force=mat(n_points, 2, real),
             xs=mat(n_points, 2, real), vs=mat(n_points, 2, real), sum_x=mat(n_points, 2, real),
-            sum_v=mat(n_points, 2, real), spring_corr=mat(n_springs, 2, real), length=vec(n_springs, real),
-            box=mat(n_voxels, 4, real))
+            sum_v=mat(n_points, 2, real), accel=mat(n_points, 2, real),
+            spring_f=mat(n_springs, 2, real), spring_corr=mat(n_springs, 2, real),
+            box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64))
