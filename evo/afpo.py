@@ -158,6 +158,21 @@ def morphology_rng(seed: int, morphology_id: int) -> np.random.Generator:
     return keyed_rng(seed, morphology_id)
 
 
+def asked(state, weights: np.ndarray, rng_state: np.ndarray):
+    """The end of every trainer's ``ask``: the candidates and the state expecting their answer.
+
+    Args:
+        state: the state asked.
+        weights: float64 (M, K, W), the new candidates (frozen here).
+        rng_state: uint64 (M, 6), the streams after drawing them.
+    """
+    ask_id = state.ask_id + 1
+    cands = Candidates(weights=_frozen(weights), morphology_ids=state.morphology_ids,
+                       generation=state.generation, ask_id=ask_id)
+    return cands, dataclasses.replace(state, rng_state=_frozen(rng_state), ask_id=ask_id,
+                                      pending=weights)
+
+
 def check_answer(state, candidates: Candidates, fitness) -> np.ndarray:
     """Checks that ``candidates`` is the latest ask of ``state`` and fitness answers it.
 
@@ -267,11 +282,7 @@ class AFPO:
             rng_state[m] = pack_rng(rng)
 
         self._map_rows(draw, m_count)
-        ask_id = state.ask_id + 1
-        cands = Candidates(weights=_frozen(weights), morphology_ids=state.morphology_ids,
-                           generation=state.generation, ask_id=ask_id)
-        return cands, dataclasses.replace(state, rng_state=_frozen(rng_state), ask_id=ask_id,
-                                          pending=weights)
+        return asked(state, weights, rng_state)
 
     def tell(self, state: AFPOState, candidates: Candidates,
              fitness: np.ndarray) -> tuple[AFPOState, dict[str, np.ndarray]]:
@@ -305,16 +316,14 @@ class AFPO:
         keep = np.empty((m_count, pool_fitness.shape[1] if initial else self.config.pop_size), np.int64)
         rng_state = state.rng_state.copy()
 
-        def select(m: int) -> None:  # touches only row m
+        for m in range(m_count):  # Python-level work: threads would only contend for the GIL
             f, a = pool_fitness[m], pool_age[m]
             if initial:
                 keep[m] = sweep_order(f, a, sweep_domination_counts(f, a))
-                return
+                continue
             rng = unpack_rng(state.rng_state[m])
             keep[m] = sweep_select(f, a, self.config.pop_size, rng)
             rng_state[m] = pack_rng(rng)
-
-        self._map_rows(select, m_count)
         rows = np.broadcast_to(np.arange(m_count)[:, None], keep.shape)
         weights = np.empty(keep.shape + (self.dims.n_params,))
         old = keep < n_parents

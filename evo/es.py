@@ -22,7 +22,7 @@ import warnings
 import numpy as np
 
 from evo import mlp
-from evo.afpo import Candidates, TrainerState, _frozen, check_answer, morphology_rng
+from evo.afpo import Candidates, TrainerState, _frozen, asked, check_answer, morphology_rng
 from evo.rng import pack_rng, unpack_rng
 from voxtaichi.morphology import bodies_from_ids
 
@@ -164,11 +164,7 @@ class PGPE:
             if with_center:
                 weights[m, -1] = center
             rng_state[m] = pack_rng(rng)
-        ask_id = state.ask_id + 1
-        cands = Candidates(weights=_frozen(weights), morphology_ids=state.morphology_ids,
-                           generation=state.generation, ask_id=ask_id)
-        return cands, dataclasses.replace(state, rng_state=_frozen(rng_state), ask_id=ask_id,
-                                          pending=weights)
+        return asked(state, weights, rng_state)
 
     def tell(self, state: ESState, candidates: Candidates,
              fitness: np.ndarray) -> tuple[ESState, dict[str, np.ndarray]]:
@@ -181,12 +177,12 @@ class PGPE:
         torch, functional = _torch()
         fitness = check_answer(state, candidates, fitness)
         cfg = self.config
-        samples = np.where(np.isnan(fitness[:, :cfg.pop_size]), -np.inf, fitness[:, :cfg.pop_size])
+        scored = np.where(np.isnan(fitness), -np.inf, fitness)
         searches = []
         for m, search in enumerate(state.searches):
             values = torch.from_numpy(state.pending[m, :cfg.pop_size].copy())
-            searches.append(functional.pgpe_tell(search, values, torch.from_numpy(samples[m])))
-        scored = np.where(np.isnan(fitness), -np.inf, fitness)
+            samples = torch.from_numpy(scored[m, :cfg.pop_size].copy())
+            searches.append(functional.pgpe_tell(search, values, samples))
         best_new = np.argmax(scored, axis=1)
         new_fitness = scored[np.arange(len(scored)), best_new]
         improved = new_fitness > state.best_fitness

@@ -28,8 +28,7 @@ def grid_name(grid) -> str:
 @functools.cache
 def init_bounds(dims: MLPDims) -> np.ndarray:
     """Per-parameter init bound 1/sqrt(fan_in) as read-only float64 (n_params,), nn.Linear's."""
-    bound = np.concatenate([np.full(int(np.prod(s)), 1.0 / np.sqrt(f))
-                            for s, f in zip(dims.shapes, dims.fan_ins)])
+    bound = _layer_bounds(dims, dims.fan_ins)
     bound.setflags(write=False)
     return bound
 
@@ -54,6 +53,21 @@ def init_weights(rng: np.random.Generator, n: int, grid, hidden_dim: int = HIDDE
     return rng.uniform(-bound, bound, size=(n, len(bound)))
 
 
+def _layer_bounds(dims: MLPDims, fan_ins) -> np.ndarray:
+    """1/sqrt(fan_in) for every parameter of W1, b1, W2, b2, in flat order: float64 (n_params,)."""
+    return np.concatenate([np.full(int(np.prod(s)), 1.0 / np.sqrt(f))
+                           for s, f in zip(dims.shapes, fan_ins)])
+
+
+def _own_network(body, hidden_dim: int) -> tuple[MLPDims, int, np.ndarray]:
+    """(padded sizes, the body's own input count 2 + 2 * points, bool (cells,) actuator cells)."""
+    from voxtaichi.bodies import compile_body
+
+    body = np.asarray(body)
+    dims = _dims_cached(tuple(body.shape), hidden_dim)
+    return dims, 2 + 2 * compile_body(body).n_points, np.isin(body.reshape(-1), ACTUATORS)
+
+
 def body_used_mask(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
     """Which padded weights a body's own network has: bool (n_params,).
 
@@ -68,12 +82,7 @@ def body_used_mask(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
         body: int (R, C) EvoGym material codes.
         hidden_dim: hidden width.
     """
-    from voxtaichi.bodies import compile_body
-
-    body = np.asarray(body)
-    dims = _dims_cached(tuple(body.shape), hidden_dim)
-    n_inputs = 2 + 2 * compile_body(body).n_points
-    actuator_cells = np.isin(body.reshape(-1), ACTUATORS)
+    dims, n_inputs, actuator_cells = _own_network(body, hidden_dim)
     w1 = np.zeros((dims.hidden_dim, dims.obs_dim), bool)
     w1[:, :n_inputs] = True
     b1 = np.ones(dims.hidden_dim, bool)
@@ -87,14 +96,9 @@ def body_init_bounds(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
     W1 and b1 get 1/sqrt(2 + 2 * points) (the body's own fan-in), W2 and b2 1/sqrt(hidden);
     weights outside the body's network get 0, so they are drawn as exactly 0.
     """
-    body = np.asarray(body)
-    dims = _dims_cached(tuple(body.shape), hidden_dim)
-    used = body_used_mask(body, hidden_dim)
-    n_inputs = int(used[:dims.hidden_dim * dims.obs_dim].reshape(dims.hidden_dim, -1)[0].sum())
-    fan_ins = (n_inputs, n_inputs, dims.hidden_dim, dims.hidden_dim)
-    bound = np.concatenate([np.full(int(np.prod(s)), 1.0 / np.sqrt(f))
-                            for s, f in zip(dims.shapes, fan_ins)])
-    return np.where(used, bound, 0.0)
+    dims, n_inputs, _ = _own_network(body, hidden_dim)
+    bound = _layer_bounds(dims, (n_inputs, n_inputs, dims.hidden_dim, dims.hidden_dim))
+    return np.where(body_used_mask(body, hidden_dim), bound, 0.0)
 
 
 @functools.lru_cache(maxsize=64)
