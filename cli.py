@@ -294,6 +294,26 @@ def landscape_verify(directory: Path = typer.Option(..., "--dir", help="landscap
         raise typer.Exit(1)
 
 
+@landscape_app.command("best")
+def landscape_best(directory: Path = typer.Option(..., "--dir", help="landscape directory"),
+                   n: int = typer.Option(5, help="how many bodies"),
+                   ids_only: bool = typer.Option(False, help="print only the ids, one per line")):
+    """The fittest bodies of a landscape: by T (updated_fitness) where the landscape has it."""
+    from evo.records import UPDATED, best_morphologies, check_chunk, chunk_files
+    if n < 1:
+        _fail(f"--n must be at least 1; got {n}")
+    try:
+        chunks = chunk_files(directory) if Path(directory).is_dir() else []
+        by = UPDATED if chunks and UPDATED in check_chunk(chunks[0][2]).names else "best_fitness"
+        best = best_morphologies(directory, n, by=by)
+    except _user_errors() as err:
+        _fail(str(err))
+    if ids_only:
+        typer.echo("\n".join(str(i) for i in best["morphology_id"]))
+    else:
+        typer.echo(best.to_string(index=False, float_format=lambda v: f"{v:.6f}"))
+
+
 @landscape_app.command("export")
 def landscape_export(directory: Path = typer.Option(..., "--dir", help="landscape directory"),
                      raw: Path = typer.Option(..., help="raw_results.npy to write"),

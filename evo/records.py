@@ -197,14 +197,15 @@ def read_controller(directory, morphology_id: int) -> tuple[str, np.ndarray]:
     raise LandscapeFileError(f"{directory}: no chunk file holds morphology {morphology_id}")
 
 
-def best_morphologies(directory, n: int) -> pd.DataFrame:
-    """The `n` fittest morphologies of a landscape (ties keep id order).
+def best_morphologies(directory, n: int, by: str = "best_fitness") -> pd.DataFrame:
+    """The `n` fittest morphologies of a landscape by column `by` (ties keep id order, NaN last).
 
     Returns:
-        DataFrame with columns morphology_id, grid, best_fitness, best first.
+        DataFrame with columns morphology_id, grid, best_fitness (and `by`), best first.
     """
-    frame = load_landscape(directory, columns=["morphology_id", "grid", "best_fitness"])
-    return frame.sort_values("best_fitness", ascending=False, kind="stable").head(n)
+    columns = list(dict.fromkeys(["morphology_id", "grid", "best_fitness", by]))
+    frame = load_landscape(directory, columns=columns)
+    return frame.sort_values(by, ascending=False, kind="stable", na_position="last").head(n)
 
 
 _BOOKKEEPING = {MANIFEST, *locking.FILES}  # files that are not records

@@ -152,3 +152,22 @@ def test_help_is_plain_text_listing_the_allowed_values():
     sweep = _cli("sweep", "--help").stdout
     assert "a different configuration on the same directory is refused" in " ".join(sweep.split())
     assert "<local|ray>" in sweep
+
+
+def test_landscape_best_ranks_by_the_updated_fitness_where_there_is_one(tmp_path):
+    from evo import records
+    ids = np.array([3, 5, 8, 9])
+    fitness = np.array([-1.0, -2.0, -3.0, -2.0])
+    for name, updated in (("swept", None), ("updated", np.array([-1.0, -0.5, -3.0, -0.5]))):
+        table = records.landscape_table(
+            morphology_ids=ids, grid="2x2", n_active=np.ones(4), n_passive=np.zeros(4),
+            best_fitness=fitness, fitness_per_generation=np.zeros((4, 2)), seed=0,
+            updated_fitness=updated)
+        (tmp_path / name).mkdir()
+        records.write_manifest(tmp_path / name, {"kind": "sweep"})
+        records.write_table_atomic(table, tmp_path / name / records.chunk_name(0, 4))
+    swept = _cli("landscape", "best", "--dir", str(tmp_path / "swept"), "--n", "3", "--ids-only")
+    updated = _cli("landscape", "best", "--dir", str(tmp_path / "updated"), "--n", "3", "--ids-only")
+    assert swept.stdout.split() == ["3", "5", "9"]  # ties keep id order
+    assert updated.stdout.split() == ["5", "9", "3"]
+    _one_line_error(_cli("landscape", "best", "--dir", str(tmp_path / "none")), "no such landscape")

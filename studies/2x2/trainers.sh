@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The 2x2 trainer comparisons (docs/landscape.md): the same space and episode budget as the
+# paper's trainer in studies/2x2/landscape, trained by PGPE and by the project's previous trainer
+# (version 1, run from its own commit in a temporary worktree). Resumable: rerun after any stop.
+set -eu
+cd "$(dirname "$0")/../.."
+source studies/jobs.sh
+S=studies/2x2
+job $S landscape-pgpe sweep --grid 2x2 --seed 0 --trainer pgpe --generations 300 --pop 20 \
+    --batch-size 8 --chunk-size 8 --out $S/landscape-pgpe
+OLD=/tmp/voxtaichi-trainer-v1
+[ -d $OLD ] || git worktree add -f $OLD 30ed48e >/dev/null
+ROOT=$PWD
+(cd $OLD && PY=$ROOT/.venv/bin/python && source $ROOT/studies/jobs.sh &&
+ job $ROOT/$S landscape-v1 sweep --grid 2x2 --seed 0 --generations 300 --pop 20 --batch-size 8 \
+     --chunk-size 8 --out $ROOT/$S/landscape-v1)
