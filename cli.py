@@ -627,6 +627,23 @@ for _name in _ANALYZE_HELP:
     _analyze_command(_name)
 
 
+@analyze_app.command("findings")
+def analyze_findings(study: list[str] = typer.Option(..., help="LABEL=DIR: an `analyze all` output "
+                                                      "directory (repeat, one per column)")):
+    """The paper's findings beside each study's, as a markdown table (docs/reproduction.md)."""
+    from analysis.findings import findings_table
+    studies = {}
+    for item in study:
+        label, sep, directory = item.partition("=")
+        if not sep or not label or not directory:
+            _fail(f"--study must be LABEL=DIR, e.g. 2x2=studies/2x2/analysis; got {item!r}")
+        studies[label] = Path(directory)
+    try:
+        typer.echo(findings_table(studies))
+    except _user_errors() as err:
+        _fail(str(err))
+
+
 @landscape_app.command("update")
 def landscape_update(landscape: Path = typer.Option(..., help="the swept landscape directory"),
                      runs: list[Path] = typer.Option(..., help="a `cli.py coopt` output directory (repeat)"),

@@ -124,3 +124,20 @@ def test_analysis_imports_without_taichi():
             "assert 'taichi' not in sys.modules, 'analysis imported taichi'")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+def test_findings_table_reads_each_study_from_its_json(study, tmp_path):
+    from analysis.findings import FINDINGS, findings_table
+    root = study[0]
+    table = findings_table({"fake": root / "out", "empty": tmp_path})
+    lines = table.splitlines()
+    assert len(lines) == 2 + len(FINDINGS) and lines[0] == "| finding | paper (3x3) | fake | empty |"
+    rugged = json.loads((root / "out" / "ruggedness.json").read_text())
+    row = next(line for line in lines if line.startswith("| Ruggedness"))
+    assert f"| {rugged['mean_distance_to_nearest_local_max']:.2f} / " in row
+    assert all(line.endswith("| n/a |") for line in lines[2:])  # the empty study has no analysis
+    champions = json.loads((root / "out" / "champions.json").read_text())["algorithms"]
+    near = " / ".join(str(champions[a]["n_reaching_near_optimal"]) for a in ("afpo", "map-elites", "mip"))
+    assert any(line.startswith("| Run champions near-optimal") and f"| {near} of " in line for line in lines)
+    with pytest.raises(ValueError, match="no such analysis directory"):
+        findings_table({"x": tmp_path / "missing"})

@@ -1,0 +1,162 @@
+"""The paper's findings side by side with a study's: one table from `analyze all` output folders.
+
+Each finding is a row: the paper's 3x3 figure (quoted from its text) and, per study, the same
+quantity read from that study's analysis JSON files (``analyze all --out DIR``), so the table in
+``docs/reproduction.md`` is regenerated from committed numbers rather than copied by hand.
+A study lacking an analysis gets "n/a" in that row.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Callable
+
+CO_OPTIMIZERS = ("afpo", "map-elites", "mip")
+LABELS = {"afpo": "AFPO", "map-elites": "MAP-Elites", "mip": "MIP", "morph-only": "morph-only"}
+
+
+def _p(value) -> str:
+    return "n/a" if value is None else (f"{value:.2g}" if value >= 1e-3 else f"{value:.1e}")
+
+
+def _mann_whitney(numbers: dict, a: str, b: str) -> str:
+    for test in numbers.get("mann_whitney", []):
+        if {test["a"], test["b"]} == {a, b}:
+            return f"p = {_p(test['p_value'])}"
+    return "n/a"
+
+
+def _per_algorithm(numbers: dict, key: str, fmt: str = "{}") -> str:
+    algorithms = numbers.get("algorithms", {})
+    return " / ".join(fmt.format(algorithms[a][key]) if a in algorithms else "n/a"
+                      for a in CO_OPTIMIZERS)
+
+
+def _ranking(n: dict) -> str:
+    start = n["stays_above_0_9_from"]
+    label = {"top_100": "all", "top_5": "top 5%", "top_1": "top 1%"}
+    parts = [f"{label[k]} {'never' if start[k] is None else start[k]}" for k in label]
+    return f"Spearman ≥ 0.9 from generation: {', '.join(parts)} (of {n['n_generations']})"
+
+
+def _distribution(n: dict) -> str:
+    f = n["functional"]
+    share = n["n_nonfunctional"] / n["n_bodies"]
+    return (f"{share:.0%} below -4.4; functional mean {f['mean']:.2f}, median {f['median']:.2f}; "
+            f"best {n['max']:.2f}")
+
+
+def _ruggedness(n: dict) -> str:
+    return (f"{n['mean_distance_to_nearest_local_max']:.2f} / {n['mean_distance_to_global_max']:.2f}"
+            f" / {n['mean_distance_to_near_optimal_local_max']:.2f} ({n['n_bodies']:,} bodies, "
+            f"{n['n_local_maxima']} local maxima)")
+
+
+def _threshold(n: dict) -> str:
+    return f"{n['near_optimal_threshold']:.2f}; {n['n_near_optimal']} bodies"
+
+
+def _updated(n: dict) -> str:
+    by = n["n_updated_by_algorithm"]
+    return f"{n['n_updated']:,} of {n['n_bodies']:,} (" + " / ".join(
+        f"{by.get(a, 0):,}" for a in CO_OPTIMIZERS) + ")"
+
+
+def _champions_near_optimal(n: dict) -> str:
+    return _per_algorithm(n, "n_reaching_near_optimal") + " of " + _per_algorithm(n, "n_runs")
+
+
+def _champion_tests(n: dict) -> str:
+    medians = _per_algorithm(n, "median", "{:.2f}")
+    return (f"medians {medians}; AFPO–MAP-Elites {_mann_whitney(n, 'afpo', 'map-elites')}, "
+            f"AFPO–MIP {_mann_whitney(n, 'afpo', 'mip')}, "
+            f"MAP-Elites–MIP {_mann_whitney(n, 'map-elites', 'mip')}")
+
+
+def _local_maxima(n: dict) -> str:
+    return _per_algorithm(n, "n_local_maxima") + " of " + _per_algorithm(n, "n_runs")
+
+
+def _morph_only(n: dict) -> str:
+    algorithms = n["algorithms"]
+    if "morph-only" not in algorithms:
+        return "n/a"
+    mo = algorithms["morph-only"]
+    vs = n.get("morph_only_vs", {})
+    return (f"median {mo['median']:.2f}, {mo['n_reaching_near_optimal']} of {mo['n_runs']} "
+            f"near-optimal; p vs " + ", ".join(f"{LABELS[a]} {_p(vs.get(a))}" for a in CO_OPTIMIZERS))
+
+
+def _fitness_change(n: dict) -> str:
+    algorithms = n["algorithms"]
+    return " / ".join(
+        f"{algorithms[a]['mean_observed']:.2f} vs {algorithms[a]['mean_true']:.2f}" if a in algorithms
+        else "n/a" for a in CO_OPTIMIZERS) + " (observed vs landscape)"
+
+
+def _counterfactual(n: dict) -> str:
+    return (_per_algorithm(n, "mean_accuracy", "{:.2f}") + "; body mutants "
+            + _per_algorithm(n, "mean_accuracy_body", "{:.2f}"))
+
+
+def _coop_vs_control(n: dict) -> str:
+    return (f"{n['n_p_below_0_01']} of {n['n_with_control_runs']} bodies with "
+            "P(control-only ≥ co-op) < 0.01")
+
+
+# (finding, the paper's 3x3 value, analysis file, how a study's value reads from it)
+FINDINGS: list[tuple[str, str, str, Callable[[dict], str]]] = [
+    ("Ranking: the whole landscape converges, the best bodies do not",
+     "flat region at 1 for all bodies; none for the top ones", "ranking", _ranking),
+    ("Fitness distribution (as swept)", "mean -2.99, median -3.12 of functional; best 2.35",
+     "distribution", _distribution),
+    ("Ruggedness: mean distance to nearest local max / global max / near-optimal local max",
+     "1.93 / 7.08 / 5.49", "ruggedness", _ruggedness),
+    ("Bodies raised by co-optimization (AFPO / MAP-Elites / MIP)",
+     "94,201 (20,249 / 50,249 / 23,703)", "landscape-update", _updated),
+    ("Near-optimal threshold of T (min + 0.7 range); bodies above", "2.53; 308 bodies",
+     "champions", _threshold),
+    ("Run champions near-optimal (AFPO / MAP-Elites / MIP)", "17 / 22 / 13 of 100", "champions",
+     _champions_near_optimal),
+    ("Champion fitness: AFPO ≈ MAP-Elites, MIP worse (Mann–Whitney U)",
+     "AFPO–MAP-Elites p ≫ 0.05", "champions", _champion_tests),
+    ("Run champions that are local maxima (AFPO / MAP-Elites / MIP)", "22 / 62 / 43 of 100",
+     "champions", _local_maxima),
+    ("Morphology-only evolution beats co-optimization", "significantly better, consistently "
+     "near-optimal", "morph-only", _morph_only),
+    ("Mean fitness change of body mutants, observed vs landscape (AFPO / MAP-Elites / MIP)",
+     "observed drop larger than the landscape's", "fitness-change", _fitness_change),
+    ("Counterfactual selection accuracy (AFPO / MAP-Elites / MIP)",
+     "all eliminate promising bodies at high rates; AFPO best", "counterfactual", _counterfactual),
+    ("Co-optimization beats control-only on the top-5 bodies of T", "2 of 5",
+     "coop-vs-control", _coop_vs_control),
+]
+
+
+def study_value(analysis_dir, name: str, read: Callable[[dict], str]) -> str:
+    """One finding of one study, or "n/a" when its analysis did not run."""
+    path = Path(analysis_dir) / f"{name}.json"
+    if not path.exists():
+        return "n/a"
+    try:
+        return read(json.loads(path.read_text()))
+    except (KeyError, TypeError, ZeroDivisionError) as e:
+        raise ValueError(f"{path}: not an `analyze {name}` output ({e!r} missing)") from None
+
+
+def findings_table(studies: dict[str, Path]) -> str:
+    """The markdown table: one row per finding, the paper's column, then one column per study.
+
+    Args:
+        studies: column label -> an `analyze all --out` directory.
+    """
+    for label, directory in studies.items():
+        if not Path(directory).is_dir():
+            raise ValueError(f"{directory}: no such analysis directory (study {label!r})")
+    header = ["finding", "paper (3x3)", *studies]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for finding, paper, name, read in FINDINGS:
+        cells = [finding, paper, *(study_value(d, name, read) for d in studies.values())]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
