@@ -2,4 +2,4 @@
 # Every study job of this repository, one after another (each script is resumable):
 #   nohup studies/run_queue.sh > /dev/null 2>&1 &
 cd "$(dirname "$0")/.."
-studies/2x2/run.sh && studies/2x2/trainers.sh
+studies/2x2/run.sh && studies/2x2/trainers.sh && studies/2x3/run.sh

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# One reproduction study, every job in order:  studies/study.sh GRID "SWEEP OPTIONS"
+# (studies/2x2/run.sh and studies/2x3/run.sh call it with their budgets). Each job is resumable:
+# rerun after any stop and finished jobs return at once; logs go to studies/GRID/logs/, one
+# file per job. Co-optimizer budgets: RUNS (default 20) x GENERATIONS (default 500);
+# control-only: CONTROL_RUNS (default 5) runs of the same length on each of T's 5 best bodies.
+set -eu
+GRID=$1 SWEEP=$2
+cd "$(dirname "$0")/.."
+source studies/jobs.sh
+S=studies/$GRID
+G="--grid $GRID --seed 0"
+BUDGET="--generations ${GENERATIONS:-500} --checkpoint-every 50"
+
+# 1. The landscape: every viable body's controller trained by the paper's trainer.
+job $S landscape sweep $G $SWEEP --out $S/landscape
+# 2. The three co-optimizers at the paper's settings (population 20, one random individual per
+#    generation), fewer runs and generations.
+for algorithm in afpo mip map-elites; do
+    job $S coopt-$algorithm coopt $algorithm $G --runs ${RUNS:-20} $BUDGET --out $S/coopt-$algorithm
+done
+# 3. Morphology-only evolution at the paper's settings (100 runs, population 10, 1,000 generations).
+job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
+# 4. The updated landscape T, and control-only runs on its five best bodies.
+RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-mip --runs $S/coopt-map-elites"
+[ -d $S/landscape-updated ] || job $S landscape-updated landscape update --landscape $S/landscape \
+    $RUNS_DIRS --out $S/landscape-updated
+CONTROL=""
+for body in $($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only); do
+    job $S control-only-$body coopt control-only --morphology $body $G --runs ${CONTROL_RUNS:-5} \
+        $BUDGET --out $S/control-only-$body
+    CONTROL="$CONTROL --runs $S/control-only-$body"
+done
+# 5. Every analysis and the report.
+job $S analysis analyze all --landscape $S/landscape $RUNS_DIRS --runs $S/coopt-morph-only $CONTROL \
+    --out $S/analysis
