@@ -644,6 +644,26 @@ def analyze_findings(study: list[str] = typer.Option(..., help="LABEL=DIR: an `a
         _fail(str(err))
 
 
+@analyze_app.command("compare")
+def analyze_compare(a: Path = typer.Option(..., help="the first landscape directory (the baseline)"),
+                    b: Path = typer.Option(..., help="the second landscape of the same bodies"),
+                    labels: str = typer.Option("", help="LABEL_A,LABEL_B for the figure (default: "
+                                               "the directory names)"),
+                    name: str = typer.Option("compare", help="stem of the JSON and PNG files"),
+                    out: Path = typer.Option(Path("runs/analysis"), help="output directory")):
+    """Two landscapes of the same bodies (e.g. two trainers): gain per body, rank agreement."""
+    from analysis.landscape_compare import compare_landscapes
+    pair = tuple(labels.split(",")) if labels else None
+    if pair is not None and len(pair) != 2:
+        _fail(f"--labels must be two comma-separated names; got {labels!r}")
+    try:
+        result = compare_landscapes(a, b, out, labels=pair, name=name)
+    except _user_errors() as err:
+        _fail(str(err))
+    typer.echo(result.summary)
+    typer.echo(f"wrote {out / (name + '.json')} and {result.figures[0]}")
+
+
 @landscape_app.command("update")
 def landscape_update(landscape: Path = typer.Option(..., help="the swept landscape directory"),
                      runs: list[Path] = typer.Option(..., help="a `cli.py coopt` output directory (repeat)"),

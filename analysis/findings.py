@@ -12,8 +12,9 @@ import json
 from pathlib import Path
 from typing import Callable
 
+from analysis.figures import label
+
 CO_OPTIMIZERS = ("afpo", "map-elites", "mip")
-LABELS = {"afpo": "AFPO", "map-elites": "MAP-Elites", "mip": "MIP", "morph-only": "morph-only"}
 
 
 def _p(value) -> str:
@@ -85,7 +86,7 @@ def _morph_only(n: dict) -> str:
     mo = algorithms["morph-only"]
     vs = n.get("morph_only_vs", {})
     return (f"median {mo['median']:.2f}, {mo['n_reaching_near_optimal']} of {mo['n_runs']} "
-            f"near-optimal; p vs " + ", ".join(f"{LABELS[a]} {_p(vs.get(a))}" for a in CO_OPTIMIZERS))
+            f"near-optimal; p vs " + ", ".join(f"{label(a)} {_p(vs.get(a))}" for a in CO_OPTIMIZERS))
 
 
 def _fitness_change(n: dict) -> str:

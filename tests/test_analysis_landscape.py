@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
 
 from analysis import inputs, landscape as ls
@@ -114,3 +115,33 @@ def test_records_adapter_errors(tmp_path):
         next(inputs.CooptRecords.from_frames([{"algorithm": "mip", "pool": odd}]).pools())
     with pytest.raises(inputs.RecordsError, match="unknown algorithm"):
         inputs.CooptRecords.from_frames([{"algorithm": "nsga", "pool": _pool_rows()}])
+
+
+def _with_fitness(source, out, fitness):
+    """A copy of landscape `source` with best_fitness replaced."""
+    table = records.read_landscape_table(source)
+    table = table.set_column(table.schema.get_field_index("best_fitness"), "best_fitness",
+                             pa.array(np.asarray(fitness, np.float64)))
+    out.mkdir()
+    records.write_manifest(out, records.read_manifest(source))
+    records.write_table_atomic(table, out / records.chunk_name(0, len(fitness)))
+    return out
+
+
+def test_compare_landscapes_measures_gain_and_rank_agreement(land_dir, tmp_path):
+    from analysis.landscape_compare import compare_landscapes
+    a = records.load_landscape(land_dir, columns=["morphology_id", "best_fitness"])["best_fitness"].to_numpy()
+    gain = np.where(np.arange(len(a)) % 4 == 0, -0.1, 0.3)  # 3 of 4 bodies improve by 0.3
+    b_dir = _with_fitness(land_dir, tmp_path / "b", a + gain)
+    result = compare_landscapes(land_dir, b_dir, tmp_path / "out", labels=("A", "B"))
+    n = result.numbers
+    assert n["n_bodies"] == len(a) and n["median_gain"] == pytest.approx(0.3)
+    assert n["share_improved"] == pytest.approx(np.mean(gain > 0)) and n["share_worse"] == pytest.approx(0.25)
+    assert -1 <= n["spearman_all"]["rho"] < 1 and n["spearman_top_union"]["n"] >= n["n_top"]
+    monotone = compare_landscapes(land_dir, _with_fitness(land_dir, tmp_path / "c", 2 * a + 1), tmp_path / "out")
+    assert monotone.numbers["spearman_all"]["rho"] == pytest.approx(1.0)
+    assert monotone.numbers["spearman_top_by_a"]["rho"] == pytest.approx(1.0)
+    assert (tmp_path / "out" / "compare.json").exists() and result.figures[0].stat().st_size > 5_000
+    other = write_fake_landscape(tmp_path / "other", "2x3", generations=3)
+    with pytest.raises(ValueError, match="hold different bodies"):
+        compare_landscapes(land_dir, other, tmp_path / "out")

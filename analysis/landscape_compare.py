@@ -1,0 +1,116 @@
+"""Two landscapes of the same bodies compared: which estimate is higher, and do they rank alike?
+
+Used to compare controller trainers (e.g. the paper's AFPO against PGPE, or two versions of a
+trainer) at the same budget: per body the gain ``b - a`` of the second landscape's fitness over
+the first's, and the Spearman correlation of the two, over every body and over the best 10%.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from analysis import figures
+from analysis.landscape import load
+from analysis.result import Result
+from analysis.stats import top_fraction_rows
+
+TOP_FRACTION = 0.1
+
+
+def _spearman(a: np.ndarray, b: np.ndarray) -> dict:
+    rho, p = stats.spearmanr(a, b)
+    return {"n": int(len(a)), "rho": float(rho), "p_value": float(p)}
+
+
+def compare_numbers(ids, a: np.ndarray, b: np.ndarray, top_fraction: float = TOP_FRACTION) -> dict:
+    """Gain of b over a per body and the rank agreement of a and b.
+
+    Args:
+        ids: int (n,) the bodies, in the order of a and b.
+        a, b: float (n,) the two landscapes' fitness (finite).
+        top_fraction: the share of best bodies for the top rank correlations.
+
+    Returns:
+        n_bodies, median/mean gain (b - a), share of bodies with b > a (improved) and b < a,
+        the largest gains either way, spearman over all bodies, over the top fraction by a
+        and by b, and over their union; medians and bests of both.
+    """
+    ids, a, b = np.asarray(ids), np.asarray(a, np.float64), np.asarray(b, np.float64)
+    gain = b - a
+    top_a, top_b = top_fraction_rows(a, top_fraction), top_fraction_rows(b, top_fraction)
+    union = np.union1d(top_a, top_b)
+    return {
+        "n_bodies": int(len(ids)), "top_fraction": top_fraction,
+        "median_gain": float(np.median(gain)), "mean_gain": float(gain.mean()),
+        "share_improved": float(np.mean(gain > 0)), "share_worse": float(np.mean(gain < 0)),
+        "max_gain": float(gain.max()), "min_gain": float(gain.min()),
+        "wilcoxon_p_value": float(stats.wilcoxon(gain).pvalue) if np.any(gain) else None,
+        "spearman_all": _spearman(a, b), "spearman_top_by_a": _spearman(a[top_a], b[top_a]),
+        "spearman_top_by_b": _spearman(a[top_b], b[top_b]),
+        "spearman_top_union": _spearman(a[union], b[union]),
+        "n_top_shared": int(len(np.intersect1d(top_a, top_b))), "n_top": int(len(top_a)),
+        "a": {"median": float(np.median(a)), "best": float(a.max()), "best_id": int(ids[a.argmax()])},
+        "b": {"median": float(np.median(b)), "best": float(b.max()), "best_id": int(ids[b.argmax()])},
+    }
+
+
+def plot_comparison(a, b, numbers: dict, labels: tuple[str, str], path) -> Path:
+    """Scatter of b against a (the diagonal: equal estimates; the top fraction marked), and
+    the histogram of the gains."""
+    plt = figures.pyplot()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4.4))
+    top = np.zeros(len(a), bool)
+    top[top_fraction_rows(a, numbers["top_fraction"])] = True
+    top[top_fraction_rows(b, numbers["top_fraction"])] = True
+    left.scatter(a[~top], b[~top], s=10, color="0.45", label="bodies")
+    left.scatter(a[top], b[top], s=16, color="#D55E00",
+                 label=f"top {numbers['top_fraction']:.0%} of either")
+    lo, hi = min(a.min(), b.min()), max(a.max(), b.max())
+    left.plot([lo, hi], [lo, hi], color="k", lw=0.8, ls="--")
+    left.set_xlabel(f"{labels[0]}: {figures.FITNESS}")
+    left.set_ylabel(f"{labels[1]}")
+    s_all, s_top = numbers["spearman_all"]["rho"], numbers["spearman_top_union"]["rho"]
+    left.set_title(f"Spearman {s_all:.2f} (all), {s_top:.2f} (top)", fontsize=10)
+    left.legend(fontsize=8, loc="upper left")
+    gain = b - a
+    right.hist(gain, bins=40, color="#0072B2")
+    right.axvline(0, color="k", lw=0.8)
+    right.axvline(numbers["median_gain"], color="#D55E00", lw=1.2,
+                  label=f"median {numbers['median_gain']:+.3f}")
+    right.set_xlabel(f"gain: {labels[1]} - {labels[0]}")
+    right.set_ylabel("bodies")
+    right.set_title(f"{numbers['share_improved']:.0%} of {numbers['n_bodies']} bodies improved",
+                    fontsize=10)
+    right.legend(fontsize=8)
+    fig.tight_layout()
+    return figures.save(fig, path)
+
+
+def compare_landscapes(dir_a, dir_b, out_dir, labels: tuple[str, str] | None = None,
+                       name: str = "compare") -> Result:
+    """Compares two landscape directories of the same bodies; writes NAME.json and NAME.png.
+
+    Raises:
+        ValueError: if the two hold different bodies or grids, or non-finite fitness.
+    """
+    a, b = load(dir_a), load(dir_b)
+    labels = labels or (Path(dir_a).name, Path(dir_b).name)
+    if a.grid != b.grid or not np.array_equal(a.ids, b.ids):
+        raise ValueError(f"{dir_a} and {dir_b} hold different bodies ({len(a.ids):,} {a.grid} "
+                         f"against {len(b.ids):,} {b.grid}); compare landscapes of one selection")
+    for land in (a, b):
+        if not np.isfinite(land.initial).all():
+            raise ValueError(f"{land.directory}: non-finite best_fitness; cannot rank it")
+    numbers = {"labels": list(labels), **compare_numbers(a.ids, a.initial, b.initial)}
+    figure = plot_comparison(a.initial, b.initial, numbers, labels, Path(out_dir) / f"{name}.png")
+    summary = (f"{labels[1]} against {labels[0]} on {numbers['n_bodies']} bodies: median gain "
+               f"{numbers['median_gain']:+.3f}, {numbers['share_improved']:.0%} improved; Spearman "
+               f"{numbers['spearman_all']['rho']:.3f} over all bodies, "
+               f"{numbers['spearman_top_union']['rho']:.3f} over the top "
+               f"{numbers['top_fraction']:.0%} of either")
+    result = Result(name, numbers, [figure], summary)
+    result.write_json(out_dir)
+    return result
