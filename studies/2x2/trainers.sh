@@ -14,3 +14,8 @@ ROOT=$PWD
 (cd $OLD && PY=$ROOT/.venv/bin/python && source $ROOT/studies/jobs.sh &&
  job $ROOT/$S landscape-v1 sweep --grid 2x2 --seed 0 --generations 300 --pop 20 --batch-size 8 \
      --chunk-size 8 --out $ROOT/$S/landscape-v1)
+# The comparisons (figures and JSON in studies/2x2/trainers/).
+job $S compare-pgpe analyze compare --a $S/landscape --b $S/landscape-pgpe \
+    --labels "paper AFPO,PGPE" --name pgpe-vs-afpo --out $S/trainers
+job $S compare-v1 analyze compare --a $S/landscape-v1 --b $S/landscape \
+    --labels "trainer v1,paper AFPO (v2)" --name afpo-v2-vs-v1 --out $S/trainers
