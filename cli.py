@@ -5,6 +5,7 @@ Run `python cli.py --help`; every command has its own `--help`.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import os
 import shlex
@@ -61,12 +62,17 @@ def _user_errors():
     """Exceptions that are the user's input, reported as one line instead of a traceback."""
     from evo.locking import DirectoryLockedError
     from evo.records import LandscapeFileError
-    from evo.store import RecordFileError
+    from evo.store import RecordFileError, RecordWriteError
     from evo.sweep import SweepConfigError
     from voxtaichi.morphology import InvalidBodyError
     return (InvalidBodyError, SweepConfigError, LandscapeFileError, RecordFileError,
-            DirectoryLockedError, ValueError, FileNotFoundError, FileExistsError,
-            NotADirectoryError)
+            RecordWriteError, DirectoryLockedError, ValueError, FileNotFoundError,
+            FileExistsError, NotADirectoryError)
+
+
+def _checkpoint_seconds_option():
+    return typer.Option(300.0, min=0, help="seconds of work between checkpoints, so that a kill "
+                        "loses at most that much (0: no time-based checkpoints)")
 
 
 @space_app.command("count")
@@ -215,7 +221,9 @@ def sweep(grid: str = typer.Option("3x3"),
           limit: Optional[int] = typer.Option(None, min=0, help="first N ids only"),
           seed: int = typer.Option(0), out: Path = typer.Option(Path("runs/landscape")),
           batch_size: int = typer.Option(64, min=1, help="morphologies trained together"),
-          chunk_size: int = typer.Option(1000, min=1, help="morphologies per stored file"),
+          chunk_size: int = typer.Option(1000, min=1, help="most morphologies per stored file "
+                                         "(each batch is stored as soon as it finishes)"),
+          checkpoint_seconds: float = _checkpoint_seconds_option(),
           precision: Precision = _precision_option(), arch: Arch = _arch_option(),
           executor: Executor = typer.Option(Executor.local.value, help="where batches run"),
           address: Optional[str] = typer.Option(None, help="address of a running Ray cluster"),
@@ -246,14 +254,17 @@ def sweep(grid: str = typer.Option("3x3"),
     _note("sweep: checking what is stored, then timing one batch to estimate the cost (the "
           "first run compiles the simulator's kernels, about 20 s) ...")
     try:
-        run_sweep(config, out, executor=executor.value, address=address)
+        run_sweep(config, out, executor=executor.value, address=address,
+                  checkpoint_seconds=checkpoint_seconds)
     except BaseException as err:
         if created:
-            records.remove_if_empty(out)     # a run that stored nothing leaves nothing behind
+            with contextlib.suppress(OSError):   # e.g. a directory that turned read-only
+                records.remove_if_empty(out)     # a run that stored nothing leaves nothing behind
         if isinstance(err, KeyboardInterrupt):
             kept = len(records.chunk_files(out)) if out.is_dir() else 0
-            _note(f"sweep stopped: {kept} finished chunk file(s) kept in {out}. Resume with the "
-                  f"same command:\n  {shlex.join(['python', *sys.argv])}")
+            _note(f"sweep stopped: {kept} finished chunk file(s) and the running batches' "
+                  f"checkpoints kept in {out}. Resume with the same command:\n  "
+                  f"{shlex.join(['python', *sys.argv])}")
             raise typer.Exit(130)
         if isinstance(err, _user_errors()):
             _fail(str(err))
@@ -642,6 +653,7 @@ _ARCH = typer.Option("cpu", help="simulator backend: cpu, cuda, vulkan, metal or
 _EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over workers)")
 _ADDRESS = typer.Option(None, help="address of a running Ray cluster")
 _CHECKPOINT = typer.Option(100, help="generations between stored chunks and checkpoints")
+_CHECKPOINT_SECONDS = _checkpoint_seconds_option()
 _INJECTION = typer.Option(1, help="random individuals added each generation")
 
 
@@ -653,6 +665,7 @@ def _coopt(algorithm: str, options: dict) -> None:
     out = options.pop("out") or Path(f"runs/coopt-{algorithm}")
     executor, address = options.pop("executor"), options.pop("address")
     run_ids = options.pop("run_ids")
+    checkpoint_seconds = options.pop("checkpoint_seconds")
     try:
         if run_ids is not None:
             tokens = [t.strip() for t in run_ids.split(",")]
@@ -661,7 +674,8 @@ def _coopt(algorithm: str, options: dict) -> None:
             run_ids = tuple(int(t) for t in tokens)
         config = CooptConfig(algorithm=algorithm, n_runs=options.pop("runs"), run_ids=run_ids,
                              pop_size=options.pop("pop"), **options)
-        run_coopt(config, out, executor=executor, address=address)
+        run_coopt(config, out, executor=executor, address=address,
+                  checkpoint_seconds=checkpoint_seconds)
     except _user_errors() as err:
         _fail(str(err))
     except KeyboardInterrupt:
@@ -675,6 +689,7 @@ def _co_optimizer_command(algorithm: str, summary: str) -> None:
                 grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
                 precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
                 address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
+                checkpoint_seconds: float = _CHECKPOINT_SECONDS,
                 random_injection: int = _INJECTION):
         options = dict(locals())
         del options["algorithm"]  # the closure's variable, not an option
@@ -697,7 +712,9 @@ def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directo
                      runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
                      generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
                      grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
-                     checkpoint_every: int = _CHECKPOINT, random_injection: int = _INJECTION):
+                     checkpoint_every: int = _CHECKPOINT,
+                     checkpoint_seconds: float = _CHECKPOINT_SECONDS,
+                     random_injection: int = _INJECTION):
     """AFPO over bodies alone, fitness read from a landscape (no simulation: seconds)."""
     _coopt("morph-only", {**locals(), "executor": "local", "address": None})
 
@@ -709,7 +726,9 @@ def coopt_control_only(morphology: int = typer.Option(..., help="id of the fixed
                        grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
                        precision: str = _PRECISION, arch: str = _ARCH,
                        executor: str = _EXECUTOR, address: Optional[str] = _ADDRESS,
-                       checkpoint_every: int = _CHECKPOINT, random_injection: int = _INJECTION):
+                       checkpoint_every: int = _CHECKPOINT,
+                       checkpoint_seconds: float = _CHECKPOINT_SECONDS,
+                       random_injection: int = _INJECTION):
     """AFPO of controllers for one fixed body (brain mutations only)."""
     _coopt("control-only", locals())
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
@@ -117,6 +118,44 @@ class TrainerState:
     @property
     def n_morphologies(self) -> int:
         return len(self.morphology_ids)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Every field as a named array (``evo.store.save_arrays``), so a run can stop and go on.
+
+        Raises:
+            ValueError: while an ask awaits its tell (save between a tell and the next ask).
+        """
+        if self.pending is not None:
+            raise ValueError("a state awaiting tell() cannot be saved")
+        return {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)
+                if isinstance(getattr(self, f.name), (int, np.ndarray)) and f.name != "pending"}
+
+    def restored(self, arrays) -> "TrainerState":
+        """This fresh state (``init`` of the same ids and seed) advanced to the saved ``arrays``.
+
+        Raises:
+            ValueError: if ``arrays`` belong to other morphologies or another seed, or lack
+                a field or have a field of another shape.
+        """
+        if (not np.array_equal(arrays.get("morphology_ids"), self.morphology_ids)
+                or int(arrays.get("seed", -1)) != self.seed):
+            raise ValueError("the saved trainer state is of other morphologies or another seed")
+        fields = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "pending" or not isinstance(value, (int, np.ndarray)):
+                continue  # subclasses restore what is not an array themselves
+            if f.name not in arrays:
+                raise ValueError(f"the saved trainer state lacks {f.name!r}")
+            if isinstance(value, int):
+                fields[f.name] = int(arrays[f.name])
+            elif isinstance(value, np.ndarray):
+                saved = np.asarray(arrays[f.name])
+                if saved.ndim != value.ndim or saved.shape[:1] != value.shape[:1]:
+                    raise ValueError(f"the saved {f.name!r} has shape {saved.shape}, not "
+                                     f"{value.shape[:1]} + ...")
+                fields[f.name] = _frozen(saved.astype(value.dtype, copy=True))
+        return dataclasses.replace(self, **fields)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -375,8 +414,9 @@ class TrainResult:
 
 def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *, seed: int,
                       config=AFPOConfig(), precision: str = "f64",
-                      arch: str = "cpu", callback: Callable[[dict], None] | None = None
-                      ) -> TrainResult:
+                      arch: str = "cpu", callback: Callable[[dict], None] | None = None,
+                      checkpoint: Callable[[dict], None] | None = None,
+                      checkpoint_seconds: float = 300.0, resume=None) -> TrainResult:
     """Trains a controller for every body, evaluating each generation's candidates in one batch.
 
     Args:
@@ -389,12 +429,19 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
             ``make(grid)`` builds the trainer.
         precision, arch: passed to ``evaluate``.
         callback: called after each tell with the metrics dict.
+        checkpoint: called after a tell, once ``checkpoint_seconds`` have passed since the
+            start or the last call (and the run is not done), with the run so far as named
+            arrays (``evo.store.save_arrays``-ready).
+        checkpoint_seconds: seconds of work between checkpoint calls (<= 0: every generation).
+        resume: arrays a ``checkpoint`` call received; the run continues from there and ends
+            exactly as if it had never stopped.
 
     Returns:
         The TrainResult.
 
     Raises:
-        ValueError: if the evaluator returns the wrong number of fitness values.
+        ValueError: if the evaluator returns the wrong number of fitness values, or
+            ``resume`` is not a checkpoint of these bodies, seed and settings.
     """
     bodies = np.asarray(bodies)
     m_count = np.asarray(morphology_ids).size
@@ -403,8 +450,15 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
     trainer = config.make(bodies.shape[1:])
     state = trainer.init(morphology_ids, seed, bodies)
     history = np.full((m_count, config.generations), np.nan)
-    repeated: dict[int, np.ndarray] = {}
     n_episodes = env_steps = 0
+    if resume is not None:
+        state = state.restored({k[6:]: v for k, v in resume.items() if k.startswith("state.")})
+        if np.shape(resume.get("history")) != history.shape:
+            raise ValueError("the saved fitness history has another shape: other settings")
+        history = np.array(resume["history"], np.float64)
+        n_episodes, env_steps = int(resume["n_episodes"]), int(resume["env_steps"])
+    repeated: dict[int, np.ndarray] = {}
+    last_checkpoint = time.monotonic()
     while not trainer.done(state):
         cands, state = trainer.ask(state)
         n_cands = cands.weights.shape[1]
@@ -423,6 +477,12 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
         history[:, metrics["generation"]] = metrics["best_fitness"]
         if callback is not None:
             callback(metrics)
+        if (checkpoint is not None and not trainer.done(state)
+                and time.monotonic() - last_checkpoint >= checkpoint_seconds):
+            checkpoint({**{f"state.{k}": v for k, v in state.to_arrays().items()},
+                        "history": history, "n_episodes": np.int64(n_episodes),
+                        "env_steps": np.int64(env_steps)})
+            last_checkpoint = time.monotonic()
     best_fitness, best_weights = trainer.best(state)
     return TrainResult(morphology_ids=state.morphology_ids.copy(), best_fitness=best_fitness,
                        fitness_per_generation=history, best_weights=best_weights,

@@ -6,9 +6,12 @@ each run's optimizer (``evo.coopt``), evaluates all runs' candidates in one batc
 call (100 runs x 21 = 2,100 robots with the paper's AFPO settings; with Ray the batch is
 split into one contiguous shard per worker), tells each run its slice, and appends the
 generation's pools to the pool table (``evo.coopt_records``). Every ``checkpoint_every``
-generations it writes the stored generations as one chunk file and then a checkpoint of every
-run's full state, both atomically; a rerun of the same command resumes from the checkpoint and
-ends with exactly the files of an uninterrupted run. A run's records depend only on
+generations, and also once ``checkpoint_seconds`` of work have passed since the last time, it
+writes the generations not yet stored as one chunk file and then a checkpoint of every run's
+full state, both atomically, so a kill loses at most that much work. A rerun of the same
+command resumes from the checkpoint and ends with exactly the records of an uninterrupted run
+(with the same files when no time-based checkpoint fell in between: those only add chunk
+boundaries). A run's records depend only on
 (algorithm, configuration, seed, run index): the evaluator answers each row from that row
 alone, so neither the other runs in the batch, nor ``run_ids``, the executor or the number of
 workers change them. Only this process writes.
@@ -28,7 +31,7 @@ import pyarrow as pa
 from evo import coopt_records as rec
 from evo import locking
 from evo import store
-from evo.coopt import CooptConfig, CooptConfigError, CooptState, make_optimizer
+from evo.coopt import LAYOUT_FIELDS, CooptConfig, CooptConfigError, CooptState, make_optimizer
 from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
 from evo.executors import make_executor
 from evo.progress import default_log, format_duration
@@ -246,9 +249,8 @@ def _manifest(config: CooptConfig, source) -> dict:
 
 def _differences(stored: dict, wanted: dict) -> list[str]:
     """Fields that make a stored invocation another one, as "name: stored X, requested Y"."""
-    layout = ("checkpoint_every",)
-    a = {k: v for k, v in stored.get("config", {}).items() if k not in layout}
-    b = {k: v for k, v in wanted["config"].items() if k not in layout}
+    a = {k: v for k, v in stored.get("config", {}).items() if k not in LAYOUT_FIELDS}
+    b = {k: v for k, v in wanted["config"].items() if k not in LAYOUT_FIELDS}
     for key in ("algorithm", "runs", "evaluator"):
         a[key], b[key] = stored.get(key), wanted[key]
     a["landscape data"] = (stored.get("landscape") or {}).get("sha256")
@@ -409,7 +411,8 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
               evaluate: Evaluator | None = None, progress: bool = True,
               num_cpus: int | None = None, workers: int | None = None,
               episodes_per_s: float | None = None, calibrate_first: bool = True,
-              log: Callable[[str], None] | None = None, **ray_options) -> CooptSummary:
+              log: Callable[[str], None] | None = None, checkpoint_seconds: float = 300.0,
+              **ray_options) -> CooptSummary:
     """Runs (or resumes) every run of a co-optimization into ``out_dir``.
 
     Before starting it reports the cost (episodes, env steps) and an estimated time from
@@ -429,6 +432,8 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         episodes_per_s: known throughput for the estimate (skips the calibration).
         calibrate_first: time one batch when ``episodes_per_s`` is None.
         log: receives the report lines (default: stderr).
+        checkpoint_seconds: work after which a chunk and a checkpoint are also written
+            between the ``checkpoint_every`` ones (0: only those); never changes a record.
         **ray_options: passed to ``RayExecutor`` (cpus_per_task, gpus_per_task, ...).
 
     Returns:
@@ -439,6 +444,8 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
             field) or an option is invalid.
         CooptFileError: if ``out_dir`` holds foreign or corrupt files.
         DirectoryLockedError: if another process is writing ``out_dir``.
+        RecordWriteError: if a file cannot be written (disk full, read-only); the chunks and
+            the checkpoint written before stay, and a rerun continues from them.
     """
     from tqdm import tqdm
 
@@ -490,7 +497,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         evaluate_seconds = 0.0
         best = np.array([np.nan] * len(states)) if first == 0 else np.array(
             [optimizer.champion(s).fitness[0] for s in states])
-        start = time.perf_counter()
+        start = last_checkpoint = time.perf_counter()
         try:
             with runner:
                 n_shards = 1 if not source.simulates else (workers or runner.n_slots())
@@ -515,10 +522,12 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                         metrics.append(m)
                     tables.append(_generation_table(config.algorithm, metrics))
                     generation += 1
-                    if generation % config.checkpoint_every == 0 or generation == total:
+                    overdue = 0 < checkpoint_seconds <= time.perf_counter() - last_checkpoint
+                    if generation % config.checkpoint_every == 0 or generation == total or overdue:
                         _write_pool_chunk(out_dir, tables, chunk_lo, generation)
                         _save_checkpoint(out_dir, states)
                         tables, chunk_lo = [], generation
+                        last_checkpoint = time.perf_counter()
                     bar.set_postfix(best=f"{np.nanmax(best):.4f}" if np.isfinite(best).any() else "nan",
                                     refresh=False)
                     bar.update(1)

@@ -94,6 +94,42 @@ class ESState(TrainerState):
     best_weights: np.ndarray
     best_fitness: np.ndarray
 
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """``TrainerState.to_arrays`` plus each search's tensors, stacked over bodies."""
+        arrays = super().to_arrays()
+        for name, get, _ in _SEARCH_TENSORS:
+            arrays[f"search.{name}"] = np.stack([get(s).numpy() for s in self.searches])
+        return arrays
+
+    def restored(self, arrays) -> "ESState":
+        """``TrainerState.restored``, the searches' tensors included."""
+        torch, _ = _torch()
+        state = super().restored(arrays)
+        searches = list(state.searches)
+        for name, _, put in _SEARCH_TENSORS:
+            key = f"search.{name}"
+            if key not in arrays or len(arrays[key]) != len(searches):
+                raise ValueError(f"the saved trainer state lacks {key!r} for {len(searches)} bodies")
+            searches = [put(s, torch.from_numpy(np.array(v, np.float64))) for s, v in
+                        zip(searches, arrays[key])]
+        return dataclasses.replace(state, searches=tuple(searches))
+
+
+def _search_tensor(name: str, inner: bool):
+    """(name, get, put) of one tensor of an evotorch PGPEState (inner: of its optimizer state)."""
+    if inner:
+        return (f"optimizer_state.{name}", lambda s: getattr(s.optimizer_state, name),
+                lambda s, v: s._replace(optimizer_state=s.optimizer_state._replace(**{name: v})))
+    return name, lambda s: getattr(s, name), lambda s, v: s._replace(**{name: v})
+
+
+# what changes in a search, or could: the rest (strings, flags) follows from ESConfig
+_SEARCH_TENSORS = tuple(
+    [_search_tensor(n, False) for n in ("stdev", "stdev_learning_rate", "stdev_min", "stdev_max",
+                                         "stdev_max_change")]
+    + [_search_tensor(n, True) for n in ("center", "velocity", "center_learning_rate", "momentum",
+                                          "max_speed")])
+
 
 def _torch():
     import torch

@@ -13,6 +13,8 @@ This module needs only numpy and pyarrow, so ``analysis`` can import the record 
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
 import re
@@ -31,10 +33,31 @@ class RecordFileError(ValueError):
     """A record directory or file is missing, corrupt or foreign; the message names the file."""
 
 
+class RecordWriteError(OSError):
+    """A record file could not be written or removed (disk full, read-only directory, ...).
+
+    Raised instead of the bare OSError so that a run can stop with one line that names the
+    file and says how to go on; every file written before is intact.
+    """
+
+    @classmethod
+    def of(cls, path, error: OSError, doing: str = "write") -> "RecordWriteError":
+        reason = error.strerror or str(error)
+        name = errno.errorcode.get(error.errno, "") if error.errno else ""
+        out = cls(f"could not {doing} {path}: {reason}{f' ({name})' if name else ''}. Every file "
+                  "written before is intact; free space or restore write access, then rerun the "
+                  "same command to continue from what is stored")
+        out.errno = error.errno
+        return out
+
+
 def atomic_replace(path, write: Callable[[Path], None]) -> None:
     """Writes via ``write(tmp_path)``, fsyncs, then renames over ``path``.
 
     Readers see either the old file or the complete new one, never a partial file.
+
+    Raises:
+        RecordWriteError: if the file cannot be written (no temporary file is left behind).
     """
     path = Path(path)
     tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
@@ -43,8 +66,25 @@ def atomic_replace(path, write: Callable[[Path], None]) -> None:
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except RecordWriteError:
+        raise
+    except OSError as e:
+        raise RecordWriteError.of(path, e) from e
     finally:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+
+
+def remove_file(path) -> None:
+    """Deletes a file if it exists.
+
+    Raises:
+        RecordWriteError: if it exists and cannot be deleted.
+    """
+    try:
+        Path(path).unlink(missing_ok=True)
+    except OSError as e:
+        raise RecordWriteError.of(path, e, "remove") from e
 
 
 def write_table_atomic(table: pa.Table, path) -> None:

@@ -2,18 +2,23 @@
 
 ``run_sweep`` trains controllers for a selection of viable morphologies (all of a grid,
 explicit ids, a seeded sample, or the first ``limit``), ``batch_size`` morphologies per
-simulator batch, and stores one row per morphology (``evo.records``) in chunk files of
-``chunk_size`` rows, each written atomically once all its rows are done. A row depends only
-on its morphology id and the result-defining configuration, never on batch size, chunk
-size, executor or worker count, so an interrupted sweep (even by SIGKILL) rerun with the
-same arguments recomputes only the missing chunks and ends with exactly the rows of an
-uninterrupted run.
+simulator batch, and stores one row per morphology (``evo.records``). Each batch's rows are
+written atomically as soon as the batch finishes, as chunk files of at most ``chunk_size``
+rows, and while a batch trains its trainer's whole state is saved every
+``checkpoint_seconds`` of work (``checkpoint-<lo>-<hi>.npz``, deleted once its rows are
+stored). A kill therefore loses at most one checkpoint interval of each running batch. A row
+depends only on its morphology id and the result-defining configuration, never on batch
+size, chunk size, executor, worker count or where a batch stopped and went on, so an
+interrupted sweep (SIGKILL, a full disk) rerun with the same arguments continues from what is
+stored and ends with exactly the rows of an uninterrupted run.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import re
 import time
 from pathlib import Path
 from typing import Callable
@@ -21,7 +26,7 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
-from evo import locking, records
+from evo import locking, records, store
 from evo.afpo import AFPOConfig, train_controllers
 from evo.es import ESConfig
 from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
@@ -38,6 +43,8 @@ __all__ = ["SweepConfig", "SweepConfigError", "SweepCost", "SweepSummary", "cali
            "estimate_cost", "load_landscape", "run_sweep", "select_ids", "train_batch"]
 
 LAYOUT_FIELDS = ("batch_size", "chunk_size")  # config fields that never change results
+CHECKPOINT_SECONDS = 300.0  # default work between a batch's trainer checkpoints
+_CHECKPOINT = re.compile(r"^checkpoint-(\d{9})-(\d{9})\.npz$")
 TRAINERS = ("afpo-paper", "pgpe")
 
 
@@ -63,7 +70,8 @@ class SweepConfig:
         precision: simulator float precision ("f64" or "f32"), passed to the evaluator.
         arch: simulator backend ("cpu", "cuda", ...), passed to the evaluator.
         batch_size: morphologies trained together in one simulator batch (does not change results).
-        chunk_size: morphologies per stored chunk file (does not change results).
+        chunk_size: most morphologies per stored chunk file (does not change results); each
+            batch is stored when it finishes, as one file per run of consecutive rows.
         save_controllers: also store each morphology's best weights.
         ids: explicit morphology ids (sorted and deduplicated); None selects all viable ids.
         sample: draw this many ids (seeded by ``seed``) from the selection.
@@ -214,8 +222,33 @@ def calibrate(config: SweepConfig, ids: np.ndarray, evaluate: Evaluator | None =
         len(bodies), repeats)
 
 
+@dataclasses.dataclass(frozen=True)
+class BatchCheckpoint:
+    """Where a batch saves its trainer's state, and how often; travels with the batch's task.
+
+    Attributes:
+        path: ``checkpoint-<lo>-<hi>.npz`` in the landscape directory (lo..hi-1 spans the
+            batch's positions).
+        positions: int64 (M,), the batch's positions in the sweep's id selection.
+        digest: uint8 (32,), sha256 of the sweep's result-defining settings.
+        seconds: work between saves (<= 0: after every generation).
+    """
+
+    path: Path
+    positions: np.ndarray
+    digest: np.ndarray
+    seconds: float = CHECKPOINT_SECONDS
+
+    def save(self, arrays: dict) -> None:
+        """Saves the trainer's arrays atomically, with the batch's positions and settings."""
+        store.save_arrays(self.path, {**arrays, "positions": self.positions,
+                                      "settings_digest": self.digest})
+
+
 def train_batch(ids: np.ndarray, config: SweepConfig, evaluate: Evaluator | None = None,
-                on_generation: Callable[[dict], None] | None = None) -> tuple[pa.Table, int, int]:
+                on_generation: Callable[[dict], None] | None = None,
+                checkpoint: BatchCheckpoint | None = None,
+                resume: dict | None = None) -> tuple[pa.Table, int, int]:
     """Trains controllers for a batch of morphologies and returns their landscape rows.
 
     Args:
@@ -223,6 +256,8 @@ def train_batch(ids: np.ndarray, config: SweepConfig, evaluate: Evaluator | None
         config: the sweep configuration.
         evaluate: the evaluator (None: voxtaichi.evaluate_mlp).
         on_generation: called with each generation's AFPO metrics.
+        checkpoint: saves the trainer's state every ``checkpoint.seconds`` (None: never).
+        resume: a saved checkpoint of this batch to continue from.
 
     Returns:
         (table with M rows in ids order, episodes run, env steps run).
@@ -230,7 +265,9 @@ def train_batch(ids: np.ndarray, config: SweepConfig, evaluate: Evaluator | None
     bodies = bodies_from_ids(ids, config.grid)
     result = train_controllers(bodies, ids, resolve_evaluator(evaluate), seed=config.seed,
                                config=config.trainer_config, precision=config.precision, arch=config.arch,
-                               callback=on_generation)
+                               callback=on_generation, resume=resume,
+                               checkpoint=checkpoint and checkpoint.save,
+                               checkpoint_seconds=checkpoint.seconds if checkpoint else 0.0)
     counts = count_materials(bodies)
     table = records.landscape_table(
         morphology_ids=ids, grid=config.grid, n_active=counts["n_active"],
@@ -337,17 +374,78 @@ def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> l
     return done
 
 
-def _pieces(n_total: int, done: list[tuple[int, int]], chunk_size: int) -> list[tuple[int, int]]:
-    """Missing position ranges, split at multiples of chunk_size: the chunk files to write."""
-    pieces, cursor = [], 0
-    for lo, hi in [*done, (n_total, n_total)]:
-        start = cursor
-        while start < lo:
-            end = min(lo, (start // chunk_size + 1) * chunk_size)
-            pieces.append((start, end))
-            start = end
-        cursor = max(cursor, hi)
-    return pieces
+def _missing(n_total: int, done: list[tuple[int, int]]) -> np.ndarray:
+    """Positions 0..n_total-1 not in any stored (lo, hi) range, ascending (int64)."""
+    stored = np.zeros(n_total, bool)
+    for lo, hi in done:
+        stored[lo:hi] = True
+    return np.flatnonzero(~stored).astype(np.int64)
+
+
+def _file_ranges(positions: np.ndarray, chunk_size: int) -> list[tuple[int, int]]:
+    """A finished batch's chunk files: runs of consecutive positions, split at multiples of chunk_size."""
+    cuts = np.flatnonzero((np.diff(positions) != 1) | (positions[1:] % chunk_size == 0)) + 1
+    return [(int(run[0]), int(run[-1]) + 1) for run in np.split(positions, cuts)]
+
+
+def _settings_digest(manifest: dict) -> np.ndarray:
+    """sha256 of a manifest's result-defining settings, as uint8 (32,): a checkpoint's key."""
+    config = {k: v for k, v in manifest["config"].items() if k not in LAYOUT_FIELDS}
+    text = json.dumps(_normalised({**manifest, "config": config}), sort_keys=True)
+    return np.frombuffer(hashlib.sha256(text.encode()).digest(), np.uint8).copy()
+
+
+def _why_unusable(arrays: dict, ids: np.ndarray, missing: np.ndarray, digest: np.ndarray) -> str | None:
+    """Why a loaded batch checkpoint cannot be continued here, or None if it can."""
+    positions = arrays.get("positions")
+    if not np.array_equal(arrays.get("settings_digest"), digest):
+        return "it was made with other settings"
+    if positions is None or positions.ndim != 1 or not len(positions) or np.any(positions < 0) \
+            or np.any(positions >= len(ids)) or np.any(np.diff(positions) <= 0):
+        return "its positions are not a batch of this sweep"
+    if not missing[positions].all():
+        return "some of its morphologies are stored or resumed from another checkpoint"
+    if not np.array_equal(arrays.get("state.morphology_ids"), ids[positions]):
+        return "its morphology ids are not this sweep's"
+    return None
+
+
+def _checkpoint_name(positions: np.ndarray) -> str:
+    """``checkpoint-<lo>-<hi>.npz`` of the batch whose positions span lo..hi-1."""
+    return f"checkpoint-{int(positions[0]):09d}-{int(positions[-1]) + 1:09d}.npz"
+
+
+def _resumable(out_dir: Path, ids: np.ndarray, missing_positions: np.ndarray, digest: np.ndarray,
+               log) -> list[tuple[np.ndarray, dict]]:
+    """The batch checkpoints to continue, as (positions, arrays), by position.
+
+    A checkpoint whose rows are all stored is removed (its batch finished). One that cannot
+    be continued (unreadable, other settings or ids) is removed with a notice: its morphologies
+    are trained from the start, which gives the same rows, only later.
+    """
+    missing = np.zeros(len(ids), bool)
+    missing[missing_positions] = True
+    found = []
+    for path in sorted(out_dir.iterdir()):
+        match = _CHECKPOINT.match(path.name)
+        if not match:
+            continue
+        lo, hi = int(match[1]), int(match[2])
+        if hi <= len(ids) and not missing[lo:hi].any():
+            store.remove_file(path)
+            continue
+        try:
+            arrays = store.load_arrays(path, records.LandscapeFileError)
+            why = _why_unusable(arrays, ids, missing, digest)
+        except records.LandscapeFileError as e:
+            arrays, why = None, str(e)
+        if why is not None:
+            log(f"ignoring and removing {path}: {why}; its morphologies are trained from the start")
+            store.remove_file(path)
+            continue
+        missing[arrays["positions"]] = False
+        found.append((arrays["positions"].astype(np.int64), arrays))
+    return found
 
 
 def _stored_best(out_dir: Path, done) -> float:
@@ -363,12 +461,16 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
               evaluate: Evaluator | None = None, progress: bool = True, *,
               num_cpus: int | None = None, episodes_per_s: float | None = None,
               calibrate_first: bool = True, log: Callable[[str], None] | None = None,
-              **ray_options) -> SweepSummary:
+              checkpoint_seconds: float = CHECKPOINT_SECONDS, **ray_options) -> SweepSummary:
     """Runs (or resumes) a landscape sweep into ``out_dir``.
 
     Before training it reports the cost (episodes, env steps, substeps) and an estimated
     time from ``episodes_per_s`` or, if that is None and ``calibrate_first``, from timing one
-    generation-sized batch. Chunks are written by this process only, atomically.
+    generation-sized batch. Chunks are written by this process only, atomically, each batch's
+    as soon as it finishes. Every ``checkpoint_seconds`` of a batch's work its trainer state is
+    saved (by this process, or by the Ray worker training it when Ray runs locally: a cluster
+    given by ``address`` may not see ``out_dir``, so it only stores finished batches), and a
+    rerun continues the batch from there.
 
     Args:
         config: the sweep configuration.
@@ -382,6 +484,8 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
         episodes_per_s: known throughput for the time estimate (skips calibration).
         calibrate_first: measure throughput when ``episodes_per_s`` is None.
         log: receives the report lines (default: stderr).
+        checkpoint_seconds: work between a batch's trainer checkpoints (0: none); never
+            changes a row.
         **ray_options: passed to ``RayExecutor`` (cpus_per_task, gpus_per_task, ...).
 
     Returns:
@@ -392,6 +496,8 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
             (the message names each differing field).
         LandscapeFileError: if out_dir holds foreign or corrupt files.
         DirectoryLockedError: if another process is writing out_dir.
+        RecordWriteError: if a file cannot be written (disk full, read-only); what was
+            stored before stays, and a rerun continues from it.
     """
     from tqdm import tqdm
 
@@ -401,21 +507,26 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
     with locking.hold_directory(out_dir, "sweep", log):
         done = _prepare(out_dir, config, evaluate, ids)
         n_done = sum(hi - lo for lo, hi in done)
-        pieces = _pieces(len(ids), done, config.chunk_size)
-        if not pieces:
+        positions = _missing(len(ids), done)
+        digest = _settings_digest(_manifest(config, evaluate, len(ids)))
+        resumed = _resumable(out_dir, ids, positions, digest, log)
+        if not len(positions):
             log(f"nothing to do: all {len(ids):,} morphologies of this sweep are already in {out_dir}")
             return SweepSummary(out_dir, len(ids), n_done, 0, 0, None, 0.0, None)
-        positions = np.concatenate([np.arange(lo, hi) for lo, hi in pieces])
         if episodes_per_s is None and calibrate_first:
             episodes_per_s = calibrate(config, ids[positions], evaluate)
         cost = estimate_cost(config, len(positions), episodes_per_s)
-        resumed = f" ({n_done:,} of {len(ids):,} already done)" if n_done else ""
-        log(f"sweep {config.grid} into {out_dir}{resumed}: {cost.describe()}")
+        already = f" ({n_done:,} of {len(ids):,} already done)" if n_done else ""
+        log(f"sweep {config.grid} into {out_dir}{already}: {cost.describe()}")
+        if resumed:
+            generations = sorted({int(a["state.generation"]) for _, a in resumed})
+            log(f"continuing {sum(len(b) for b, _ in resumed):,} morphologies from "
+                f"{len(resumed)} checkpoint(s) at generation(s) {generations} of {config.generations}")
 
-        batches = [positions[i:i + config.batch_size] for i in range(0, len(positions), config.batch_size)]
-        starts = np.array([lo for lo, _ in pieces])
-        buffers: dict[int, list[pa.Table]] = {}
-        filled = np.zeros(len(pieces), np.int64)
+        fresh = np.setdiff1d(positions, np.concatenate([b for b, _ in resumed] or [np.zeros(0, np.int64)]))
+        batches = [b for b, _ in resumed] + [fresh[i:i + config.batch_size]
+                                             for i in range(0, len(fresh), config.batch_size)]
+        saved = [a for _, a in resumed] + [None] * (len(batches) - len(resumed))
         best = _stored_best(out_dir, done)
         bar = tqdm(total=len(ids), initial=n_done, unit="morph", disable=not progress,
                    dynamic_ncols=True, desc="sweep")
@@ -427,27 +538,32 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
 
         runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
         local = getattr(runner, "name", None) == "local"
-        tasks = [(ids[b], config, evaluate, on_generation if local else None) for b in batches]
+        shared_disk = local or getattr(runner, "address", None) is None
+        if checkpoint_seconds > 0 and not shared_disk:
+            log("trainer checkpoints are off on a Ray cluster (its workers may not see "
+                f"{out_dir}); each batch is stored when it finishes")
+        checkpoints = [BatchCheckpoint(out_dir / _checkpoint_name(b), b, digest, checkpoint_seconds)
+                       if checkpoint_seconds > 0 and shared_disk else None for b in batches]
+        tasks = [(ids[b], config, evaluate, on_generation if local else None, c, a)
+                 for b, c, a in zip(batches, checkpoints, saved)]
         written = n_episodes = 0
         start = time.perf_counter()
         try:
             with runner:
                 for index, (table, episodes, _) in runner.map_unordered(train_batch, tasks):
                     n_episodes += episodes
-                    owner = np.searchsorted(starts, batches[index], side="right") - 1
-                    for piece in np.unique(owner):
-                        buffers.setdefault(piece, []).append(table.filter(pa.array(owner == piece)))
-                        filled[piece] += int(np.sum(owner == piece))
-                        lo, hi = pieces[piece]
-                        if filled[piece] == hi - lo:
-                            chunk = pa.concat_tables(buffers.pop(piece)).sort_by("morphology_id")
-                            records.write_table_atomic(chunk, out_dir / records.chunk_name(lo, hi))
-                            written += 1
+                    batch, offset = batches[index], 0
+                    for lo, hi in _file_ranges(batch, config.chunk_size):
+                        records.write_table_atomic(table.slice(offset, hi - lo),
+                                                   out_dir / records.chunk_name(lo, hi))
+                        offset += hi - lo
+                        written += 1
+                    store.remove_file(out_dir / _checkpoint_name(batch))
                     fitness = table["best_fitness"].to_numpy()
                     if np.isfinite(fitness).any():
                         best = max(best, float(np.nanmax(fitness)))
                     bar.set_postfix(best=f"{best:.4f}", refresh=False)
-                    bar.update(len(batches[index]))
+                    bar.update(len(batch))
         finally:
             bar.close()
         seconds = time.perf_counter() - start
@@ -455,4 +571,3 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
         log(f"sweep done: {len(positions):,} morphologies, {written} chunk files, {format_duration(seconds)}"
             + (f", {rate:,.1f} episodes/s" if rate else ""))
         return SweepSummary(out_dir, len(ids), n_done, len(positions), written, cost, seconds, rate)
-

@@ -17,11 +17,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from evo import coopt_records as rec
+from evo import store
 from evo.coopt import CooptConfig, CooptConfigError
 from evo.coopt_driver import estimate_cost, run_coopt
 from evo.selection import coopt_select, map_elites_select, selected_mask
 from evo.sweep import SweepConfig, run_sweep
-from test_sweep import toy_evaluate
+from test_sweep import DISK_FULL, READ_ONLY, failing_writes, toy_evaluate
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -195,15 +196,17 @@ def test_ray_executor_matches_local(outputs, tmp_path):
     assert_same_records(tables(tmp_path), tables(outputs["map-elites"]))
 
 
-def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path):
-    overrides = dict(checkpoint_every=2)
+@pytest.mark.parametrize("overrides, seconds", [(dict(checkpoint_every=2), 300.0),
+                                                (dict(checkpoint_every=100), 1e-9)])
+def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path, overrides, seconds):
+    # the second: only time-based checkpoints (one per generation), none by generation count
     script = textwrap.dedent(f"""
         import sys
         sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
         from test_coopt_driver import slow_toy_evaluate, small_config
         from evo.coopt_driver import run_coopt
         run_coopt(small_config("afpo", **{overrides!r}), sys.argv[1], evaluate=slow_toy_evaluate,
-                  progress=False, episodes_per_s=1e4)
+                  progress=False, episodes_per_s=1e4, checkpoint_seconds={seconds!r})
     """)
     out = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-c", script, str(out)], cwd=ROOT,
@@ -226,7 +229,7 @@ def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path):
     assert not list(out.glob("*.tmp-*"))
     assert_same_records(tables(out), tables(outputs["afpo"]))
     whole = tmp_path / "whole"
-    quiet(small_config("afpo", **overrides), whole)            # the very same files
+    quiet(small_config("afpo", **overrides), whole, checkpoint_seconds=seconds)  # the same files
     for name in sorted(p.name for p in whole.glob("*.parquet")):
         assert pq.read_table(out / name).equals(pq.read_table(whole / name)), name
 
@@ -241,6 +244,30 @@ def test_resuming_from_any_checkpoint_with_another_interval(outputs, tmp_path):
     summary, lines = quiet(small_config("map-elites", checkpoint_every=3), tmp_path)
     assert summary.first_generation == 8 and "resuming at generation 8" in lines[0]
     assert_same_records(tables(tmp_path), tables(outputs["map-elites"]))
+
+
+@pytest.mark.parametrize("pattern, k, error", [("^pool-", 2, DISK_FULL), ("^checkpoint", 2, READ_ONLY),
+                                               ("^champions", 1, DISK_FULL), ("^manifest", 2, READ_ONLY)])
+def test_a_failing_write_stops_the_run_and_a_rerun_completes_it(outputs, tmp_path, monkeypatch,
+                                                                pattern, k, error):
+    seen = failing_writes(monkeypatch, pattern, k, error)
+    with pytest.raises(store.RecordWriteError, match=f"{error.strerror}.*rerun the same command") as raised:
+        quiet(small_config("afpo"), tmp_path)
+    assert f"could not write {seen[-1]}: " in str(raised.value)
+    assert not list(tmp_path.glob("*.tmp-*")) and not rec.read_coopt_manifest(tmp_path)["complete"]
+    stored = rec.pool_chunks(tmp_path)
+    for lo, hi, path in stored:                                # every earlier chunk is intact
+        whole = pq.read_table(outputs["afpo"] / rec.pool_chunk_name(lo, hi))
+        assert pq.read_table(path).equals(whole), path
+    monkeypatch.undo()
+    summary, _ = quiet(small_config("afpo"), tmp_path)
+    assert_same_records(tables(tmp_path), tables(outputs["afpo"]))
+
+
+def test_time_based_checkpoints_change_no_record(outputs, tmp_path):
+    summary, _ = quiet(small_config("mip"), tmp_path, checkpoint_seconds=1e-9)
+    assert len(rec.pool_chunks(tmp_path)) == 13                # one chunk per generation
+    assert_same_records(tables(tmp_path), tables(outputs["mip"]))
 
 
 # --- errors -------------------------------------------------------------------------------------
@@ -352,3 +379,23 @@ def test_real_simulator_champions_reevaluate_bit_for_bit(tmp_path):
     weights = np.repeat(np.stack(champions["weights"]), 3, axis=0)
     again = voxtaichi.evaluate_mlp(bodies[::-1].copy(), weights[::-1].copy())["fitness"][::-1]
     np.testing.assert_array_equal(again, np.repeat(champions["fitness"], 3))
+
+
+def test_cli_reports_a_read_only_directory_in_one_line(landscape, tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+    sys.path.insert(0, str(ROOT))
+    import cli
+
+    args = ["coopt", "morph-only", "--landscape", str(landscape), "--grid", "2x2", "--runs", "2",
+            "--generations", "12", "--checkpoint-every", "5"]
+    write_atomically = store.atomic_replace
+    failing_writes(monkeypatch, "^pool-", 2, READ_ONLY)
+    bad = CliRunner().invoke(cli.app, [*args, "--out", str(tmp_path / "a")])
+    assert bad.exit_code == 2 and "Traceback" not in bad.output
+    last = bad.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"error: could not write {tmp_path / 'a' / rec.pool_chunk_name(5, 10)}: "
+                           "Permission denied (EACCES). Every file written before is intact")
+    monkeypatch.setattr(store, "atomic_replace", write_atomically)   # write access restored
+    for out in ("a", "b"):
+        assert CliRunner().invoke(cli.app, [*args, "--out", str(tmp_path / out)]).exit_code == 0
+    assert_same_records(tables(tmp_path / "a"), tables(tmp_path / "b"))

@@ -181,3 +181,31 @@ def test_evaluator_length_mismatch_raises():
     with pytest.raises(ValueError, match="evaluator returned"):
         train_controllers(bodies_from_ids(IDS, GRID), IDS, short, seed=0,
                           config=AFPOConfig(pop_size=2, generations=1))
+
+
+@pytest.mark.parametrize("trainer", ["afpo", "pgpe"])
+def test_a_run_restarted_from_any_checkpoint_ends_as_if_never_stopped(tmp_path, trainer):
+    from evo import store
+    from evo.es import ESConfig
+
+    cfg = (AFPOConfig(pop_size=5, generations=6) if trainer == "afpo"
+           else ESConfig(pop_size=4, generations=6))
+    bodies = bodies_from_ids(IDS, GRID)
+    saved = []
+    whole = train_controllers(bodies, IDS, linear_toy, seed=2, config=cfg, checkpoint_seconds=0,
+                              checkpoint=lambda arrays: saved.append(dict(arrays)))
+    assert len(saved) == cfg.generations - 1                  # after every tell but the last
+    for k, arrays in enumerate(saved):
+        store.save_arrays(tmp_path / "c.npz", arrays)         # through the file: no pickles
+        calls = []
+        counting = lambda b, w, **kw: calls.append(1) or linear_toy(b, w, **kw)  # noqa: E731
+        again = train_controllers(bodies, IDS, counting, seed=2, config=cfg,
+                                  resume=store.load_arrays(tmp_path / "c.npz"))
+        assert len(calls) == cfg.generations - 1 - k          # only the generations left
+        for field in ("best_fitness", "fitness_per_generation", "best_weights"):
+            np.testing.assert_array_equal(getattr(again, field), getattr(whole, field))
+        assert (again.n_episodes, again.env_steps) == (whole.n_episodes, whole.env_steps)
+    with pytest.raises(ValueError, match="other morphologies"):
+        train_controllers(bodies[:2], IDS[:2], linear_toy, seed=2, config=cfg, resume=saved[0])
+    with pytest.raises(ValueError, match="other morphologies or another seed"):
+        train_controllers(bodies, IDS, linear_toy, seed=3, config=cfg, resume=saved[0])

@@ -1,7 +1,10 @@
 """evo.sweep, evo.records and evo.landscape_io: storage, resume, determinism, import/export."""
 
+import errno
 import os
 import pickle
+import random
+import re
 import signal
 import subprocess
 import sys
@@ -15,7 +18,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from evo import landscape_io, locking, records
+from evo import landscape_io, locking, records, store
 from evo.records import LandscapeFileError, fitness_matrix, load_landscape
 from evo.sweep import (SweepConfig, SweepConfigError, estimate_cost, run_sweep, select_ids)
 from voxtaichi.morphology import InvalidBodyError, bodies_from_ids, enumerate_viable
@@ -97,10 +100,12 @@ def test_cost_of_the_paper_sweep():
 
 def test_sweep_writes_chunked_parquet_dataset(tmp_path, reference):
     summary, lines = quiet_run(toy_config(), tmp_path)
-    assert summary.n_run == 23 and summary.n_chunks_written == 5 and summary.complete
+    assert summary.n_run == 23 and summary.n_chunks_written == 9 and summary.complete
     assert any("episodes" in line and "estimated" in line for line in lines)
     names = sorted(p.name for p in tmp_path.iterdir() if p.name != locking.LOCK)  # the lock file stays
-    chunks = [records.chunk_name(lo, min(lo + 5, 23)) for lo in range(0, 23, 5)]
+    # each batch of 4 is stored when it ends, split where a multiple of chunk_size=5 falls in it
+    bounds = [0, 4, 5, 8, 10, 12, 15, 16, 20, 23]
+    chunks = [records.chunk_name(lo, hi) for lo, hi in zip(bounds, bounds[1:])]
     assert names == ["manifest.json"] + chunks
     schema = pq.read_schema(tmp_path / names[1])
     assert schema.field("morphology_id").type == pa.int64()
@@ -148,7 +153,7 @@ def test_different_config_is_refused_naming_fields(tmp_path):
 
 
 def test_resume_after_losing_chunks_with_another_chunk_size(tmp_path, reference):
-    quiet_run(toy_config(), tmp_path)
+    quiet_run(toy_config(batch_size=5), tmp_path)   # files of 5 rows, as the old layout wrote
     for name in [records.chunk_name(5, 10), records.chunk_name(15, 20), records.chunk_name(20, 23)]:
         (tmp_path / name).unlink()
     (tmp_path / "part-x.parquet.tmp-123").write_bytes(b"partial")   # debris of a killed write
@@ -189,10 +194,128 @@ def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
                      load_landscape(tmp_path / "whole", with_weights=True))
 
 
+def test_kill_in_the_middle_of_a_batch_continues_from_its_checkpoint(tmp_path):
+    overrides = dict(batch_size=8, limit=8, generations=40)    # one batch: no chunk before its end
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
+        from test_sweep import slow_toy_evaluate, toy_config
+        from evo.sweep import run_sweep
+        run_sweep(toy_config(**{overrides!r}), sys.argv[1], evaluate=slow_toy_evaluate,
+                  progress=False, episodes_per_s=1000.0, checkpoint_seconds=1e-9)
+    """)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-c", script, str(out)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out.exists() and list(out.glob("checkpoint-*.npz"))):
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    time.sleep(random.Random().uniform(0, 0.2))               # a random moment of the batch
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not records.chunk_files(out)                        # killed in the middle of the batch
+    [checkpoint] = out.glob("checkpoint-*.npz")
+    assert checkpoint.name == "checkpoint-000000000-000000008.npz"
+    generation = int(store.load_arrays(checkpoint)["state.generation"])
+    assert 1 <= generation < 40
+    resumed = subprocess.run([sys.executable, "-c", script, str(out)], cwd=ROOT,
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "continuing 8 morphologies from 1 checkpoint(s) at generation(s)" in resumed.stderr
+    assert not list(out.glob("checkpoint-*")) and not list(out.glob("*.tmp-*"))
+    quiet_run(toy_config(**overrides), tmp_path / "whole", checkpoint_seconds=0)
+    assert_same_rows(load_landscape(out, with_weights=True),
+                     load_landscape(tmp_path / "whole", with_weights=True))
+
+
+def test_checkpoints_of_other_settings_or_finished_batches_are_not_continued(tmp_path, reference):
+    quiet_run(toy_config(batch_size=5), tmp_path, checkpoint_seconds=0)
+    (tmp_path / records.chunk_name(5, 10)).unlink()
+    (tmp_path / "checkpoint-000000005-000000010.npz").write_bytes(b"garbage")
+    store.save_arrays(tmp_path / "checkpoint-000000000-000000005.npz", {"x": np.zeros(1)})
+    summary, lines = quiet_run(toy_config(batch_size=5), tmp_path)
+    assert summary.n_run == 5
+    assert any("ignoring and removing" in line and "checkpoint-000000005-000000010.npz" in line
+               for line in lines)
+    assert not list(tmp_path.glob("checkpoint-*"))            # the finished batch's one is gone too
+    assert_same_rows(load_landscape(tmp_path, with_weights=True), reference)
+
+
+def failing_writes(monkeypatch, pattern: str, k: int, error: OSError) -> list:
+    """Makes the k-th atomic write of a file whose name matches ``pattern`` fail with ``error``,
+    after writing part of it (as a full disk does). Returns the paths seen."""
+    real, seen = store.atomic_replace, []
+
+    def flaky(path, write):
+        if re.search(pattern, Path(path).name):
+            seen.append(Path(path))
+            if len(seen) == k:
+                def write(tmp):
+                    Path(tmp).write_bytes(b"partial")
+                    raise error
+        return real(path, write)
+    monkeypatch.setattr(store, "atomic_replace", flaky)
+    return seen
+
+
+DISK_FULL = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+READ_ONLY = PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+
+
+@pytest.mark.parametrize("pattern, k, error", [("^part-", 3, DISK_FULL), ("^checkpoint-", 4, READ_ONLY),
+                                               ("^manifest", 1, DISK_FULL)])
+def test_a_failing_write_stops_the_sweep_and_a_rerun_completes_it(tmp_path, reference, monkeypatch,
+                                                                  pattern, k, error):
+    seen = failing_writes(monkeypatch, pattern, k, error)
+    with pytest.raises(store.RecordWriteError, match=f"could not write .*{pattern.lstrip('^')}.*"
+                       f"{error.strerror}.*rerun the same command") as raised:
+        quiet_run(toy_config(), tmp_path, checkpoint_seconds=1e-9)   # after every generation
+    assert raised.value.errno == error.errno and seen[-1].name in str(raised.value)
+    assert not list(tmp_path.glob("*.tmp-*"))
+    stored = records.chunk_files(tmp_path)
+    for lo, hi, path in stored:                                 # every earlier chunk is intact
+        records.check_chunk(path)
+        for column in ("morphology_id", "best_fitness"):
+            np.testing.assert_array_equal(records.read_column(path, column),
+                                          reference[column].to_numpy()[lo:hi])
+    monkeypatch.undo()
+    summary, _ = quiet_run(toy_config(), tmp_path)
+    assert summary.n_done_before == sum(hi - lo for lo, hi, _ in stored)
+    assert_same_rows(load_landscape(tmp_path, with_weights=True), reference)
+
+
+def test_cli_reports_a_full_disk_in_one_line(tmp_path, monkeypatch, reference):
+    from typer.testing import CliRunner
+    import evo.sweep
+    sys.path.insert(0, str(ROOT))
+    import cli
+
+    real = evo.sweep.run_sweep
+    monkeypatch.setattr(evo.sweep, "run_sweep", lambda *a, **kw: real(
+        *a, **kw, evaluate=toy_evaluate, episodes_per_s=1e3, progress=False))
+    args = ["sweep", "--grid", "2x2", "--generations", "4", "--pop", "5", "--limit", "23",
+            "--batch-size", "4", "--chunk-size", "5", "--save-controllers", "--out", str(tmp_path)]
+    write_atomically = store.atomic_replace
+    failing_writes(monkeypatch, "^part-", 2, DISK_FULL)
+    bad = CliRunner().invoke(cli.app, args)
+    assert bad.exit_code == 2 and "Traceback" not in bad.output
+    last = bad.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"error: could not write {tmp_path / records.chunk_name(4, 5)}: "
+                           "No space left on device (ENOSPC). Every file written before is intact")
+    assert len(records.chunk_files(tmp_path)) == 1
+    monkeypatch.setattr(store, "atomic_replace", write_atomically)   # space freed
+    ok = CliRunner().invoke(cli.app, args)
+    assert ok.exit_code == 0, ok.stderr
+    assert_same_rows(load_landscape(tmp_path, with_weights=True), reference)
+
+
 def test_ray_executor_matches_local(tmp_path, reference):
     pytest.importorskip("ray")
-    summary, _ = quiet_run(toy_config(batch_size=6), tmp_path, executor="ray", num_cpus=2)
-    assert summary.complete
+    summary, _ = quiet_run(toy_config(batch_size=6), tmp_path, executor="ray", num_cpus=2,
+                           checkpoint_seconds=1e-9)           # the workers write checkpoints
+    assert summary.complete and not list(tmp_path.glob("checkpoint-*"))
     assert_same_rows(load_landscape(tmp_path, with_weights=True), reference)
 
 
@@ -205,7 +328,7 @@ def test_calibration_reports_measured_throughput(tmp_path):
 
 
 def test_corrupt_or_foreign_files_get_clear_errors(tmp_path):
-    quiet_run(toy_config(limit=10), tmp_path)
+    quiet_run(toy_config(limit=10, batch_size=5), tmp_path)
     victim = tmp_path / records.chunk_name(5, 10)
     victim.write_bytes(b"not parquet at all")
     with pytest.raises(LandscapeFileError, match=victim.name):
