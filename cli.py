@@ -262,8 +262,8 @@ def sweep(grid: str = typer.Option("3x3"),
                 records.remove_if_empty(out)     # a run that stored nothing leaves nothing behind
         if isinstance(err, KeyboardInterrupt):
             kept = len(records.chunk_files(out)) if out.is_dir() else 0
-            _note(f"sweep stopped: {kept} finished chunk file(s) and the running batches' "
-                  f"checkpoints kept in {out}. Resume with the same command:\n  "
+            _note(f"sweep stopped: {kept} finished chunk file(s) kept in {out}, with the running "
+                  f"batches' checkpoints. Resume with the same command:\n  "
                   f"{shlex.join(['python', *sys.argv])}")
             raise typer.Exit(130)
         if isinstance(err, _user_errors()):
