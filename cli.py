@@ -157,13 +157,10 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
     bench_sim.print_evogym_ratio(rows, log=typer.echo)
 
 
-def _read_ids(path: Optional[Path]):
+def _read_ids(path: Optional[Path], grid: str):
     """Morphology ids from a text or .npy file (None: no file)."""
-    import numpy as np
-    if path is None:
-        return None
-    return tuple(int(i) for i in (np.load(path) if path.suffix == ".npy"
-                                  else np.loadtxt(path, dtype=np.int64, ndmin=1)))
+    from evo.id_lists import read_ids
+    return None if path is None else read_ids(path, grid)
 
 
 @app.command()
@@ -186,7 +183,7 @@ def screen(grid: str = typer.Option("3x3"),
     from voxtaichi.gaits import rank_screen, screen_gaits
     from voxtaichi.morphology import bodies_from_ids
     try:
-        config = SweepConfig(grid=grid, seed=seed, ids=_read_ids(ids), sample=sample or None)
+        config = SweepConfig(grid=grid, seed=seed, ids=_read_ids(ids, grid), sample=sample or None)
         chosen = select_ids(config)
         bodies = bodies_from_ids(chosen, config.grid)
         _note("screening (the first run compiles the simulator's kernels, about 20 s) ...")
@@ -236,7 +233,7 @@ def sweep(grid: str = typer.Option("3x3"),
                              seed=seed, precision=precision.value, arch=arch.value,
                              batch_size=batch_size,
                              chunk_size=chunk_size, save_controllers=save_controllers,
-                             ids=_read_ids(ids), sample=sample or None, limit=limit)
+                             ids=_read_ids(ids, grid), sample=sample or None, limit=limit)
         check_names(config.arch, config.precision)
         select_ids(config)
         records.check_output_dir(out)

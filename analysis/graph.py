@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from evo import store
 from voxtaichi.morphology import enumerate_viable, grid_shape, neighbours
 
 CACHE_ENV = "VOXTAICHI_CACHE"
@@ -88,13 +89,15 @@ def _cache_path(cache_dir: Path, grid: tuple[int, int]) -> Path:
 
 
 def _load_cached(path: Path, grid) -> MorphologyGraph | None:
+    """The cached graph, or None (rebuilt and rewritten) if the cache is unreadable or foreign."""
     try:
-        with np.load(path) as data:
-            graph = MorphologyGraph(grid, data["ids"], data["indptr"], data["indices"])
-    except (OSError, KeyError, ValueError):
+        data = store.load_arrays(path)
+        graph = MorphologyGraph(grid, data["ids"], data["indptr"], data["indices"])
+        ok = (graph.ids.dtype == np.int64 and graph.indptr.dtype == np.int64
+              and graph.indices.dtype == np.int32 and graph.ids.ndim == graph.indptr.ndim == 1
+              and len(graph.indptr) == len(graph.ids) + 1 and graph.indptr[-1] == len(graph.indices))
+    except (store.RecordFileError, KeyError, ValueError, TypeError, IndexError):
         return None
-    ok = (graph.ids.dtype == np.int64 and graph.indptr.dtype == np.int64 and graph.indices.dtype == np.int32
-          and len(graph.indptr) == len(graph.ids) + 1 and graph.indptr[-1] == len(graph.indices))
     return graph if ok else None
 
 

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from evo import records
 
@@ -230,7 +229,7 @@ def write_updated_landscape(landscape: Landscape, update: Update, out_dir, run_d
                                    "or mip run)"}}
     records.write_manifest(out_dir, manifest)
     for lo, hi, path in records.chunk_files(landscape.directory):
-        table = pq.read_table(path)
+        table = records.read_chunks([path], records.check_chunk(path).names)
         table = table.drop_columns([c for c in (records.UPDATED, *UPDATE_COLUMNS) if c in table.column_names])
         pos = landscape.index_of(table["morphology_id"].to_numpy())
         table = (table.append_column(records.UPDATED, pa.array(update.fitness[pos], pa.float64()))

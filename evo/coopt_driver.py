@@ -31,6 +31,8 @@ from evo import store
 from evo.coopt import CooptConfig, CooptConfigError, CooptState, make_optimizer
 from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
 from evo.executors import make_executor
+from evo.population import MUTATIONS
+from evo.rng import PACKED_LEN
 from evo.progress import default_log, format_duration
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
@@ -258,16 +260,20 @@ def _differences(stored: dict, wanted: dict) -> list[str]:
     return [f"{k}: stored {a.get(k)!r}, requested {b.get(k)!r}" for k in names if a.get(k) != b.get(k)]
 
 
+def _intact(out_dir: Path, config: CooptConfig) -> bool:
+    """Whether a finished invocation still has every chunk and final table (one moved aside is
+    recomputed by a rerun)."""
+    try:
+        stored = rec.stored_generations(out_dir)
+    except rec.CooptFileError:
+        return False
+    return stored == config.generations + 1 and all(
+        (out_dir / name).exists() for name in (rec.CHAMPIONS, rec.BODY_BEST))
+
+
 def _check_out_dir(out_dir: Path) -> dict | None:
     """The stored manifest (None for a new or empty directory); refuses files and foreign dirs."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise CooptConfigError(f"--out {out_dir} is a file, not a directory")
-    if not out_dir.exists():
-        return None
-    if not (out_dir / store.MANIFEST).exists():
-        if any(p.name not in locking.FILES for p in out_dir.iterdir()):
-            raise rec.CooptFileError(f"{out_dir}: not empty and not a co-optimization directory; "
-                                     "use a new --out directory")
+    if not store.check_output_dir(out_dir, "co-optimization", rec.CooptFileError, locking.FILES):
         return None
     try:
         return rec.read_coopt_manifest(out_dir)
@@ -283,15 +289,25 @@ def _save_checkpoint(out_dir: Path, states: list[CooptState]) -> None:
     store.save_arrays(out_dir / rec.CHECKPOINT, arrays)
 
 
-def _load_checkpoint(out_dir: Path, runs: tuple[int, ...]) -> list[CooptState] | None:
+CHECKPOINT_HINT = ("move it aside and rerun the same command: the run restarts at generation 0 "
+                   "and checks every stored chunk against its recomputation")
+
+
+def _load_checkpoint(out_dir: Path, optimizer, runs: tuple[int, ...]) -> list[CooptState] | None:
+    """The states of a checkpoint, each array's dtype and shape checked against a fresh state's."""
     path = out_dir / rec.CHECKPOINT
     if not path.exists():
         return None
-    arrays = store.load_arrays(path, rec.CooptFileError)
-    stored_runs = arrays["runs"].tolist() if "runs" in arrays else None
-    if stored_runs != list(runs):
-        raise rec.CooptFileError(f"{path}: holds runs {stored_runs}, the manifest {list(runs)}; "
-                                 "move it aside and rerun to start over")
+    arrays = store.load_arrays(path, rec.CooptFileError, CHECKPOINT_HINT)
+    expected = {"generation": np.int64(0), "runs": np.zeros(len(runs), np.int64)}
+    for r in runs:
+        expected.update({f"run{r}.{k}": np.asarray(v) for k, v in
+                         optimizer.init(r).to_arrays().items()})
+    expected = {k: np.asarray(v) for k, v in expected.items()}
+    if "runs" in arrays and arrays["runs"].tolist() != list(runs):
+        raise rec.CooptFileError(f"{path}: holds runs {arrays['runs'].tolist()[:5]}, the manifest "
+                                 f"{list(runs)[:5]}; {CHECKPOINT_HINT}")
+    store.check_arrays(path, arrays, expected, rec.CooptFileError, CHECKPOINT_HINT)
     try:
         states = []
         for r in runs:
@@ -299,31 +315,60 @@ def _load_checkpoint(out_dir: Path, runs: tuple[int, ...]) -> list[CooptState] |
             states.append(CooptState.from_arrays({k[len(prefix):]: v for k, v in arrays.items()
                                                   if k.startswith(prefix)}))
     except (KeyError, ValueError, TypeError) as e:
-        raise rec.CooptFileError(f"{path}: not a checkpoint of these runs ({e}); move it aside "
-                                 "and rerun to start over") from None
-    generations = {s.generation for s in states}
-    if len(generations) != 1 or generations.pop() != int(arrays.get("generation", -1)):
-        raise rec.CooptFileError(f"{path}: runs at different generations; not a checkpoint of "
-                                 "this driver")
+        raise rec.CooptFileError(f"{path}: not a checkpoint of these runs ({e}); "
+                                 f"{CHECKPOINT_HINT}") from None
+    generation = int(arrays["generation"])
+    for r, s in zip(runs, states):
+        codes = s.population.mutation
+        problem = next((text for bad, text in [
+            (s.run != r, f"holds run {s.run} under run {r}"),
+            (s.generation != generation or generation < 0,
+             f"is at generation {s.generation}, the checkpoint's is {generation}"),
+            (s.rng_state.shape != (PACKED_LEN,), f"has a random state of shape {s.rng_state.shape}"),
+            (len(codes) and not 0 <= codes.min() <= codes.max() < len(MUTATIONS),
+             "has mutation codes outside evo.population.MUTATIONS"),
+            (not np.isfinite(s.population.weights).all(), "has controller weights that are not finite"),
+        ] if bad), None)
+        if problem:
+            raise rec.CooptFileError(f"{path}: the state of run {r} {problem}; {CHECKPOINT_HINT}")
     return states
 
 
-def _resume_point(out_dir: Path, states: list[CooptState] | None) -> int:
-    """Drops pool chunks beyond the checkpoint (they are recomputed); returns its generation."""
+def _chunk_layout(config: CooptConfig) -> set[tuple[int, int]]:
+    """The (lo, hi) generation ranges of the pool chunks of a run from generation 0."""
+    total = config.generations + 1
+    return {(lo, min(lo + config.checkpoint_every, total))
+            for lo in range(0, total, config.checkpoint_every)}
+
+
+def _resume_point(out_dir: Path, states: list[CooptState] | None, config: CooptConfig) -> int:
+    """Where the run resumes: the checkpoint's generation (chunks beyond it are dropped, to be
+    recomputed), or 0 without a checkpoint (stored chunks are kept, to be checked against the
+    recomputation); checks the values of every chunk kept."""
     generation = 0 if states is None else states[0].generation
-    stored = rec.stored_generations(out_dir)
-    if stored < generation:
-        raise rec.CooptFileError(f"{out_dir}: the checkpoint is at generation {generation} but the "
-                                 f"pool chunks stop at {stored}; the records cannot be completed. "
-                                 "Restore the missing chunk or start a new --out directory")
+    manifest = rec.read_coopt_manifest(out_dir)
+    if states is not None:
+        refill = (f"move {rec.CHECKPOINT} aside and rerun the same command: the run restarts at "
+                  "generation 0, rewrites the missing chunks and checks the stored ones against "
+                  "their recomputation")
+        try:
+            stored = rec.stored_generations(out_dir)
+        except rec.CooptFileError as e:
+            raise rec.CooptFileError(f"{e}; {refill}") from None
+        if stored < generation:
+            raise rec.CooptFileError(f"{out_dir}: the checkpoint is at generation {generation} but "
+                                     f"the pool chunks stop at {stored}; {refill}")
     for lo, hi, path in rec.pool_chunks(out_dir):
         if lo < generation < hi:
             raise rec.CooptFileError(f"{path}: spans the checkpoint's generation {generation}; "
                                      "not written by this driver")
-        if lo >= generation:
+        if states is None and (lo, hi) not in _chunk_layout(config):
+            raise rec.CooptFileError(f"{path}: not a chunk of checkpoint_every "
+                                     f"{config.checkpoint_every}; rerun with the checkpoint_every "
+                                     "that wrote it")
+        if states is not None and lo >= generation:
             path.unlink()
-    for lo, hi, path in rec.pool_chunks(out_dir):
-        store.check_schema(path, rec.POOL_COLUMNS, what="pool chunk", error=rec.CooptFileError)
+    rec.read_pool_chunks(out_dir, manifest, ["run"])
     return generation
 
 
@@ -377,11 +422,22 @@ def _generation_table(algorithm: str, metrics: list[dict]) -> pa.Table:
         selected=np.concatenate([m["selected"] for m in metrics]))
 
 
-def _write_pool_chunk(out_dir: Path, tables: list[pa.Table], lo: int, hi: int) -> None:
+def _write_pool_chunk(out_dir: Path, tables: list[pa.Table], lo: int, hi: int,
+                      manifest: dict) -> None:
+    """Writes the chunk of generations lo..hi-1, or, if one is stored, checks that it holds
+    exactly these rows (a rerun without checkpoint recomputes what is stored)."""
     table = pa.concat_tables(tables)
     order = np.lexsort((table["slot"].to_numpy(), table["generation"].to_numpy(),
                         table["run"].to_numpy()))
-    store.write_table_atomic(table.take(pa.array(order)), out_dir / rec.pool_chunk_name(lo, hi))
+    table, path = table.take(pa.array(order)), out_dir / rec.pool_chunk_name(lo, hi)
+    if not path.exists():
+        store.write_table_atomic(table, path)
+        return
+    stored = store.read_tables([path], None, rec.CooptFileError, hint=rec.POOL_HINT, check=lambda
+                               p, t: rec.check_pool_rows(p, t, lo, hi, manifest))
+    if not stored.equals(table):
+        raise rec.CooptFileError(f"{path}: differs from its recomputation; the directory mixes "
+                                 "records of different runs: use a new --out directory")
 
 
 def _finish(out_dir: Path, config: CooptConfig, optimizer, states, manifest: dict) -> None:
@@ -453,7 +509,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
             raise CooptConfigError(f"{out_dir} already holds another co-optimization; differing "
                                    f"fields: {'; '.join(diff)}. Use a new --out directory or the "
                                    "stored settings.")
-        if stored.get("complete"):
+        if stored.get("complete") and _intact(out_dir, config):
             log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
                 f"co-optimization are complete in {out_dir}")
             return CooptSummary(out_dir, len(config.runs), config.generations + 1, 0, None, 0.0,
@@ -471,8 +527,8 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         store.remove_partial_files(out_dir)
         if stored is None:
             store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
-        states = _load_checkpoint(out_dir, config.runs)
-        first = _resume_point(out_dir, states)
+        states = _load_checkpoint(out_dir, optimizer, config.runs)
+        first = _resume_point(out_dir, states, config)
         if states is None:
             states = [optimizer.init(r) for r in config.runs]
         cost = estimate_cost(config, first, episodes_per_s)
@@ -516,7 +572,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                     tables.append(_generation_table(config.algorithm, metrics))
                     generation += 1
                     if generation % config.checkpoint_every == 0 or generation == total:
-                        _write_pool_chunk(out_dir, tables, chunk_lo, generation)
+                        _write_pool_chunk(out_dir, tables, chunk_lo, generation, manifest)
                         _save_checkpoint(out_dir, states)
                         tables, chunk_lo = [], generation
                     bar.set_postfix(best=f"{np.nanmax(best):.4f}" if np.isfinite(best).any() else "nan",

@@ -54,7 +54,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from evo import store
-from evo.population import MUTATIONS
+from evo.population import MUTATIONS, NO_PARENT
 
 FORMAT = "voxtaichi-coopt"
 FORMAT_VERSION = 1
@@ -74,6 +74,12 @@ CHAMPION_COLUMNS = {
     "fitness": pa.float64(), "weights": pa.list_(pa.float64()),
 }
 BODY_BEST_COLUMNS = {"run": pa.int64(), "body_id": pa.int64(), "best_fitness": pa.float64()}
+MANIFEST_FIELDS = {"kind": str, "algorithm": str, "config": dict, "runs": list, "evaluator": (str, None),
+                   "complete": bool}
+POOL_HINT = (f"move it aside together with {CHECKPOINT} and rerun the same command: the run "
+             "restarts at generation 0, rewrites this chunk and checks every stored chunk "
+             "against its recomputation")
+FINAL_HINT = "move it aside and rerun the same command: it is rewritten from the stored state"
 
 
 class CooptFileError(store.RecordFileError):
@@ -153,13 +159,54 @@ def read_coopt_manifest(directory) -> dict:
     if not directory.is_dir():
         raise CooptFileError(f"{directory}: no such co-optimization directory")
     manifest = store.read_manifest(directory, format=FORMAT, version=FORMAT_VERSION,
-                                   error=CooptFileError)
+                                   error=CooptFileError, fields=MANIFEST_FIELDS)
     if manifest is None:
         raise CooptFileError(f"{directory}: no {store.MANIFEST}; not a co-optimization directory")
-    if manifest.get("kind") != KIND:
+    if manifest["kind"] != KIND:
         raise CooptFileError(f"{directory / store.MANIFEST}: kind {manifest.get('kind')!r}, "
                              f"expected {KIND!r}")
+    runs = manifest["runs"]
+    if not runs or any(type(r) is not int or r < 0 for r in runs) or sorted(set(runs)) != runs:
+        raise CooptFileError(f"{directory / store.MANIFEST}: runs {runs!r:.60} are not increasing "
+                             "run indices; the manifest is corrupt: restore it from a copy or use "
+                             "a new directory")
     return manifest
+
+
+def check_pool_rows(path, table: pa.Table, lo: int, hi: int, manifest: dict) -> None:
+    """Checks pool rows of generations lo..hi-1 (any selection of columns, with the keys).
+
+    Sorted by (run, generation, slot), slots 0..n-1 per generation, every generation of the
+    chunk present, the manifest's algorithm and runs, known mutations, no nulls or infinities
+    (NaN fitness is a failed evaluation).
+
+    Raises:
+        CooptFileError: naming the file and the first bad value.
+    """
+    store.check_values(path, table, CooptFileError, POOL_HINT, keys=["run", "generation", "slot"],
+                       minimum={"run": 0, "generation": lo, "slot": 0, "uid": 0,
+                                "parent_uid": NO_PARENT, "body_id": 0, "age": 0, "cell": -1},
+                       finite=["fitness"], nan_ok=["fitness"], one_value=["algorithm"])
+    if not len(table):
+        return
+    generation, slot = table["generation"].to_numpy(), table["slot"].to_numpy()
+    run = table["run"].to_numpy()
+    problem = None
+    if generation.max() >= hi or len(np.unique(generation)) != hi - lo:
+        problem = f"holds generations {np.unique(generation)[:4].tolist()}..., not {lo}..{hi - 1}"
+    elif not np.isin(run, manifest["runs"]).all():
+        problem = f"holds run {run[~np.isin(run, manifest['runs'])][0]}, not of the manifest"
+    elif "algorithm" in table.column_names and table["algorithm"][0].as_py() != manifest["algorithm"]:
+        problem = f"rows of algorithm {table['algorithm'][0]}, the manifest's is {manifest['algorithm']!r}"
+    elif "mutation" in table.column_names and not np.isin(
+            table["mutation"].to_numpy(zero_copy_only=False), MUTATIONS).all():
+        problem = f"a mutation other than {list(MUTATIONS)}"
+    else:
+        first = np.r_[True, (run[1:] != run[:-1]) | (generation[1:] != generation[:-1])]
+        if (slot[first] != 0).any() or (slot[1:][~first[1:]] != slot[:-1][~first[1:]] + 1).any():
+            problem = "slots that do not count 0, 1, 2, ... in every generation"
+    if problem:
+        raise CooptFileError(f"{path}: {problem}; {POOL_HINT}")
 
 
 def stored_generations(directory) -> int:
@@ -214,10 +261,8 @@ def load_pool(directory, columns=None, runs=None, allow_partial: bool = False) -
     if not paths:
         frame = pa.schema(POOL_COLUMNS.items()).empty_table().select(columns).to_pandas()
     else:
-        store.check_chunks(paths, POOL_COLUMNS, what="pool chunk", error=CooptFileError)
-        keys = [k for k in ("run", "generation", "slot") if k not in columns]
-        filters = None if runs is None else [("run", "in", [int(r) for r in runs])]
-        table = store.read_tables(paths, columns + keys, CooptFileError, filters)
+        table = read_pool_chunks(directory, manifest, columns,
+                                 None if runs is None else [("run", "in", [int(r) for r in runs])])
         if len(paths) > 1:
             order = pc.sort_indices(table, [("run", "ascending"), ("generation", "ascending"),
                                             ("slot", "ascending")])
@@ -227,13 +272,41 @@ def load_pool(directory, columns=None, runs=None, allow_partial: bool = False) -
     return frame
 
 
-def _final_table(directory, name: str, columns: dict, what: str) -> pa.Table:
-    """A table written when the invocation finished, checked against its schema."""
+def read_pool_chunks(directory, manifest: dict, columns=None, filters=None) -> pa.Table:
+    """``columns`` (default: all) of every pool chunk, each chunk's rows checked, in file order.
+
+    Raises:
+        CooptFileError: naming the first unreadable or bad chunk.
+    """
+    chunks = pool_chunks(directory)
+    columns = list(POOL_COLUMNS) if columns is None else list(columns)
+    store.check_chunks([p for _, _, p in chunks], POOL_COLUMNS, what="pool chunk",
+                       error=CooptFileError, hint=POOL_HINT)
+    bounds = {path: (lo, hi) for lo, hi, path in chunks}
+    keys = [k for k in ("run", "generation", "slot") if k not in columns]
+    if not chunks:
+        return pa.schema(POOL_COLUMNS.items()).empty_table().select(columns + keys)
+    return store.read_tables(
+        [p for _, _, p in chunks], columns + keys, CooptFileError, filters,
+        check=lambda path, table: check_pool_rows(path, table, *bounds[path], manifest),
+        hint=POOL_HINT)
+
+
+def _final_table(directory, name: str, columns: dict, what: str, **rules) -> pa.Table:
+    """A table written when the invocation finished, checked against its schema and ``rules``
+    (``store.check_values``)."""
     directory = Path(directory)
-    _require_complete(directory, read_coopt_manifest(directory), what)
+    manifest = read_coopt_manifest(directory)
+    _require_complete(directory, manifest, what)
     path = directory / name
-    store.check_schema(path, columns, what=what, error=CooptFileError)
-    return store.read_tables([path], list(columns), CooptFileError)
+    store.check_schema(path, columns, what=what, error=CooptFileError, hint=FINAL_HINT)
+    table = store.read_tables([path], list(columns), CooptFileError, hint=FINAL_HINT, check=lambda
+                              p, t: store.check_values(p, t, CooptFileError, FINAL_HINT, **rules))
+    runs = np.unique(table["run"].to_numpy()).tolist()
+    if runs != manifest["runs"]:
+        raise CooptFileError(f"{path}: holds runs {runs[:5]}, the manifest {manifest['runs'][:5]}; "
+                             f"{FINAL_HINT}")
+    return table
 
 
 def load_champions(directory) -> pd.DataFrame:
@@ -247,7 +320,9 @@ def load_champions(directory) -> pd.DataFrame:
     Raises:
         CooptFileError: if the invocation is unfinished or the file is corrupt.
     """
-    table = _final_table(directory, CHAMPIONS, CHAMPION_COLUMNS, "champions table")
+    table = _final_table(directory, CHAMPIONS, CHAMPION_COLUMNS, "champions table", keys=["run"],
+                         minimum={"run": 0, "uid": 0, "body_id": 0}, finite=["fitness", "weights"],
+                         nan_ok=["fitness"], one_value=["algorithm"], equal_lengths=["weights"])
     frame = table.drop_columns(["weights"]).to_pandas()
     weights = table["weights"].combine_chunks()
     values = weights.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
@@ -264,7 +339,9 @@ def load_body_best(directory) -> pd.DataFrame:
     Raises:
         CooptFileError: if the invocation is unfinished or the file is corrupt.
     """
-    return _final_table(directory, BODY_BEST, BODY_BEST_COLUMNS, "body-best table").to_pandas()
+    return _final_table(directory, BODY_BEST, BODY_BEST_COLUMNS, "body-best table",
+                        keys=["run", "body_id"], minimum={"run": 0, "body_id": 0},
+                        finite=["best_fitness"], nan_ok=["best_fitness"]).to_pandas()
 
 
 def body_best_table(pool: pa.Table | pd.DataFrame) -> pa.Table:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evo import records, safe_pickle
+from evo import records, safe_pickle, store
 from evo.mlp import grid_name
 from voxtaichi.morphology import bodies_from_ids, count_materials, is_viable
 
@@ -65,7 +65,8 @@ def _load_pickled_dict(path: Path, what: str) -> dict:
         raise MalformedFileError(f"{path}: no such file") from None
     except Exception as e:  # pickle and np.load raise many types on garbage input
         raise MalformedFileError(f"{path}: not a readable {what} file "
-                                 f"({type(e).__name__}: {e})") from None
+                                 f"({type(e).__name__}: {store.short(e)}); give the paper's "
+                                 f"{what} file as published") from None
     if not isinstance(obj, dict):
         raise MalformedFileError(f"{path}: expected a pickled dict {{morphology id: ...}} ({what}), "
                                  f"got {type(obj).__name__}")

@@ -23,12 +23,12 @@ This module needs only pyarrow, numpy and pandas, so ``analysis`` can import it.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from evo import locking, store
 
@@ -50,6 +50,10 @@ REQUIRED_COLUMNS = {
     "seed": pa.int64(),
 }
 OPTIONAL_COLUMNS = {WEIGHTS: pa.list_(pa.float64()), UPDATED: pa.float64()}
+MANIFEST_FIELDS = {"kind": str, "n_morphologies": int, "config": (dict, None), "grid": (str, None)}
+CHUNK_HINT = ("move it aside and rerun the sweep: it recomputes exactly this chunk's rows (an "
+              "imported landscape: import it again)")
+_CHECKED = ["morphology_id", "grid", "seed"]  # read with any column selection, to check rows
 
 class LandscapeFileError(store.RecordFileError):
     """A landscape directory or file is missing, corrupt or not in this format; names the file."""
@@ -140,7 +144,7 @@ def read_manifest(directory) -> dict | None:
         LandscapeFileError: if it is not valid JSON or not this format's manifest.
     """
     return store.read_manifest(directory, format=FORMAT, version=FORMAT_VERSION,
-                               error=LandscapeFileError)
+                               error=LandscapeFileError, fields=MANIFEST_FIELDS)
 
 
 def check_chunk(path) -> pa.Schema:
@@ -153,19 +157,68 @@ def check_chunk(path) -> pa.Schema:
         LandscapeFileError: naming the file, if it is not Parquet or lacks a column.
     """
     return store.check_schema(path, REQUIRED_COLUMNS, OPTIONAL_COLUMNS, what="landscape chunk",
-                              error=LandscapeFileError)
+                              error=LandscapeFileError, hint=CHUNK_HINT)
+
+
+def check_rows(path, table: pa.Table) -> None:
+    """Checks the values of landscape rows (any selection of columns, plus ``_CHECKED``).
+
+    Sorted unique ids valid for the one grid, counts that fit it, one seed, equal-length
+    trajectories and weights, no nulls, no infinities, and NaN only in imported rows
+    (seed null: the paper's files may hold failed runs); a sweep never writes NaN.
+
+    Raises:
+        LandscapeFileError: naming the file and the first bad value.
+    """
+    imported = len(table) and table["seed"].null_count == len(table)
+    store.check_values(path, table, LandscapeFileError, CHUNK_HINT, keys=["morphology_id"],
+                       minimum={"morphology_id": 0, "n_active": 0, "n_passive": 0},
+                       finite=["best_fitness", TRAJECTORY, WEIGHTS, UPDATED],
+                       nan_ok=["best_fitness", TRAJECTORY, UPDATED] if imported else [],
+                       nullable=["seed"], one_value=["grid", "seed"],
+                       equal_lengths=[TRAJECTORY, WEIGHTS])
+    bounds = store.chunk_range(path, CHUNK_PREFIX)
+    if bounds and len(table) != bounds[1] - bounds[0]:
+        raise LandscapeFileError(f"{path}: holds {len(table)} rows, its name says "
+                                 f"{bounds[1] - bounds[0]}; {CHUNK_HINT}")
+    if not len(table):
+        return
+    grid = str(table["grid"][0])
+    match = re.fullmatch(r"([1-9]\d?)x([1-9]\d?)", grid)
+    if match is None:
+        raise LandscapeFileError(f"{path}: grid {grid!r} is not ROWSxCOLS; {CHUNK_HINT}")
+    n_cells = int(match[1]) * int(match[2])
+    if table["morphology_id"][-1].as_py() >= 5 ** n_cells:
+        raise LandscapeFileError(f"{path}: morphology id {table['morphology_id'][-1]} is beyond "
+                                 f"the {grid} ids; {CHUNK_HINT}")
+    if "n_active" in table.column_names and "n_passive" in table.column_names:
+        voxels = table["n_active"].to_numpy() + table["n_passive"].to_numpy()
+        if voxels.max() > n_cells:
+            raise LandscapeFileError(f"{path}: a row counts {voxels.max()} voxels, more than a "
+                                     f"{grid} body holds; {CHUNK_HINT}")
+
+
+def read_chunks(paths, columns) -> pa.Table:
+    """``columns`` of chunk files, each file's rows checked (``check_rows``), concatenated.
+
+    Raises:
+        LandscapeFileError: naming the first unreadable or bad file.
+    """
+    for path in paths:
+        check_chunk(path)
+    extra = [c for c in _CHECKED if c not in columns]
+    table = store.read_tables(paths, [*columns, *extra], LandscapeFileError, check=check_rows,
+                              hint=CHUNK_HINT)
+    return table.drop_columns(extra)
 
 
 def read_column(path, name: str) -> np.ndarray:
-    """One scalar column of a chunk file as a NumPy array.
+    """One scalar column of a chunk file as a NumPy array (the file's rows checked).
 
     Raises:
-        LandscapeFileError: if the file is unreadable or lacks the column.
+        LandscapeFileError: if the file is unreadable, lacks the column or holds bad rows.
     """
-    try:
-        return pq.read_table(path, columns=[name])[name].to_numpy()
-    except (OSError, KeyError, pa.ArrowException) as e:
-        raise LandscapeFileError(f"{path}: cannot read column {name!r} ({e})") from None
+    return read_chunks([path], [name])[name].to_numpy()
 
 
 def read_controller(directory, morphology_id: int) -> tuple[str, np.ndarray]:
@@ -189,10 +242,7 @@ def read_controller(directory, morphology_id: int) -> tuple[str, np.ndarray]:
             if WEIGHTS not in check_chunk(path).names:
                 raise LandscapeFileError(f"{directory}: no controller weights stored (run the "
                                          "sweep with --save-controllers)")
-            value = pq.read_table(path, columns=[WEIGHTS]).column(WEIGHTS)[int(rows[0])].as_py()
-            if value is None:
-                raise LandscapeFileError(f"{path}: no weights stored for morphology "
-                                         f"{morphology_id}")
+            value = read_chunks([path], [WEIGHTS])[WEIGHTS][int(rows[0])].as_py()
             return grid, np.asarray(value, dtype=np.float64)
     raise LandscapeFileError(f"{directory}: no chunk file holds morphology {morphology_id}")
 
@@ -217,13 +267,7 @@ def check_output_dir(directory) -> None:
     Raises:
         LandscapeFileError: naming the path and why.
     """
-    path = Path(directory)
-    if path.exists() and not path.is_dir():
-        raise LandscapeFileError(f"{path} exists and is not a directory")
-    if path.is_dir() and not (path / MANIFEST).exists() and any(
-            p.name not in _BOOKKEEPING for p in path.iterdir()):
-        raise LandscapeFileError(f"{path} is not empty and holds no landscape (no {MANIFEST}); "
-                                 "use a new or empty directory")
+    store.check_output_dir(directory, "landscape", LandscapeFileError, _BOOKKEEPING)
 
 
 def remove_if_empty(directory) -> bool:
@@ -262,18 +306,21 @@ def read_landscape_table(directory, columns=None, with_weights: bool = False) ->
         raise LandscapeFileError(f"{directory}: no landscape chunk files (part-*.parquet)")
     paths = [path for _, _, path in chunks]
     names = store.check_chunks(paths, REQUIRED_COLUMNS, OPTIONAL_COLUMNS, what="landscape chunk",
-                               error=LandscapeFileError)
+                               error=LandscapeFileError, hint=CHUNK_HINT)
     if columns is None:
         columns = [n for n in names if n != WEIGHTS or with_weights]
     missing = [c for c in columns if c not in names]
     if missing:
         raise LandscapeFileError(f"{directory}: no column(s) {missing}; has {sorted(names)}")
-    table = store.read_tables(paths, columns, LandscapeFileError)
-    if "morphology_id" in columns:
-        ids = table["morphology_id"].to_numpy()
-        if len(ids) > 1 and not np.all(ids[1:] > ids[:-1]):  # chunks of one run are already sorted
-            table = table.sort_by("morphology_id")
-    return table
+    table = read_chunks(paths, list(dict.fromkeys([*columns, *_CHECKED])))
+    ids = table["morphology_id"].to_numpy()
+    if len(ids) > 1 and not np.all(ids[1:] > ids[:-1]):  # chunks of one run are already sorted
+        table = table.sort_by("morphology_id")
+    store.check_values(directory, table, LandscapeFileError,
+                       "the chunks are of different runs: move the foreign ones aside",
+                       keys=["morphology_id"], nullable=["seed"], one_value=["grid", "seed"],
+                       equal_lengths=[TRAJECTORY, WEIGHTS])
+    return table.select(columns)
 
 
 def load_landscape(directory, columns=None, with_weights: bool = False) -> pd.DataFrame:

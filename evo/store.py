@@ -4,11 +4,14 @@ A record directory holds ``manifest.json`` (``format``, ``format_version`` and w
 writer adds: kind, configuration) and Parquet chunk files named ``<prefix>-<lo>-<hi>.parquet``
 for a half-open range ``lo..hi-1`` of rows, morphologies or generations. Every file is written
 atomically (temporary file, fsync, ``os.replace``), so a reader or a resumed writer never sees
-a partial file; the debris of a killed write (``*.tmp-<pid>``) is removed on resume. Errors
-name the file and what is wrong with it. Both the landscape records (``evo.records``) and the
+a partial file; the debris of a killed write (``*.tmp-<pid>``) is removed on resume. Chunks carry
+Parquet page checksums, verified on every read, so a flipped bit in a data page is an error
+rather than a wrong number (files written before checksums still read). Errors name the file,
+what is wrong with it and what to do: one line each, ``RecordFileError`` or a subclass. Both the landscape records (``evo.records``) and the
 co-optimization records (``evo.coopt_records``) are stores of this kind.
 
-This module needs only numpy and pyarrow, so ``analysis`` can import the record readers.
+This module needs only numpy, pyarrow and ``voxtaichi.npy``, so ``analysis`` can import the
+record readers.
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from typing import Callable, Mapping
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from voxtaichi.npy import READ_ERRORS
 
 MANIFEST = "manifest.json"
 
@@ -48,8 +53,9 @@ def atomic_replace(path, write: Callable[[Path], None]) -> None:
 
 
 def write_table_atomic(table: pa.Table, path) -> None:
-    """Writes a Parquet file (zstd) atomically."""
-    atomic_replace(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    """Writes a Parquet file (zstd, page checksums) atomically."""
+    atomic_replace(path, lambda tmp: pq.write_table(table, tmp, compression="zstd",
+                                                    write_page_checksum=True))
 
 
 def write_json_atomic(path, payload) -> None:
@@ -73,12 +79,21 @@ def write_manifest(directory, manifest: Mapping, *, format: str, version: int) -
                       {"format": format, "format_version": version, **manifest})
 
 
+_MANIFEST_HINT = "the manifest is corrupt: restore it from a copy or use a new directory"
+
+
 def read_manifest(directory, *, format: str, version: int,
-                  error: type[RecordFileError] = RecordFileError) -> dict | None:
+                  error: type[RecordFileError] = RecordFileError,
+                  fields: Mapping[str, type | tuple] | None = None) -> dict | None:
     """The manifest of a directory, or None when it has none.
 
+    Args:
+        fields: types of the manifest's fields (a tuple: any of them; ``None`` in it admits
+            a null or missing field); a bool never passes for an int.
+
     Raises:
-        error: if the manifest is not valid JSON, not of ``format``, or of another version.
+        error: if the manifest is not valid JSON, not of ``format``, of another version, or a
+            field is missing or of another type.
     """
     path = Path(directory) / MANIFEST
     if not path.exists():
@@ -86,18 +101,34 @@ def read_manifest(directory, *, format: str, version: int,
     try:
         manifest = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise error(f"{path}: not a readable JSON manifest ({e})") from None
+        raise error(f"{path}: not a readable JSON manifest ({short(e)}); {_MANIFEST_HINT}") from None
     if not isinstance(manifest, dict) or manifest.get("format") != format:
-        raise error(f"{path}: not a {format} manifest")
+        found = (f"format {manifest.get('format')!r:.40}" if isinstance(manifest, dict)
+                 else f"a JSON {type(manifest).__name__}")
+        raise error(f"{path}: not a {format} manifest ({found}); give a {format} directory")
     if manifest.get("format_version") != version:
-        raise error(f"{path}: format version {manifest.get('format_version')!r}, "
-                    f"this code reads {version}")
+        raise error(f"{path}: format version {manifest.get('format_version')!r:.40}, "
+                    f"this code reads {version}; use the voxtaichi version that wrote it")
+    for name, kinds in (fields or {}).items():
+        kinds = kinds if isinstance(kinds, tuple) else (kinds,)
+        value = manifest.get(name)
+        if not any(value is None if k is None else isinstance(value, k) and
+                   not (isinstance(value, bool) and k is not bool) for k in kinds):
+            expected = " or ".join("null" if k is None else k.__name__ for k in kinds)
+            got = f"{type(value).__name__} {value!r:.40}" if name in manifest else "missing"
+            raise error(f"{path}: field {name!r} is {got}, expected {expected}; {_MANIFEST_HINT}")
     return manifest
 
 
 def range_chunk_name(prefix: str, lo: int, hi: int) -> str:
     """File name of the chunk holding range lo..hi-1, e.g. ``part-000000000-000001000.parquet``."""
     return f"{prefix}-{lo:09d}-{hi:09d}.parquet"
+
+
+def chunk_range(path, prefix: str) -> tuple[int, int] | None:
+    """(lo, hi) of a chunk file named ``<prefix>-<lo>-<hi>.parquet``, else None."""
+    match = re.fullmatch(rf"{re.escape(prefix)}-(\d{{9}})-(\d{{9}})\.parquet", Path(path).name)
+    return (int(match[1]), int(match[2])) if match else None
 
 
 def range_chunks(directory, prefix: str, error: type[RecordFileError] = RecordFileError
@@ -107,15 +138,13 @@ def range_chunks(directory, prefix: str, error: type[RecordFileError] = RecordFi
     Raises:
         error: if two chunks overlap or a name has hi <= lo.
     """
-    pattern = re.compile(rf"^{re.escape(prefix)}-(\d{{9}})-(\d{{9}})\.parquet$")
     found = []
     for path in Path(directory).iterdir():
-        match = pattern.match(path.name)
-        if match:
-            lo, hi = int(match[1]), int(match[2])
-            if hi <= lo:
+        bounds = chunk_range(path, prefix)
+        if bounds:
+            if bounds[1] <= bounds[0]:
                 raise error(f"{path}: chunk name has an empty range")
-            found.append((lo, hi, path))
+            found.append((*bounds, path))
     found.sort()
     for (_, hi, a), (lo, _, b) in zip(found, found[1:]):
         if lo < hi:
@@ -123,9 +152,18 @@ def range_chunks(directory, prefix: str, error: type[RecordFileError] = RecordFi
     return found
 
 
+# what pyarrow raises on a malformed file: Arrow errors, and for a damaged footer OSError,
+# KeyError, IndexError or (thrift) UnicodeDecodeError
+_PARQUET_ERRORS = (OSError, KeyError, IndexError, ValueError, TypeError, pa.ArrowException)
+
+
+def _fail(error, path, problem: str, hint: str = ""):
+    raise error(f"{path}: {problem}" + (f"; {hint}" if hint else ""))
+
+
 def check_schema(path, required: Mapping[str, pa.DataType],
                  optional: Mapping[str, pa.DataType] | None = None, *, what: str = "chunk",
-                 error: type[RecordFileError] = RecordFileError) -> pa.Schema:
+                 error: type[RecordFileError] = RecordFileError, hint: str = "") -> pa.Schema:
     """Reads a Parquet file's footer and checks its columns and types.
 
     Args:
@@ -133,6 +171,7 @@ def check_schema(path, required: Mapping[str, pa.DataType],
         required: columns it must have, with their types.
         optional: columns it may have, with their types.
         what: what the file should be, for the message (e.g. "landscape chunk").
+        hint: what to do about a bad file, appended to the message.
 
     Returns:
         The file's schema.
@@ -142,20 +181,27 @@ def check_schema(path, required: Mapping[str, pa.DataType],
     """
     try:
         schema = pq.read_schema(path)
-    except (OSError, pa.ArrowException) as e:
-        raise error(f"{path}: not a readable Parquet file ({e})") from None
+    except FileNotFoundError:
+        _fail(error, path, "no such file", hint)
+    except _PARQUET_ERRORS as e:
+        _fail(error, path, f"not a readable Parquet file ({type(e).__name__}: {short(e)})", hint)
     for name, kind in {**required, **(optional or {})}.items():
         if name in required and name not in schema.names:
-            raise error(f"{path}: not a {what} (no column {name!r})")
+            _fail(error, path, f"not a {what} (no column {name!r})", hint)
         if name in schema.names and not schema.field(name).type.equals(kind):
-            raise error(f"{path}: column {name!r} has type {schema.field(name).type}, "
-                        f"expected {kind}")
+            _fail(error, path, f"column {name!r} has type {schema.field(name).type}, "
+                               f"expected {kind}", hint)
     return schema
+
+
+def short(e: Exception) -> str:
+    """An exception's text on one line, at most 120 characters."""
+    return " ".join(str(e).split())[:120]
 
 
 def check_chunks(paths, required: Mapping[str, pa.DataType],
                  optional: Mapping[str, pa.DataType] | None = None, *, what: str = "chunk",
-                 error: type[RecordFileError] = RecordFileError) -> list[str]:
+                 error: type[RecordFileError] = RecordFileError, hint: str = "") -> list[str]:
     """Checks every chunk's schema (``check_schema``) and that all have the same columns.
 
     Returns:
@@ -165,32 +211,108 @@ def check_chunks(paths, required: Mapping[str, pa.DataType],
         error: naming the first bad file.
     """
     paths = list(paths)
-    schemas = [check_schema(p, required, optional, what=what, error=error) for p in paths]
+    if not paths:
+        return []
+    schemas = [check_schema(p, required, optional, what=what, error=error, hint=hint)
+               for p in paths]
     names = set(schemas[0].names)
     for path, schema in zip(paths, schemas):
         if set(schema.names) != names:
-            raise error(f"{path}: columns {sorted(schema.names)} differ from "
-                        f"{Path(paths[0]).name}'s {sorted(names)}")
+            _fail(error, path, f"columns {sorted(schema.names)} differ from "
+                               f"{Path(paths[0]).name}'s {sorted(names)}", hint)
     return list(schemas[0].names)
 
 
 def read_tables(paths, columns, error: type[RecordFileError] = RecordFileError,
-                filters=None) -> pa.Table:
-    """Reads ``columns`` of Parquet files and concatenates them in the order given.
+                filters=None, check: Callable[[Path, pa.Table], None] | None = None,
+                hint: str = "") -> pa.Table:
+    """Reads ``columns`` of Parquet files, verifying page checksums, and concatenates them.
 
     Args:
-        paths: the files.
-        columns: column names to read.
+        paths: the files, concatenated in this order.
+        columns: column names to read (None: all).
         error: raised, naming the file, on a read failure.
         filters: optional pyarrow row filter (e.g. ``[("run", "in", [1, 3])]``).
+        check: called with each file's path and table, to check its values.
+        hint: what to do about a bad file, appended to the message.
     """
     tables = []
     for path in paths:
         try:
-            tables.append(pq.read_table(path, columns=list(columns), filters=filters))
-        except (OSError, KeyError, pa.ArrowException) as e:
-            raise error(f"{path}: unreadable ({e})") from None
+            table = pq.read_table(path, columns=None if columns is None else list(columns),
+                                  filters=filters, page_checksum_verification=True)
+        except FileNotFoundError:
+            _fail(error, path, "no such file", hint)
+        except _PARQUET_ERRORS as e:
+            _fail(error, path, f"unreadable ({type(e).__name__}: {short(e)})", hint)
+        if check is not None:
+            check(Path(path), table)
+        tables.append(table)
     return pa.concat_tables(tables)
+
+
+def _values(column) -> np.ndarray:
+    """A column's values as NumPy; list columns flattened."""
+    column = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    if pa.types.is_list(column.type):
+        column = column.flatten()
+    return column.to_numpy(zero_copy_only=False)
+
+
+def check_values(path, table: pa.Table, error: type[RecordFileError] = RecordFileError,
+                 hint: str = "", *, keys=(), minimum: Mapping[str, int] | None = None,
+                 finite=(), nan_ok=(), nullable=(), one_value=(), equal_lengths=()) -> None:
+    """Checks a table's values; the rules name columns and skip those the table lacks.
+
+    Args:
+        path: the file (or directory) the table came from, for the message.
+        table: the rows.
+        keys: the rows must be strictly increasing in these columns (sorted, no repeats).
+        minimum: {column: smallest allowed value}.
+        finite: float columns (list columns too) that hold no infinity, nor NaN unless in
+            ``nan_ok``.
+        nullable: columns that may hold nulls; every other column may not.
+        one_value: columns holding the same value on every row.
+        equal_lengths: list columns whose rows all have the same length.
+
+    Raises:
+        error: naming the file, the column and what is wrong, then ``hint``.
+    """
+    names = set(table.column_names)
+    for name in table.column_names:
+        column = table[name]
+        nulls = column.null_count + (column.combine_chunks().flatten().null_count
+                                     if pa.types.is_list(column.type) else 0)
+        if nulls and name not in nullable:
+            _fail(error, path, f"column {name!r} holds {nulls} null value(s)", hint)
+    for name, low in (minimum or {}).items():
+        values = _values(table[name]) if name in names else ()
+        if len(values) and values.min() < low:
+            _fail(error, path, f"column {name!r} holds {values.min()}, below {low}", hint)
+    for name in (n for n in finite if n in names):
+        values = _values(table[name])
+        bad = ~np.isfinite(values) & (~np.isnan(values) if name in nan_ok else True)
+        if bad.any():
+            _fail(error, path, f"column {name!r} holds {values[bad][0]}", hint)
+    for name in (n for n in one_value if n in names):
+        if len(table[name].unique()) > 1:
+            _fail(error, path, f"column {name!r} holds several values "
+                               f"{table[name].unique()[:3].to_pylist()}", hint)
+    for name in (n for n in equal_lengths if n in names):
+        lengths = _values(table[name].combine_chunks().value_lengths()) if len(table) else ()
+        if len(lengths) and lengths.min() != lengths.max():
+            _fail(error, path, f"column {name!r} has rows of lengths {lengths.min()} to "
+                               f"{lengths.max()}", hint)
+    if keys and all(k in names for k in keys) and len(table) > 1:
+        greater, equal = np.zeros(len(table) - 1, bool), np.ones(len(table) - 1, bool)
+        for key in keys:
+            values = _values(table[key])
+            greater |= equal & (values[1:] > values[:-1])
+            equal &= values[1:] == values[:-1]
+        if not greater.all():
+            row = int(np.flatnonzero(~greater)[0]) + 1
+            _fail(error, path, f"rows are not sorted by ({', '.join(keys)}) without repeats "
+                               f"(row {row})", hint)
 
 
 def save_arrays(path, arrays: Mapping[str, np.ndarray]) -> None:
@@ -206,14 +328,68 @@ def save_arrays(path, arrays: Mapping[str, np.ndarray]) -> None:
     atomic_replace(path, write)
 
 
-def load_arrays(path, error: type[RecordFileError] = RecordFileError) -> dict[str, np.ndarray]:
-    """Loads a ``save_arrays`` file; never unpickles.
+def load_arrays(path, error: type[RecordFileError] = RecordFileError,
+                hint: str = "") -> dict[str, np.ndarray]:
+    """Loads a ``save_arrays`` file; never unpickles. Zip CRCs catch flipped bits.
 
     Raises:
         error: if the file is missing, not an ``.npz`` archive, or holds object arrays.
     """
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise error(f"{path}: not a readable array archive ({e})") from None
+        with open(path, "rb") as f:
+            zipped = f.read(4) == b"PK\x03\x04"
+        if zipped:  # np.load would take anything else for a pickle
+            with np.load(path, allow_pickle=False) as data:
+                return {name: data[name] for name in data.files}
+    except FileNotFoundError:
+        _fail(error, path, "no such file", hint)
+    except (*READ_ERRORS, KeyError, zipfile.BadZipFile, NotImplementedError) as e:
+        _fail(error, path, f"not a readable array archive ({type(e).__name__}: {short(e)})",
+              hint)
+    _fail(error, path, "not an array archive (no zip header)", hint)
+
+
+def check_arrays(path, arrays: Mapping[str, np.ndarray], expected: Mapping[str, np.ndarray],
+                 error: type[RecordFileError] = RecordFileError, hint: str = "") -> None:
+    """Checks named arrays against templates: none missing, none extra, the same dtype, rank
+    and trailing shape (a wrong dtype would otherwise be cast silently), floats finite or NaN.
+
+    Raises:
+        error: naming the file and the first bad array, then ``hint``.
+    """
+    missing = sorted(set(expected) - set(arrays))
+    extra = sorted(set(arrays) - set(expected))
+    if missing or extra:
+        _fail(error, path, f"arrays {missing[:3]} missing, {extra[:3]} unexpected", hint)
+    for name, template in expected.items():
+        a = arrays[name]
+        if a.dtype != template.dtype or a.shape[1:] != template.shape[1:] or a.ndim != template.ndim:
+            shape = ("n", *template.shape[1:]) if template.ndim else ()
+            _fail(error, path, f"array {name!r} is {a.dtype} of shape {a.shape}, expected "
+                               f"{template.dtype} of shape ({', '.join(map(str, shape))})", hint)
+        if a.dtype.kind == "f" and np.isinf(a).any():
+            _fail(error, path, f"array {name!r} holds infinities", hint)
+
+
+def check_output_dir(directory, what: str, error: type[RecordFileError] = RecordFileError,
+                     ignore=()) -> bool:
+    """Refuses an output path that cannot hold ``what`` records: a file, or a non-empty
+    directory without a manifest (files named in ``ignore`` do not count). Creates nothing.
+
+    Returns:
+        Whether the directory holds a manifest (records to resume or refuse).
+
+    Raises:
+        error: naming the path and why.
+    """
+    path = Path(directory)
+    if path.exists() and not path.is_dir():
+        raise error(f"{path} exists and is not a directory; use a new or empty directory")
+    if not path.is_dir():
+        return False
+    if (path / MANIFEST).exists():
+        return True
+    if any(p.name not in ignore for p in path.iterdir()):
+        raise error(f"{path} is not empty and holds no {what} (no {MANIFEST}); use a new or "
+                    "empty directory")
+    return False

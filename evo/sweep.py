@@ -29,8 +29,8 @@ from evo.executors import make_executor
 from evo.mlp import grid_name, init_weights
 from evo.progress import default_log, format_duration
 from evo.records import load_landscape  # re-exported: the sweep's reader
-from voxtaichi.morphology import (InvalidBodyError, bodies_from_ids, count_materials,
-                                  enumerate_viable, is_viable)
+from evo.id_lists import check_viable
+from voxtaichi.morphology import bodies_from_ids, count_materials, enumerate_viable
 from voxtaichi.physics.constants import SUBSTEPS
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
@@ -129,10 +129,7 @@ def select_ids(config: SweepConfig) -> np.ndarray:
     """
     if config.ids is not None:
         ids = np.asarray(config.ids, np.int64)
-        viable = is_viable(bodies_from_ids(ids, config.grid)) if len(ids) else np.ones(0, bool)
-        if not viable.all():
-            raise InvalidBodyError(f"ids not viable on grid {config.grid} (need 4-connected voxels "
-                                   f"and >= 3 actuators): {ids[~viable][:10].tolist()}")
+        check_viable(ids, config.grid)
     else:
         ids = enumerate_viable(config.grid)
     if config.sample is not None:
@@ -329,8 +326,8 @@ def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> l
         if hi > len(ids):
             raise records.LandscapeFileError(f"{path}: rows {lo}..{hi - 1} lie beyond the "
                                              f"sweep's {len(ids)}")
-        records.check_chunk(path)
-        if not np.array_equal(records.read_column(path, "morphology_id"), ids[lo:hi]):
+        stored_ids = records.read_chunks([path], records.check_chunk(path).names)["morphology_id"]
+        if not np.array_equal(stored_ids.to_numpy(), ids[lo:hi]):
             raise records.LandscapeFileError(f"{path}: its morphology ids are not those of rows "
                                              f"{lo}..{hi - 1} of this sweep")
         done.append((lo, hi))

@@ -141,6 +141,7 @@ def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None,
     out_dir.mkdir(parents=True, exist_ok=True)
     champions = champions_of(pool) if champions is None else champions
     body_best = body_best_of(pool) if body_best is None else body_best
+    pool = pool.sort_values(["run", "generation", "slot"], kind="stable")  # as the driver writes
     columns = {c: pool[c].to_numpy() for c in rec.POOL_COLUMNS if c != "algorithm"}
     columns["mutation"] = np.array([MUTATIONS.index(m) for m in pool["mutation"]])
     n_gen = int(pool["generation"].max()) + 1 if len(pool) else 0

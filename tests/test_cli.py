@@ -152,3 +152,15 @@ def test_help_is_plain_text_listing_the_allowed_values():
     sweep = _cli("sweep", "--help").stdout
     assert "a different configuration on the same directory is refused" in " ".join(sweep.split())
     assert "<local|ray>" in sweep
+
+
+def test_bad_id_lists_and_controller_files_are_one_line(tmp_path):
+    ids = tmp_path / "ids.txt"
+    ids.write_text("17\n1.5\n")
+    _one_line_error(_cli("sweep", "--grid", "2x2", "--ids", str(ids), "--out", str(tmp_path / "o"),
+                         timeout=60), "ids.txt", "not a non-negative integer")
+    weights = tmp_path / "walker.npy"
+    weights.write_bytes(b"\x89PNG\r\n\x1a\n")
+    _one_line_error(_cli("render", "--weights", str(weights), "--out", str(tmp_path / "w.gif"),
+                         timeout=120), "walker.npy", "not a controller's weights")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "w.gif").exists()

@@ -264,14 +264,14 @@ def test_foreign_or_corrupt_files_get_clear_errors(outputs, tmp_path, landscape)
         quiet(small_config("afpo"), landscape)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
-    with pytest.raises(rec.CooptFileError, match="not empty and not a co-optimization"):
+    with pytest.raises(rec.CooptFileError, match="not empty and holds no co-optimization"):
         quiet(small_config("afpo"), tmp_path / "other")
     with pytest.raises(rec.CooptFileError, match="not a voxtaichi-coopt manifest"):
         rec.load_pool(landscape)
     with pytest.raises(rec.CooptFileError, match="no such"):
         rec.load_pool(tmp_path / "missing")
     (tmp_path / "file").write_text("x")
-    with pytest.raises(CooptConfigError, match="is a file"):
+    with pytest.raises(rec.CooptFileError, match="is not a directory"):
         quiet(small_config("afpo"), tmp_path / "file")
     copy = tmp_path / "copy"
     copy.mkdir()
@@ -290,7 +290,7 @@ def test_foreign_or_corrupt_files_get_clear_errors(outputs, tmp_path, landscape)
     (copy / rec.CHECKPOINT).write_bytes(b"garbage")
     manifest = rec.read_coopt_manifest(copy)
     (copy / "manifest.json").write_text(json.dumps({**manifest, "complete": False}))
-    with pytest.raises(rec.CooptFileError, match="checkpoint.npz: not a readable array archive"):
+    with pytest.raises(rec.CooptFileError, match="checkpoint.npz: not an array archive"):
         quiet(small_config("afpo"), copy)
     with pytest.raises(rec.CooptFileError, match="not finished"):
         rec.load_champions(copy)

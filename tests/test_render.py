@@ -164,7 +164,7 @@ def test_draw_bodies_uses_the_paper_colours():
 def test_bad_inputs_raise_clear_errors(tmp_path):
     with pytest.raises(InvalidBodyError, match="4-connected"):
         render.Renderer(np.array([[3, 0, 3], [0, 0, 0], [3, 3, 3]]))
-    with pytest.raises(FileNotFoundError, match="does not exist"):
+    with pytest.raises(render.WeightsFileError, match="does not exist"):
         render.load_weights(tmp_path / "missing.npy", (3, 3))
     np.save(tmp_path / "short.npy", np.zeros(10))
     with pytest.raises(ValueError, match="1417"):

@@ -17,6 +17,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from voxtaichi.morphology import EMPTY, H_ACT, RIGID, SOFT, V_ACT, validate_body
+from voxtaichi.npy import load_array
 from voxtaichi.physics import constants as c
 from voxtaichi.tasks import walker
 
@@ -327,21 +328,32 @@ def check_animation_path(path) -> Path:
     return path
 
 
+class WeightsFileError(ValueError):
+    """A controller file is missing, unreadable or not weights for the body; names the file."""
+
+
 def load_weights(path, grid) -> np.ndarray:
     """A controller's flat MLP weights from a .npy file (shape [W] or [1, W]).
 
     Raises:
-        FileNotFoundError: no such file.
-        ValueError: unreadable file or wrong number of weights for `grid`.
+        WeightsFileError: no such file, not a plain .npy array (pickles are never loaded),
+            or not the finite weights of one controller for `grid`.
     """
     path = Path(path)
+    hint = ("give the .npy of one controller's flat float weights for this body's grid "
+            "(e.g. from a sweep run with --save-controllers)")
     if not path.is_file():
-        raise FileNotFoundError(f"weights file {path} does not exist")
+        raise WeightsFileError(f"weights file {path} does not exist; {hint}")
     try:
-        weights = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as err:
-        raise ValueError(f"weights file {path}: not a readable .npy array ({err})") from None
-    return check_weights(weights, grid, source=str(path))
+        weights = load_array(path)
+        if weights.dtype.kind != "f":  # saved controllers are floats; ints or bools are not one
+            raise ValueError(f"dtype {weights.dtype}, not float")
+        return check_weights(weights, grid, source=f"weights file {path}")
+    except ValueError as err:
+        text = " ".join(str(err).split())[:160]
+        if not text.startswith(f"weights file {path}"):
+            text = f"weights file {path}: not a controller's weights ({text})"
+        raise WeightsFileError(f"{text}; {hint}") from None
 
 
 def check_weights(weights, grid, source: str = "weights") -> np.ndarray:
