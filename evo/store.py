@@ -228,26 +228,35 @@ def read_tables(paths, columns, error: type[RecordFileError] = RecordFileError,
                 hint: str = "") -> pa.Table:
     """Reads ``columns`` of Parquet files, verifying page checksums, and concatenates them.
 
+    The footer's row counts (the file's and its row groups') must agree with each other and with
+    the rows read: a flipped bit in one would otherwise drop rows silently. Filters are applied
+    after reading, never by the footer's statistics, which no checksum covers.
+
     Args:
         paths: the files, concatenated in this order.
         columns: column names to read (None: all).
         error: raised, naming the file, on a read failure.
-        filters: optional pyarrow row filter (e.g. ``[("run", "in", [1, 3])]``).
+        filters: optional row filter (e.g. ``[("run", "in", [1, 3])]``), applied after ``check``.
         check: called with each file's path and table, to check its values.
         hint: what to do about a bad file, appended to the message.
     """
     tables = []
     for path in paths:
         try:
+            meta = pq.read_metadata(path)
             table = pq.read_table(path, columns=None if columns is None else list(columns),
-                                  filters=filters, page_checksum_verification=True)
+                                  page_checksum_verification=True)
         except FileNotFoundError:
             _fail(error, path, "no such file", hint)
         except _PARQUET_ERRORS as e:
             _fail(error, path, f"unreadable ({type(e).__name__}: {short(e)})", hint)
+        counts = {meta.num_rows, len(table),
+                  sum(meta.row_group(i).num_rows for i in range(meta.num_row_groups))}
+        if len(counts) > 1:
+            _fail(error, path, f"its footer's row counts disagree ({sorted(counts)})", hint)
         if check is not None:
             check(Path(path), table)
-        tables.append(table)
+        tables.append(table if filters is None else table.filter(pq.filters_to_expression(filters)))
     return pa.concat_tables(tables)
 
 
