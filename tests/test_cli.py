@@ -171,3 +171,15 @@ def test_landscape_best_ranks_by_the_updated_fitness_where_there_is_one(tmp_path
     assert swept.stdout.split() == ["3", "5", "9"]  # ties keep id order
     assert updated.stdout.split() == ["5", "9", "3"]
     _one_line_error(_cli("landscape", "best", "--dir", str(tmp_path / "none")), "no such landscape")
+
+
+def test_bad_id_lists_and_controller_files_are_one_line(tmp_path):
+    ids = tmp_path / "ids.txt"
+    ids.write_text("17\n1.5\n")
+    _one_line_error(_cli("sweep", "--grid", "2x2", "--ids", str(ids), "--out", str(tmp_path / "o"),
+                         timeout=60), "ids.txt", "not a non-negative integer")
+    weights = tmp_path / "walker.npy"
+    weights.write_bytes(b"\x89PNG\r\n\x1a\n")
+    _one_line_error(_cli("render", "--weights", str(weights), "--out", str(tmp_path / "w.gif"),
+                         timeout=120), "walker.npy", "not a controller's weights")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "w.gif").exists()

@@ -270,6 +270,19 @@ def test_time_based_checkpoints_change_no_record(outputs, tmp_path):
     assert_same_records(tables(tmp_path), tables(outputs["mip"]))
 
 
+def test_a_lost_checkpoint_recomputes_into_the_stored_chunks_whatever_wrote_them(outputs, tmp_path):
+    quiet(small_config("mip", generations=7), tmp_path, checkpoint_seconds=1e-9)  # chunks of 1
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    manifest["config"]["generations"], manifest["complete"] = 12, False  # as if killed at 7
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    (tmp_path / rec.CHECKPOINT).unlink()
+    (tmp_path / rec.pool_chunk_name(3, 4)).unlink()                     # and one chunk lost
+    quiet(small_config("mip"), tmp_path)                                # checkpoint_every 5
+    spans = [(lo, hi) for lo, hi, _ in rec.pool_chunks(tmp_path)]
+    assert spans == [(g, g + 1) for g in range(8)] + [(8, 10), (10, 13)]
+    assert_same_records(tables(tmp_path), tables(outputs["mip"]))
+
+
 # --- errors -------------------------------------------------------------------------------------
 
 def test_a_finished_invocation_is_not_rerun(outputs):
@@ -291,14 +304,14 @@ def test_foreign_or_corrupt_files_get_clear_errors(outputs, tmp_path, landscape)
         quiet(small_config("afpo"), landscape)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
-    with pytest.raises(rec.CooptFileError, match="not empty and not a co-optimization"):
+    with pytest.raises(rec.CooptFileError, match="not empty and holds no co-optimization"):
         quiet(small_config("afpo"), tmp_path / "other")
     with pytest.raises(rec.CooptFileError, match="not a voxtaichi-coopt manifest"):
         rec.load_pool(landscape)
     with pytest.raises(rec.CooptFileError, match="no such"):
         rec.load_pool(tmp_path / "missing")
     (tmp_path / "file").write_text("x")
-    with pytest.raises(CooptConfigError, match="is a file"):
+    with pytest.raises(rec.CooptFileError, match="is not a directory"):
         quiet(small_config("afpo"), tmp_path / "file")
     copy = tmp_path / "copy"
     copy.mkdir()
@@ -317,7 +330,7 @@ def test_foreign_or_corrupt_files_get_clear_errors(outputs, tmp_path, landscape)
     (copy / rec.CHECKPOINT).write_bytes(b"garbage")
     manifest = rec.read_coopt_manifest(copy)
     (copy / "manifest.json").write_text(json.dumps({**manifest, "complete": False}))
-    with pytest.raises(rec.CooptFileError, match="checkpoint.npz: not a readable array archive"):
+    with pytest.raises(rec.CooptFileError, match="checkpoint.npz: not an array archive"):
         quiet(small_config("afpo"), copy)
     with pytest.raises(rec.CooptFileError, match="not finished"):
         rec.load_champions(copy)
