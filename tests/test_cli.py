@@ -156,20 +156,22 @@ def test_help_is_plain_text_listing_the_allowed_values():
 
 def test_landscape_best_ranks_by_the_updated_fitness_where_there_is_one(tmp_path):
     from evo import records
-    ids = np.array([3, 5, 8, 9])
+    from voxtaichi.morphology import bodies_from_ids, count_materials, enumerate_viable
+    ids = enumerate_viable("2x2")[:4]
+    counts = count_materials(bodies_from_ids(ids, "2x2"))
     fitness = np.array([-1.0, -2.0, -3.0, -2.0])
     for name, updated in (("swept", None), ("updated", np.array([-1.0, -0.5, -3.0, -0.5]))):
         table = records.landscape_table(
-            morphology_ids=ids, grid="2x2", n_active=np.ones(4), n_passive=np.zeros(4),
+            morphology_ids=ids, grid="2x2", n_active=counts["n_active"], n_passive=counts["n_passive"],
             best_fitness=fitness, fitness_per_generation=np.zeros((4, 2)), seed=0,
             updated_fitness=updated)
         (tmp_path / name).mkdir()
-        records.write_manifest(tmp_path / name, {"kind": "sweep"})
+        records.write_manifest(tmp_path / name, {"kind": "sweep", "grid": "2x2", "n_morphologies": 4})
         records.write_table_atomic(table, tmp_path / name / records.chunk_name(0, 4))
     swept = _cli("landscape", "best", "--dir", str(tmp_path / "swept"), "--n", "3", "--ids-only")
     updated = _cli("landscape", "best", "--dir", str(tmp_path / "updated"), "--n", "3", "--ids-only")
-    assert swept.stdout.split() == ["3", "5", "9"]  # ties keep id order
-    assert updated.stdout.split() == ["5", "9", "3"]
+    assert swept.stdout.split() == [str(i) for i in ids[[0, 1, 3]]]  # ties keep id order
+    assert updated.stdout.split() == [str(i) for i in ids[[1, 3, 0]]]
     _one_line_error(_cli("landscape", "best", "--dir", str(tmp_path / "none")), "no such landscape")
 
 
