@@ -11,3 +11,10 @@ job() {
     echo "== $(date -u +%FT%TZ) end $name (exit $status)" >> "$log"
     return $status
 }
+
+# Waits for every background job of the calling script; fails if any failed.
+wait_all() {
+    local status=0 pid
+    for pid in $(jobs -p); do wait "$pid" || status=$?; done
+    return $status
+}

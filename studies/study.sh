@@ -16,9 +16,12 @@ BUDGET="--generations ${GENERATIONS:-500} --checkpoint-every 50"
 job $S landscape sweep $G $SWEEP --out $S/landscape
 # 2. The three co-optimizers at the paper's settings (population 20, one random individual per
 #    generation), fewer runs and generations.
+#    One process keeps about one core busy (much of a generation is serial Python), so the
+#    three run side by side.
 for algorithm in afpo mip map-elites; do
-    job $S coopt-$algorithm coopt $algorithm $G --runs ${RUNS:-20} $BUDGET --out $S/coopt-$algorithm
+    job $S coopt-$algorithm coopt $algorithm $G --runs ${RUNS:-20} $BUDGET --out $S/coopt-$algorithm &
 done
+wait_all
 # 3. Morphology-only evolution at the paper's settings (100 runs, population 10, 1,000 generations).
 job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
 # 4. The updated landscape T, and control-only runs on its five best bodies.
@@ -28,9 +31,10 @@ RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-mip --runs $S/coopt-map-elites"
 CONTROL=""
 for body in $($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only); do
     job $S control-only-$body coopt control-only --morphology $body $G --runs ${CONTROL_RUNS:-5} \
-        $BUDGET --out $S/control-only-$body
+        $BUDGET --out $S/control-only-$body &
     CONTROL="$CONTROL --runs $S/control-only-$body"
 done
+wait_all
 # 5. Every analysis and the report.
 job $S analysis analyze all --landscape $S/landscape $RUNS_DIRS --runs $S/coopt-morph-only $CONTROL \
     --out $S/analysis

@@ -7,13 +7,14 @@ cd "$(dirname "$0")/../.."
 source studies/jobs.sh
 S=studies/2x2
 job $S landscape-pgpe sweep --grid 2x2 --seed 0 --trainer pgpe --generations 300 --pop 20 \
-    --batch-size 8 --chunk-size 8 --out $S/landscape-pgpe
+    --batch-size 8 --chunk-size 8 --out $S/landscape-pgpe &
 OLD=/tmp/voxtaichi-trainer-v1
 [ -d $OLD ] || git worktree add -f $OLD 30ed48e >/dev/null
 ROOT=$PWD
 (cd $OLD && PY=$ROOT/.venv/bin/python && source $ROOT/studies/jobs.sh &&
  job $ROOT/$S landscape-v1 sweep --grid 2x2 --seed 0 --generations 300 --pop 20 --batch-size 8 \
-     --chunk-size 8 --out $ROOT/$S/landscape-v1)
+     --chunk-size 8 --out $ROOT/$S/landscape-v1) &
+wait_all  # side by side: one sweep process keeps about one core busy
 # The comparisons (figures and JSON in studies/2x2/trainers/).
 job $S compare-pgpe analyze compare --a $S/landscape --b $S/landscape-pgpe \
     --labels "paper AFPO,PGPE" --name pgpe-vs-afpo --out $S/trainers
