@@ -25,16 +25,15 @@ wait_all
 # 3. Morphology-only evolution at the paper's settings (100 runs, population 10, 1,000 generations).
 job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
 # 4. The updated landscape T, and control-only runs on its five best bodies.
-RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-mip --runs $S/coopt-map-elites"
+RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-map-elites --runs $S/coopt-mip"
 [ -d $S/landscape-updated ] || job $S landscape-updated landscape update --landscape $S/landscape \
     $RUNS_DIRS --out $S/landscape-updated
-CONTROL=""
 for body in $($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only); do
     job $S control-only-$body coopt control-only --morphology $body $G --runs ${CONTROL_RUNS:-5} \
         $BUDGET --out $S/control-only-$body &
-    CONTROL="$CONTROL --runs $S/control-only-$body"
 done
 wait_all
-# 5. Every analysis and the report.
-job $S analysis analyze all --landscape $S/landscape $RUNS_DIRS --runs $S/coopt-morph-only $CONTROL \
-    --out $S/analysis
+# 5. Every analysis and the report, the records in file-name order (as tests/test_studies.py
+#    reruns it).
+ALL=$(for d in $S/coopt-* $S/control-only-*; do echo "--runs $d"; done)
+job $S analysis analyze all --landscape $S/landscape $ALL --out $S/analysis
