@@ -41,6 +41,7 @@ import numpy as np
 
 from evo import mlp
 from evo.evaluators import Evaluator
+from evo.population import read_only
 from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import sweep_domination_counts, sweep_order, sweep_select
 from voxtaichi.morphology import bodies_from_ids
@@ -88,11 +89,6 @@ class AFPOConfig:
     def manifest_entry(self) -> dict:
         """How a landscape manifest names this trainer (its settings are the sweep's own fields)."""
         return {"name": TRAINER_NAME, "version": TRAINER_VERSION}
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -154,7 +150,7 @@ class TrainerState:
                 if saved.ndim != value.ndim or saved.shape[:1] != value.shape[:1]:
                     raise ValueError(f"the saved {f.name!r} has shape {saved.shape}, not "
                                      f"{value.shape[:1]} + ...")
-                fields[f.name] = _frozen(saved.astype(value.dtype, copy=True))
+                fields[f.name] = read_only(saved.astype(value.dtype, copy=True))
         return dataclasses.replace(self, **fields)
 
 
@@ -206,9 +202,9 @@ def asked(state, weights: np.ndarray, rng_state: np.ndarray):
         rng_state: uint64 (M, 6), the streams after drawing them.
     """
     ask_id = state.ask_id + 1
-    cands = Candidates(weights=_frozen(weights), morphology_ids=state.morphology_ids,
+    cands = Candidates(weights=read_only(weights), morphology_ids=state.morphology_ids,
                        generation=state.generation, ask_id=ask_id)
-    return cands, dataclasses.replace(state, rng_state=_frozen(rng_state), ask_id=ask_id,
+    return cands, dataclasses.replace(state, rng_state=read_only(rng_state), ask_id=ask_id,
                                       pending=weights)
 
 
@@ -273,12 +269,12 @@ class AFPO:
         bodies = bodies_from_ids(ids, self.grid) if bodies is None else np.asarray(bodies)
         bound = np.array([mlp.body_init_bounds(b, self.config.hidden_dim) for b in bodies])
         n_params = self.dims.n_params
-        return AFPOState(morphology_ids=_frozen(ids.copy()), seed=int(seed), generation=0,
-                         weights=_frozen(np.zeros((len(ids), 0, n_params))),
-                         fitness=_frozen(np.zeros((len(ids), 0))),
-                         age=_frozen(np.zeros((len(ids), 0), np.int64)),
-                         init_bound=_frozen(bound.reshape(len(ids), n_params)),
-                         rng_state=_frozen(rng_state))
+        return AFPOState(morphology_ids=read_only(ids.copy()), seed=int(seed), generation=0,
+                         weights=read_only(np.zeros((len(ids), 0, n_params))),
+                         fitness=read_only(np.zeros((len(ids), 0))),
+                         age=read_only(np.zeros((len(ids), 0), np.int64)),
+                         init_bound=read_only(bound.reshape(len(ids), n_params)),
+                         rng_state=read_only(rng_state))
 
     def done(self, state: AFPOState) -> bool:
         """Whether all ``generations`` generations (the initial one included) have been told."""
@@ -371,8 +367,8 @@ class AFPO:
         fitness_kept = np.take_along_axis(pool_fitness, keep, axis=1)
         age = np.take_along_axis(pool_age, keep, axis=1) + (0 if initial else 1)
         new_state = dataclasses.replace(state, generation=state.generation + 1, pending=None,
-                                        weights=_frozen(weights), fitness=_frozen(fitness_kept),
-                                        age=_frozen(age), rng_state=_frozen(rng_state))
+                                        weights=read_only(weights), fitness=read_only(fitness_kept),
+                                        age=read_only(age), rng_state=read_only(rng_state))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows give NaN
             mean = np.nanmean(fitness_kept, axis=1)

@@ -43,7 +43,8 @@ import numpy as np
 
 from evo import mlp
 from evo.optimizer import AskTellError, check_answers
-from evo.population import (BODY, BRAIN, INITIAL, NO_CELL, NO_PARENT, RANDOM, Population)
+from evo.population import (BODY, BRAIN, INITIAL, NO_CELL, NO_PARENT, RANDOM, Population,
+                            read_only)
 from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import (coopt_select, map_elites_cell, map_elites_select,
                            n_map_elites_cells, selected_mask)
@@ -330,8 +331,7 @@ class CooptState:
         """
         population = Population.from_arrays({k.split(".", 1)[1]: v for k, v in arrays.items()
                                              if k.startswith("population.")})
-        rng_state = np.array(arrays["rng_state"], np.uint64)
-        rng_state.setflags(write=False)
+        rng_state = read_only(np.array(arrays["rng_state"], np.uint64))
         return cls(run=int(arrays["run"]), generation=int(arrays["generation"]),
                    population=population, next_uid=int(arrays["next_uid"]),
                    rng_state=rng_state, ask_id=int(arrays["ask_id"]))
@@ -386,8 +386,7 @@ class CoOptimizer:
 
     def init(self, run: int) -> CooptState:
         """The state of run ``run`` before its initial individuals are asked."""
-        rng_state = pack_rng(keyed_rng(self.config.seed, run))
-        rng_state.setflags(write=False)
+        rng_state = read_only(pack_rng(keyed_rng(self.config.seed, run)))
         return CooptState(run=int(run), generation=0, population=Population.empty(self.n_params),
                           next_uid=0, rng_state=rng_state)
 
@@ -433,8 +432,7 @@ class CoOptimizer:
         ask_id = state.ask_id + 1
         cands = Candidates(individuals=new, run=state.run, generation=state.generation,
                            ask_id=ask_id)
-        rng_state = pack_rng(rng)
-        rng_state.setflags(write=False)
+        rng_state = read_only(pack_rng(rng))
         return cands, dataclasses.replace(state, population=parents, next_uid=uid + len(new),
                                           rng_state=rng_state, ask_id=ask_id, pending=cands)
 

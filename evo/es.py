@@ -22,7 +22,8 @@ import warnings
 import numpy as np
 
 from evo import mlp
-from evo.afpo import Candidates, TrainerState, _frozen, asked, check_answer, morphology_rng
+from evo.afpo import Candidates, TrainerState, asked, check_answer, morphology_rng
+from evo.population import read_only
 from evo.rng import pack_rng, unpack_rng
 from voxtaichi.morphology import bodies_from_ids
 
@@ -171,12 +172,12 @@ class PGPE:
             masks.append(bound > 0)
             rng_state.append(pack_rng(rng))
         n_params = self.dims.n_params
-        return ESState(morphology_ids=_frozen(ids.copy()), seed=int(seed), generation=0,
+        return ESState(morphology_ids=read_only(ids.copy()), seed=int(seed), generation=0,
                        searches=tuple(searches),
-                       mask=_frozen(np.array(masks, bool).reshape(len(ids), n_params)),
-                       best_weights=_frozen(np.zeros((len(ids), n_params))),
-                       best_fitness=_frozen(np.full(len(ids), -np.inf)),
-                       rng_state=_frozen(np.array(rng_state, np.uint64).reshape(len(ids), 6)))
+                       mask=read_only(np.array(masks, bool).reshape(len(ids), n_params)),
+                       best_weights=read_only(np.zeros((len(ids), n_params))),
+                       best_fitness=read_only(np.full(len(ids), -np.inf)),
+                       rng_state=read_only(np.array(rng_state, np.uint64).reshape(len(ids), 6)))
 
     def done(self, state: ESState) -> bool:
         return state.generation >= self.config.generations
@@ -230,8 +231,8 @@ class PGPE:
             mean = np.nanmean(fitness[:, :cfg.pop_size], axis=1)
         new_state = dataclasses.replace(state, generation=state.generation + 1, pending=None,
                                         searches=tuple(searches),
-                                        best_weights=_frozen(best_weights),
-                                        best_fitness=_frozen(best_fitness))
+                                        best_weights=read_only(best_weights),
+                                        best_fitness=read_only(best_fitness))
         metrics = {"generation": state.generation, "best_fitness": best_fitness.copy(),
                    "mean_fitness": mean}
         return new_state, metrics

@@ -25,12 +25,10 @@ def _frozen(value, dtype) -> np.ndarray:
     """``value`` itself if it already is a read-only array of ``dtype``, else a read-only copy."""
     if isinstance(value, np.ndarray) and value.dtype == dtype and not value.flags.writeable:
         return value
-    a = np.array(value, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
+    return read_only(np.array(value, dtype=dtype, copy=True))
 
 
-def _sealed(a: np.ndarray) -> np.ndarray:
+def read_only(a: np.ndarray) -> np.ndarray:
     """An array nobody else can write (fresh, or a view of read-only data), made read-only."""
     a.setflags(write=False)
     return a
@@ -88,13 +86,13 @@ class Population:
     @classmethod
     def concat(cls, *parts: "Population") -> "Population":
         """The individuals of ``parts``, in order (all with the same controller length)."""
-        return cls(**{name: _sealed(np.concatenate([getattr(p, name) for p in parts]))
+        return cls(**{name: read_only(np.concatenate([getattr(p, name) for p in parts]))
                       for name in _DTYPES})
 
     def take(self, index) -> "Population":
         """The individuals at ``index`` (int array, bool mask or slice), in that order."""
         # fancy indexing makes fresh arrays, a slice a view of read-only arrays: no copies
-        return Population(**{name: _sealed(getattr(self, name)[index]) for name in _DTYPES})
+        return Population(**{name: read_only(getattr(self, name)[index]) for name in _DTYPES})
 
     def replace(self, **fields) -> "Population":
         """A copy with some fields replaced."""
