@@ -307,12 +307,11 @@ def landscape_best(directory: Path = typer.Option(..., "--dir", help="landscape 
                    n: int = typer.Option(5, help="how many bodies"),
                    ids_only: bool = typer.Option(False, help="print only the ids, one per line")):
     """The fittest bodies of a landscape: by T (updated_fitness) where the landscape has it."""
-    from evo.records import UPDATED, best_morphologies, check_chunk, chunk_files
+    from evo.records import UPDATED, best_morphologies, column_names
     if n < 1:
         _fail(f"--n must be at least 1; got {n}")
     try:
-        chunks = chunk_files(directory) if Path(directory).is_dir() else []
-        by = UPDATED if chunks and UPDATED in check_chunk(chunks[0][2]).names else "best_fitness"
+        by = UPDATED if UPDATED in column_names(directory) else "best_fitness"
         best = best_morphologies(directory, n, by=by)
     except _user_errors() as err:
         _fail(str(err))

@@ -110,8 +110,7 @@ def load(directory) -> Landscape:
     Raises:
         evo.records.LandscapeFileError: if the directory is not a readable landscape.
     """
-    chunks = records.chunk_files(directory) if Path(directory).is_dir() else []
-    names = records.check_chunk(chunks[0][2]).names if chunks else []
+    names = records.column_names(directory)
     columns = _SCALARS + [c for c in (records.UPDATED, *UPDATE_COLUMNS) if c in names]
     frame = records.load_landscape(directory, columns=columns)
     return Landscape.from_frame(frame, records.read_manifest(directory) or {}, directory)

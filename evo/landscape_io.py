@@ -248,9 +248,8 @@ def export_landscape(directory, raw_path, updated_path=None) -> int:
     Raises:
         LandscapeFileError: if the directory is not a readable landscape.
     """
-    chunks = records.chunk_files(directory)
-    has_updated = bool(chunks) and records.UPDATED in records.check_chunk(chunks[0][2]).names
-    updated_column = records.UPDATED if has_updated else "best_fitness"
+    updated_column = (records.UPDATED if records.UPDATED in records.column_names(directory)
+                      else "best_fitness")
     table = records.read_landscape_table(
         directory, columns=["morphology_id", records.TRAJECTORY, updated_column])
     ids = table["morphology_id"].to_numpy()

@@ -212,6 +212,16 @@ def read_chunks(paths, columns) -> pa.Table:
     return table.drop_columns(extra)
 
 
+def column_names(directory) -> list[str]:
+    """The columns a landscape directory's chunks hold ([] if it has none or is no directory).
+
+    Raises:
+        LandscapeFileError: if its first chunk is not a landscape chunk.
+    """
+    chunks = chunk_files(directory) if Path(directory).is_dir() else []
+    return check_chunk(chunks[0][2]).names if chunks else []
+
+
 def read_column(path, name: str) -> np.ndarray:
     """One scalar column of a chunk file as a NumPy array (the file's rows checked).
 
