@@ -708,6 +708,8 @@ _ADDRESS = typer.Option(None, help="address of a running Ray cluster")
 _CHECKPOINT = typer.Option(100, help="generations between stored chunks and checkpoints")
 _CHECKPOINT_SECONDS = _checkpoint_seconds_option()
 _INJECTION = typer.Option(1, help="random individuals added each generation")
+_EXTEND = typer.Option(False, help="run the runs stored in --out on to a larger --generations "
+                                   "(records as if run that long from the start)")
 
 
 def _coopt(algorithm: str, options: dict) -> None:
@@ -718,7 +720,7 @@ def _coopt(algorithm: str, options: dict) -> None:
     out = options.pop("out") or Path(f"runs/coopt-{algorithm}")
     executor, address = options.pop("executor"), options.pop("address")
     run_ids = options.pop("run_ids")
-    checkpoint_seconds = options.pop("checkpoint_seconds")
+    checkpoint_seconds, extend = options.pop("checkpoint_seconds"), options.pop("extend")
     try:
         if run_ids is not None:
             tokens = [t.strip() for t in run_ids.split(",")]
@@ -728,7 +730,7 @@ def _coopt(algorithm: str, options: dict) -> None:
         config = CooptConfig(algorithm=algorithm, n_runs=options.pop("runs"), run_ids=run_ids,
                              pop_size=options.pop("pop"), **options)
         run_coopt(config, out, executor=executor, address=address,
-                  checkpoint_seconds=checkpoint_seconds)
+                  checkpoint_seconds=checkpoint_seconds, extend=extend)
     except _user_errors() as err:
         _fail(str(err))
     except KeyboardInterrupt:
@@ -743,7 +745,7 @@ def _co_optimizer_command(algorithm: str, summary: str) -> None:
                 precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
                 address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
                 checkpoint_seconds: float = _CHECKPOINT_SECONDS,
-                random_injection: int = _INJECTION):
+                random_injection: int = _INJECTION, extend: bool = _EXTEND):
         options = dict(locals())
         del options["algorithm"]  # the closure's variable, not an option
         _coopt(algorithm, options)
@@ -767,7 +769,7 @@ def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directo
                      grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
                      checkpoint_every: int = _CHECKPOINT,
                      checkpoint_seconds: float = _CHECKPOINT_SECONDS,
-                     random_injection: int = _INJECTION):
+                     random_injection: int = _INJECTION, extend: bool = _EXTEND):
     """AFPO over bodies alone, fitness read from a landscape (no simulation: seconds)."""
     _coopt("morph-only", {**locals(), "executor": "local", "address": None})
 
@@ -781,7 +783,7 @@ def coopt_control_only(morphology: int = typer.Option(..., help="id of the fixed
                        executor: str = _EXECUTOR, address: Optional[str] = _ADDRESS,
                        checkpoint_every: int = _CHECKPOINT,
                        checkpoint_seconds: float = _CHECKPOINT_SECONDS,
-                       random_injection: int = _INJECTION):
+                       random_injection: int = _INJECTION, extend: bool = _EXTEND):
     """AFPO of controllers for one fixed body (brain mutations only)."""
     _coopt("control-only", locals())
 

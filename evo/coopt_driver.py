@@ -262,6 +262,22 @@ def _differences(stored: dict, wanted: dict) -> list[str]:
     return [f"{k}: stored {a.get(k)!r}, requested {b.get(k)!r}" for k in names if a.get(k) != b.get(k)]
 
 
+def _extension(stored: dict, wanted: dict, out_dir: Path) -> dict:
+    """The stored manifest as an invocation of ``wanted``'s length, when ``wanted`` runs the
+    stored runs on to more generations (``wanted`` then records the lengths extended from);
+    refuses to shorten. A run's generations never depend on how many follow, so the records
+    are those of an invocation of the longer length from the start."""
+    before = stored.get("config", {}).get("generations")
+    after = wanted["config"]["generations"]
+    if not isinstance(before, int) or before == after:
+        return stored
+    if after < before:
+        raise CooptConfigError(f"{out_dir} holds {before:,} generations; --extend only lengthens "
+                               f"runs, not to {after:,}: use a new --out directory")
+    wanted["extended_from"] = [*stored.get("extended_from", []), before]
+    return {**stored, "config": {**stored["config"], "generations": after}, "complete": False}
+
+
 def _intact(out_dir: Path, config: CooptConfig) -> bool:
     """Whether a finished invocation still has every chunk and final table (one moved aside is
     recomputed by a rerun)."""
@@ -476,7 +492,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
               num_cpus: int | None = None, workers: int | None = None,
               episodes_per_s: float | None = None, calibrate_first: bool = True,
               log: Callable[[str], None] | None = None, checkpoint_seconds: float = 300.0,
-              **ray_options) -> CooptSummary:
+              extend: bool = False, **ray_options) -> CooptSummary:
     """Runs (or resumes) every run of a co-optimization into ``out_dir``.
 
     Before starting it reports the cost (episodes, env steps) and an estimated time from
@@ -498,6 +514,9 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         log: receives the report lines (default: stderr).
         checkpoint_seconds: work after which a chunk and a checkpoint are also written
             between the ``checkpoint_every`` ones (0: only those); never changes a record.
+        extend: if ``out_dir`` holds this invocation with fewer generations, run its runs on
+            to ``config.generations`` (the records equal a run of that length from the start;
+            the stored files gain a chunk boundary where the shorter run ended).
         **ray_options: passed to ``RayExecutor`` (cpus_per_task, gpus_per_task, ...).
 
     Returns:
@@ -519,11 +538,16 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
     source = fitness_source(config, evaluate)
     manifest = _manifest(config, source)
     if stored is not None:
+        stored = _extension(stored, manifest, out_dir) if extend else stored
+        if "extended_from" in stored:
+            manifest.setdefault("extended_from", stored["extended_from"])
         diff = _differences(stored, manifest)
         if diff:
+            hint = (" (or --extend, to run the stored runs on to the requested generations)"
+                    if [d.split(":")[0] for d in diff] == ["generations"] else "")
             raise CooptConfigError(f"{out_dir} already holds another co-optimization; differing "
                                    f"fields: {'; '.join(diff)}. Use a new --out directory or the "
-                                   "stored settings.")
+                                   f"stored settings{hint}.")
         if stored.get("complete") and _intact(out_dir, config):
             log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
                 f"co-optimization are complete in {out_dir}")
@@ -540,7 +564,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
     with locking.hold_directory(out_dir, f"coopt {config.algorithm}", log):
         out_dir.mkdir(parents=True, exist_ok=True)
         store.remove_partial_files(out_dir)
-        if stored is None:
+        if stored is None or stored.get("extended_from") != manifest.get("extended_from"):
             store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
         states = _load_checkpoint(out_dir, optimizer, config.runs)
         first = _resume_point(out_dir, states, config)

@@ -283,6 +283,27 @@ def test_a_lost_checkpoint_recomputes_into_the_stored_chunks_whatever_wrote_them
     assert_same_records(tables(tmp_path), tables(outputs["mip"]))
 
 
+@pytest.mark.parametrize("algorithm", ["afpo", "control-only"])
+def test_extend_runs_stored_runs_on_to_the_records_of_a_longer_invocation(outputs, landscape,
+                                                                          tmp_path, monkeypatch,
+                                                                          algorithm):
+    quiet(small_config(algorithm, landscape, generations=7), tmp_path)
+    with pytest.raises(CooptConfigError, match=r"generations: stored 7, requested 12.*--extend"):
+        quiet(small_config(algorithm, landscape), tmp_path)
+    failing_writes(monkeypatch, "^pool-", 1, DISK_FULL)      # the extension stops midway ...
+    with pytest.raises(store.RecordWriteError):
+        quiet(small_config(algorithm, landscape), tmp_path, extend=True)
+    monkeypatch.undo()
+    summary, lines = quiet(small_config(algorithm, landscape), tmp_path)  # ... and resumes
+    assert summary.first_generation == 8 and "resuming at generation 8" in lines[0]
+    assert_same_records(tables(tmp_path), tables(outputs[algorithm]))
+    manifest = rec.read_coopt_manifest(tmp_path)
+    assert manifest["complete"] and manifest["config"]["generations"] == 12
+    assert manifest["extended_from"] == [7]
+    with pytest.raises(CooptConfigError, match="only lengthens runs, not to 7"):
+        quiet(small_config(algorithm, landscape, generations=7), tmp_path, extend=True)
+
+
 # --- errors -------------------------------------------------------------------------------------
 
 def test_a_finished_invocation_is_not_rerun(outputs):
@@ -366,6 +387,13 @@ def test_cli_morph_only_and_one_line_errors(landscape, tmp_path):
     from typer.testing import CliRunner
     sys.path.insert(0, str(ROOT))
     import cli
+    longer = ["coopt", "morph-only", "--landscape", str(landscape), "--grid", "2x2", "--runs", "3",
+              "--generations", "30", "--out", str(out)]
+    refused = CliRunner().invoke(cli.app, longer)
+    assert refused.exit_code == 2 and "--extend" in refused.stderr
+    extended = CliRunner().invoke(cli.app, [*longer, "--extend"])
+    assert extended.exit_code == 0, extended.stderr
+    assert len(rec.load_pool(out)) == 3 * (10 + 30 * 21)
     for args, message in [
         (("afpo", "--grid", "2x2", "--runs", "0"), "--runs must be >= 1"),
         (("mip", "--run-ids", "1,x"), "--run-ids must be"),
