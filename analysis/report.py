@@ -230,5 +230,7 @@ def write_report(results: list[Result], skipped: dict[str, str], inputs: Inputs,
     path.write_text("\n".join(parts), encoding="utf-8")
     (out_dir / "report.json").write_text(json.dumps(
         {"analyses": [r.name for r in results], "skipped": skipped,
-         "figures": {r.name: [p.name for p in r.figures] for r in results}}, indent=1) + "\n")
+         "figures": {r.name: [p.name for p in r.figures] for r in results},
+         "inputs": {"landscape": str(lscape.directory), "runs": [str(d) for d in inputs.run_dirs]}},
+        indent=1) + "\n")
     return path

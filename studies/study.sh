@@ -4,13 +4,15 @@
 # rerun after any stop and finished jobs return at once; logs go to studies/GRID/logs/, one
 # file per job. Co-optimizer budgets: RUNS (default 20) x GENERATIONS (default 500);
 # control-only: CONTROL_RUNS (default 5) runs of the same length on each of T's 5 best bodies.
+# A larger GENERATIONS than stored runs the stored runs on (coopt --extend), and what depends
+# on them (T, its 5 best bodies, the analysis) is redone.
 set -eu
 GRID=$1 SWEEP=$2
 cd "$(dirname "$0")/.."
 source studies/jobs.sh
 S=studies/$GRID
 G="--grid $GRID --seed 0"
-BUDGET="--generations ${GENERATIONS:-500} --checkpoint-every 50"
+BUDGET="--generations ${GENERATIONS:-500} --checkpoint-every 50 --extend"
 
 # 1. The landscape: every viable body's controller trained by the paper's trainer.
 job $S landscape sweep $G $SWEEP --out $S/landscape
@@ -24,16 +26,18 @@ done
 wait_all
 # 3. Morphology-only evolution at the paper's settings (100 runs, population 10, 1,000 generations).
 job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
-# 4. The updated landscape T, and control-only runs on its five best bodies.
+# 4. The updated landscape T (rebuilt each time: seconds, and identical files when the runs
+#    are unchanged), and control-only runs on its five best bodies.
 RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-map-elites --runs $S/coopt-mip"
-[ -d $S/landscape-updated ] || job $S landscape-updated landscape update --landscape $S/landscape \
-    $RUNS_DIRS --out $S/landscape-updated
-for body in $($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only); do
+rm -rf $S/landscape-updated
+job $S landscape-updated landscape update --landscape $S/landscape $RUNS_DIRS --out $S/landscape-updated
+BODIES=$($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only)
+for body in $BODIES; do
     job $S control-only-$body coopt control-only --morphology $body $G --runs ${CONTROL_RUNS:-5} \
         $BUDGET --out $S/control-only-$body &
 done
 wait_all
-# 5. Every analysis and the report, the records in file-name order (as tests/test_studies.py
-#    reruns it).
-ALL=$(for d in $S/coopt-* $S/control-only-*; do echo "--runs $d"; done)
+# 5. Every analysis and the report, the records in this order (analysis/report.json names them;
+#    tests/test_studies.py reruns it from there).
+ALL=$(for d in $S/coopt-* $(for b in $BODIES; do echo $S/control-only-$b; done); do echo "--runs $d"; done)
 job $S analysis analyze all --landscape $S/landscape $ALL --out $S/analysis

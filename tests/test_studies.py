@@ -8,20 +8,23 @@ import pytest
 
 from analysis import report
 
-STUDIES = Path(__file__).resolve().parents[1] / "studies"
-ANALYSED = sorted(p.parents[1] for p in STUDIES.glob("*/analysis/report.html"))
+ROOT = Path(__file__).resolve().parents[1]
+ANALYSED = sorted(p.parents[1] for p in (ROOT / "studies").glob("*/analysis/report.json"))
 
 
-def record_dirs(study: Path) -> list[Path]:
-    """The study's co-optimization records in the order studies/study.sh gives them."""
-    return sorted(study.glob("coopt-*")) + sorted(study.glob("control-only-*"))
+def inputs(study: Path) -> tuple[Path, list[Path]]:
+    """The landscape and the co-optimization records the committed analysis was computed from,
+    in its order (``report.json`` names them relative to the repository root)."""
+    named = json.loads((study / "analysis" / "report.json").read_text())["inputs"]
+    return ROOT / named["landscape"], [ROOT / d for d in named["runs"]]
 
 
 @pytest.mark.skipif(not ANALYSED, reason="no analysed study is committed")
 @pytest.mark.parametrize("study", ANALYSED, ids=[p.name for p in ANALYSED])
 def test_analyze_all_reproduces_the_committed_numbers(study, tmp_path):
-    results, skipped, _ = report.analyze("all", study / "landscape", record_dirs(study),
-                                         tmp_path, cache_dir=tmp_path / "cache")
+    landscape, runs = inputs(study)
+    results, skipped, _ = report.analyze("all", landscape, runs, tmp_path,
+                                         cache_dir=tmp_path / "cache")
     assert not skipped, skipped
     for result in results:
         name = f"{result.name}.json"
