@@ -4,4 +4,4 @@
 # A co-optimization's checkpoint is not committed: let each one finish on the machine that
 # started it (a rerun elsewhere recomputes it from generation 0, checking the stored chunks).
 cd "$(dirname "$0")/.."
-studies/2x2/trainers.sh && studies/2x3/run.sh && studies/2x2/run.sh
+studies/2x2/run.sh && studies/2x2/trainers.sh && studies/2x3/run.sh

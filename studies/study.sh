@@ -28,7 +28,7 @@ wait_all
 job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
 # 4. The updated landscape T (rebuilt each time: seconds, and identical files when the runs
 #    are unchanged), and control-only runs on its five best bodies.
-RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-map-elites --runs $S/coopt-mip"
+RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-mip --runs $S/coopt-map-elites"
 rm -rf $S/landscape-updated
 job $S landscape-updated landscape update --landscape $S/landscape $RUNS_DIRS --out $S/landscape-updated
 BODIES=$($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only)
