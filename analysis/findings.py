@@ -36,8 +36,8 @@ def _per_algorithm(numbers: dict, key: str, fmt: str = "{}") -> str:
 
 def _ranking(n: dict) -> str:
     start = n["stays_above_0_9_from"]
-    label = {"top_100": "all", "top_5": "top 5%", "top_1": "top 1%"}
-    parts = [f"{label[k]} {'never' if start[k] is None else start[k]}" for k in label]
+    subsets = {"top_100": "all", "top_5": "top 5%", "top_1": "top 1%"}
+    parts = [f"{name} {'never' if start[k] is None else start[k]}" for k, name in subsets.items()]
     return f"Spearman ≥ 0.9 from generation: {', '.join(parts)} (of {n['n_generations']})"
 
 
