@@ -657,14 +657,16 @@ def analyze_compare(a: Path = typer.Option(..., help="the first landscape direct
                     labels: str = typer.Option("", help="LABEL_A,LABEL_B for the figure (default: "
                                                "the directory names)"),
                     name: str = typer.Option("compare", help="stem of the JSON and PNG files"),
-                    out: Path = typer.Option(Path("runs/analysis"), help="output directory")):
+                    out: Path = typer.Option(Path("runs/analysis"), help="output directory"),
+                    common: bool = typer.Option(False, help="compare the bodies both hold (e.g. "
+                                                "a replicate sweep of some of the bodies)")):
     """Two landscapes of the same bodies (e.g. two trainers): gain per body, rank agreement."""
     from analysis.landscape_compare import compare_landscapes
     pair = tuple(labels.split(",")) if labels else None
     if pair is not None and len(pair) != 2:
         _fail(f"--labels must be two comma-separated names; got {labels!r}")
     try:
-        result = compare_landscapes(a, b, out, labels=pair, name=name)
+        result = compare_landscapes(a, b, out, labels=pair, name=name, common=common)
     except _user_errors() as err:
         _fail(str(err))
     typer.echo(result.summary)

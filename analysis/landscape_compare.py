@@ -90,25 +90,33 @@ def plot_comparison(a, b, numbers: dict, labels: tuple[str, str], path) -> Path:
 
 
 def compare_landscapes(dir_a, dir_b, out_dir, labels: tuple[str, str] | None = None,
-                       name: str = "compare") -> Result:
+                       name: str = "compare", common: bool = False) -> Result:
     """Compares two landscape directories of the same bodies; writes NAME.json and NAME.png.
 
+    ``common`` compares the bodies both hold instead (e.g. a replicate sweep of a selection
+    against the whole landscape); the JSON then says so (``"bodies": "common"``).
+
     Raises:
-        ValueError: if the two hold different bodies or grids, or non-finite fitness.
+        ValueError: if the two hold different bodies (without ``common``) or grids, fewer than
+            three common bodies, or non-finite fitness.
     """
     a, b = load(dir_a), load(dir_b)
     labels = labels or (Path(dir_a).name, Path(dir_b).name)
-    if a.grid != b.grid or not np.array_equal(a.ids, b.ids):
+    ids = np.intersect1d(a.ids, b.ids) if common else a.ids
+    if a.grid != b.grid or (not common and not np.array_equal(a.ids, b.ids)) or len(ids) < 3:
         raise ValueError(f"{dir_a} and {dir_b} hold different bodies ({len(a.ids):,} {a.grid} "
-                         f"against {len(b.ids):,} {b.grid}); compare landscapes of one selection")
-    for land in (a, b):
-        if not np.isfinite(land.initial).all():
+                         f"against {len(b.ids):,} {b.grid}, {len(ids):,} in common); compare "
+                         "landscapes of one selection" + ("" if common else ", or pass --common"))
+    fitness_a, fitness_b = a.initial[a.index_of(ids)], b.initial[b.index_of(ids)]
+    for land, fitness in ((a, fitness_a), (b, fitness_b)):
+        if not np.isfinite(fitness).all():
             raise ValueError(f"{land.directory}: non-finite best_fitness; cannot rank it")
-    numbers = {"labels": list(labels), **compare_numbers(a.ids, a.initial, b.initial)}
-    figure = plot_comparison(a.initial, b.initial, numbers, labels, Path(out_dir) / f"{name}.png")
+    numbers = {"labels": list(labels), "bodies": "common" if common else "all",
+               **compare_numbers(ids, fitness_a, fitness_b)}
+    figure = plot_comparison(fitness_a, fitness_b, numbers, labels, Path(out_dir) / f"{name}.png")
     summary = (f"{labels[1]} against {labels[0]} on {numbers['n_bodies']} bodies: median gain "
                f"{numbers['median_gain']:+.3f}, {numbers['share_improved']:.0%} improved; Spearman "
-               f"{numbers['spearman_all']['rho']:.3f} over all bodies, "
+               f"{numbers['spearman_all']['rho']:.3f} over all {'common ' if common else ''}bodies, "
                f"{numbers['spearman_top_union']['rho']:.3f} over the top "
                f"{numbers['top_fraction']:.0%} of either")
     result = Result(name, numbers, [figure], summary)

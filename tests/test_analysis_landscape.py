@@ -145,3 +145,23 @@ def test_compare_landscapes_measures_gain_and_rank_agreement(land_dir, tmp_path)
     other = write_fake_landscape(tmp_path / "other", "2x3", generations=3)
     with pytest.raises(ValueError, match="hold different bodies"):
         compare_landscapes(land_dir, other, tmp_path / "out")
+
+
+def test_compare_on_common_bodies_takes_each_bodys_own_values(land_dir, tmp_path):
+    from analysis.landscape_compare import compare_landscapes
+    table = records.read_landscape_table(land_dir)
+    a = table["best_fitness"].to_numpy()
+    rows = np.arange(1, len(a), 3)                          # a replicate of every third body
+    part = table.take(rows)
+    part = part.set_column(part.schema.get_field_index("best_fitness"), "best_fitness",
+                           pa.array(a[rows] + np.arange(len(rows)) % 2))   # +1 on every other
+    b_dir = tmp_path / "part"
+    b_dir.mkdir()
+    records.write_manifest(b_dir, records.read_manifest(land_dir))
+    records.write_table_atomic(part, b_dir / records.chunk_name(0, len(rows)))
+    with pytest.raises(ValueError, match="or pass --common"):
+        compare_landscapes(land_dir, b_dir, tmp_path / "out")
+    n = compare_landscapes(land_dir, b_dir, tmp_path / "out", common=True).numbers
+    assert n["bodies"] == "common" and n["n_bodies"] == len(rows)
+    assert n["share_improved"] == pytest.approx(np.mean(np.arange(len(rows)) % 2 == 1))
+    assert n["max_gain"] == pytest.approx(1.0) and n["min_gain"] == 0.0
