@@ -20,9 +20,19 @@ from analysis.stats import top_fraction_rows
 TOP_FRACTION = 0.1
 
 
+MIN_RANKED = 5  # fewer bodies give no rank correlation worth quoting (two always give +-1)
+
+
 def _spearman(a: np.ndarray, b: np.ndarray) -> dict:
+    if len(a) < MIN_RANKED:
+        return {"n": int(len(a)), "rho": None, "p_value": None}
     rho, p = stats.spearmanr(a, b)
     return {"n": int(len(a)), "rho": float(rho), "p_value": float(p)}
+
+
+def _rho(numbers: dict, key: str) -> str:
+    rho = numbers[key]["rho"]
+    return "n/a" if rho is None else f"{rho:.3f}"
 
 
 def compare_numbers(ids, a: np.ndarray, b: np.ndarray, top_fraction: float = TOP_FRACTION) -> dict:
@@ -72,8 +82,8 @@ def plot_comparison(a, b, numbers: dict, labels: tuple[str, str], path) -> Path:
     left.plot([lo, hi], [lo, hi], color="k", lw=0.8, ls="--")
     left.set_xlabel(f"{labels[0]}: {figures.FITNESS}")
     left.set_ylabel(f"{labels[1]}")
-    s_all, s_top = numbers["spearman_all"]["rho"], numbers["spearman_top_union"]["rho"]
-    left.set_title(f"Spearman {s_all:.2f} (all), {s_top:.2f} (top)", fontsize=10)
+    left.set_title(f"Spearman {_rho(numbers, 'spearman_all')} (all), "
+                   f"{_rho(numbers, 'spearman_top_union')} (top)", fontsize=10)
     left.legend(fontsize=8, loc="upper left")
     gain = b - a
     right.hist(gain, bins=40, color="#0072B2")
@@ -116,8 +126,8 @@ def compare_landscapes(dir_a, dir_b, out_dir, labels: tuple[str, str] | None = N
     figure = plot_comparison(fitness_a, fitness_b, numbers, labels, Path(out_dir) / f"{name}.png")
     summary = (f"{labels[1]} against {labels[0]} on {numbers['n_bodies']} bodies: median gain "
                f"{numbers['median_gain']:+.3f}, {numbers['share_improved']:.0%} improved; Spearman "
-               f"{numbers['spearman_all']['rho']:.3f} over all {'common ' if common else ''}bodies, "
-               f"{numbers['spearman_top_union']['rho']:.3f} over the top "
+               f"{_rho(numbers, 'spearman_all')} over all {'common ' if common else ''}bodies, "
+               f"{_rho(numbers, 'spearman_top_union')} over the top "
                f"{numbers['top_fraction']:.0%} of either")
     result = Result(name, numbers, [figure], summary)
     result.write_json(out_dir)

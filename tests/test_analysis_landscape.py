@@ -165,3 +165,4 @@ def test_compare_on_common_bodies_takes_each_bodys_own_values(land_dir, tmp_path
     assert n["bodies"] == "common" and n["n_bodies"] == len(rows)
     assert n["share_improved"] == pytest.approx(np.mean(np.arange(len(rows)) % 2 == 1))
     assert n["max_gain"] == pytest.approx(1.0) and n["min_gain"] == 0.0
+    assert n["spearman_top_by_a"]["n"] < 5 and n["spearman_top_by_a"]["rho"] is None  # too few

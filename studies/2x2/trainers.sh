@@ -20,3 +20,9 @@ job $S compare-pgpe analyze compare --a $S/landscape --b $S/landscape-pgpe \
     --labels "paper AFPO,PGPE" --name pgpe-vs-afpo --out $S/trainers
 job $S compare-v1 analyze compare --a $S/landscape-v1 --b $S/landscape \
     --labels "trainer v1,paper AFPO (v2)" --name afpo-v2-vs-v1 --out $S/trainers
+# The noise floor: the paper's AFPO again with another seed on the 20 bodies in the top 10% of
+# either landscape (top-either-ids.txt), against seed 0 on those bodies.
+job $S landscape-seed1-top sweep --grid 2x2 --seed 1 --generations 300 --pop 20 --batch-size 20 \
+    --chunk-size 20 --ids $S/top-either-ids.txt --out $S/landscape-seed1-top
+job $S compare-seed1 analyze compare --a $S/landscape --b $S/landscape-seed1-top --common \
+    --labels "paper AFPO seed 0,paper AFPO seed 1" --name afpo-seed1-vs-seed0-top --out $S/trainers
