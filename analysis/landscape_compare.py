@@ -18,8 +18,6 @@ from analysis.result import Result
 from analysis.stats import top_fraction_rows
 
 TOP_FRACTION = 0.1
-
-
 MIN_RANKED = 5  # fewer bodies give no rank correlation worth quoting (two always give +-1)
 
 

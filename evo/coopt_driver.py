@@ -262,20 +262,19 @@ def _differences(stored: dict, wanted: dict) -> list[str]:
     return [f"{k}: stored {a.get(k)!r}, requested {b.get(k)!r}" for k in names if a.get(k) != b.get(k)]
 
 
-def _extension(stored: dict, wanted: dict, out_dir: Path) -> dict:
-    """The stored manifest as an invocation of ``wanted``'s length, when ``wanted`` runs the
-    stored runs on to more generations (``wanted`` then records the lengths extended from);
-    refuses to shorten. A run's generations never depend on how many follow, so the records
-    are those of an invocation of the longer length from the start."""
+def _extension(stored: dict, generations: int, out_dir: Path) -> dict:
+    """The stored manifest lengthened to ``generations`` (the length it had appended to
+    ``extended_from``), or ``stored`` itself when it has that length; refuses to shorten. A
+    run's generations never depend on how many follow, so the records are those of an
+    invocation of the longer length from the start."""
     before = stored.get("config", {}).get("generations")
-    after = wanted["config"]["generations"]
-    if not isinstance(before, int) or before == after:
+    if not isinstance(before, int) or before == generations:
         return stored
-    if after < before:
+    if generations < before:
         raise CooptConfigError(f"{out_dir} holds {before:,} generations; --extend only lengthens "
-                               f"runs, not to {after:,}: use a new --out directory")
-    wanted["extended_from"] = [*stored.get("extended_from", []), before]
-    return {**stored, "config": {**stored["config"], "generations": after}, "complete": False}
+                               f"runs, not to {generations:,}: use a new --out directory")
+    return {**stored, "config": {**stored["config"], "generations": generations},
+            "complete": False, "extended_from": [*stored.get("extended_from", []), before]}
 
 
 def _intact(out_dir: Path, config: CooptConfig) -> bool:
@@ -537,10 +536,11 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
     stored = _check_out_dir(out_dir)
     source = fitness_source(config, evaluate)
     manifest = _manifest(config, source)
+    on_disk = stored
     if stored is not None:
-        stored = _extension(stored, manifest, out_dir) if extend else stored
+        stored = _extension(stored, config.generations, out_dir) if extend else stored
         if "extended_from" in stored:
-            manifest.setdefault("extended_from", stored["extended_from"])
+            manifest["extended_from"] = stored["extended_from"]
         diff = _differences(stored, manifest)
         if diff:
             hint = (" (or --extend, to run the stored runs on to the requested generations)"
@@ -564,7 +564,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
     with locking.hold_directory(out_dir, f"coopt {config.algorithm}", log):
         out_dir.mkdir(parents=True, exist_ok=True)
         store.remove_partial_files(out_dir)
-        if stored is None or stored.get("extended_from") != manifest.get("extended_from"):
+        if stored is None or stored is not on_disk:  # new, or lengthened by --extend
             store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
         states = _load_checkpoint(out_dir, optimizer, config.runs)
         first = _resume_point(out_dir, states, config)
