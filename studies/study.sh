@@ -6,6 +6,8 @@
 # control-only: CONTROL_RUNS (default 5) runs of the same length on each of T's 5 best bodies.
 # A larger GENERATIONS than stored runs the stored runs on (coopt --extend), and what depends
 # on them (T, its 5 best bodies, the analysis) is redone.
+# STEPS picks steps (default all: "landscape coopt morph-only control-only analysis"); the
+# co-optimizers need no landscape, so STEPS=coopt runs them before the landscape exists.
 set -eu
 GRID=$1 SWEEP=$2
 cd "$(dirname "$0")/.."
@@ -13,31 +15,45 @@ source studies/jobs.sh
 S=studies/$GRID
 G="--grid $GRID --seed 0"
 BUDGET="--generations ${GENERATIONS:-500} --checkpoint-every 50 --extend"
+STEPS=" ${STEPS:-landscape coopt morph-only control-only analysis} "
+step() { [[ $STEPS == *" $1 "* ]]; }
 
 # 1. The landscape: every viable body's controller trained by the paper's trainer.
-job $S landscape sweep $G $SWEEP --out $S/landscape
+if step landscape; then
+    job $S landscape sweep $G $SWEEP --out $S/landscape
+fi
 # 2. The three co-optimizers at the paper's settings (population 20, one random individual per
 #    generation), fewer runs and generations.
 #    One process keeps about one core busy (much of a generation is serial Python), so the
 #    three run side by side.
-for algorithm in afpo mip map-elites; do
-    job $S coopt-$algorithm coopt $algorithm $G --runs ${RUNS:-20} $BUDGET --out $S/coopt-$algorithm &
-done
-wait_all
+if step coopt; then
+    for algorithm in afpo mip map-elites; do
+        job $S coopt-$algorithm coopt $algorithm $G --runs ${RUNS:-20} $BUDGET --out $S/coopt-$algorithm &
+    done
+    wait_all
+fi
 # 3. Morphology-only evolution at the paper's settings (100 runs, population 10, 1,000 generations).
-job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
+if step morph-only; then
+    job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
+fi
 # 4. The updated landscape T (rebuilt each time: seconds, and identical files when the runs
 #    are unchanged), and control-only runs on its five best bodies.
-RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-mip --runs $S/coopt-map-elites"
-rm -rf $S/landscape-updated
-job $S landscape-updated landscape update --landscape $S/landscape $RUNS_DIRS --out $S/landscape-updated
-BODIES=$($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only)
-for body in $BODIES; do
-    job $S control-only-$body coopt control-only --morphology $body $G --runs ${CONTROL_RUNS:-5} \
-        $BUDGET --out $S/control-only-$body &
-done
-wait_all
+if step control-only || step analysis; then
+    RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-mip --runs $S/coopt-map-elites"
+    rm -rf $S/landscape-updated
+    job $S landscape-updated landscape update --landscape $S/landscape $RUNS_DIRS --out $S/landscape-updated
+    BODIES=$($PY cli.py landscape best --dir $S/landscape-updated --n 5 --ids-only)
+fi
+if step control-only; then
+    for body in $BODIES; do
+        job $S control-only-$body coopt control-only --morphology $body $G --runs ${CONTROL_RUNS:-5} \
+            $BUDGET --out $S/control-only-$body &
+    done
+    wait_all
+fi
 # 5. Every analysis and the report, the records in this order (analysis/report.json names them;
 #    tests/test_studies.py reruns it from there).
-ALL=$(for d in $S/coopt-* $(for b in $BODIES; do echo $S/control-only-$b; done); do echo "--runs $d"; done)
-job $S analysis analyze all --landscape $S/landscape $ALL --out $S/analysis
+if step analysis; then
+    ALL=$(for d in $S/coopt-* $(for b in $BODIES; do echo $S/control-only-$b; done); do echo "--runs $d"; done)
+    job $S analysis analyze all --landscape $S/landscape $ALL --out $S/analysis
+fi
