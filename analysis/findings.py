@@ -44,8 +44,9 @@ def _ranking(n: dict) -> str:
 def _distribution(n: dict) -> str:
     f = n["functional"]
     share = n["n_nonfunctional"] / n["n_bodies"]
-    return (f"{share:.0%} below -4.4; functional mean {f['mean']:.2f}, median {f['median']:.2f}; "
-            f"best {n['max']:.2f}")
+    functional = (f"functional mean {f['mean']:.2f}, median {f['median']:.2f}" if f["count"]
+                  else "no functional body")
+    return f"{share:.0%} below -4.4; {functional}; best {n['max']:.2f}"
 
 
 def _ruggedness(n: dict) -> str:

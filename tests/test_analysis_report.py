@@ -141,3 +141,14 @@ def test_findings_table_reads_each_study_from_its_json(study, tmp_path):
     assert any(line.startswith("| Run champions near-optimal") and f"| {near} of " in line for line in lines)
     with pytest.raises(ValueError, match="no such analysis directory"):
         findings_table({"x": tmp_path / "missing"})
+
+
+def test_findings_table_reads_a_landscape_without_functional_bodies(tmp_path):
+    """A landscape trained too briefly has no body above -4.4: its distribution finding says so
+    instead of failing on the missing functional statistics."""
+    from analysis.findings import findings_table
+    numbers = {"n_bodies": 10, "n_nonfunctional": 10, "max": -4.82, "functional": {"count": 0}}
+    (tmp_path / "distribution.json").write_text(json.dumps(numbers))
+    row = next(line for line in findings_table({"brief": tmp_path}).splitlines()
+               if line.startswith("| Fitness distribution"))
+    assert row.endswith("| 100% below -4.4; no functional body; best -4.82 |")
