@@ -12,7 +12,7 @@ set -eu
 GRID=$1 SWEEP=$2
 cd "$(dirname "$0")/.."
 source studies/jobs.sh
-S=studies/$GRID
+S=${STUDY_DIR:-studies/$GRID}   # STUDY_DIR: elsewhere, e.g. a smoke run at tiny budgets
 G="--grid $GRID --seed 0"
 BUDGET="--generations ${GENERATIONS:-500} --checkpoint-every 50 --extend"
 STEPS=" ${STEPS:-landscape coopt morph-only control-only analysis} "
