@@ -196,10 +196,11 @@ def test_ray_executor_matches_local(outputs, tmp_path):
     assert_same_records(tables(tmp_path), tables(outputs["map-elites"]))
 
 
-@pytest.mark.parametrize("overrides, seconds", [(dict(checkpoint_every=2), 300.0),
-                                                (dict(checkpoint_every=100), 1e-9)])
-def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path, overrides, seconds):
-    # the second: only time-based checkpoints (one per generation), none by generation count
+@pytest.mark.parametrize("overrides, seconds, first_checkpoint", [(dict(checkpoint_every=2), 300.0, 2),
+                                                                  (dict(checkpoint_every=100), 1e-9, 1)])
+def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path, overrides, seconds, first_checkpoint):
+    # the second: only time-based checkpoints (one per generation, the first after generation 0),
+    # none by generation count; first_checkpoint: generations stored when the first one is written
     script = textwrap.dedent(f"""
         import sys
         sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
@@ -221,7 +222,7 @@ def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path, overrid
     proc.wait()
     assert not rec.read_coopt_manifest(out)["complete"]
     stored = rec.stored_generations(out)
-    assert 2 <= stored < 13                                    # killed midway
+    assert first_checkpoint <= stored < 13                     # killed midway
     resumed = subprocess.run([sys.executable, "-c", script, str(out)], cwd=ROOT,
                              capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
