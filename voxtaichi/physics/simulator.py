@@ -56,6 +56,7 @@ class Simulator:
         self.max_steps_per_call, self.n_actions = max_steps_per_call, max_actions
         self.n_loaded = 0
         self.layout = local_layout(n_pts, n_spr, n_vox, precision, block_dim or default_block_dim(arch))
+        self.spread = cpu_spread(n) if arch == "cpu" else 1
         i32 = ti.i32
         # static description
         self.counts = ti.ndarray(i32, (n, 4))              # points, springs, surface, rigid
@@ -158,7 +159,7 @@ class Simulator:
         self._check_live()
         if not 1 <= n_env_steps <= self.max_steps_per_call:
             raise ValueError(f"n_env_steps must be in 1..{self.max_steps_per_call}, got {n_env_steps}")
-        _advance(n_env_steps, action_repeat or n_env_steps, self.layout, self.counts,
+        _advance(n_env_steps, action_repeat or n_env_steps, self.spread, self.layout, self.counts,
                  self.spring_i, self.spring_f, self.voxel_i, self.rigid, self.state,
                  self.spring_state, self.stored_state, self.status, self.action, self.history)
         return self.history.to_numpy()[:self.n_loaded, :n_env_steps]
@@ -204,6 +205,20 @@ CPU_BLOCK_DIM, GPU_BLOCK_DIM = 2, 64
 
 def default_block_dim(arch: str) -> int:
     return CPU_BLOCK_DIM if arch == "cpu" else GPU_BLOCK_DIM
+
+
+# Taichi 1.7's CPU runtime hands a parallel loop out to its threads in tasks of 512 iterations,
+# whatever block_dim says, so a loop over fewer robots runs on one thread (measured: 420 robots
+# on 2 threads took as much CPU time as wall time). `_advance` therefore spreads the robots
+# over at least CPU_TASKS_PER_THREAD such tasks per thread (idle indices in between).
+CPU_TASK_ITERATIONS, CPU_TASKS_PER_THREAD = 512, 4
+
+
+def cpu_spread(n_robots: int) -> int:
+    """Loop indices per robot in `_advance` on the CPU (1 once the robots fill the tasks)."""
+    threads = ti.lang.impl.current_cfg().cpu_max_num_threads
+    wanted = CPU_TASK_ITERATIONS * CPU_TASKS_PER_THREAD * threads
+    return max(1, -(-wanted // max(1, n_robots)))
 
 
 def local_layout(n_points: int, n_springs: int, n_voxels: int, precision: str,
@@ -282,41 +297,53 @@ def _save_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
 
 
 @ti.kernel
-def _advance(n_env_steps: ti.i32, action_repeat: ti.i32, layout: ti.template(), counts: nd,
-             spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd, state: nd, spring_state: nd,
-             stored_state: nd, status: nd, action: nd, history: nd):
+def _advance(n_env_steps: ti.i32, action_repeat: ti.i32, spread: ti.i32, layout: ti.template(),
+             counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd, state: nd,
+             spring_state: nd, stored_state: nd, status: nd, action: nd, history: nd):
     ti.loop_config(block_dim=layout.block_dim)
-    for b in range(counts.shape[0]):
-        n_points = counts[b, 0]
-        if status[b, 0] == RUNNING:
-            body = layout.body_type()
-            st = layout.state_type()
-            tmp = layout.scratch_type()
-            act = ti.Vector.zero(layout.real, layout.n_voxels)    # at most one per voxel
-            _load_body(b, body, counts, spring_i, spring_f, voxel_i, rigid)
-            _load_state(b, body, st, state, spring_state)
-            for k in range(n_env_steps):
-                if status[b, 0] == RUNNING and k % action_repeat == 0:
-                    for a in range(action.shape[2]):
-                        act[a] = action[b, k // action_repeat, a]
-                    apply_actions(body, st, act)
+    for t in range(counts.shape[0] * spread):     # robot t // spread at every spread-th index
+        if t % spread == 0:
+            _advance_robot(t // spread, n_env_steps, action_repeat, layout, counts, spring_i,
+                           spring_f, voxel_i, rigid, state, spring_state, stored_state, status,
+                           action, history)
+
+
+@ti.func
+def _advance_robot(b, n_env_steps, action_repeat, layout: ti.template(), counts: ti.template(),
+                   spring_i: ti.template(), spring_f: ti.template(), voxel_i: ti.template(),
+                   rigid: ti.template(), state: ti.template(), spring_state: ti.template(),
+                   stored_state: ti.template(), status: ti.template(), action: ti.template(),
+                   history: ti.template()):
+    n_points = counts[b, 0]
+    if status[b, 0] == RUNNING:
+        body = layout.body_type()
+        st = layout.state_type()
+        tmp = layout.scratch_type()
+        act = ti.Vector.zero(layout.real, layout.n_voxels)    # at most one per voxel
+        _load_body(b, body, counts, spring_i, spring_f, voxel_i, rigid)
+        _load_state(b, body, st, state, spring_state)
+        for k in range(n_env_steps):
+            if status[b, 0] == RUNNING and k % action_repeat == 0:
+                for a in range(action.shape[2]):
+                    act[a] = action[b, k // action_repeat, a]
+                apply_actions(body, st, act)
+            if status[b, 0] == RUNNING:
+                for _ in range(c.SUBSTEPS):
+                    if substep(body, st, tmp):
+                        status[b, 0] = UNSTABLE
+                        break
                 if status[b, 0] == RUNNING:
-                    for _ in range(c.SUBSTEPS):
-                        if substep(body, st, tmp):
-                            status[b, 0] = UNSTABLE
-                            break
-                    if status[b, 0] == RUNNING:
-                        status[b, 1] += 1
-                        for p in range(n_points):
-                            for d in ti.static(range(2)):
-                                stored_state[b, 0, p, d] = st.x[p, d]
-                                stored_state[b, 1, p, d] = st.v[p, d]
-                for p in range(n_points):
-                    for d in ti.static(range(2)):
-                        history[b, k, p, d] = stored_state[b, 0, p, d]
-            _save_state(b, body, st, state, spring_state)
-        else:
-            for k in range(n_env_steps):
-                for p in range(n_points):
-                    for d in ti.static(range(2)):
-                        history[b, k, p, d] = stored_state[b, 0, p, d]
+                    status[b, 1] += 1
+                    for p in range(n_points):
+                        for d in ti.static(range(2)):
+                            stored_state[b, 0, p, d] = st.x[p, d]
+                            stored_state[b, 1, p, d] = st.v[p, d]
+            for p in range(n_points):
+                for d in ti.static(range(2)):
+                    history[b, k, p, d] = stored_state[b, 0, p, d]
+        _save_state(b, body, st, state, spring_state)
+    else:
+        for k in range(n_env_steps):
+            for p in range(n_points):
+                for d in ti.static(range(2)):
+                    history[b, k, p, d] = stored_state[b, 0, p, d]
