@@ -77,14 +77,17 @@ class RayExecutor:
 
         if not ray.is_initialized():
             runtime_env = dict(self.runtime_env or {})
+            env_vars = dict(runtime_env.get("env_vars", {}))
+            # a task's simulator uses the CPUs the task reserves, not every core of its node
+            env_vars.setdefault("VOXTAICHI_THREADS", str(max(1, round(self.cpus_per_task))))
             if self.address is None:
-                env_vars = dict(runtime_env.get("env_vars", {}))
                 env_vars.setdefault("PYTHONPATH", _driver_pythonpath())
-                runtime_env["env_vars"] = env_vars
+            runtime_env["env_vars"] = env_vars
+            if self.address is None:
                 ray.init(num_cpus=self.num_cpus, include_dashboard=False, runtime_env=runtime_env,
                          log_to_driver=True)
             else:
-                ray.init(address=self.address, runtime_env=runtime_env or None)
+                ray.init(address=self.address, runtime_env=runtime_env)
             self._started = True
         return ray
 

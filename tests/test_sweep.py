@@ -319,6 +319,16 @@ def test_ray_executor_matches_local(tmp_path, reference):
     assert_same_rows(load_landscape(tmp_path, with_weights=True), reference)
 
 
+def test_ray_tasks_simulate_on_the_cpus_they_reserve():
+    """Each task's Taichi gets as many threads as the CPUs it reserves (not every core of the
+    node, which would oversubscribe it with one task per core)."""
+    pytest.importorskip("ray")
+    from evo.executors import RayExecutor
+    with RayExecutor(num_cpus=2, cpus_per_task=2) as runner:
+        [(_, threads)] = list(runner.map_unordered(os.getenv, [("VOXTAICHI_THREADS",)]))
+    assert threads == "2"
+
+
 def test_calibration_reports_measured_throughput(tmp_path):
     lines = []
     summary = run_sweep(toy_config(limit=4), tmp_path, evaluate=toy_evaluate, progress=False,
