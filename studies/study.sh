@@ -24,8 +24,8 @@ if step landscape; then
 fi
 # 2. The three co-optimizers at the paper's settings (population 20, one random individual per
 #    generation), fewer runs and generations.
-#    One process keeps about one core busy (much of a generation is serial Python), so the
-#    three run side by side.
+#    The three run side by side: a generation's controllers and task run in serial Python
+#    around the simulator, so side by side they keep the cores busier than one after another.
 if step coopt; then
     for algorithm in afpo mip map-elites; do
         job $S coopt-$algorithm coopt $algorithm $G --runs ${RUNS:-20} $BUDGET --out $S/coopt-$algorithm &
