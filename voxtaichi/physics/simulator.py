@@ -38,8 +38,8 @@ class Simulator:
         arch: Taichi arch name: "cpu" (default), "cuda", "vulkan", "metal".
         max_steps_per_call: most env steps one `step` call may run and record.
         max_actions: most actuators per robot.
-        block_dim: robots per block of the kernel's parallel loop (default: 2 on the CPU,
-            where robots differ widely in cost, 64 on GPUs).
+        block_dim: robots per block of the kernel's parallel loop on GPUs (default 64); Taichi's
+            CPU runtime ignores it (see `cpu_spread`).
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
