@@ -15,7 +15,7 @@ from typing import Optional
 
 import typer
 
-from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES
+from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES, THREADS_ENV
 from voxtaichi.tasks.walker import ACTION_REPEAT, CONTROL_PENALTY, MAX_ENV_STEPS
 
 # Plain help: paragraphs re-wrapped to the terminal, no type placeholders such as <bool>.
@@ -157,7 +157,7 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
     except ValueError as err:
         _fail(str(err))
     if threads:
-        os.environ["VOXTAICHI_THREADS"] = str(threads)
+        os.environ[THREADS_ENV] = str(threads)
     rows = bench_sim.run(sizes_, precisions_, control_steps, arch=arch.value,
                          log=lambda line: (_note if "warming up" in line else typer.echo)(line))
     bench_sim.print_evogym_ratio(rows, log=typer.echo)

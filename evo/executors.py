@@ -10,6 +10,8 @@ import os
 import sys
 from typing import Any, Callable, Iterator, Sequence
 
+from voxtaichi import runtime
+
 
 class LocalExecutor:
     """Runs tasks one after another in this process."""
@@ -77,13 +79,11 @@ class RayExecutor:
 
         if not ray.is_initialized():
             runtime_env = dict(self.runtime_env or {})
-            env_vars = dict(runtime_env.get("env_vars", {}))
+            env_vars = runtime_env["env_vars"] = dict(runtime_env.get("env_vars", {}))
             # a task's simulator uses the CPUs the task reserves, not every core of its node
-            env_vars.setdefault("VOXTAICHI_THREADS", str(max(1, round(self.cpus_per_task))))
+            env_vars.setdefault(runtime.THREADS_ENV, str(max(1, round(self.cpus_per_task))))
             if self.address is None:
                 env_vars.setdefault("PYTHONPATH", _driver_pythonpath())
-            runtime_env["env_vars"] = env_vars
-            if self.address is None:
                 ray.init(num_cpus=self.num_cpus, include_dashboard=False, runtime_env=runtime_env,
                          log_to_driver=True)
             else:

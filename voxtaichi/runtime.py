@@ -12,6 +12,7 @@ import os
 
 PRECISION_NAMES = ("f64", "f32")
 ARCH_NAMES = ("cpu", "cuda", "vulkan", "metal", "gpu")
+THREADS_ENV = "VOXTAICHI_THREADS"  # Taichi CPU threads of this process (unset or 0: all cores)
 
 _current: tuple[str, str, bool] | None = None
 generation = 0
@@ -49,7 +50,7 @@ def ensure(arch: str = "cpu", precision: str = "f64", debug: bool = False) -> in
     check_names(arch, precision)
     wanted = (arch, precision, debug)
     if _current != wanted:
-        threads = int(os.environ.get("VOXTAICHI_THREADS", "0")) or None
+        threads = int(os.environ.get(THREADS_ENV, "0")) or None
         ti_arch = getattr(ti, arch)
         kwargs = dict(arch=ti_arch, default_fp=real_type(precision), default_ip=ti.i32,
                       fast_math=False, debug=debug, log_level=ti.WARN)
