@@ -284,11 +284,17 @@ def landscape_import(raw: Path = typer.Option(..., help="raw_results.npy"),
 
 @landscape_app.command("verify")
 def landscape_verify(directory: Path = typer.Option(..., "--dir", help="landscape swept with --save-controllers"),
-                     sample: int = typer.Option(20, help="bodies to re-evaluate (0: all)"),
+                     sample: int = typer.Option(20, min=0, help="bodies to re-evaluate (0: all)"),
                      top: bool = typer.Option(True, help="the fittest bodies (--no-top: a seeded random sample)"),
                      seed: int = typer.Option(0, help="seed of the random sample"),
-                     precision: str = typer.Option("f64"), arch: str = typer.Option("cpu")):
-    """Re-evaluate stored best controllers and compare with the stored fitness."""
+                     precision: Optional[str] = typer.Option(None, metavar="f64|f32",
+                                                             help="of the re-evaluation (default: the sweep's)"),
+                     arch: str = typer.Option("cpu", help="Taichi arch of the re-evaluation")):
+    """Re-evaluate stored best controllers and compare with the stored fitness.
+
+    Exit 1 when a value differs on the sweep's own arch and precision (they reproduce to the
+    bit on any CPU); a sweep made on another arch or precision is compared and summarised.
+    """
     from evo.verify import reevaluate_landscape
     try:
         table = reevaluate_landscape(directory, sample=sample or None, seed=seed, top=top,
@@ -298,7 +304,12 @@ def landscape_verify(directory: Path = typer.Option(..., "--dir", help="landscap
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.17g}"))
     worst = float(table["difference"].abs().max())
     typer.echo(f"{len(table)} controllers re-evaluated; largest |difference| {worst:.3g}")
-    if worst > 0:
+    made, now = (table.attrs["stored_arch"], table.attrs["stored_precision"]), (arch, table.attrs["precision"])
+    if made != now:
+        typer.echo(f"stored on {made[0]} in {made[1]}, re-evaluated on {now[0]} in {now[1]}: closed "
+                   f"loops are chaotic, so values agree to the bit only on the same arch and precision; "
+                   f"median |difference| {float(table['difference'].abs().median()):.3g}")
+    elif worst > 0:
         raise typer.Exit(1)
 
 

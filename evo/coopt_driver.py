@@ -32,7 +32,8 @@ from evo import coopt_records as rec
 from evo import locking
 from evo import store
 from evo.coopt import LAYOUT_FIELDS, CooptConfig, CooptConfigError, CooptState, make_optimizer
-from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
+from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_second, evaluator_name,
+                            evaluator_version, resolve_evaluator)
 from evo.executors import make_executor
 from evo.population import MUTATIONS
 from evo.rng import PACKED_LEN
@@ -79,6 +80,9 @@ class SimulatorFitness:
 
     def name(self) -> str:
         return evaluator_name(self.evaluate)
+
+    def version(self) -> int | None:
+        return evaluator_version(self.evaluate)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -140,6 +144,10 @@ class LandscapeFitness:
 
     def name(self) -> str:
         return f"landscape:{self.source['column']}"
+
+    def version(self) -> None:
+        """No evaluator runs: the landscape's data (its sha256) pins the values."""
+        return None
 
 
 def fitness_source(config: CooptConfig, evaluate: Evaluator | None = None):
@@ -242,6 +250,7 @@ def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
 def _manifest(config: CooptConfig, source) -> dict:
     manifest = {"kind": rec.KIND, "algorithm": config.algorithm, "config": config.to_dict(),
                 "runs": list(config.runs), "evaluator": source.name(),
+                "evaluator_version": source.version(),
                 "n_params": config.n_params, "n_cells": config.n_cells,
                 "pool_columns": list(rec.POOL_COLUMNS), "complete": False}
     if isinstance(source, LandscapeFitness):
@@ -541,6 +550,8 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         stored = _extension(stored, config.generations, out_dir) if extend else stored
         if "extended_from" in stored:
             manifest["extended_from"] = stored["extended_from"]
+        if stored.get("evaluator") == manifest["evaluator"] and source.simulates:
+            check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
         diff = _differences(stored, manifest)
         if diff:
             hint = (" (or --extend, to run the stored runs on to the requested generations)"

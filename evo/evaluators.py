@@ -15,6 +15,16 @@ from typing import Callable
 
 Evaluator = Callable[..., dict]
 DEFAULT_EVALUATOR = "voxtaichi.evaluate_mlp"
+# What each version of the default evaluator's arithmetic was (voxtaichi.rollout.EVALUATOR_VERSION).
+# Records written before versions were recorded name the default evaluator without one: 1.
+EVALUATOR_VERSIONS = {
+    1: "NumPy einsum and exp in the controller, whose last bit depends on the CPU",
+    2: "the portable controller: the same bits on every CPU",
+}
+
+
+class EvaluatorVersionError(ValueError):
+    """Stored records were computed by another version of the evaluator than this checkout's."""
 
 
 def _voxtaichi():
@@ -46,6 +56,44 @@ def evaluator_name(evaluate: Evaluator | None) -> str:
     module = getattr(evaluate, "__module__", None) or type(evaluate).__module__
     name = getattr(evaluate, "__qualname__", None) or type(evaluate).__qualname__
     return f"{module}.{name}"
+
+
+def evaluator_version(evaluate: Evaluator | None) -> int | None:
+    """The arithmetic version of an evaluator: ``voxtaichi.rollout.EVALUATOR_VERSION`` for the
+    default one, else the callable's ``version`` attribute (None when it has none)."""
+    if evaluate is None or evaluate is getattr(_voxtaichi(), "evaluate_mlp", None):
+        from voxtaichi.rollout import EVALUATOR_VERSION
+
+        return EVALUATOR_VERSION
+    return getattr(evaluate, "version", None)
+
+
+def stored_evaluator_version(manifest: dict) -> int | None:
+    """The evaluator version a manifest's records were computed with (1 for the default
+    evaluator's records from before versions were recorded)."""
+    if "evaluator_version" in manifest:
+        return manifest["evaluator_version"]
+    return 1 if manifest.get("evaluator") == DEFAULT_EVALUATOR else None
+
+
+def check_evaluator_version(manifest: dict, version: int | None, directory) -> None:
+    """Refuses, in one line, records of another evaluator version than ``version``.
+
+    Their values are not wrong, but this checkout cannot reproduce them bit for bit, so
+    resuming would mix two evaluators in one record set and verifying would report chaos as
+    mismatches.
+
+    Raises:
+        EvaluatorVersionError: naming both versions and what to do.
+    """
+    stored = stored_evaluator_version(manifest)
+    if stored == version:
+        return
+    what = EVALUATOR_VERSIONS.get(stored, "unknown")
+    raise EvaluatorVersionError(
+        f"{directory}: computed by evaluator version {stored} ({what}); this checkout evaluates "
+        f"with version {version}, which gives other closed-loop fitness values: rerun into a new "
+        f"directory, or use a checkout of evaluator version {stored} to resume or verify it")
 
 
 def episodes_per_second(run_batch: Callable[[], object], n_episodes: int, repeats: int = 2) -> float:

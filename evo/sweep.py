@@ -29,7 +29,8 @@ import pyarrow as pa
 from evo import locking, records, store
 from evo.afpo import AFPOConfig, train_controllers
 from evo.es import ESConfig
-from evo.evaluators import Evaluator, episodes_per_second, evaluator_name, resolve_evaluator
+from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_second, evaluator_name,
+                            evaluator_version, resolve_evaluator)
 from evo.executors import make_executor
 from evo.mlp import grid_name, init_weights
 from evo.progress import default_log, format_duration
@@ -306,7 +307,7 @@ class SweepSummary:
 def _manifest(config: SweepConfig, evaluate, n_total: int) -> dict:
     return {"kind": "sweep", "trainer": config.trainer_config.manifest_entry(),
             "config": config.to_dict(), "evaluator": evaluator_name(evaluate),
-            "n_morphologies": n_total}
+            "evaluator_version": evaluator_version(evaluate), "n_morphologies": n_total}
 
 
 def _trainer_mismatch(stored: dict, wanted: dict, out_dir: Path) -> str | None:
@@ -352,6 +353,8 @@ def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> l
         mismatch = stored.get("kind") == "sweep" and _trainer_mismatch(stored, manifest["trainer"], out_dir)
         if mismatch:
             raise SweepConfigError(mismatch)
+        if stored.get("kind") == "sweep" and stored.get("evaluator") == manifest["evaluator"]:
+            check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
         diff = _differences(stored, manifest)
         if diff:
             raise SweepConfigError(

@@ -10,12 +10,13 @@ import numpy as np
 import pandas as pd
 
 from evo import records
-from evo.evaluators import Evaluator, resolve_evaluator
+from evo.evaluators import (Evaluator, check_evaluator_version, evaluator_name, evaluator_version,
+                            resolve_evaluator)
 from voxtaichi.morphology import bodies_from_ids
 
 
 def reevaluate_landscape(directory, sample: int | None = 20, seed: int = 0, top: bool = True,
-                         evaluate: Evaluator | None = None, precision: str = "f64",
+                         evaluate: Evaluator | None = None, precision: str | None = None,
                          arch: str = "cpu") -> pd.DataFrame:
     """Re-evaluates stored best controllers of a landscape.
 
@@ -25,15 +26,24 @@ def reevaluate_landscape(directory, sample: int | None = 20, seed: int = 0, top:
         seed: picks the sample when ``top`` is False.
         top: take the ``sample`` bodies of highest ``best_fitness`` (else a seeded sample).
         evaluate: the evaluator (default: voxtaichi.evaluate_mlp).
-        precision, arch: passed to the evaluator.
+        precision: of the re-evaluation (None: the sweep's own).
+        arch: of the re-evaluation. A sweep run on another arch (a GPU) is not expected to
+            agree to the bit; the table's ``attrs`` name both, so a caller can say so.
 
     Returns:
         One row per body: ``morphology_id``, ``stored`` and ``reevaluated`` fitness,
-        ``difference`` (reevaluated - stored).
+        ``difference`` (reevaluated - stored); ``attrs``: ``stored_arch``,
+        ``stored_precision``, ``arch``, ``precision``.
 
     Raises:
         LandscapeFileError: if the landscape holds no controllers.
+        EvaluatorVersionError: if the sweep was computed by another evaluator version.
     """
+    manifest = records.read_manifest(directory) or {}
+    if manifest.get("kind") == "sweep" and manifest.get("evaluator") == evaluator_name(evaluate):
+        check_evaluator_version(manifest, evaluator_version(evaluate), directory)
+    stored_config = manifest.get("config", {})
+    precision = precision or stored_config.get("precision", "f64")
     frame = records.load_landscape(directory, columns=["morphology_id", "grid", "best_fitness",
                                                        records.WEIGHTS])
     if frame.empty:
@@ -49,5 +59,8 @@ def reevaluate_landscape(directory, sample: int | None = 20, seed: int = 0, top:
     fitness = np.asarray(resolve_evaluator(evaluate)(bodies, weights, precision=precision,
                                                      arch=arch)["fitness"], np.float64)
     stored = frame["best_fitness"].to_numpy()
-    return pd.DataFrame({"morphology_id": frame["morphology_id"].to_numpy(), "stored": stored,
-                         "reevaluated": fitness, "difference": fitness - stored})
+    table = pd.DataFrame({"morphology_id": frame["morphology_id"].to_numpy(), "stored": stored,
+                          "reevaluated": fitness, "difference": fitness - stored})
+    table.attrs.update(stored_arch=stored_config.get("arch", "cpu"), arch=arch,
+                       stored_precision=stored_config.get("precision", "f64"), precision=precision)
+    return table

@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 
 from voxtaichi.morphology import grid_shape
+from voxtaichi.portable import batched_matvec, sigmoid
 from voxtaichi.tasks.walker import grid_observation_dim
 
 HIDDEN_DIM = 32
@@ -90,6 +91,28 @@ def mlp_dims(grid, hidden_dim: int = HIDDEN_DIM) -> MLPDims:
                    hidden_dim * obs_dim + hidden_dim + n_out * hidden_dim + n_out)
 
 
+class MLPBatch:
+    """N controllers laid out once for the portable forward pass (`voxtaichi.portable`).
+
+    Called once per control step of an episode batch, so the weights are transposed to the
+    layout `batched_matvec` sums in (reduced axis first, contiguous) once per batch, not
+    once per step. The forward pass rounds the same on every CPU: fixed-order sums of
+    products and a sigmoid made of correctly rounded operations.
+    """
+
+    def __init__(self, weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM):
+        w1, b1, w2, b2 = mlp_dims(grid, hidden_dim).split(np.asarray(weights, np.float64))
+        self._w1 = np.ascontiguousarray(np.moveaxis(w1, 2, 0))
+        self._w2 = np.ascontiguousarray(np.moveaxis(w2, 2, 0))
+        self._b1, self._b2 = b1, b2
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """sigmoid(W2 relu(W1 obs + b1) + b2): float64 [N, cells] in (0, 1)."""
+        pre = batched_matvec(self._w1, np.asarray(obs, np.float64)) + self._b1
+        hidden = np.where(pre > 0.0, pre, 0.0)
+        return sigmoid(batched_matvec(self._w2, hidden) + self._b2)
+
+
 def mlp_forward(weights: np.ndarray, obs: np.ndarray, grid,
                 hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
     """sigmoid(W2 relu(W1 obs + b1) + b2) for each robot: float [N, cells] in (0, 1).
@@ -98,8 +121,4 @@ def mlp_forward(weights: np.ndarray, obs: np.ndarray, grid,
         weights: float64 [N, W] flat parameters, one controller per robot.
         obs: float64 [N, obs_dim] padded observations.
     """
-    w1, b1, w2, b2 = mlp_dims(grid, hidden_dim).split(weights)
-    h = np.maximum(np.einsum("nij,nj->ni", w1, obs) + b1, 0.0)
-    z = np.einsum("nij,nj->ni", w2, h) + b2
-    with np.errstate(over="ignore"):            # exp overflow is the sigmoid's limit 0
-        return 1.0 / (1.0 + np.exp(-z))
+    return MLPBatch(weights, grid, hidden_dim)(obs)

@@ -11,10 +11,16 @@ from typing import Callable
 import numpy as np
 
 from voxtaichi.bodies import Bodies, compile_bodies
-from voxtaichi.mlp import mlp_dims, mlp_forward
+from voxtaichi.mlp import MLPBatch, mlp_dims
 from voxtaichi.physics.cache import STEPS_PER_CALL, SimulatorCache, thread_cache
 from voxtaichi.physics.constants import ACTION_LOW
 from voxtaichi.tasks import walker
+
+# Version of `evaluate_mlp`'s arithmetic, recorded in every manifest: the same inputs give the
+# same fitness, to the bit, exactly when the versions agree. 1: NumPy's einsum and exp (their
+# last bit depends on the CPU's vector extensions); 2: the portable forward pass
+# (`voxtaichi.portable`), the same bits on every CPU.
+EVALUATOR_VERSION = 2
 
 
 def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray],
@@ -173,9 +179,10 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     batch = compile_bodies(arr)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
     first_obs, first_actions = [], []
+    controller = MLPBatch(weights, grid)
 
     def policy(k, obs):
-        out = ACTION_LOW + mlp_forward(weights, obs, grid)
+        out = ACTION_LOW + controller(obs)
         if k < return_first_steps:
             first_obs.append(obs)
             first_actions.append(np.where(batch.actuator_cells >= 0,
