@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import figures, graph as mgraph
-from analysis.inputs import CooptRecords
+from analysis.inputs import CooptRecords, newborn
 from analysis.landscape import COOPTIMIZERS, Landscape, Update
 from analysis.landscape_stats import NEAR_OPTIMAL, complete_graph, threshold
 from analysis.result import Result
@@ -150,7 +150,7 @@ def _per_run_matrix(frame: pd.DataFrame, value: str, runs: list, n_generations: 
 
 def fitness_change_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords,
                            window: int = WINDOW, n_resamples: int = 1000) -> dict:
-    """Mean fitness change of body-mutation offspring per run and generation, observed
+    """Mean fitness change of each generation's new body-mutation offspring per run, observed
     (child - parent, as recorded) and in T (T(child body) - T(parent body)); a trailing
     ``window``-generation moving average per run; then the mean over runs with a 95% BCa
     bootstrap band. Non-finite observed fitness (failed evaluations) is left out."""
@@ -159,7 +159,7 @@ def fitness_change_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
     for source, pool in records.pools(*COOPTIMIZERS):
         parents = pool.drop_duplicates(["run", "uid"])[["run", "uid", "fitness", "body_id"]]
         parents.columns = ["run", "parent_uid", "parent_fitness", "parent_body"]
-        kids = pool[(pool["mutation"] == "body") & (pool["generation"] >= 1)]
+        kids = pool[(pool["mutation"] == "body") & (pool["generation"] >= 1) & newborn(pool)]
         kids = kids.merge(parents, on=["run", "parent_uid"], how="left", validate="many_to_one")
         if kids["parent_body"].isna().any():
             raise ValueError(f"{source.name}: body-mutation offspring whose parent is not in the pool table")
@@ -298,13 +298,16 @@ def counterfactual_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
         ``mean_accuracy_body``, ``mean_recall``, ``n_runs``, and ``replay_check``
         (generations replayed with the recorded fitness, and how many reproduce the records).
     """
-    out = {"algorithms": {}, "offspring": "mutation body or brain (random individuals excluded)"}
+    out = {"algorithms": {}, "offspring": "made in that generation by a body or brain mutation "
+                                          "(survivors of earlier generations and random "
+                                          "individuals excluded)"}
     parts: dict[str, list] = {}
     for source, pool in records.pools(*COOPTIMIZERS):
         f_true = _t(landscape, T, pool["body_id"])
         replayed, checks = replay_pool(source.algorithm, pool, f_true, check_generations)
         frame = pool[["run", "generation", "mutation", "selected"]].assign(replayed=replayed)
-        frame = frame[(frame["generation"] >= 1) & frame["mutation"].isin(["body", "brain"])]
+        frame = frame[(frame["generation"] >= 1) & frame["mutation"].isin(["body", "brain"])
+                      & newborn(pool)]
         same = frame["selected"].to_numpy() == frame["replayed"].to_numpy()
         frame = frame.assign(same=same, same_body=np.where(frame["mutation"] == "body", same, np.nan),
                              kept_if_cf=np.where(frame["replayed"], frame["selected"], np.nan))

@@ -23,6 +23,18 @@ CHAMPION_COLUMNS = {"run": np.int64, "uid": np.int64, "body_id": np.int64, "fitn
 BODY_BEST_COLUMNS = {"run": np.int64, "body_id": np.int64, "best_fitness": np.float64}
 
 
+def newborn(pool: pd.DataFrame) -> np.ndarray:
+    """bool (len(pool),): the row is its individual's first in its run, the generation it was
+    made in.
+
+    A parent carried into later pools keeps the ``mutation`` it was born with, so "generation
+    g's body-mutation offspring" are the rows of g with mutation ``body`` that are newborn;
+    without this, a long-lived parent is counted again in every generation it survives.
+    """
+    first = pool.groupby(["run", "uid"], sort=False)["generation"].transform("min")
+    return pool["generation"].to_numpy(np.int64) == first.to_numpy(np.int64)
+
+
 class RecordsError(ValueError):
     """A co-optimization records directory is missing, unreadable or not in the expected form."""
 

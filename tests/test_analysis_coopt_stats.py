@@ -223,3 +223,43 @@ def test_landscape_update_numbers():
     n = cs.update_numbers(land, ls.compute_update(land, best))
     assert n["n_updated"] == 1 and n["n_updated_by_algorithm"] == {"mip": 1}
     assert n["updated_max"] == 4.0 and n["max_gain"] == pytest.approx(3.0)
+
+
+def _long_lived_mutant_pool(survivor_label="body"):
+    """Generation 1 makes body mutant uid2 (B1 -> B2, observed 1.5); it survives into generation
+    2, whose own offspring are brain mutant uid4 and random uid5. ``survivor_label`` is the
+    mutation written on uid2's generation-2 row: a survivor keeps its birth label, and no
+    analysis may count it again as that generation's offspring."""
+    return _pool([
+        (0, 0, 0, -1, B1, "initial", 1.0, 0, -1, True),
+        (0, 1, 1, -1, B1, "initial", 0.5, 0, -1, True),
+        (1, 0, 0, -1, B1, "initial", 1.0, 1, -1, True),
+        (1, 1, 1, -1, B1, "initial", 0.5, 1, -1, False),
+        (1, 2, 2, 0, B2, "body", 1.5, 1, -1, True),
+        (1, 3, 3, -1, B3, "random", -1.0, 0, -1, False),
+        (2, 0, 0, -1, B1, "initial", 1.0, 2, -1, True),
+        (2, 1, 2, 0, B2, survivor_label, 1.5, 2, -1, False),
+        (2, 2, 4, 2, B2, "brain", 1.6, 2, -1, True),
+        (2, 3, 5, -1, B3, "random", -1.0, 0, -1, False),
+    ])
+
+
+def test_newborn_marks_each_individuals_first_row():
+    from analysis.inputs import newborn
+    assert newborn(_long_lived_mutant_pool()).tolist() == [True, True, False, False, True, True,
+                                                           False, False, True, True]
+
+
+def test_survivors_are_not_counted_again_as_offspring():
+    land = _landscape(T_HAND)
+    recs = _records(("afpo", _long_lived_mutant_pool()))
+    change = cs.fitness_change_numbers(land, land.initial, recs, window=1, n_resamples=100)["algorithms"]["afpo"]
+    assert change["n_body_offspring"] == 1                     # uid2, once, in generation 1
+    assert change["mean_observed"] == 0.5 and change["mean_true"] == 2.0
+    assert np.isnan(change["observed"]["mean"][1])            # generation 2 made no body mutant
+    counted = cs.counterfactual_numbers(land, land.initial, recs)["algorithms"]["afpo"]
+    relabelled = cs.counterfactual_numbers(land, land.initial, _records(
+        ("afpo", _long_lived_mutant_pool("initial"))))["algorithms"]["afpo"]
+    assert np.isnan(counted["accuracy_body"][1])              # no body offspring in generation 2
+    for key in ("accuracy", "accuracy_body", "recall"):
+        np.testing.assert_array_equal(counted[key], relabelled[key])
