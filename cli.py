@@ -613,6 +613,8 @@ _ANALYZE_HELP = {
     "counterfactual": "Selection accuracy: recorded fates against selection replayed on the landscape.",
     "morph-only": "Morphology-only evolution's champions against the co-optimizers'.",
     "coop-vs-control": "The top-5 bodies: co-optimized best against control-only runs; lineages.",
+    "robustness": "Champions and T's best bodies re-evaluated under 1e-12 weight perturbations: "
+                  "robust values, upward bias of the stored ones, ties within the noise.",
     "all": "Every analysis whose inputs are given, and report.html.",
 }
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import coopt_stats, landscape_stats
+from analysis import coopt_stats, landscape_stats, robustness
 from analysis.graph import default_cache_dir
 from analysis.inputs import CooptRecords, read_runs
 from analysis.landscape import Landscape, Update, load, true_fitness, write_updated_landscape
@@ -24,7 +24,7 @@ from analysis.result import Result, jsonable
 
 LANDSCAPE_ANALYSES = ("ranking", "distribution", "ruggedness")
 RUN_ANALYSES = ("landscape-update", "champions", "fitness-change", "counterfactual", "morph-only",
-                "coop-vs-control")
+                "coop-vs-control", "robustness")
 ANALYSES = LANDSCAPE_ANALYSES + RUN_ANALYSES
 TITLES = {"ranking": "Ranking of bodies during controller optimization",
           "distribution": "Distribution of the landscape's fitness",
@@ -34,7 +34,8 @@ TITLES = {"ranking": "Ranking of bodies during controller optimization",
           "fitness-change": "Fitness change by body mutation",
           "counterfactual": "Counterfactual selection accuracy",
           "morph-only": "Morphology-only evolution against co-optimization",
-          "coop-vs-control": "Co-optimization against control-only optimization"}
+          "coop-vs-control": "Co-optimization against control-only optimization",
+          "robustness": "Stored fitness against re-evaluation under round-off perturbations"}
 
 
 @dataclass
@@ -108,6 +109,9 @@ def run_one(name: str, inputs: Inputs, out_dir) -> Result:
         result = coopt_stats.morph_only(lscape, inputs.T, inputs.need_records(), out_dir)
     elif name == "coop-vs-control":
         result = coopt_stats.coop_vs_control(lscape, inputs.T, inputs.need_records(), out_dir)
+    elif name == "robustness":
+        inputs.need_records()
+        result = robustness.robustness(lscape, inputs.T, inputs.run_dirs, out_dir)
     else:
         raise ValueError(f"unknown analysis {name!r}; choose from {', '.join(ANALYSES)} or all")
     result.write_json(out_dir)

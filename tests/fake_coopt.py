@@ -134,6 +134,16 @@ def body_best_of(pool: pd.DataFrame) -> pd.DataFrame:
         columns={"fitness": "best_fitness"})
 
 
+def _fake_controllers(algorithm: str, n: int, grid: str) -> np.ndarray:
+    """Champions' controllers: real MLP weights (so analyses that re-simulate them run), none
+    for morph-only, which has no controller."""
+    from evo.mlp import init_weights
+
+    if algorithm == "morph-only":
+        return np.zeros((n, 0))
+    return init_weights(np.random.default_rng(n), n, grid) * 4.0
+
+
 def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None, **config) -> Path:
     """Writes given frames as ``cli.py coopt`` records (``evo.coopt_records``); champions and
     body_best are derived from the pool when None."""
@@ -150,7 +160,7 @@ def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None,
     store.write_table_atomic(rec.champions_table(
         algorithm=algorithm, run=champions["run"].to_numpy(), uid=champions["uid"].to_numpy(),
         body_id=champions["body_id"].to_numpy(), fitness=champions["fitness"].to_numpy(),
-        weights=np.zeros((len(champions), 0))), out_dir / rec.CHAMPIONS)
+        weights=_fake_controllers(algorithm, len(champions), grid)), out_dir / rec.CHAMPIONS)
     store.write_table_atomic(pa.Table.from_pandas(body_best[list(rec.BODY_BEST_COLUMNS)],
                                                   schema=pa.schema(rec.BODY_BEST_COLUMNS.items()),
                                                   preserve_index=False), out_dir / rec.BODY_BEST)

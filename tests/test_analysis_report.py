@@ -25,6 +25,7 @@ ISSUE_KEYS = {
     "morph-only": ["algorithms", "mann_whitney", "morph_only_vs"],
     "coop-vs-control": ["bodies", "n_p_below_0_01"],
     "landscape-update": ["n_updated", "n_updated_by_algorithm"],
+    "robustness": ["perturbation", "groups", "top_bodies", "coop_vs_control", "individuals"],
 }
 
 

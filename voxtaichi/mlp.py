@@ -101,14 +101,23 @@ class MLPBatch:
     """
 
     def __init__(self, weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM):
-        w1, b1, w2, b2 = mlp_dims(grid, hidden_dim).split(np.asarray(weights, np.float64))
+        dims = mlp_dims(grid, hidden_dim)
+        w1, b1, w2, b2 = dims.split(np.asarray(weights, np.float64))
+        self._obs_shape = (w1.shape[0], dims.obs_dim)
         self._w1 = np.ascontiguousarray(np.moveaxis(w1, 2, 0))
         self._w2 = np.ascontiguousarray(np.moveaxis(w2, 2, 0))
         self._b1, self._b2 = b1, b2
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """sigmoid(W2 relu(W1 obs + b1) + b2): float64 [N, cells] in (0, 1)."""
-        pre = batched_matvec(self._w1, np.asarray(obs, np.float64)) + self._b1
+        """sigmoid(W2 relu(W1 obs + b1) + b2): float64 [N, cells] in (0, 1).
+
+        Raises:
+            ValueError: if obs is not [N, obs_dim] for these N controllers.
+        """
+        obs = np.asarray(obs, np.float64)
+        if obs.shape != self._obs_shape:
+            raise ValueError(f"expected observations of shape {self._obs_shape}, got {obs.shape}")
+        pre = batched_matvec(self._w1, obs) + self._b1
         hidden = np.where(pre > 0.0, pre, 0.0)
         return sigmoid(batched_matvec(self._w2, hidden) + self._b2)
 

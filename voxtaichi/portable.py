@@ -69,5 +69,5 @@ def batched_matvec(matrices_t: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """
     total = matrices_t[0] * vectors[:, 0, None]
     for j in range(1, matrices_t.shape[0]):
-        total = total + matrices_t[j] * vectors[:, j, None]
+        total += matrices_t[j] * vectors[:, j, None]     # in place: one temporary per term
     return total
