@@ -441,3 +441,19 @@ def test_cli_reports_a_read_only_directory_in_one_line(landscape, tmp_path, monk
     for out in ("a", "b"):
         assert CliRunner().invoke(cli.app, [*args, "--out", str(tmp_path / out)]).exit_code == 0
     assert_same_records(tables(tmp_path / "a"), tables(tmp_path / "b"))
+
+
+def test_records_of_another_evaluator_version_are_not_resumed(tmp_path):
+    """A run recorded by evaluator version 1 (no version in its manifest) is refused in one line."""
+    import json
+
+    from evo.evaluators import EvaluatorVersionError
+
+    config = small_config("afpo", generations=1, n_runs=1)
+    quiet(config, tmp_path, evaluate=None)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["evaluator_version"] == 2
+    del manifest["evaluator_version"]
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(EvaluatorVersionError, match="evaluator version 1 .*version 2"):
+        quiet(config, tmp_path, evaluate=None)

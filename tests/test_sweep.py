@@ -536,3 +536,24 @@ def test_landscape_verify_reevaluates_stored_controllers_in_a_fresh_process(tmp_
     for mid, before, after, diff in rows:
         assert float(before) == stored[int(mid)] and float(after) == float(before) and float(diff) == 0
     assert "2 controllers re-evaluated; largest |difference| 0" in done.stdout
+
+
+def test_records_of_another_evaluator_version_are_refused_in_one_line(tmp_path):
+    """A sweep of evaluator version 1 (manifests then named the evaluator without a version):
+    resume and verify each say so in one line, naming both versions."""
+    import json
+
+    config = SweepConfig(grid="2x2", generations=2, pop_size=2, limit=2, save_controllers=True)
+    run_sweep(config, tmp_path, progress=False, log=lambda _: None, episodes_per_s=100.0)
+    manifest = records.read_manifest(tmp_path)
+    assert manifest["evaluator"] == "voxtaichi.evaluate_mlp" and manifest["evaluator_version"] == 2
+    del manifest["evaluator_version"]
+    (tmp_path / records.MANIFEST).write_text(json.dumps(manifest))
+    from evo.evaluators import EvaluatorVersionError
+    with pytest.raises(EvaluatorVersionError, match="evaluator version 1 .*version 2"):
+        run_sweep(config, tmp_path, progress=False, log=lambda _: None, episodes_per_s=100.0)
+    done = subprocess.run([sys.executable, "cli.py", "landscape", "verify", "--dir", str(tmp_path)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "evaluator version 1" in errors[0], done.stderr

@@ -1,0 +1,102 @@
+"""benchmarks/replay_counterfactual.py (an independent counterfactual replay) against
+analysis.coopt_stats.counterfactual_numbers on the same in-memory records."""
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from analysis import coopt_stats as cs, landscape as ls
+from analysis.inputs import CooptRecords
+from benchmarks import replay_counterfactual as rc
+from fake_coopt import body_best_of, champions_of, fake_run
+from voxtaichi.morphology import enumerate_viable, neighbours_of
+
+IDS = enumerate_viable("2x2")
+B1 = int(IDS[0])
+B2 = int(neighbours_of(B1, "2x2")[0])
+B3 = int(next(i for i in IDS if i not in neighbours_of(B1, "2x2") and i != B1))
+COLUMNS = ["generation", "slot", "uid", "parent_uid", "body_id", "mutation", "fitness", "age", "cell", "selected"]
+
+
+def _landscape(values: dict, default=-4.0) -> ls.Landscape:
+    f = np.array([values.get(int(i), default) for i in IDS], float)
+    return ls.Landscape(IDS.copy(), "2x2", f, np.zeros(len(IDS), np.int64), np.zeros(len(IDS), np.int64))
+
+
+def _lived_pool(run: int, mutant_body: int) -> pd.DataFrame:
+    """AFPO, population 2: body mutant uid2 (made in generation 1) survives generation 2 and is
+    dropped in generation 3, keeping its ``body`` label; each generation also makes two
+    offspring and one random individual. Flags follow coopt_select on the recorded fitness."""
+    rows = [
+        (0, 0, 0, -1, B1, "initial", 1.0, 0, -1, True),
+        (0, 1, 1, -1, B1, "initial", 0.5, 0, -1, True),
+        (1, 0, 0, -1, B1, "initial", 1.0, 1, -1, False),
+        (1, 1, 1, -1, B1, "initial", 0.5, 1, -1, False),
+        (1, 2, 2, 0, mutant_body, "body", 1.5, 1, -1, True),
+        (1, 3, 3, 1, B1, "brain", 0.6, 1, -1, False),
+        (1, 4, 4, -1, B3, "random", -1.0, 0, -1, True),
+        (2, 0, 2, 0, mutant_body, "body", 1.5, 2, -1, True),
+        (2, 1, 4, -1, B3, "random", -1.0, 1, -1, False),
+        (2, 2, 5, 2, mutant_body, "brain", 1.4, 2, -1, False),
+        (2, 3, 6, 4, B1, "body", -0.5, 1, -1, True),
+        (2, 4, 7, -1, B3, "random", -2.0, 0, -1, False),
+        (3, 0, 2, 0, mutant_body, "body", 1.5, 3, -1, False),
+        (3, 1, 6, 4, B1, "body", -0.5, 2, -1, False),
+        (3, 2, 8, 2, mutant_body, "brain", 1.6, 3, -1, True),
+        (3, 3, 9, 6, B1, "brain", -0.4, 2, -1, True),
+        (3, 4, 10, -1, B3, "random", -1.5, 0, -1, False),
+    ]
+    frame = pd.DataFrame(rows, columns=COLUMNS)
+    frame.insert(0, "run", run)
+    return frame
+
+
+def _project(land, sets):
+    recs = CooptRecords.from_frames([dict(algorithm=a, pool=p, champions=champions_of(p),
+                                          body_best=body_best_of(p)) for a, p in sets])
+    return cs.counterfactual_numbers(land, land.initial, recs)["algorithms"]
+
+
+def _mine(land, sets):
+    pools: dict[str, list] = {}
+    for a, p in sets:
+        pools.setdefault(a, []).append(p)
+    return rc.replay(pools, dict(zip(IDS.tolist(), land.initial.tolist())))
+
+
+def _assert_same(mine, theirs):
+    assert sorted(mine) == sorted(theirs)
+    for a, entry in mine.items():
+        assert entry["n_runs"] == theirs[a]["n_runs"]
+        assert entry["replay_check"] == theirs[a]["replay_check"]
+        for key in (*rc.KEYS, *(f"mean_{k}" for k in rc.KEYS)):
+            assert rc.max_difference(entry[key], theirs[a][key]) <= rc.TOLERANCE, (a, key)
+
+
+def test_long_lived_body_mutant_is_scored_once():
+    land = _landscape({B1: 1.0, B2: 3.0, B3: -1.0})
+    mine = _mine(land, [("afpo", _lived_pool(0, B2))])["afpo"]
+    # g1: uid2 kept / uid3 dropped both ways; g2: uid5, uid6 both mismatch; g3: only brain mutants
+    assert mine["accuracy"] == [1.0, 0.0, 0.5] and mine["recall"] == [1.0, 0.0, 1.0]
+    assert mine["accuracy_body"][:2] == [1.0, 0.0] and math.isnan(mine["accuracy_body"][2])
+    assert mine["replay_check"] == {"generations": 3, "reproduced": 3}
+    sets = [("afpo", _lived_pool(0, B2)), ("afpo", _lived_pool(1, B3)),
+            ("mip", pd.concat([_lived_pool(0, B2), _lived_pool(1, B3)], ignore_index=True))]
+    _assert_same(_mine(land, sets), _project(land, sets))
+
+
+def test_simulated_records_agree_with_the_analysis():
+    land = _landscape({int(i): float(v) for i, v in zip(IDS, np.random.default_rng(2).normal(size=len(IDS)))})
+    sets = [(a, pd.concat([pd.DataFrame(fake_run(a, IDS, land.initial, "2x2", 25, 5, seed=7 + r)).assign(run=r)
+                           for r in range(2)], ignore_index=True)) for a in ("afpo", "mip", "map-elites")]
+    mine = _mine(land, sets)
+    _assert_same(mine, _project(land, sets))
+    assert all(e["replay_check"] == {"generations": 50, "reproduced": 50} for e in mine.values())
+
+
+def test_max_difference_reads_json_nulls():
+    assert rc.max_difference([1.0, math.nan], [1.0, None]) == 0.0
+    assert rc.max_difference([1.0, math.nan], [1.0, 0.5]) == math.inf
+    assert rc.max_difference([1.0], [1.0, 2.0]) == math.inf
+    assert rc.max_difference(math.nan, None) == 0.0
