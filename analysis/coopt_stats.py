@@ -18,7 +18,8 @@ from analysis.inputs import CooptRecords, newborn
 from analysis.landscape import COOPTIMIZERS, Landscape, Update
 from analysis.landscape_stats import NEAR_OPTIMAL, complete_graph, threshold
 from analysis.result import Result
-from analysis.stats import (bootstrap_band, mann_whitney_pairs, moving_average, t_exceed_probability)
+from analysis.stats import (MIN_CONTROL_RUNS, MIN_RUNS_PER_GROUP, PREDICTIVE, bootstrap_band, mann_whitney_pairs,
+                            moving_average, p_text, predictive_exceed_probability, probability_text)
 from evo.selection import coopt_select, map_elites_select, selected_mask
 from voxtaichi.morphology import bodies_from_ids, format_body
 
@@ -42,20 +43,66 @@ def _champion_groups(champions: pd.DataFrame, algorithms) -> dict[str, pd.DataFr
             if (champions["algorithm"] == a).any()}
 
 
-def _fitness_summary(fitness: np.ndarray, thr: float) -> dict:
+def _fitness_summary(fitness: np.ndarray, thr: float, body_ids=None) -> dict:
+    """Champion statistics; ``n_distinct_fitness`` (and ``n_distinct_bodies``) say when a group
+    is constant, which its mean and median alone hide."""
     f = np.asarray(fitness, np.float64)
     finite = f[np.isfinite(f)]
-    return {"n_runs": int(len(f)), "champion_fitness": f,
-            "mean": float(finite.mean()) if len(finite) else None,
-            "median": float(np.median(finite)) if len(finite) else None,
-            "max": float(finite.max()) if len(finite) else None,
-            "n_reaching_near_optimal": int((f >= thr).sum())}
+    out = {"n_runs": int(len(f)), "champion_fitness": f,
+           "mean": float(finite.mean()) if len(finite) else None,
+           "median": float(np.median(finite)) if len(finite) else None,
+           "max": float(finite.max()) if len(finite) else None,
+           "n_reaching_near_optimal": int((f >= thr).sum()),
+           "n_distinct_fitness": int(len(np.unique(finite))),
+           "all_same_fitness": bool(len(finite) > 1 and np.all(finite == finite[0]))}
+    if body_ids is not None:
+        out["n_distinct_bodies"] = int(len(np.unique(np.asarray(body_ids))))
+    return out
+
+
+def _constant_text(algorithm: str, s: dict) -> str:
+    """'every MIP run ended on the same body (id 618, fitness -1.70)' for a constant group."""
+    value = f"fitness {s['max']:.2f}"
+    if s.get("n_distinct_bodies") == 1 and len(s.get("champion_body_id", [])):
+        return (f"every {figures.label(algorithm)} run ended on the same body "
+                f"(id {int(s['champion_body_id'][0])}, {value})")
+    return f"every {figures.label(algorithm)} run's champion has the same {value}"
+
+
+def _test_text(test: dict, groups: dict) -> str:
+    """One Mann-Whitney pair as printed: its p with the method, how many of the other group
+    lie below a constant group's value, or why it was not tested."""
+    pair = f"{figures.label(test['a'])}–{figures.label(test['b'])}"
+    if test["p_value"] is None:
+        return f"{pair} not tested: {test['reason']}"
+    text = f"{pair} {p_text(test['p_value'])} ({test['method']})"
+    for const in test["constant"][:1]:
+        other = test["b"] if const == test["a"] else test["a"]
+        v = np.asarray(groups[other], float)
+        value = np.asarray(groups[const], float)[0]
+        text += (f", {int((v < value).sum())} of {len(v)} {figures.label(other)} champions below "
+                 f"{figures.label(const)}'s single value and {int((v > value).sum())} above")
+    return text
+
+
+def _tests_text(numbers: dict) -> str:
+    """The champions' Mann-Whitney tests as printed, constant groups named first."""
+    algorithms = numbers["algorithms"]
+    groups = {a: s["champion_fitness"] for a, s in algorithms.items()}
+    constant = [_constant_text(a, s) for a, s in algorithms.items() if s["all_same_fitness"]]
+    lead = "; ".join(constant) + ". " if constant else ""
+    lead = lead[:1].upper() + lead[1:]
+    tests = "; ".join(_test_text(t, groups) for t in numbers["mann_whitney"])
+    return lead + (f"Mann-Whitney U (two-sided; exact permutation p for small groups, else tie-corrected "
+                   f"normal approximation; at least {MIN_RUNS_PER_GROUP} runs a group): {tests}." if tests else "")
 
 
 def _violins(groups: dict, tests: list[dict], thr: float, title: str, path, ylabel=figures.FITNESS) -> Path:
     plt = figures.pyplot()
     fig, ax = plt.subplots(figsize=(1.9 * len(groups) + 2.5, 4.6))
-    figures.distributions(ax, groups, figures.COLORS, {k: figures.label(k) for k in groups})
+    constant = {k for k, v in groups.items() if len(v) > 1 and np.all(np.asarray(v) == np.asarray(v)[0])}
+    figures.distributions(ax, groups, figures.COLORS, {k: figures.label(k) + (
+        f"\n(all {len(groups[k])} runs: one value)" if k in constant else "") for k in groups})
     ax.axhline(thr, color="k", ls=(0, (5, 4)), lw=1, label=f"near-optimal threshold {thr:.2f}")
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
@@ -79,8 +126,8 @@ def champions_numbers(landscape: Landscape, T: np.ndarray, champions: pd.DataFra
     thr = out["near_optimal_threshold"]
     up = mgraph.uphill_steps(g, T) if g is not None else None
     for algorithm, rows in _champion_groups(champions, COOPTIMIZERS).items():
-        summary = _fitness_summary(rows["fitness"].to_numpy(np.float64), thr)
         body = rows["body_id"].to_numpy(np.int64)
+        summary = _fitness_summary(rows["fitness"].to_numpy(np.float64), thr, body)
         t_body = _t(landscape, T, body)
         summary.update(champion_body_id=body, champion_source=rows["source"].to_numpy(),
                        champion_run=rows["run"].to_numpy(), champion_true_fitness=t_body,
@@ -133,8 +180,8 @@ def champions(landscape: Landscape, T: np.ndarray, records: CooptRecords, out_di
     lm = ", ".join(f"{figures.label(a)} {s['n_local_maxima']}" for a, s in numbers["algorithms"].items())
     summary = (f"Run champions' fitness against the near-optimal threshold {numbers['near_optimal_threshold']:.2f} "
                f"of the updated landscape ({numbers['n_near_optimal']:,} bodies reach it); runs reaching it: {reach}. "
-               f"Champions that are local maxima of the morphology space: {lm}. "
-               "Stars mark Mann-Whitney U p < 0.05 / 0.01 / 0.001.")
+               f"Champions that are local maxima of the morphology space: {lm}. {_tests_text(numbers)} "
+               "Stars mark p < 0.05 / 0.01 / 0.001.")
     return Result("champions", numbers, paths, summary)
 
 
@@ -376,8 +423,10 @@ def morph_only_numbers(T: np.ndarray, champions: pd.DataFrame) -> dict:
     algos = (*COOPTIMIZERS, "morph-only")
     out = {"fitness": "champions' recorded fitness; threshold on T", **_near_optimal(T), "algorithms": {}}
     for algorithm, rows in _champion_groups(champions, algos).items():
-        out["algorithms"][algorithm] = _fitness_summary(rows["fitness"].to_numpy(np.float64),
-                                                        out["near_optimal_threshold"])
+        body = rows["body_id"].to_numpy(np.int64)
+        out["algorithms"][algorithm] = {**_fitness_summary(rows["fitness"].to_numpy(np.float64),
+                                                           out["near_optimal_threshold"], body),
+                                        "champion_body_id": body}
     out["mann_whitney"] = mann_whitney_pairs({a: s["champion_fitness"] for a, s in out["algorithms"].items()})
     out["morph_only_vs"] = {t["a"] if t["b"] == "morph-only" else t["b"]: t["p_value"] for t in out["mann_whitney"]
                             if "morph-only" in (t["a"], t["b"])}
@@ -393,10 +442,10 @@ def morph_only(landscape, T, records: CooptRecords, out_dir) -> Result:
                     "Run champions: co-optimization vs morphology-only evolution on the landscape",
                     Path(out_dir) / "morph_only.png")
     s = numbers["algorithms"]["morph-only"]
-    ps = ", ".join(f"{figures.label(a)} p = {p:.2g}" for a, p in numbers["morph_only_vs"].items() if p is not None)
+    tests = [t for t in numbers["mann_whitney"] if "morph-only" in (t["a"], t["b"])]
     summary = (f"Morphology-only evolution (fitness read from the landscape) reaches the near-optimal threshold in "
-               f"{s['n_reaching_near_optimal']} of {s['n_runs']} runs; Mann-Whitney U against the co-optimizers' "
-               f"champions: {ps}.")
+               f"{s['n_reaching_near_optimal']} of {s['n_runs']} runs. "
+               + _tests_text({"algorithms": numbers["algorithms"], "mann_whitney": tests}))
     return Result("morph-only", numbers, [path], summary)
 
 
@@ -423,8 +472,9 @@ def lineage(pool: pd.DataFrame, run: int, uid: int) -> pd.DataFrame:
 def coop_vs_control_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords,
                             n_top: int = TOP_BODIES) -> dict:
     """For the n_top bodies of T: the best fitness co-optimization observed for each, the
-    control-only champions on it, and P(control-only >= co-optimized) under a t distribution
-    fitted to those champions (``scipy.stats.t.fit``)."""
+    control-only champions on it, and P(a control-only run reaches the co-optimized fitness):
+    the Student-t predictive probability from those champions and the share that did
+    (``analysis.stats.predictive_exceed_probability``: 5 to 10 runs cannot fit a t's df)."""
     order = np.lexsort((landscape.ids, -np.where(np.isnan(T), -np.inf, T)))[:n_top]
     best = records.body_best()
     coop = best[best["algorithm"].isin(COOPTIMIZERS)]
@@ -436,16 +486,29 @@ def coop_vs_control_numbers(landscape: Landscape, T: np.ndarray, records: CooptR
         rows = coop[coop["body_id"] == body].sort_values("best_fitness", ascending=False, kind="stable")
         c = control[control["body_id"] == body]["fitness"].to_numpy(np.float64)
         coop_best = float(rows["best_fitness"].iloc[0]) if len(rows) else None
-        fit = t_exceed_probability(c, coop_best) if coop_best is not None else {"p": None}
+        fit = predictive_exceed_probability(c, coop_best) if coop_best is not None else {"p": None}
         bodies.append({"rank": rank, "body_id": body, "body": format_body(bodies_from_ids([body], landscape.grid)[0]),
                        "true_fitness": float(T[pos]), "initial_fitness": float(landscape.initial[pos]),
                        "coop_best": coop_best,
                        "coop_algorithm": str(rows["algorithm"].iloc[0]) if len(rows) else None,
                        "control_only_fitness": c, "n_control_runs": int(len(c)),
-                       "p_control_reaches": fit["p"], "t_fit": {k: fit.get(k) for k in ("df", "loc", "scale")}})
+                       "p_control_reaches": fit["p"], "reason": _no_p_reason(body, c, coop_best, fit),
+                       "predictive": {k: fit.get(k) for k in ("df", "mean", "sd", "scale")},
+                       "control_reaching": {k: fit.get(k) for k in ("n_reaching", "share", "share_ci95")}})
     n_low = sum(1 for b in bodies if b["p_control_reaches"] is not None and b["p_control_reaches"] < 0.01)
-    return {"n_top": n_top, "bodies": bodies, "n_p_below_0_01": n_low,
-            "n_with_control_runs": sum(1 for b in bodies if b["n_control_runs"])}
+    return {"n_top": n_top, "bodies": bodies, "estimate": PREDICTIVE, "min_control_runs": MIN_CONTROL_RUNS,
+            "n_p_below_0_01": n_low, "n_with_control_runs": sum(1 for b in bodies if b["n_control_runs"]),
+            "n_with_p": sum(1 for b in bodies if b["p_control_reaches"] is not None),
+            "bodies_without_control_runs": [b["body_id"] for b in bodies if not b["n_control_runs"]]}
+
+
+def _no_p_reason(body: int, control: np.ndarray, coop_best, fit: dict) -> str | None:
+    if not len(control):
+        return (f"no control-only records for this body among --runs (needs at least {MIN_CONTROL_RUNS}: "
+                f"cli.py coopt control-only --morphology {body})")
+    if coop_best is None:
+        return "no co-optimization run evaluated this body"
+    return fit["reason"]
 
 
 def lineages(records: CooptRecords, body_ids) -> dict[int, dict]:
@@ -492,9 +555,11 @@ def plot_coop_vs_control(numbers: dict, grid: str, path) -> Path:
                                labels=[f"#{b['rank']} id {b['body_id']}" for b in bodies])
     top = ax.secondary_xaxis("top")
     top.set_xticks(x)
-    top.set_xticklabels([f"p = {b['p_control_reaches']:.2g}" if b["p_control_reaches"] is not None else "p: n/a"
-                         for b in bodies], fontsize=8)
-    top.set_xlabel("P(control-only reaches the co-optimized fitness), t distribution fit", fontsize=8)
+    top.set_xticklabels([f"P {_p_label(b['p_control_reaches'])}; {b['control_reaching']['n_reaching']} of "
+                         f"{b['n_control_runs']} reach it" if b["p_control_reaches"] is not None
+                         else f"P: n/a ({b['n_control_runs']} runs)" for b in bodies], fontsize=8)
+    top.set_xlabel("P(a new control-only run reaches the co-optimized fitness): Student-t predictive "
+                   f"(df = n - 1; at least {MIN_CONTROL_RUNS} runs)", fontsize=8)
     ax.set_ylabel(figures.FITNESS)
     ax.legend(fontsize=8, loc="best")
     ax.grid(axis="y", alpha=0.3)
@@ -503,6 +568,40 @@ def plot_coop_vs_control(numbers: dict, grid: str, path) -> Path:
     fig.subplots_adjust(bottom=0.3)
     figures.material_legend(fig)
     return figures.save(fig, path)
+
+
+def _p_label(p: float) -> str:
+    text = probability_text(p)
+    return text if text[0] in "<>" else f"= {text}"
+
+
+def _body_ref(b: dict) -> str:
+    return f"#{b['rank']} (id {b['body_id']})"
+
+
+def coop_vs_control_text(numbers: dict) -> str:
+    """What the comparison shows, and which bodies lack the runs it needs."""
+    bodies = numbers["bodies"]
+    missing = [b for b in bodies if not b["n_control_runs"]]
+    head = f"For the {numbers['n_top']} best bodies of T, the best co-optimized fitness (star) against control-only runs"
+    if len(missing) == len(bodies):
+        ids = ", ".join(str(b["body_id"]) for b in bodies)
+        return (f"{head}: none can be compared, because --runs hold no control-only records for any of them; "
+                f"the panel needs control-only runs (cli.py coopt control-only --morphology ID, at least "
+                f"{MIN_CONTROL_RUNS} each) on bodies {ids}.")
+    rated = [b for b in bodies if b["p_control_reaches"] is not None]
+    parts = [f"{_body_ref(b)} P {_p_label(b['p_control_reaches'])} "
+             f"({b['control_reaching']['n_reaching']} of {b['n_control_runs']} runs reach it)" for b in rated]
+    text = f"{head} on the same body (dots). "
+    if rated:
+        text += ("P(a new control-only run reaches the co-optimized fitness), Student-t predictive from the "
+                 f"control-only champions (df = n - 1): {'; '.join(parts)}; P < 0.01 for "
+                 f"{numbers['n_p_below_0_01']} of {len(rated)}.")
+    unrated = [f"{_body_ref(b)}: {b['reason']}" + (f" ({b['n_control_runs']} runs)" if b["n_control_runs"] else "")
+               for b in bodies if b["p_control_reaches"] is None]
+    if unrated:
+        text += " No probability for " + "; ".join(unrated) + "."
+    return text + " The lineage figure traces the best co-optimized individual's ancestry."
 
 
 def plot_lineages(found: dict, numbers: dict, grid: str, path, max_bodies: int = 20) -> Path | None:
@@ -559,11 +658,7 @@ def coop_vs_control(landscape, T, records: CooptRecords, out_dir) -> Result:
     lineage_path = plot_lineages(found, numbers, landscape.grid, out_dir / "coop_vs_control_lineage.png")
     if lineage_path is not None:
         paths.append(lineage_path)
-    summary = (f"For the {numbers['n_top']} best bodies of T, the best co-optimized fitness (star) against "
-               f"control-only runs on the same body (dots; {numbers['n_with_control_runs']} bodies have them): "
-               f"in {numbers['n_p_below_0_01']} cases a t distribution fitted to the control-only champions gives "
-               "P < 0.01 of reaching it. The lineage figure traces the best co-optimized individual's ancestry.")
-    return Result("coop-vs-control", numbers, paths, summary)
+    return Result("coop-vs-control", numbers, paths, coop_vs_control_text(numbers))
 
 
 # ---------------------------------------------------------------------------- landscape update

@@ -13,31 +13,31 @@ from pathlib import Path
 from typing import Callable
 
 from analysis.figures import label
+from analysis.stats import p_text, probability_text
 
 CO_OPTIMIZERS = ("afpo", "map-elites", "mip")
 
 
-def _p(value) -> str:
-    return "n/a" if value is None else (f"{value:.2g}" if value >= 1e-3 else f"{value:.1e}")
-
-
 def _mann_whitney(numbers: dict, a: str, b: str) -> str:
+    """'p = 0.21', 'p < 1e-6' (``analysis.stats.p_text``), or why the pair was not tested."""
     for test in numbers.get("mann_whitney", []):
         if {test["a"], test["b"]} == {a, b}:
-            return f"p = {_p(test['p_value'])}"
+            reason = test.get("reason")
+            return f"not tested ({reason})" if test["p_value"] is None and reason else p_text(test["p_value"])
     return "n/a"
 
 
 def _per_algorithm(numbers: dict, key: str, fmt: str = "{}") -> str:
     algorithms = numbers.get("algorithms", {})
-    return " / ".join(fmt.format(algorithms[a][key]) if a in algorithms else "n/a"
-                      for a in CO_OPTIMIZERS)
+    return " / ".join(fmt.format(algorithms[a][key]) if a in algorithms and algorithms[a][key] is not None
+                      else "n/a" for a in CO_OPTIMIZERS)
 
 
 def _ranking(n: dict) -> str:
-    start = n["stays_above_0_9_from"]
+    start, why = n["stays_above_0_9_from"], n.get("no_curve_reason", {})
     subsets = {"top_100": "all", "top_5": "top 5%", "top_1": "top 1%"}
-    parts = [f"{name} {'never' if start[k] is None else start[k]}" for k, name in subsets.items()]
+    parts = [f"{name}: {why[k]}" if why.get(k) else f"{name} {'never' if start[k] is None else start[k]}"
+             for k, name in subsets.items()]
     return f"Spearman ≥ 0.9 from generation: {', '.join(parts)} (of {n['n_generations']})"
 
 
@@ -50,8 +50,9 @@ def _distribution(n: dict) -> str:
 
 
 def _ruggedness(n: dict) -> str:
+    near = n["mean_distance_to_near_optimal_local_max"]
     return (f"{n['mean_distance_to_nearest_local_max']:.2f} / {n['mean_distance_to_global_max']:.2f}"
-            f" / {n['mean_distance_to_near_optimal_local_max']:.2f} ({n['n_bodies']:,} bodies, "
+            f" / {'n/a' if near is None else f'{near:.2f}'} ({n['n_bodies']:,} bodies, "
             f"{n['n_local_maxima']} local maxima)")
 
 
@@ -85,15 +86,18 @@ def _morph_only(n: dict) -> str:
     if "morph-only" not in algorithms:
         return "n/a"
     mo = algorithms["morph-only"]
-    vs = n.get("morph_only_vs", {})
-    return (f"median {mo['median']:.2f}, {mo['n_reaching_near_optimal']} of {mo['n_runs']} "
-            f"near-optimal; p vs " + ", ".join(f"{label(a)} {_p(vs.get(a))}" for a in CO_OPTIMIZERS))
+    centre = (f"every run on the same body (fitness {mo['max']:.2f})" if mo.get("n_distinct_bodies") == 1
+              else f"every run the same fitness ({mo['max']:.2f})" if mo.get("all_same_fitness")
+              else f"median {mo['median']:.2f}")
+    return (f"{centre}, {mo['n_reaching_near_optimal']} of {mo['n_runs']} near-optimal; vs "
+            + ", ".join(f"{label(a)} {_mann_whitney(n, a, 'morph-only')}" for a in CO_OPTIMIZERS))
 
 
 def _fitness_change(n: dict) -> str:
     algorithms = n["algorithms"]
     return " / ".join(
-        f"{algorithms[a]['mean_observed']:.2f} vs {algorithms[a]['mean_true']:.2f}" if a in algorithms
+        f"{algorithms[a]['mean_observed']:.2f} vs {algorithms[a]['mean_true']:.2f}"
+        if a in algorithms and None not in (algorithms[a]["mean_observed"], algorithms[a]["mean_true"])
         else "n/a" for a in CO_OPTIMIZERS) + " (observed vs landscape)"
 
 
@@ -103,8 +107,15 @@ def _counterfactual(n: dict) -> str:
 
 
 def _coop_vs_control(n: dict) -> str:
-    return (f"{n['n_p_below_0_01']} of {n['n_with_control_runs']} bodies with "
-            "P(control-only ≥ co-op) < 0.01")
+    """Older outputs (a t distribution fit) lack ``n_with_p``; they are read as they are."""
+    if "n_with_p" not in n:
+        return f"{n['n_p_below_0_01']} of {n['n_with_control_runs']} bodies with P(control-only ≥ co-op) < 0.01"
+    if not n["n_with_p"]:
+        return (f"no probability: no top-{n['n_top']} body has at least {n['min_control_runs']} "
+                "control-only runs and a co-optimized value")
+    ps = ", ".join(probability_text(b["p_control_reaches"]) for b in n["bodies"] if b["p_control_reaches"] is not None)
+    return (f"{n['n_p_below_0_01']} of {n['n_with_p']} bodies with P(control-only ≥ co-op) < 0.01 "
+            f"(Student-t predictive: {ps})")
 
 
 # (finding, the paper's 3x3 value, analysis file, how a study's value reads from it)

@@ -10,7 +10,8 @@ import numpy as np
 from analysis import figures, graph as mgraph
 from analysis.landscape import Landscape
 from analysis.result import Result
-from analysis.stats import spearman_to_last, top_fraction_rows
+from analysis.stats import (MIN_FUNCTIONAL_BODIES, MIN_GROUP_BODIES, MIN_SPEARMAN_BODIES, spearman_to_last,
+                            top_fraction_rows)
 
 TOP_FRACTIONS = (1.0, 0.5, 0.05, 0.01)
 NONFUNCTIONAL_BELOW = -4.4  # the paper: fitness below -4.4 is a body that does not locomote
@@ -38,20 +39,28 @@ def ranking_numbers(trajectories: np.ndarray, fractions=TOP_FRACTIONS) -> dict:
             that also picks the top fractions.
 
     Returns:
-        {"n_bodies", "n_generations", "fractions", "n_bodies_in": {key: n},
-         "spearman": {key: [G values]}, "stays_above_0_9_from": {key: g or None}} (the first
-        generation from which the correlation never falls below 0.9: the flat region); keys
-        "top_100", "top_50", "top_5", "top_1"; generations counted from 1.
+        {"n_bodies", "n_generations", "fractions", "min_bodies", "n_bodies_in": {key: n},
+         "spearman": {key: [G values] or None}, "no_curve_reason": {key: None or why},
+         "stays_above_0_9_from": {key: g or None}} (the first generation from which the
+        correlation never falls below 0.9: the flat region); keys "top_100", "top_50", "top_5",
+        "top_1"; generations counted from 1. A group of fewer than ``MIN_SPEARMAN_BODIES``
+        bodies gets no curve (2 bodies can only give +-1) and the reason.
     """
     m = np.asarray(trajectories)
     out = {"n_bodies": int(m.shape[0]), "n_generations": int(m.shape[1]), "fractions": list(fractions),
-           "n_bodies_in": {}, "spearman": {}, "stays_above_0_9_from": {}}
+           "min_bodies": MIN_SPEARMAN_BODIES, "n_bodies_in": {}, "spearman": {}, "no_curve_reason": {},
+           "stays_above_0_9_from": {}}
     for fraction in fractions:
         rows = top_fraction_rows(m[:, -1], fraction)
-        rho = spearman_to_last(m, rows)
         key = _key(fraction)
         out["n_bodies_in"][key] = int(len(rows))
-        out["spearman"][key] = rho
+        too_few = len(rows) < MIN_SPEARMAN_BODIES
+        out["no_curve_reason"][key] = f"too few bodies (n < {MIN_SPEARMAN_BODIES})" if too_few else None
+        out["spearman"][key] = None if too_few else spearman_to_last(m, rows)
+        if too_few:
+            out["stays_above_0_9_from"][key] = None
+            continue
+        rho = out["spearman"][key]
         below = np.flatnonzero(~(rho >= 0.9))  # NaN counts as below
         start = int(below[-1]) + 1 if len(below) else 0  # first index of the final run above 0.9
         out["stays_above_0_9_from"][key] = start + 1 if start < len(rho) else None
@@ -64,12 +73,17 @@ def plot_ranking(numbers: dict, path) -> Path:
     x = np.arange(1, numbers["n_generations"] + 1)
     for k, (key, rho) in enumerate(numbers["spearman"].items()):
         pct = key.split("_")[1]
-        ax.plot(x, rho, color=f"C{k}", label=f"top {pct}% ({numbers['n_bodies_in'][key]:,} bodies)")
+        label = f"top {pct}% ({numbers['n_bodies_in'][key]:,} bodies)"
+        if rho is None:  # too few bodies: listed, not drawn
+            ax.plot([], [], " ", label=f"{label}: {numbers['no_curve_reason'][key]}, not drawn")
+            continue
+        ax.plot(x, rho, color=f"C{k}", label=label)
     ax.axhline(0, color="0.6", lw=0.8)
     ax.axhline(1, color="0.6", lw=0.8, ls=":")
     ax.set_xlabel("generation of controller optimization")
     ax.set_ylabel("Spearman correlation with the final generation")
-    low = min([-0.25] + [float(np.nanmin(r)) - 0.05 for r in numbers["spearman"].values() if np.isfinite(r).any()])
+    low = min([-0.25] + [float(np.nanmin(r)) - 0.05 for r in numbers["spearman"].values()
+                         if r is not None and np.isfinite(r).any()])
     ax.set_ylim(low, 1.05)
     ax.set_title("Ranking of bodies during controller optimization")
     ax.legend(title="bodies ranked (by final fitness)", fontsize=8, title_fontsize=8, loc="lower right")
@@ -81,12 +95,24 @@ def plot_ranking(numbers: dict, path) -> Path:
 def ranking(landscape: Landscape, out_dir) -> Result:
     numbers = ranking_numbers(landscape.load_trajectories())
     path = plot_ranking(numbers, Path(out_dir) / "ranking.png")
-    settled = numbers["stays_above_0_9_from"]
-    summary = ("How consistent each generation's ranking of bodies is with the final one, over all bodies "
-               "and the best 50/5/1%: the correlation stays at or above 0.9 from generation "
-               + ", ".join(f"{settled[k] if settled[k] is not None else 'never'} ({k.replace('_', ' ')}%)"
-                           for k in settled) + f" of {numbers['n_generations']}.")
-    return Result("ranking", numbers, [path], summary)
+    return Result("ranking", numbers, [path], ranking_text(numbers))
+
+
+def ranking_text(numbers: dict) -> str:
+    """The flat region of each group with a curve; the groups too small for one, by name."""
+    settled, why = numbers["stays_above_0_9_from"], numbers.get("no_curve_reason", {})
+    curves = [k for k in settled if why.get(k) is None]
+    text = ("How consistent each generation's ranking of bodies is with the final one, over all bodies "
+            "and the best 50/5/1%: ")
+    if curves:
+        text += ("the correlation stays at or above 0.9 from generation "
+                 + ", ".join(f"{settled[k] if settled[k] is not None else 'never'} ({k.replace('_', ' ')}%)"
+                             for k in curves) + f" of {numbers['n_generations']}")
+    few = [f"{k.replace('_', ' ')}% ({numbers['n_bodies_in'][k]:,} bodies)" for k in settled if why.get(k)]
+    if few:
+        text += (("; " if curves else "") + ", ".join(few)
+                 + f": too few bodies for a Spearman curve (n < {numbers['min_bodies']})")
+    return text + "."
 
 
 # ------------------------------------------------------------------------------- distribution
@@ -124,8 +150,9 @@ def distribution_numbers(fitness, n_active, n_passive, bins: int = 60) -> dict:
     Returns:
         {"n_bodies", "min", "max", "mean", "median", "nonfunctional_below", "n_nonfunctional",
          "functional": stats of the bodies at or above it, "histogram": {"edges", "counts"},
-         "by_n_active": {count: stats}, "by_active_share": {"a/b": stats}} where stats are
-         count, mean, median, q25, q75, min, max.
+         "by_n_active": {count: stats}, "by_active_share": {"a/b": stats},
+         "actuators_decide": ``actuators_decide``} where stats are count, mean, median, q25,
+         q75, min, max.
     """
     f = np.asarray(fitness, np.float64)
     n_active, n_passive = np.asarray(n_active), np.asarray(n_passive)
@@ -140,7 +167,72 @@ def distribution_numbers(fitness, n_active, n_passive, bins: int = 60) -> dict:
            "histogram": {"edges": edges, "counts": counts},
            "by_n_active": {int(a): _group_stats(f[n_active == a]) for a in np.unique(n_active)},
            "by_active_share": {label: _group_stats(f[group == k]) for k, label in enumerate(labels)}}
+    out["actuators_decide"] = actuators_decide(f, n_active, group, labels)
     return out
+
+
+IQR_RULE = "the interquartile ranges of all groups of at least MIN_GROUP_BODIES functional bodies overlap"
+
+
+def actuators_decide(fitness, n_active, share_group, share_labels) -> dict:
+    """Does the number, or the share, of actuators decide a functional body's fitness?
+
+    The paper's "neither decides (wide groups)" is read as: among the bodies at or above
+    ``NONFUNCTIONAL_BELOW``, the middle halves of the groups overlap (``IQR_RULE``), so knowing
+    the group does not place a body above or below another group's typical body. It is only
+    judged with at least ``MIN_FUNCTIONAL_BODIES`` functional bodies and two groups of at least
+    ``MIN_GROUP_BODIES``; otherwise the reason is given.
+
+    Returns:
+        {"rule", "min_functional_bodies", "min_group_bodies", "n_functional",
+         "by_n_active" and "by_active_share": {"groups_used": {label: n}, "overlap": bool or
+         None, "reason": None or why}}.
+    """
+    f = np.asarray(fitness, np.float64)
+    ok = np.isfinite(f) & (f >= NONFUNCTIONAL_BELOW)
+    n_active, share_group = np.asarray(n_active)[ok], np.asarray(share_group)[ok]
+    by_count = {str(int(a)): f[ok][n_active == a] for a in np.unique(n_active)}
+    by_share = {label: f[ok][share_group == k] for k, label in enumerate(share_labels)}
+    n = int(ok.sum())
+    return {"rule": IQR_RULE.replace("MIN_GROUP_BODIES", str(MIN_GROUP_BODIES)),
+            "min_functional_bodies": MIN_FUNCTIONAL_BODIES, "min_group_bodies": MIN_GROUP_BODIES,
+            "n_functional": n, "by_n_active": _iqr_overlap(by_count, n), "by_active_share": _iqr_overlap(by_share, n)}
+
+
+def _iqr_overlap(groups: dict[str, np.ndarray], n_functional: int) -> dict:
+    used = {k: v for k, v in groups.items() if len(v) >= MIN_GROUP_BODIES}
+    out = {"groups_used": {k: int(len(v)) for k, v in used.items()}, "overlap": None, "reason": None}
+    if n_functional < MIN_FUNCTIONAL_BODIES:
+        out["reason"] = f"too few functional bodies ({n_functional} < {MIN_FUNCTIONAL_BODIES})"
+    elif len(used) < 2:
+        out["reason"] = f"fewer than 2 groups of at least {MIN_GROUP_BODIES} functional bodies"
+    else:
+        low = max(np.percentile(v, 25) for v in used.values())
+        high = min(np.percentile(v, 75) for v in used.values())
+        out["overlap"] = bool(low <= high)
+    return out
+
+
+def actuators_text(decide: dict) -> str:
+    """The sentence on actuators and fitness, or why the data cannot support one."""
+    parts = {"number": decide["by_n_active"], "share": decide["by_active_share"]}
+    if decide["n_functional"] < decide["min_functional_bodies"]:
+        return (f"Whether the number or the share of actuators decides fitness the data cannot say: "
+                f"{decide['n_functional']} functional bodies (at least {decide['min_functional_bodies']} needed).")
+    if all(p["overlap"] for p in parts.values()):
+        return f"Neither the number nor the share of actuators decides fitness: {decide['rule']}."
+    said = []
+    for name, p in parts.items():
+        if p["overlap"] is None:
+            said.append(f"whether the {name} of actuators decides fitness the data cannot say ({p['reason']})")
+        else:
+            groups = f"{len(p['groups_used'])} groups of at least {decide['min_group_bodies']} functional bodies"
+            said.append(f"the {name} of actuators does not decide fitness (the interquartile ranges of its "
+                        f"{groups} overlap)" if p["overlap"] else
+                        f"the {name} of actuators separates fitness (the interquartile ranges of its {groups} "
+                        "do not all overlap)")
+    text = "; ".join(said)
+    return text[:1].upper() + text[1:] + "."
 
 
 def plot_distribution(numbers: dict, path) -> Path:
@@ -200,10 +292,11 @@ def distribution(landscape: Landscape, out_dir) -> Result:
     paths = [plot_distribution(numbers, out_dir / "distribution.png"),
              plot_by_actuators(f, a, p, numbers, out_dir / "distribution_by_actuators.png")]
     func = numbers["functional"]
+    rest = {0: "none moves more", 1: f"the one that does has {func.get('mean', 0):.2f}"}.get(
+        func["count"], f"the rest have mean {func.get('mean', 0):.2f} and median {func.get('median', 0):.2f}")
     summary = (f"Fitness of every body as swept: {numbers['n_nonfunctional']:,} of {numbers['n_bodies']:,} "
-               f"hardly move (below {NONFUNCTIONAL_BELOW}); the rest have mean {func.get('mean', float('nan')):.2f} "
-               f"and median {func.get('median', float('nan')):.2f}; the best is {numbers['max']:.2f}. "
-               "Neither the number nor the share of actuators decides fitness (wide groups).")
+               f"hardly move (below {NONFUNCTIONAL_BELOW}); {rest}; the best is {numbers['max']:.2f}. "
+               + actuators_text(numbers["actuators_decide"]))
     return Result("distribution", numbers, paths, summary)
 
 

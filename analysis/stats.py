@@ -1,5 +1,6 @@
 """Statistics shared by the analyses: per-generation Spearman correlations, moving averages,
-bootstrap bands, pairwise Mann-Whitney U tests and t-distribution tail probabilities."""
+bootstrap bands, pairwise Mann-Whitney U tests, Student-t predictive tail probabilities, and the
+minimum amounts of data below which an analysis says so instead of stating a result."""
 
 from __future__ import annotations
 
@@ -9,6 +10,26 @@ import warnings
 
 import numpy as np
 from scipy import stats
+
+# ------------------------------------------------------------------ minimum data for a statement
+# Below these an analysis reports "too few ..." (naming the minimum) instead of a statistic.
+MIN_RUNS_PER_GROUP = 3     # Mann-Whitney: 1 or 2 run champions are no distribution; even 3 vs 3
+#                            cannot reach an exact two-sided p below 0.1 (2 / C(6, 3))
+MIN_SPEARMAN_BODIES = 10   # a Spearman curve: 2 bodies give only +-1; below 10 one swap of two
+#                            neighbouring ranks moves rho by >= 12 / (n (n^2 - 1)) (0.1 at n = 5),
+#                            the whole margin of the "stays above 0.9" flat region
+MIN_GROUP_BODIES = 10      # a group's quartiles rest on at least 2 or 3 bodies on each side
+MIN_FUNCTIONAL_BODIES = 2 * MIN_GROUP_BODIES  # "actuators do not decide fitness" compares at
+#                            least two groups of functional bodies
+MIN_CONTROL_RUNS = 5       # a tail probability from a sample sd: at n = 5 the sd's 95% interval
+#                            spans a factor 4.8, at n = 4 already 6.6 and at n = 3 12 (the paper ran 10)
+EXACT_MAX_COST = 5e7       # exact Mann-Whitney while n_small^2 * n_total^2 stays below this
+#                            (milliseconds); beyond it both groups are large and the normal
+#                            approximation is accurate
+P_FLOOR = 1e-6             # printed p-values: below this "p < 1e-6"; smaller values say nothing
+#                            more, and the normal approximation's tail is not that precise
+PROBABILITY_FLOOR = 1e-3   # printed tail probabilities from 5-10 runs: "< 0.001" / "> 0.999";
+#                            beyond them the number is the normal model's tail, not the data's
 
 
 def spearman_to_last(matrix: np.ndarray, rows=None) -> np.ndarray:
@@ -144,22 +165,99 @@ def _bca(data: np.ndarray, confidence: float, n_resamples: int, rng) -> tuple[np
 
 
 def mann_whitney_pairs(groups: dict[str, np.ndarray]) -> list[dict]:
-    """Two-sided Mann-Whitney U test of every pair of groups (``scipy.stats.mannwhitneyu``).
+    """Two-sided Mann-Whitney U test of every pair of groups (non-finite values left out).
+
+    Run champions tie often (a constant group: every morph-only run on one body), so the test
+    is tie-aware either way, and the method is written down: ``exact`` enumerates every split
+    of the pooled values into the two group sizes, ties kept as midranks (the permutation
+    distribution, exact with or without ties; scipy's own "exact" assumes no ties) while that
+    is cheap (``EXACT_MAX_COST``); otherwise scipy's ``asymptotic`` normal approximation with
+    tie and continuity correction, accurate when both groups are large but not deep in its tail
+    (print with ``p_text``).
 
     Returns:
-        [{"a", "b", "u", "p_value"}] for each pair in the groups' order; p is None when a group
-        has no values.
+        [{"a", "b", "n_a", "n_b", "u" (of a), "p_value", "method", "n_distinct_a",
+        "n_distinct_b", "constant" (the groups whose values are all equal), "reason"}] for each
+        pair in the groups' order; u and p are None, with the reason, when a group has fewer
+        than ``MIN_RUNS_PER_GROUP`` values or all values are equal.
     """
     out = []
     for a, b in itertools.combinations(groups, 2):
-        x, y = np.asarray(groups[a], float), np.asarray(groups[b], float)
-        if len(x) and len(y):
-            res = stats.mannwhitneyu(x, y, alternative="two-sided")
-            u, p = float(res.statistic), float(res.pvalue)
+        x, y = _finite(groups[a]), _finite(groups[b])
+        row = {"a": a, "b": b, "n_a": len(x), "n_b": len(y), "u": None, "p_value": None, "method": None,
+               "n_distinct_a": len(np.unique(x)), "n_distinct_b": len(np.unique(y)),
+               "constant": [k for k, v in ((a, x), (b, y)) if len(v) > 1 and np.all(v == v[0])], "reason": None}
+        if min(len(x), len(y)) < MIN_RUNS_PER_GROUP:
+            row["reason"] = f"too few runs (n < {MIN_RUNS_PER_GROUP} in a group)"
+        elif np.all(np.r_[x, y] == x[0]):
+            row["reason"] = "every value is the same"
         else:
-            u, p = None, None
-        out.append({"a": a, "b": b, "u": u, "p_value": p})
+            row.update(zip(("u", "p_value", "method"), _mann_whitney(x, y)))
+        out.append(row)
     return out
+
+
+def _finite(values) -> np.ndarray:
+    v = np.asarray(values, np.float64).reshape(-1)
+    return v[np.isfinite(v)]
+
+
+def _mann_whitney(x: np.ndarray, y: np.ndarray) -> tuple[float, float, str]:
+    n_small, n_total = min(len(x), len(y)), len(x) + len(y)
+    if n_small ** 2 * n_total ** 2 <= EXACT_MAX_COST:
+        u, p = exact_mann_whitney(x, y)
+        return u, p, "exact"
+    res = stats.mannwhitneyu(x, y, alternative="two-sided", method="asymptotic")
+    return float(res.statistic), float(res.pvalue), "asymptotic"
+
+
+def exact_mann_whitney(x, y) -> tuple[float, float]:
+    """U of x and the exact two-sided permutation p, 2 min(P(U <= u), P(U >= u)) capped at 1,
+    over all C(n, len(x)) equally likely splits of the pooled values (midranks for ties).
+
+    The splits are counted by rank sum, not listed: a count per (subset size, doubled rank
+    sum), one pooled value at a time.
+    """
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    ranks2 = np.rint(2 * stats.rankdata(np.r_[x, y])).astype(np.int64)  # midranks doubled: integers
+    k = min(len(x), len(y))
+    top = int(np.sort(ranks2)[-k:].sum())
+    counts = np.zeros((k + 1, top + 1))
+    counts[0, 0] = 1.0
+    for r in ranks2:
+        counts[1:, r:] = counts[1:, r:] + counts[:-1, :top + 1 - r]
+    dist = counts[k]
+    dist /= dist.sum()
+    small = ranks2[:len(x)] if len(x) == k else ranks2[len(x):]
+    observed = int(small.sum())
+    p = min(1.0, 2 * min(dist[:observed + 1].sum(), dist[observed:].sum()))
+    u = (ranks2[:len(x)].sum() / 2) - len(x) * (len(x) + 1) / 2
+    return float(u), float(p)
+
+
+def p_text(p: float | None) -> str:
+    """A p-value as printed: 'p = 0.21', 'p = 3.4e-05', 'p < 1e-6' (below ``P_FLOOR``), 'p: n/a'."""
+    if p is None or not np.isfinite(p):
+        return "p: n/a"
+    if p < P_FLOOR:
+        return f"p < {P_FLOOR:.0e}".replace("e-0", "e-")
+    return f"p = {p:.2g}" if p >= 1e-3 else f"p = {p:.1e}"
+
+
+def probability_text(p: float | None) -> str:
+    """A tail probability from a few runs: 2 significant digits of p or, above 0.5, of 1 - p
+    (0.0070, 0.94, 0.9986), '< 0.001' / '> 0.999' beyond ``PROBABILITY_FLOOR`` (the model's
+    tail, not the data), 'n/a'."""
+    if p is None or not np.isfinite(p):
+        return "n/a"
+    if p < PROBABILITY_FLOOR:
+        return f"< {PROBABILITY_FLOOR:g}"
+    if p > 1 - PROBABILITY_FLOOR:
+        return f"> {1 - PROBABILITY_FLOOR:g}"
+    if p <= 0.5:
+        return f"{p:#.2g}"
+    decimals = 1 - math.floor(math.log10(float(f"{1 - p:.2g}")))
+    return f"{p:.{decimals}f}"
 
 
 def significance_stars(p: float | None) -> str:
@@ -169,19 +267,38 @@ def significance_stars(p: float | None) -> str:
     return "***" if p < 0.001 else "**" if p < 0.01 else "*"
 
 
-def t_exceed_probability(values, threshold: float) -> dict:
-    """Probability that a t distribution fitted to ``values`` is at least ``threshold``.
+PREDICTIVE = "Student-t predictive: sample mean and sd, df = n - 1, scale sd * sqrt(1 + 1/n)"
+
+
+def predictive_exceed_probability(values, threshold: float) -> dict:
+    """P(one more run reaches ``threshold``) from a few runs' values, and the share that did.
+
+    A maximum-likelihood t fit to 5-10 values has no information on its df and collapses to a
+    normal (df ~ 1e10) whose tail is far too thin. Instead: the Student-t predictive
+    distribution of a new value under a normal model (``PREDICTIVE``), whose df = n - 1 and
+    wider scale carry the uncertainty of the sample mean and sd; and, free of any model, the
+    share of the runs at or above the threshold with its exact (Clopper-Pearson) 95% interval.
 
     Returns:
-        {"p": P(X >= threshold) or None, "df", "loc", "scale"}; None entries when there are
-        fewer than 3 values or they are all equal (no distribution can be fitted).
+        {"p", "method", "n", "mean", "sd", "df", "scale", "reason", "n_reaching", "share",
+        "share_ci95": [low, high]}; "p" (and the predictive's parameters) None, with the reason,
+        below ``MIN_CONTROL_RUNS`` values or when they are all equal; the share None without
+        values.
     """
-    v = np.asarray(values, np.float64)
-    v = v[np.isfinite(v)]
-    if len(v) < 3 or np.all(v == v[0]):
-        return {"p": None, "df": None, "loc": None, "scale": None}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        df, loc, scale = stats.t.fit(v)
-    return {"p": float(stats.t.sf(threshold, df, loc, scale)), "df": float(df), "loc": float(loc),
-            "scale": float(scale)}
+    v = _finite(values)
+    n, k = len(v), int((v >= threshold).sum())
+    out = {"p": None, "method": PREDICTIVE, "n": n, "mean": None, "sd": None, "df": None, "scale": None,
+           "reason": None, "n_reaching": k, "share": k / n if n else None, "share_ci95": None}
+    if n:
+        ci = stats.binomtest(k, n).proportion_ci(0.95, method="exact")
+        out["share_ci95"] = [float(ci.low), float(ci.high)]
+    if n < MIN_CONTROL_RUNS:
+        out["reason"] = f"too few runs (n < {MIN_CONTROL_RUNS})"
+        return out
+    mean, sd = float(v.mean()), float(v.std(ddof=1))
+    if sd == 0:
+        out["reason"] = "every run has the same value"
+        return out
+    scale = sd * math.sqrt(1 + 1 / n)
+    out.update(p=float(stats.t.sf((threshold - mean) / scale, n - 1)), mean=mean, sd=sd, df=n - 1, scale=scale)
+    return out

@@ -3,13 +3,13 @@
 ``analysis.coopt_stats.counterfactual_numbers`` replays every recorded selection with each
 member's fitness replaced by T(body) and scores the fates of each generation's new offspring.
 This script recomputes the same numbers from the pool tables alone, with its own plain-loop
-selection rules written from docs/coopt.md and /work/shared/ALGORITHMS.md (it imports nothing
+selection rules written from docs/coopt.md and docs/analysis.md (it imports nothing
 from ``analysis`` or ``evo``), and prints the largest difference from a counterfactual.json.
 
 Usage::
 
     python -m benchmarks.replay_counterfactual --study studies/2x2 \\
-        --counterfactual /tmp/replay/fresh/counterfactual.json
+        --counterfactual runs/analysis/counterfactual.json
 
 Exits 1 if any per-generation value or mean differs by more than 1e-12 (NaN/null must match).
 """

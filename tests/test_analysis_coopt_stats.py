@@ -171,8 +171,9 @@ def test_champions_hand_made_and_uphill_against_networkx(tmp_path):
                 for b in bodies]
         assert n["algorithms"][algorithm]["uphill_steps_to_local_max"].tolist() == want
         assert n["algorithms"][algorithm]["n_local_maxima"] == sum(w == 0 for w in want)
-    p = stats.mannwhitneyu([2.5, -1.0, 0.3], [3.0, 2.9], alternative="two-sided").pvalue
-    assert n["mann_whitney"] == [{"a": "afpo", "b": "mip", "u": 0.0, "p_value": pytest.approx(p)}]
+    test, = n["mann_whitney"]                                 # 2 MIP runs: too few to compare
+    assert (test["a"], test["b"], test["n_a"], test["n_b"]) == ("afpo", "mip", 3, 2)
+    assert test["p_value"] is None and test["reason"] == "too few runs (n < 3 in a group)"
 
 
 def test_morph_only_compares_with_every_cooptimizer():
@@ -191,23 +192,26 @@ def test_coop_vs_control_and_lineage():
     coop = _afpo_pool()
     control = _pool([(0, k, k, -1, B2, "initial", v, 0, -1, True) for k, v in enumerate([2.0, 2.1])]
                     + [(1, 0, 2, 0, B2, "brain", 2.2, 1, -1, True), (1, 1, 1, -1, B2, "initial", 2.1, 1, -1, True)])
-    ctrl_champs = pd.DataFrame({"run": [0, 1, 2], "uid": [2, 2, 2], "body_id": [B2] * 3, "fitness": [2.2, 2.5, 2.0]})
+    c_fit = [2.2, 2.5, 2.0, 2.4, 2.1]
+    ctrl_champs = pd.DataFrame({"run": range(5), "uid": [2] * 5, "body_id": [B2] * 5, "fitness": c_fit})
     recs = CooptRecords.from_frames([
         dict(algorithm="afpo", pool=coop, champions=champions_of(coop),
              body_best=pd.DataFrame({"run": [0, 0], "body_id": [B2, B1], "best_fitness": [2.9, 1.0]})),
-        dict(algorithm="control-only", pool=pd.concat([control.assign(run=r) for r in range(3)]),
+        dict(algorithm="control-only", pool=pd.concat([control.assign(run=r) for r in range(5)]),
              champions=ctrl_champs, body_best=pd.DataFrame({"run": [0], "body_id": [B2], "best_fitness": [2.5]}))])
     n = cs.coop_vs_control_numbers(land, T, recs, n_top=2)
     first = n["bodies"][0]
     assert [b["body_id"] for b in n["bodies"]] == [B2, B1] and first["coop_best"] == 2.9
-    df, loc, scale = stats.t.fit([2.2, 2.5, 2.0])
-    assert first["p_control_reaches"] == pytest.approx(stats.t.sf(2.9, df, loc, scale))
+    scale = np.std(c_fit, ddof=1) * np.sqrt(1 + 1 / 5)          # Student-t predictive, df = 4
+    assert first["p_control_reaches"] == pytest.approx(stats.t.sf((2.9 - np.mean(c_fit)) / scale, 4))
+    assert first["predictive"]["df"] == 4 and first["control_reaching"]["n_reaching"] == 0
     assert n["bodies"][1]["n_control_runs"] == 0 and n["bodies"][1]["p_control_reaches"] is None
+    assert n["bodies"][1]["reason"].startswith("no control-only records") and n["bodies_without_control_runs"] == [B1]
     found = cs.lineages(recs, [B2])
     line = found[B2]["coop"]
     assert line.uid.tolist() == [0, 2] and line.mutation.tolist() == ["initial", "body"]
     assert line.generation.tolist() == [0, 1] and found[B2]["coop_algorithm"] == "afpo"
-    assert [c.uid.tolist() for c in found[B2]["control"]] == [[0, 2]] * 3
+    assert [c.uid.tolist() for c in found[B2]["control"]] == [[0, 2]] * 5
 
 
 def test_lineage_reports_missing_ancestors():
@@ -263,3 +267,58 @@ def test_survivors_are_not_counted_again_as_offspring():
     assert np.isnan(counted["accuracy_body"][1])              # no body offspring in generation 2
     for key in ("accuracy", "accuracy_body", "recall"):
         np.testing.assert_array_equal(counted[key], relabelled[key])
+
+
+def _champion_records(groups: dict) -> CooptRecords:
+    """Records holding only champions: {algorithm: [(body, fitness), ...]}."""
+    return CooptRecords.from_frames([
+        dict(algorithm=a, pool=_pool([]), champions=pd.DataFrame(
+            {"run": range(len(rows)), "uid": [0] * len(rows), "body_id": [b for b, _ in rows],
+             "fitness": [f for _, f in rows]})) for a, rows in groups.items()])
+
+
+def test_morph_only_names_a_constant_group_and_floors_p(tmp_path):
+    """Every morph-only run on one body: the JSON says the group is constant and which test was
+    run; the sentence says so and prints p < 1e-6, not the asymptotics' 1e-27."""
+    land = _landscape(T_HAND)
+    rng = np.random.default_rng(0)
+    recs = _champion_records({"afpo": [(B1, f) for f in rng.normal(-1, 0.3, 20)],
+                              "morph-only": [(B2, 3.0)] * 30})
+    result = cs.morph_only(land, land.initial, recs, tmp_path)
+    mo = result.numbers["algorithms"]["morph-only"]
+    assert mo["all_same_fitness"] and mo["n_distinct_fitness"] == 1 and mo["n_distinct_bodies"] == 1
+    test, = result.numbers["mann_whitney"]
+    assert test["constant"] == ["morph-only"] and test["method"] == "exact" and test["p_value"] < 1e-6
+    assert f"Every morphology-only run ended on the same body (id {B2}, fitness 3.00)" in result.summary
+    assert "p < 1e-6" in result.summary and "20 of 20 AFPO champions below morphology-only's single value and 0 above" in result.summary
+    assert "p < 1e-6" in result.summary and "e-0" not in result.summary and "e-1" not in result.summary
+
+
+def test_champion_tests_name_the_minimum(tmp_path):
+    recs = _champion_records({"afpo": [(B1, 0.1), (B1, 0.2), (B1, 0.3)], "morph-only": [(B2, 3.0)]})
+    land = _landscape(T_HAND)
+    result = cs.morph_only(land, land.initial, recs, tmp_path)
+    assert result.numbers["morph_only_vs"] == {"afpo": None}
+    assert "not tested: too few runs (n < 3 in a group)" in result.summary
+
+
+def test_coop_vs_control_without_control_runs_says_which_are_needed(tmp_path):
+    land = _landscape(T_HAND)
+    recs = _records(("afpo", _afpo_pool()))
+    n = cs.coop_vs_control_numbers(land, land.initial, recs, n_top=2)
+    assert n["n_with_control_runs"] == 0 and n["bodies_without_control_runs"] == [B2, B1]
+    text = cs.coop_vs_control_text(n)
+    assert "0 bodies have them" not in text and "no control-only records" in text
+    assert f"bodies {B2}, {B1}" in text and "at least 5 each" in text and "cli.py coopt control-only" in text
+
+
+def test_coop_vs_control_text_prints_probabilities_with_sensible_precision():
+    body = {"rank": 1, "body_id": 7, "n_control_runs": 5, "p_control_reaches": 0.99999999999928,
+            "control_reaching": {"n_reaching": 5}, "reason": None}
+    few = {"rank": 2, "body_id": 8, "n_control_runs": 3, "p_control_reaches": None,
+           "control_reaching": {"n_reaching": 1}, "reason": "too few runs (n < 5)"}
+    text = cs.coop_vs_control_text({"n_top": 2, "bodies": [body, few], "n_p_below_0_01": 0})
+    assert "#1 (id 7) P > 0.999 (5 of 5 runs reach it)" in text and "0.99999" not in text
+    assert "#2 (id 8): too few runs (n < 5) (3 runs)" in text
+    alone = cs.coop_vs_control_text({"n_top": 1, "bodies": [few], "n_p_below_0_01": 0})
+    assert "0 of 0" not in alone and "No probability for #2 (id 8)" in alone

@@ -25,7 +25,7 @@ def test_ranking_matches_scipy_on_each_subset(land, tmp_path):
     assert numbers["n_generations"] == 9 and numbers["n_bodies_in"] == {
         "top_100": 112, "top_50": 56, "top_5": 6, "top_1": 2}
     final = m[:, -1].astype(float)
-    for key, fraction in (("top_100", 1.0), ("top_50", 0.5), ("top_5", 0.05)):
+    for key, fraction in (("top_100", 1.0), ("top_50", 0.5)):
         rows = np.argsort(-final, kind="stable")[:numbers["n_bodies_in"][key]]
         want = [stats.spearmanr(m[rows, k], m[rows, -1]).statistic for k in range(9)]
         assert np.allclose(numbers["spearman"][key], want)
@@ -34,15 +34,31 @@ def test_ranking_matches_scipy_on_each_subset(land, tmp_path):
     start = numbers["stays_above_0_9_from"]["top_100"] - 1
     assert np.all(rho[start:] >= 0.9) and (start == 0 or rho[start - 1] < 0.9)
     saved = json.loads(result.write_json(tmp_path).read_text())
-    assert len(saved["spearman"]["top_1"]) == 9 and (tmp_path / "ranking.png").stat().st_size > 10_000
+    assert len(saved["spearman"]["top_50"]) == 9 and (tmp_path / "ranking.png").stat().st_size > 10_000
+    for key in ("top_5", "top_1"):  # 6 and 2 bodies: no curve, and the reason
+        assert saved["spearman"][key] is None and saved["stays_above_0_9_from"][key] is None
+        assert saved["no_curve_reason"][key] == "too few bodies (n < 10)"
+    assert saved["no_curve_reason"]["top_50"] is None
+    assert "top 5% (6 bodies), top 1% (2 bodies): too few bodies for a Spearman curve (n < 10)" in result.summary
 
 
 def test_ranking_flat_region_hand_made():
-    m = np.array([[1.0, 3.0, 1.0, 1.0], [2.0, 2.0, 2.0, 2.0], [3.0, 1.0, 3.0, 3.0]])
+    m = np.array([[i, 9 - i, i, i] for i in range(10)], float)
     n = lst.ranking_numbers(m, fractions=(1.0,))
     assert n["spearman"]["top_100"] == pytest.approx([1.0, -1.0, 1.0, 1.0])
     assert n["stays_above_0_9_from"]["top_100"] == 3
     assert lst.ranking_numbers(m[:, 2:], fractions=(1.0,))["stays_above_0_9_from"]["top_100"] == 1
+
+
+def test_ranking_refuses_a_curve_for_too_few_bodies(tmp_path):
+    """The top 1% of 112 bodies is 2 bodies, whose correlation can only be +-1: no curve."""
+    m = np.array([[i, 9 - i, i, i] for i in range(9)], float)
+    n = lst.ranking_numbers(m, fractions=(1.0,))
+    assert n["spearman"]["top_100"] is None and n["stays_above_0_9_from"]["top_100"] is None
+    assert n["no_curve_reason"]["top_100"] == "too few bodies (n < 10)" and n["min_bodies"] == 10
+    assert lst.ranking_text(n).endswith("top 100% (9 bodies): too few bodies for a Spearman curve (n < 10).")
+    assert "never" not in lst.ranking_text(n)
+    assert lst.plot_ranking(n, tmp_path / "r.png").stat().st_size > 5_000
 
 
 def test_distribution_matches_pandas(land, tmp_path):
@@ -57,6 +73,38 @@ def test_distribution_matches_pandas(land, tmp_path):
         assert n["by_n_active"][a]["count"] == len(group) and n["by_n_active"][a]["max"] == group.f.max()
     assert {k: v["count"] for k, v in n["by_active_share"].items()} == {"3/4": 64, "1/1": 48}
     assert [p.name for p in result.figures] == ["distribution.png", "distribution_by_actuators.png"]
+
+
+def _bodies(fitness_by_active: dict) -> tuple[list, list, list]:
+    """(fitness, n_active, n_passive) with one passive voxel per body."""
+    f, a = [], []
+    for active, values in fitness_by_active.items():
+        f += list(values)
+        a += [active] * len(values)
+    return f, a, [1] * len(f)
+
+
+def test_distribution_needs_functional_bodies_before_judging_actuators():
+    """One functional body cannot show that actuators do not decide fitness."""
+    n = lst.distribution_numbers(*_bodies({3: [-4.9] * 30 + [-2.0], 4: [-4.8] * 30}))
+    decide = n["actuators_decide"]
+    assert decide["n_functional"] == 1 and decide["by_n_active"]["overlap"] is None
+    assert decide["by_n_active"]["reason"] == "too few functional bodies (1 < 20)"
+    text = lst.actuators_text(decide)
+    assert "cannot say" in text and "at least 20 needed" in text and "Neither" not in text
+
+
+def test_distribution_judges_actuators_by_overlapping_groups():
+    rng = np.random.default_rng(0)
+    wide = _bodies({3: rng.uniform(-4, -1, 15), 4: rng.uniform(-3.5, -0.5, 15)})
+    decide = lst.distribution_numbers(*wide)["actuators_decide"]
+    assert decide["by_n_active"] == {"groups_used": {"3": 15, "4": 15}, "overlap": True, "reason": None}
+    assert lst.actuators_text(decide).startswith("Neither the number nor the share")
+    apart = lst.distribution_numbers(*_bodies({3: rng.uniform(-4, -3, 15), 4: rng.uniform(-2, -1, 15)}))
+    text = lst.actuators_text(apart["actuators_decide"])
+    assert apart["actuators_decide"]["by_n_active"]["overlap"] is False and "number of actuators separates" in text
+    small = lst.distribution_numbers(*_bodies({3: rng.uniform(-4, -1, 25), 4: rng.uniform(-4, -1, 5)}))
+    assert small["actuators_decide"]["by_n_active"]["reason"] == "fewer than 2 groups of at least 10 functional bodies"
 
 
 def test_distribution_hand_made():

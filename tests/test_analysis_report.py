@@ -153,3 +153,37 @@ def test_findings_table_reads_a_landscape_without_functional_bodies(tmp_path):
     row = next(line for line in findings_table({"brief": tmp_path}).splitlines()
                if line.startswith("| Fitness distribution"))
     assert row.endswith("| 100% below -4.4; no functional body; best -4.82 |")
+
+
+def _finding(tmp_path, name: str, numbers: dict, row: str) -> str:
+    from analysis.findings import findings_table
+    (tmp_path / f"{name}.json").write_text(json.dumps(numbers))
+    return next(line for line in findings_table({"s": tmp_path}).splitlines() if line.startswith(f"| {row}"))
+
+
+def test_findings_say_a_group_is_constant_and_floor_p(tmp_path):
+    """All morph-only runs on one body: the row says so, and p prints as p < 1e-6, not 2.1e-27."""
+    mo = {"n_runs": 100, "median": -1.70, "max": -1.70, "n_reaching_near_optimal": 100,
+          "all_same_fitness": True, "n_distinct_bodies": 1}
+    tests = [{"a": a, "b": "morph-only", "p_value": 2.1e-27, "reason": None} for a in ("afpo", "mip")]
+    tests.append({"a": "map-elites", "b": "morph-only", "p_value": None, "reason": "too few runs (n < 3 in a group)"})
+    row = _finding(tmp_path, "morph-only", {"algorithms": {"morph-only": mo}, "mann_whitney": tests}, "Morphology-only")
+    assert "every run on the same body (fitness -1.70)" in row and "AFPO p < 1e-6" in row and "e-27" not in row
+    assert "MAP-Elites not tested (too few runs (n < 3 in a group))" in row
+
+
+def test_findings_ranking_names_groups_too_small_for_a_curve(tmp_path):
+    numbers = {"n_generations": 300, "stays_above_0_9_from": {"top_100": 164, "top_5": None, "top_1": None},
+               "no_curve_reason": {"top_100": None, "top_5": None, "top_1": "too few bodies (n < 10)"}}
+    row = _finding(tmp_path, "ranking", numbers, "Ranking")
+    assert "all 164, top 5% never, top 1%: too few bodies (n < 10) (of 300)" in row
+
+
+def test_findings_coop_vs_control_prints_predictive_probabilities(tmp_path):
+    bodies = [{"p_control_reaches": p} for p in (0.99999999999928, 0.0070, None)]
+    numbers = {"n_top": 3, "bodies": bodies, "n_p_below_0_01": 1, "n_with_control_runs": 3, "n_with_p": 2,
+               "min_control_runs": 5}
+    row = _finding(tmp_path, "coop-vs-control", numbers, "Co-optimization beats")
+    assert "1 of 2 bodies with P(control-only ≥ co-op) < 0.01 (Student-t predictive: > 0.999, 0.0070)" in row
+    none = _finding(tmp_path, "coop-vs-control", {**numbers, "n_with_p": 0}, "Co-optimization beats")
+    assert "no probability: no top-3 body has at least 5 control-only runs" in none
