@@ -118,6 +118,25 @@ def _coop_vs_control(n: dict) -> str:
             f"(Student-t predictive: {ps})")
 
 
+def _robust_counts(n: dict) -> str:
+    """Near-optimal and walking champions counted on robust values, stored values in brackets."""
+    g = n["groups"]
+    near = " / ".join(f"{g[a]['n_near_optimal_robust']} [{g[a]['n_near_optimal_stored']}]" if a in g else "n/a"
+                      for a in CO_OPTIMIZERS)
+    walk = " / ".join(f"{g[a]['n_walking_robust']} [{g[a]['n_walking_stored']}]" if a in g else "n/a"
+                      for a in CO_OPTIMIZERS)
+    return f"near-optimal {near}; walking {walk} (robust [stored])"
+
+
+def _robust_bias(n: dict) -> str:
+    g = n["groups"]
+    bias = " / ".join(f"{g[a]['mean_upward_bias']:+.2f}" if a in g else "n/a" for a in CO_OPTIMIZERS)
+    control = f"; control-only {g['control-only']['mean_upward_bias']:+.2f}" if "control-only" in g else ""
+    ties = [f"#{b['rank']}-#{b['rank'] + 1}" for b in n["top_bodies"] if b.get("ties_next_within_noise")]
+    return (f"{bias}{control}; T's top 5: " + (f"{', '.join(ties)} tie within the noise" if ties
+                                                else "no ties within the noise"))
+
+
 # (finding, the paper's 3x3 value, analysis file, how a study's value reads from it)
 FINDINGS: list[tuple[str, str, str, Callable[[dict], str]]] = [
     ("Ranking: the whole landscape converges, the best bodies do not",
@@ -144,6 +163,11 @@ FINDINGS: list[tuple[str, str, str, Callable[[dict], str]]] = [
      "all eliminate promising bodies at high rates; AFPO best", "counterfactual", _counterfactual),
     ("Co-optimization beats control-only on the top-5 bodies of T", "2 of 5",
      "coop-vs-control", _coop_vs_control),
+    ("Run champions, robust: median of 16 re-evaluations under 1e-12 weight perturbations "
+     "(AFPO / MAP-Elites / MIP)", "not measured", "robustness", _robust_counts),
+    ("Upward bias of stored champion fitness over its robust value (AFPO / MAP-Elites / MIP)",
+     "not measured", "robustness",
+     _robust_bias),
 ]
 
 
