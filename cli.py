@@ -24,7 +24,7 @@ app = typer.Typer(add_completion=False, **TYPER,
                   help="EvoGym-faithful soft-robot simulation, the landscape sweep and gradient "
                        "training (python cli.py COMMAND --help).")
 space_app = typer.Typer(**TYPER, help="The morphology space of a grid.")
-landscape_app = typer.Typer(**TYPER, help="Landscape files: import and export.")
+landscape_app = typer.Typer(**TYPER, help="Landscape directories: import, export, verify, best, update.")
 app.add_typer(space_app, name="space")
 app.add_typer(landscape_app, name="landscape")
 
@@ -142,7 +142,7 @@ def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated 
 def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batch sizes"),
           precisions: str = typer.Option(",".join(PRECISION_NAMES), help="comma-separated, of "
                                          + ", ".join(PRECISION_NAMES)),
-          control_steps: int = typer.Option(100, help="control steps per episode"),
+          control_steps: int = typer.Option(100, min=1, help="control steps per episode"),
           arch: Arch = _arch_option(),
           threads: int = typer.Option(0, min=0, help="Taichi CPU threads (0: all)")):
     """Measure simulator throughput on full open-loop episodes.
@@ -172,7 +172,8 @@ def _read_ids(path: Optional[Path], grid: str):
 @app.command()
 def screen(grid: str = typer.Option("3x3"),
            ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
-           sample: int = typer.Option(1000, min=0, help="random sample of this many ids (0: all)"),
+           sample: Optional[int] = typer.Option(None, min=0, help="random sample of this many ids "
+                                                "(0: all; default 1,000, or every id of --ids)"),
            seed: int = typer.Option(0, help="seeds the sample"),
            top: int = typer.Option(15, min=0, help="print this many best bodies"),
            batch_size: int = typer.Option(1024, min=1), precision: Precision = _precision_option(),
@@ -189,6 +190,8 @@ def screen(grid: str = typer.Option("3x3"),
     from voxtaichi.gaits import rank_screen, screen_gaits
     from voxtaichi.morphology import bodies_from_ids
     try:
+        if sample is None:
+            sample = 0 if ids is not None else 1000
         config = SweepConfig(grid=grid, seed=seed, ids=_read_ids(ids, grid), sample=sample or None)
         chosen = select_ids(config)
         bodies = bodies_from_ids(chosen, config.grid)
@@ -207,16 +210,18 @@ def screen(grid: str = typer.Option("3x3"),
 
 
 @app.command()
-def sweep(grid: str = typer.Option("3x3"),
+def sweep(grid: str = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3"),
           trainer: str = typer.Option("afpo-paper", help="controller trainer: afpo-paper (the "
                                       "paper's AFPO) or pgpe (evotorch's PGPE, same budget)"),
           generations: int = typer.Option(300, min=1, help="trainer generations per morphology, "
-                                          "the initial population included"),
+                                          "the initial population included (the paper's 300: "
+                                          "the initial population and 299 after it)"),
           pop: int = typer.Option(20, min=1, help="trainer population per morphology"),
           ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
           sample: int = typer.Option(0, min=0, help="random sample of this many ids (0: all)"),
           limit: Optional[int] = typer.Option(None, min=0, help="first N ids only"),
-          seed: int = typer.Option(0), out: Path = typer.Option(Path("runs/landscape")),
+          seed: int = typer.Option(0, help="seeds every morphology's trainer (with its id)"),
+          out: Path = typer.Option(Path("runs/landscape"), help="landscape directory to write"),
           batch_size: int = typer.Option(64, min=1, help="morphologies trained together"),
           chunk_size: int = typer.Option(1000, min=1, help="most morphologies per stored file "
                                          "(each batch is stored as soon as it finishes)"),
@@ -348,42 +353,61 @@ def landscape_export(directory: Path = typer.Option(..., "--dir", help="landscap
 @app.command()
 def render(body: Optional[str] = typer.Option(None, help="rows separated by '/', material "
                                               "codes by ',' (default 3,3,3/3,0,3/3,0,3, or "
-                                              "the body of --morphology)"),
+                                              "the body of --morphology or --coopt)"),
            weights: Optional[Path] = typer.Option(None, help=".npy file of MLP weights (1417 "
-                                                  "for 3x3); default: the open-loop gait"),
+                                                  "for 3x3) for --body or --morphology; "
+                                                  "default: the open-loop gait"),
            landscape: Optional[Path] = typer.Option(None, help="sweep directory holding the "
                                                     "controller of --morphology"),
-           morphology: Optional[int] = typer.Option(None, help="morphology id in --landscape"),
+           morphology: Optional[int] = typer.Option(None, min=0, help="morphology id (its "
+                                                    "controller from --landscape or --weights)"),
+           grid: str = typer.Option("3x3", help="grid of --morphology without --landscape"),
+           coopt: Optional[Path] = typer.Option(None, help="co-optimization records: render the "
+                                                "champion of --run"),
+           run: int = typer.Option(0, min=0, help="run of --coopt"),
            out: Path = typer.Option(Path("runs/walk.gif"), help="output .gif or .mp4"),
            steps: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps"),
            stride: int = typer.Option(2, min=1, help="draw every STRIDE-th env step"),
-           fps: float = typer.Option(25.0, help="frames per second"),
-           width: int = typer.Option(480), height: int = typer.Option(240),
-           voxel_px: int = typer.Option(24, help="pixels per voxel"),
+           fps: float = typer.Option(25.0, min=0.1, help="frames per second"),
+           width: int = typer.Option(480, min=16, help="frame width in pixels"),
+           height: int = typer.Option(240, min=16, help="frame height in pixels"),
+           voxel_px: int = typer.Option(24, min=1, help="pixels per voxel"),
            follow: bool = typer.Option(True, help="camera follows the robot"),
            period: int = typer.Option(4, min=1, help="control steps per cycle of the open-loop gait"),
            precision: Precision = _precision_option(), arch: Arch = _arch_option()):
     """Render one Walker-v0 episode to a GIF or MP4.
 
-    MP4 needs imageio-ffmpeg.
+    The controller: a landscape's (--landscape --morphology), a co-optimization run's champion
+    (--coopt --run), a weights file (--weights, for --body or --morphology), or the open-loop
+    gait. MP4 needs imageio-ffmpeg.
     """
+    from evo.coopt_records import read_champion
     from evo.records import read_controller
     from voxtaichi.morphology import body_from_id, format_body, parse_body, parse_grid
     from voxtaichi.render import FrameConfig, MissingEncoderError, load_weights, render_walk
     try:
-        if (landscape is None) != (morphology is None):
-            raise ValueError("--landscape and --morphology go together")
-        if weights is not None and landscape is not None:
-            raise ValueError("give --weights or --landscape/--morphology, not both")
-        controller = None
+        sources = [name for name, given in (("--landscape", landscape), ("--coopt", coopt),
+                                            ("--weights", weights)) if given is not None]
+        if len(sources) > 1:
+            raise ValueError(f"give one controller source, not {' and '.join(sources)}")
+        if landscape is not None and morphology is None:
+            raise ValueError("--landscape needs --morphology (the body whose controller to render)")
+        if coopt is not None and morphology is not None:
+            raise ValueError("--coopt renders its run's champion: leave out --morphology")
+        controller, own = None, None
         if landscape is not None:
-            grid, controller = read_controller(landscape, morphology)
+            grid_text, controller = read_controller(landscape, morphology)
+            own = body_from_id(morphology, parse_grid(grid_text))
+        elif coopt is not None:
+            grid_text, champion, controller, fitness = read_champion(coopt, run)
+            own = body_from_id(champion, parse_grid(grid_text))
+            _note(f"run {run}'s champion: morphology {champion} ({format_body(own)}), recorded "
+                  f"fitness {fitness:.4f}")
+        elif morphology is not None:
             own = body_from_id(morphology, parse_grid(grid))
-            if body is not None and format_body(parse_body(body)) != format_body(own):
-                raise ValueError(f"--body {body} is not morphology {morphology} "
-                                 f"({format_body(own)})")
-            body = format_body(own)
-        grid_body = parse_body(body or "3,3,3/3,0,3/3,0,3")
+        if own is not None and body is not None and format_body(parse_body(body)) != format_body(own):
+            raise ValueError(f"--body {body} is not that morphology ({format_body(own)})")
+        grid_body = own if own is not None else parse_body(body or "3,3,3/3,0,3/3,0,3")
         if weights is not None:
             controller = load_weights(weights, grid_body.shape)
         config = FrameConfig(width=width, height=height, voxel_px=voxel_px, follow=follow)
@@ -400,15 +424,18 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
 
 
 @app.command()
-def draw(body: Optional[list[str]] = typer.Option(None, help="a body (repeat for several)"),
+def draw(body: Optional[list[str]] = typer.Option(None, metavar="BODY", help="a body (repeat for several)"),
          ids: Optional[str] = typer.Option(None, help="comma-separated morphology ids"),
          grid: str = typer.Option("3x3", help="grid of --ids"),
          landscape: Optional[Path] = typer.Option(None, help="draw the --top best bodies of "
                                                   "this landscape directory"),
-         top: int = typer.Option(10, help="how many of the landscape's best bodies"),
+         top: int = typer.Option(10, min=1, help="how many of the landscape's best bodies"),
+         coopt: Optional[Path] = typer.Option(None, help="co-optimization records: draw the bodies "
+                                              "of --run's champion lineage, oldest first"),
+         run: int = typer.Option(0, min=0, help="run of --coopt"),
          out: Path = typer.Option(Path("runs/bodies.png"), help="output image (.png)"),
-         cols: Optional[int] = typer.Option(None, help="bodies per row"),
-         cell_px: int = typer.Option(20, help="pixels per voxel"),
+         cols: Optional[int] = typer.Option(None, min=1, help="bodies per row"),
+         cell_px: int = typer.Option(20, min=1, help="pixels per voxel"),
          labels: bool = typer.Option(True, help="write ids (and fitness) under the bodies")):
     """Draw bodies as small coloured grids.
 
@@ -434,8 +461,14 @@ def draw(body: Optional[list[str]] = typer.Option(None, help="a body (repeat for
             for mid, g, fit in zip(best["morphology_id"], best["grid"], best["best_fitness"]):
                 grids.append(body_from_id(int(mid), parse_grid(g)))
                 names.append(f"{mid}\n{fit:.3f}")
+        if coopt is not None:
+            from evo.coopt_records import lineage_bodies
+            shape, trail = lineage_bodies(coopt, run)
+            for mid, generation in trail:
+                grids.append(body_from_id(mid, shape))
+                names.append(f"{mid}\ngen {generation}")
         if not grids:
-            raise ValueError("nothing to draw: give --body, --ids or --landscape")
+            raise ValueError("nothing to draw: give --body, --ids, --landscape or --coopt")
         image = draw_bodies(grids, n_cols=cols, cell_px=cell_px,
                             labels=names if labels else None)
         save_image(image, out)
@@ -459,13 +492,13 @@ def _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision):
 
 
 @grad_app.command("train")
-def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (repeat for several bodies)"),
-               grid: str = typer.Option("3x3"), iterations: int = typer.Option(50),
+def grad_train(morphology: list[int] = typer.Option(..., metavar="ID", help="morphology id (repeat for several bodies)"),
+               grid: str = typer.Option("3x3"), iterations: int = typer.Option(50, min=1, help="Adam steps"),
                lr: float = typer.Option(0.01, help="Adam learning rate"),
-               horizon: int = typer.Option(MAX_ENV_STEPS, help="env steps per training episode"),
-               clip: float = typer.Option(1.0, help="gradient norm limit per body (0: none)"),
+               horizon: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps per training episode"),
+               clip: float = typer.Option(1.0, min=0.0, help="gradient norm limit per body (0: none)"),
                open_loop: bool = typer.Option(False, help="train action sequences, not the MLP"),
-               truncate: int = typer.Option(0, help="backprop window in control steps (0: all)"),
+               truncate: int = typer.Option(0, min=0, help="backprop window in control steps (0: all)"),
                seed: int = typer.Option(0), precision: Precision = _precision_option(),
                init_gait: bool = typer.Option(False, help="open loop: start from each body's best travelling wave"),
                out: Optional[Path] = typer.Option(None, help="write the training log (JSON) here")):
@@ -514,17 +547,21 @@ def grad_train(morphology: list[int] = typer.Option(..., help="morphology id (re
 
 
 @grad_app.command("compare")
-def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (repeat for several bodies)"),
+def grad_compare(morphology: list[int] = typer.Option(..., metavar="ID", help="morphology id (repeat for several bodies)"),
                  grid: str = typer.Option("3x3"),
-                 generations: int = typer.Option(5, help="AFPO generations (sets the budget)"),
-                 pop: int = typer.Option(8, help="AFPO population per body"),
-                 lr: float = typer.Option(0.01), horizon: int = typer.Option(MAX_ENV_STEPS),
-                 clip: float = typer.Option(1.0), open_loop: bool = typer.Option(False),
-                 truncate: int = typer.Option(0), seed: int = typer.Option(0),
+                 generations: int = typer.Option(5, min=1, help="AFPO generations, the initial "
+                                                 "population included (sets the budget)"),
+                 pop: int = typer.Option(8, min=2, help="AFPO population per body"),
+                 lr: float = typer.Option(0.01, min=0.0, help="Adam learning rate"),
+                 horizon: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps per training episode"),
+                 clip: float = typer.Option(1.0, min=0.0, help="gradient norm limit per body (0: none)"),
+                 open_loop: bool = typer.Option(False, help="train action sequences, not the MLP"),
+                 truncate: int = typer.Option(0, min=0, help="backprop window in control steps (0: all)"),
+                 seed: int = typer.Option(0, help="seeds both trainers"),
                  precision: Precision = _precision_option(),
                  max_iterations: Optional[int] = typer.Option(
                      None, help="cap on gradient iterations (default: 4 x AFPO's episodes per body)"),
-                 log_every: int = typer.Option(10, help="print progress every this many generations/iterations"),
+                 log_every: int = typer.Option(10, min=1, help="print progress every this many generations/iterations"),
                  out: Path = typer.Option(Path("runs/grad-compare"))):
     """Compare gradient training with AFPO at equal env steps.
 
@@ -564,7 +601,7 @@ def grad_compare(morphology: list[int] = typer.Option(..., help="morphology id (
 
 
 @grad_app.command("summary")
-def grad_summary(compare_dirs: list[Path] = typer.Option(..., "--compare", help="a grad compare output directory (repeat)"),
+def grad_summary(compare_dirs: list[Path] = typer.Option(..., "--compare", metavar="DIR", help="a grad compare output directory (repeat)"),
                  landscape: Optional[Path] = typer.Option(None, help="a sweep of the same bodies at a larger AFPO budget"),
                  screen_csv: Optional[Path] = typer.Option(None, "--screen", help="`python cli.py screen --out` CSV"),
                  out: Path = typer.Option(Path("runs/grad-summary.png"), help="figure; the table goes next to it (.csv)")):
@@ -621,7 +658,7 @@ _ANALYZE_HELP = {
 
 def _analyze_command(name: str):
     def command(landscape: Optional[Path] = typer.Option(None, help="landscape directory (sweep, import or update)"),
-                runs: Optional[list[Path]] = typer.Option(None, help="a `cli.py coopt` output directory (repeat)"),
+                runs: Optional[list[Path]] = typer.Option(None, metavar="DIR", help="a `cli.py coopt` output directory (repeat)"),
                 out: Path = typer.Option(Path("runs/analysis"), help="output directory")):
         from analysis.inputs import RecordsError
         from analysis.report import analyze
@@ -648,7 +685,7 @@ for _name in _ANALYZE_HELP:
 
 
 @analyze_app.command("findings")
-def analyze_findings(study: list[str] = typer.Option(..., help="LABEL=DIR: an `analyze all` output "
+def analyze_findings(study: list[str] = typer.Option(..., metavar="LABEL=DIR", help="LABEL=DIR: an `analyze all` output "
                                                       "directory (repeat, one per column)")):
     """The paper's findings beside each study's, as a markdown table (docs/reproduction.md)."""
     from analysis.findings import findings_table
@@ -707,22 +744,33 @@ coopt_app = typer.Typer(no_args_is_help=True, help="Brain-body co-optimization (
                         "selection is recorded (docs/coopt.md).")
 app.add_typer(coopt_app, name="coopt")
 
-_RUNS = typer.Option(None, help="runs 0..N-1 (default 100; control-only 10)")
+def _runs_option(algorithm: str):
+    from evo.coopt import DEFAULTS
+    return typer.Option(None, min=1, help=f"runs 0..N-1 (default {DEFAULTS[algorithm][2]:,})")
+
+
+def _generations_option(algorithm: str):
+    from evo.coopt import DEFAULTS
+    return typer.Option(None, min=1, help=f"generations after the initial population (default "
+                        f"{DEFAULTS[algorithm][1]:,}); the records hold N + 1, generation 0 the "
+                        "initial one")
+
+
+def _pop_option(algorithm: str):
+    from evo.coopt import DEFAULTS
+    what = "initial individuals" if algorithm == "map-elites" else "population"
+    return typer.Option(None, min=1, help=f"{what} (default {DEFAULTS[algorithm][0]})")
+
+
 _RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --runs")
-_GENERATIONS = typer.Option(None, help="generations after the initial one (default 10,000; "
-                            "morph-only 1,000)")
-_POP = typer.Option(None, help="population; MAP-Elites: initial individuals (default 20; "
-                    "morph-only and control-only 10)")
 _GRID = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3")
 _SEED = typer.Option(0, help="run r draws from the seed sequence (seed, r)")
 _OUT = typer.Option(None, help="records directory (default runs/coopt-ALGORITHM)")
-_PRECISION = typer.Option("f64", help="simulator precision: f64 or f32")
-_ARCH = typer.Option("cpu", help="simulator backend: cpu, cuda, vulkan, metal or gpu")
 _EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over workers)")
 _ADDRESS = typer.Option(None, help="address of a running Ray cluster")
-_CHECKPOINT = typer.Option(100, help="generations between stored chunks and checkpoints")
+_CHECKPOINT = typer.Option(100, min=1, help="generations between stored chunks and checkpoints")
 _CHECKPOINT_SECONDS = _checkpoint_seconds_option()
-_INJECTION = typer.Option(1, help="random individuals added each generation")
+_INJECTION = typer.Option(1, min=0, help="random individuals added each generation")
 _EXTEND = typer.Option(False, help="run the runs stored in --out on to a larger --generations "
                                    "(records as if run that long from the start)")
 
@@ -736,6 +784,9 @@ def _coopt(algorithm: str, options: dict) -> None:
     executor, address = options.pop("executor"), options.pop("address")
     run_ids = options.pop("run_ids")
     checkpoint_seconds, extend = options.pop("checkpoint_seconds"), options.pop("extend")
+    for name in ("precision", "arch"):                   # enum choices to their names
+        if name in options:
+            options[name] = getattr(options[name], "value", options[name])
     try:
         if run_ids is not None:
             tokens = [t.strip() for t in run_ids.split(",")]
@@ -754,10 +805,12 @@ def _coopt(algorithm: str, options: dict) -> None:
 
 def _co_optimizer_command(algorithm: str, summary: str) -> None:
     """Registers `coopt ALGORITHM` for one of the three co-optimizers (the same options)."""
-    def command(runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
-                generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+    def command(runs: Optional[int] = _runs_option(algorithm), run_ids: Optional[str] = _RUN_IDS,
+                generations: Optional[int] = _generations_option(algorithm),
+                pop: Optional[int] = _pop_option(algorithm),
                 grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
-                precision: str = _PRECISION, arch: str = _ARCH, executor: str = _EXECUTOR,
+                precision: Precision = _precision_option(), arch: Arch = _arch_option(),
+                executor: str = _EXECUTOR,
                 address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
                 checkpoint_seconds: float = _CHECKPOINT_SECONDS,
                 random_injection: int = _INJECTION, extend: bool = _EXTEND):
@@ -779,8 +832,9 @@ for _algorithm, _summary in [
 @coopt_app.command("morph-only")
 def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directory (cli.py sweep)"),
                      updated: bool = typer.Option(False, help="use its updated fitness values"),
-                     runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
-                     generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+                     runs: Optional[int] = _runs_option("morph-only"), run_ids: Optional[str] = _RUN_IDS,
+                     generations: Optional[int] = _generations_option("morph-only"),
+                     pop: Optional[int] = _pop_option("morph-only"),
                      grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
                      checkpoint_every: int = _CHECKPOINT,
                      checkpoint_seconds: float = _CHECKPOINT_SECONDS,
@@ -791,10 +845,11 @@ def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directo
 
 @coopt_app.command("control-only")
 def coopt_control_only(morphology: int = typer.Option(..., help="id of the fixed body"),
-                       runs: Optional[int] = _RUNS, run_ids: Optional[str] = _RUN_IDS,
-                       generations: Optional[int] = _GENERATIONS, pop: Optional[int] = _POP,
+                       runs: Optional[int] = _runs_option("control-only"), run_ids: Optional[str] = _RUN_IDS,
+                       generations: Optional[int] = _generations_option("control-only"),
+                       pop: Optional[int] = _pop_option("control-only"),
                        grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
-                       precision: str = _PRECISION, arch: str = _ARCH,
+                       precision: Precision = _precision_option(), arch: Arch = _arch_option(),
                        executor: str = _EXECUTOR, address: Optional[str] = _ADDRESS,
                        checkpoint_every: int = _CHECKPOINT,
                        checkpoint_seconds: float = _CHECKPOINT_SECONDS,

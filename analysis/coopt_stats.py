@@ -20,6 +20,7 @@ from analysis.landscape_stats import NEAR_OPTIMAL, complete_graph, threshold
 from analysis.result import Result
 from analysis.stats import (MIN_CONTROL_RUNS, MIN_RUNS_PER_GROUP, PREDICTIVE, bootstrap_band, mann_whitney_pairs,
                             moving_average, p_text, predictive_exceed_probability, probability_text)
+from evo.coopt_records import lineage
 from evo.selection import coopt_select, map_elites_select, selected_mask
 from voxtaichi.morphology import bodies_from_ids, format_body
 
@@ -450,25 +451,6 @@ def morph_only(landscape, T, records: CooptRecords, out_dir) -> Result:
 
 
 # ---------------------------------------------------------------------------- coop vs control
-def lineage(pool: pd.DataFrame, run: int, uid: int) -> pd.DataFrame:
-    """Ancestry of one individual, oldest first: its first pool row and those of its ancestors
-    (columns of the pool table; ``generation`` is when each was created).
-
-    Raises:
-        ValueError: if an ancestor is missing from the pool table.
-    """
-    rows = pool[pool["run"] == run].drop_duplicates("uid").set_index("uid")
-    chain, current = [], int(uid)
-    while current != -1:
-        if current not in rows.index:
-            raise ValueError(f"run {run}: individual {current} is not in the pool table")
-        chain.append(current)
-        current = int(rows.at[current, "parent_uid"])
-        if len(chain) > len(rows):
-            raise ValueError(f"run {run}: the parent links of individual {uid} form a cycle")
-    return rows.loc[chain[::-1]].reset_index()
-
-
 def coop_vs_control_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords,
                             n_top: int = TOP_BODIES) -> dict:
     """For the n_top bodies of T: the best fitness co-optimization observed for each, the

@@ -331,6 +331,68 @@ def load_champions(directory) -> pd.DataFrame:
     return frame.sort_values("run", ignore_index=True)
 
 
+def read_champion(directory, run: int) -> tuple[str, int, np.ndarray, float]:
+    """One run's champion, to watch or re-evaluate: (grid, body id, flat weights, fitness).
+
+    Raises:
+        CooptFileError: no such run in the records, the invocation is unfinished, or the
+            records hold no controllers (morph-only evolves bodies alone).
+    """
+    manifest = read_coopt_manifest(directory)
+    champions = load_champions(directory)
+    rows = champions[champions["run"] == run]
+    if not len(rows):
+        runs = champions["run"].tolist()
+        raise CooptFileError(f"{directory}: no run {run} (its runs: {runs[:10]}"
+                             f"{' ...' if len(runs) > 10 else ''})")
+    row = rows.iloc[0]
+    if not len(row["weights"]):
+        raise CooptFileError(f"{directory}: {manifest['algorithm']} records hold no controllers "
+                             "(its fitness is read from a landscape)")
+    return (str(manifest["config"]["grid"]), int(row["body_id"]), np.asarray(row["weights"], np.float64),
+            float(row["fitness"]))
+
+
+def lineage(pool: pd.DataFrame, run: int, uid: int) -> pd.DataFrame:
+    """Ancestry of one individual, oldest first: its first pool row and those of its ancestors
+    (columns of the pool table; ``generation`` is when each was created).
+
+    Raises:
+        ValueError: if an ancestor is missing from the pool table.
+    """
+    rows = pool[pool["run"] == run].drop_duplicates("uid").set_index("uid")
+    chain, current = [], int(uid)
+    while current != -1:
+        if current not in rows.index:
+            raise ValueError(f"run {run}: individual {current} is not in the pool table")
+        chain.append(current)
+        current = int(rows.at[current, "parent_uid"])
+        if len(chain) > len(rows):
+            raise ValueError(f"run {run}: the parent links of individual {uid} form a cycle")
+    return rows.loc[chain[::-1]].reset_index()
+
+
+def lineage_bodies(directory, run: int) -> tuple[tuple[int, int], list[tuple[int, int]]]:
+    """The bodies a run's champion descends through, oldest first: (grid shape, [(body id,
+    generation it first appeared in the lineage)]), consecutive repeats merged.
+
+    Raises:
+        CooptFileError: as ``read_champion``; ValueError: if an ancestor is missing.
+    """
+    from voxtaichi.morphology import parse_grid
+
+    manifest = read_coopt_manifest(directory)
+    champions = load_champions(directory)
+    rows = champions[champions["run"] == run]
+    if not len(rows):
+        raise CooptFileError(f"{directory}: no run {run} (its runs: {champions['run'].tolist()[:10]})")
+    line = lineage(load_pool(directory, runs=[run]), run, int(rows["uid"].iloc[0]))
+    bodies, generations = line["body_id"].to_numpy(np.int64), line["generation"].to_numpy(np.int64)
+    keep = np.r_[True, bodies[1:] != bodies[:-1]]
+    return parse_grid(str(manifest["config"]["grid"])), [(int(b), int(g)) for b, g in
+                                                           zip(bodies[keep], generations[keep])]
+
+
 def load_body_best(directory) -> pd.DataFrame:
     """Per run and body, the best fitness observed (columns ``run, body_id, best_fitness``).
 
