@@ -844,7 +844,11 @@ def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directo
 
 
 @coopt_app.command("control-only")
-def coopt_control_only(morphology: int = typer.Option(..., help="id of the fixed body"),
+def coopt_control_only(morphology: Optional[int] = typer.Option(None, min=0, help="id of the fixed body"),
+                       landscape: Optional[Path] = typer.Option(None, help="instead of --morphology: "
+                                                                "the body ranked --rank in this landscape"),
+                       rank: int = typer.Option(1, min=1, help="rank in --landscape (1: its best body; "
+                                                "an updated landscape ranks by T)"),
                        runs: Optional[int] = _runs_option("control-only"), run_ids: Optional[str] = _RUN_IDS,
                        generations: Optional[int] = _generations_option("control-only"),
                        pop: Optional[int] = _pop_option("control-only"),
@@ -854,8 +858,27 @@ def coopt_control_only(morphology: int = typer.Option(..., help="id of the fixed
                        checkpoint_every: int = _CHECKPOINT,
                        checkpoint_seconds: float = _CHECKPOINT_SECONDS,
                        random_injection: int = _INJECTION, extend: bool = _EXTEND):
-    """AFPO of controllers for one fixed body (brain mutations only)."""
-    _coopt("control-only", locals())
+    """AFPO of controllers for one fixed body (brain mutations only).
+
+    The body: --morphology ID, or --landscape DIR --rank R (as the study runs control-only on
+    the five best bodies of its updated landscape).
+    """
+    options = dict(locals())
+    landscape, rank = options.pop("landscape"), options.pop("rank")
+    if (morphology is None) == (landscape is None):
+        _fail("give --morphology ID or --landscape DIR (with --rank), not both or neither")
+    if landscape is not None:
+        from evo.records import best_morphologies, read_manifest
+        try:
+            by = "updated_fitness" if (read_manifest(landscape) or {}).get("updated") else "best_fitness"
+            best = best_morphologies(landscape, rank, by=by)
+        except _user_errors() as err:
+            _fail(str(err))
+        if len(best) < rank:
+            _fail(f"{landscape} holds {len(best)} bodies; there is no rank {rank}")
+        options["morphology"] = int(best["morphology_id"].iloc[rank - 1])
+        _note(f"control-only on morphology {options['morphology']}, rank {rank} of {landscape} by {by}")
+    _coopt("control-only", options)
 
 
 if __name__ == "__main__":

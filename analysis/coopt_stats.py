@@ -25,6 +25,12 @@ from evo.selection import coopt_select, map_elites_select, selected_mask
 from voxtaichi.morphology import bodies_from_ids, format_body
 
 WINDOW = 100
+
+
+def smoothing_window(n_generations: int) -> int:
+    """The moving-average window of a run's curves: the paper's 100 generations, at most a tenth
+    of the run (so a 50-generation run is smoothed over 5, and says so)."""
+    return max(1, min(WINDOW, int(n_generations) // 10))
 TOP_BODIES = 5
 
 
@@ -177,7 +183,7 @@ def champions(landscape: Landscape, T: np.ndarray, records: CooptRecords, out_di
                       for a, s in numbers["algorithms"].items())
     paths = [_violins(groups, numbers["mann_whitney"], numbers["near_optimal_threshold"],
                       f"Run champions (reaching the threshold: {reach})", out_dir / "champions.png"),
-             plot_champion_local_maxima(numbers, out_dir / "champions_local_maxima.png")]
+             plot_champion_local_maxima(numbers, out_dir / "champions-local-maxima.png")]
     lm = ", ".join(f"{figures.label(a)} {s['n_local_maxima']}" for a, s in numbers["algorithms"].items())
     summary = (f"Run champions' fitness against the near-optimal threshold {numbers['near_optimal_threshold']:.2f} "
                f"of the updated landscape ({numbers['n_near_optimal']:,} bodies reach it); runs reaching it: {reach}. "
@@ -197,11 +203,12 @@ def _per_run_matrix(frame: pd.DataFrame, value: str, runs: list, n_generations: 
 
 
 def fitness_change_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords,
-                           window: int = WINDOW, n_resamples: int = 1000) -> dict:
+                           window: int | None = None, n_resamples: int = 1000) -> dict:
     """Mean fitness change of each generation's new body-mutation offspring per run, observed
     (child - parent, as recorded) and in T (T(child body) - T(parent body)); a trailing
-    ``window``-generation moving average per run; then the mean over runs with a 95% BCa
-    bootstrap band. Non-finite observed fitness (failed evaluations) is left out."""
+    ``window``-generation moving average per run (default ``smoothing_window``); then the mean
+    over runs with a 95% BCa bootstrap band. Non-finite observed fitness (failed evaluations)
+    is left out."""
     out = {"window": window, "algorithms": {}}
     per_algorithm: dict[str, list] = {}
     for source, pool in records.pools(*COOPTIMIZERS):
@@ -219,6 +226,9 @@ def fitness_change_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
         n_gen = int(pool["generation"].max())
         runs = [(source.index, int(r)) for r in sorted(pool["run"].unique())]
         per_algorithm.setdefault(source.algorithm, []).append((means, runs, n_gen, len(kids)))
+    if window is None:
+        window = smoothing_window(max((p[2] for parts in per_algorithm.values() for p in parts), default=0))
+    out["window"] = window
     for algorithm, parts in per_algorithm.items():
         n_gen = max(p[2] for p in parts)
         entry = {"n_runs": sum(len(p[1]) for p in parts), "n_generations": n_gen,
@@ -255,11 +265,11 @@ def plot_fitness_change(numbers: dict, path) -> Path:
     return figures.save(fig, path)
 
 
-def fitness_change(landscape, T, records: CooptRecords, out_dir, window: int = WINDOW) -> Result:
+def fitness_change(landscape, T, records: CooptRecords, out_dir, window: int | None = None) -> Result:
     numbers = fitness_change_numbers(landscape, T, records, window)
     if not numbers["algorithms"]:
         raise ValueError("no afpo, map-elites or mip records among --runs")
-    path = plot_fitness_change(numbers, Path(out_dir) / "fitness_change.png")
+    path = plot_fitness_change(numbers, Path(out_dir) / "fitness-change.png")
     parts = "; ".join(f"{figures.label(a)} {e['mean_observed']:.2f} observed vs {e['mean_true']:.2f} in T"
                       for a, e in numbers["algorithms"].items()
                       if e["mean_observed"] is not None and e["mean_true"] is not None)
@@ -380,7 +390,9 @@ def counterfactual_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
     return out
 
 
-def plot_counterfactual(numbers: dict, path, window: int = WINDOW) -> Path:
+def plot_counterfactual(numbers: dict, path, window: int | None = None) -> Path:
+    if window is None:
+        window = smoothing_window(max(e["n_generations"] for e in numbers["algorithms"].values()))
     plt = figures.pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     for ax, key, title in ((axes[0], "accuracy", "all new offspring (body and brain mutants)"),
@@ -403,7 +415,7 @@ def plot_counterfactual(numbers: dict, path, window: int = WINDOW) -> Path:
     return figures.save(fig, path)
 
 
-def counterfactual(landscape, T, records: CooptRecords, out_dir, window: int = WINDOW) -> Result:
+def counterfactual(landscape, T, records: CooptRecords, out_dir, window: int | None = None) -> Result:
     numbers = counterfactual_numbers(landscape, T, records)
     if not numbers["algorithms"]:
         raise ValueError("no afpo, map-elites or mip records among --runs")
@@ -441,7 +453,7 @@ def morph_only(landscape, T, records: CooptRecords, out_dir) -> Result:
     groups = {a: s["champion_fitness"] for a, s in numbers["algorithms"].items()}
     path = _violins(groups, numbers["mann_whitney"], numbers["near_optimal_threshold"],
                     "Run champions: co-optimization vs morphology-only evolution on the landscape",
-                    Path(out_dir) / "morph_only.png")
+                    Path(out_dir) / "morph-only.png")
     s = numbers["algorithms"]["morph-only"]
     tests = [t for t in numbers["mann_whitney"] if "morph-only" in (t["a"], t["b"])]
     summary = (f"Morphology-only evolution (fitness read from the landscape) reaches the near-optimal threshold in "
@@ -636,8 +648,8 @@ def coop_vs_control(landscape, T, records: CooptRecords, out_dir) -> Result:
     numbers = coop_vs_control_numbers(landscape, T, records)
     found = lineages(records, [b["body_id"] for b in numbers["bodies"]])
     out_dir = Path(out_dir)
-    paths = [plot_coop_vs_control(numbers, landscape.grid, out_dir / "coop_vs_control.png")]
-    lineage_path = plot_lineages(found, numbers, landscape.grid, out_dir / "coop_vs_control_lineage.png")
+    paths = [plot_coop_vs_control(numbers, landscape.grid, out_dir / "coop-vs-control.png")]
+    lineage_path = plot_lineages(found, numbers, landscape.grid, out_dir / "coop-vs-control-lineage.png")
     if lineage_path is not None:
         paths.append(lineage_path)
     return Result("coop-vs-control", numbers, paths, coop_vs_control_text(numbers))
@@ -681,7 +693,7 @@ def plot_update(landscape: Landscape, update: Update, path) -> Path:
 
 def landscape_update(landscape: Landscape, update: Update, out_dir) -> Result:
     numbers = update_numbers(landscape, update)
-    path = plot_update(landscape, update, Path(out_dir) / "landscape_update.png")
+    path = plot_update(landscape, update, Path(out_dir) / "landscape-update.png")
     by = ", ".join(f"{n:,} by {figures.label(a)}" for a, n in numbers["n_updated_by_algorithm"].items())
     summary = (f"The landscape update raises {numbers['n_updated']:,} bodies to the best fitness a co-optimization "
                f"run observed ({by or 'none'}); the best body goes from {numbers['initial_max']:.2f} to "

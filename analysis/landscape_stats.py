@@ -290,7 +290,7 @@ def distribution(landscape: Landscape, out_dir) -> Result:
     numbers = distribution_numbers(f, a, p)
     out_dir = Path(out_dir)
     paths = [plot_distribution(numbers, out_dir / "distribution.png"),
-             plot_by_actuators(f, a, p, numbers, out_dir / "distribution_by_actuators.png")]
+             plot_by_actuators(f, a, p, numbers, out_dir / "distribution-by-actuators.png")]
     func = numbers["functional"]
     rest = {0: "none moves more", 1: f"the one that does has {func.get('mean', 0):.2f}"}.get(
         func["count"], f"the rest have mean {func.get('mean', 0):.2f} and median {func.get('median', 0):.2f}")

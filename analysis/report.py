@@ -197,11 +197,12 @@ body { font-family: system-ui, sans-serif; margin: 2em auto; padding: 0 1.5em; m
 h1 { font-size: 1.5em; } h2 { font-size: 1.15em; margin-top: 2em; border-bottom: 1px solid #ccc; }
 .row { display: flex; gap: 1.5em; align-items: flex-start; flex-wrap: wrap; }
 .figs { flex: 3 1 640px; } .figs img { max-width: 100%; display: block; margin-bottom: .8em; }
-.nums { flex: 1 1 320px; max-height: 640px; overflow-y: auto; font-size: .8em; }
+.nums { flex: 1 1 320px; font-size: .8em; }   /* no scroll box: printed and screenshotted whole */
 .nums table { border-collapse: collapse; } .nums td { padding: 1px 6px; border-bottom: 1px solid #eee; }
 .nums td:first-child { color: #555; word-break: break-all; }
 p.what { background: #f4f5f7; padding: .6em .9em; border-left: 3px solid #56B4E9; }
 .skipped { color: #850e00; }
+@media print { .row { display: block; } }   /* flex rows do not break across printed pages */
 """
 
 

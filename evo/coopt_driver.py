@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import time
 from pathlib import Path
 from typing import Callable
@@ -247,14 +248,17 @@ def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
 
 # --- directory ----------------------------------------------------------------------------------
 
-def _manifest(config: CooptConfig, source) -> dict:
+def _manifest(config: CooptConfig, source, out_dir=None) -> dict:
     manifest = {"kind": rec.KIND, "algorithm": config.algorithm, "config": config.to_dict(),
                 "runs": list(config.runs), "evaluator": source.name(),
                 "evaluator_version": source.version(),
                 "n_params": config.n_params, "n_cells": config.n_cells,
                 "pool_columns": list(rec.POOL_COLUMNS), "complete": False}
     if isinstance(source, LandscapeFitness):
-        manifest["landscape"] = source.source
+        # relative to the records, so that a committed study names no machine's paths
+        path = source.source["path"] if out_dir is None else os.path.relpath(
+            source.source["path"], Path(out_dir).resolve())
+        manifest["landscape"] = {**source.source, "path": path}
     return manifest
 
 
@@ -544,7 +548,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
     out_dir = Path(out_dir)
     stored = _check_out_dir(out_dir)
     source = fitness_source(config, evaluate)
-    manifest = _manifest(config, source)
+    manifest = _manifest(config, source, out_dir)
     on_disk = stored
     if stored is not None:
         stored = _extension(stored, config.generations, out_dir) if extend else stored

@@ -72,7 +72,7 @@ def test_distribution_matches_pandas(land, tmp_path):
     for a, group in frame.groupby("a"):
         assert n["by_n_active"][a]["count"] == len(group) and n["by_n_active"][a]["max"] == group.f.max()
     assert {k: v["count"] for k, v in n["by_active_share"].items()} == {"3/4": 64, "1/1": 48}
-    assert [p.name for p in result.figures] == ["distribution.png", "distribution_by_actuators.png"]
+    assert [p.name for p in result.figures] == ["distribution.png", "distribution-by-actuators.png"]
 
 
 def _bodies(fitness_by_active: dict) -> tuple[list, list, list]:

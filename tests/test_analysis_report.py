@@ -100,6 +100,30 @@ def test_report_renders_in_a_headless_browser(study):
     assert len(sections) == len(results) and not errors
 
 
+def test_report_prints_to_pdf_whole_in_headless_chromium(study, tmp_path):
+    """The report printed by a real Chromium (Debian's, installed by .ci/run): every section
+    and the last row of every number table are on the pages (no scroll box cuts them off)."""
+    executable, pdftotext = _chromium(), shutil.which("pdftotext")
+    if executable is None or pdftotext is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must have chromium and pdftotext (.ci/run installs them)")
+        pytest.skip("needs chromium and pdftotext (Debian: chromium, poppler-utils)")
+    _, _, _, results, _, path = study
+    pdf = tmp_path / "report.pdf"
+    subprocess.run([executable, "--headless", "--no-sandbox", "--disable-gpu", "--no-pdf-header-footer",
+                    f"--print-to-pdf={pdf}", path.resolve().as_uri()], capture_output=True, timeout=300,
+                   env={**os.environ, "HOME": str(tmp_path)})
+    assert pdf.exists() and pdf.read_bytes()[:4] == b"%PDF"
+    text = subprocess.run([pdftotext, str(pdf), "-"], capture_output=True, text=True,
+                          timeout=120).stdout
+    flat = "".join(text.split())                 # table cells wrap long keys over lines
+    for result in results:
+        assert "".join(report.TITLES[result.name].split()) in flat, result.name
+        rows = report._flat_numbers(result.numbers)
+        if rows:
+            assert "".join(rows[-1][0].split()) in flat, (result.name, rows[-1][0])
+
+
 def _cli(*args, cache):
     env = {**os.environ, "VOXTAICHI_CACHE": str(cache)}
     return subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], capture_output=True, text=True,

@@ -162,6 +162,10 @@ def test_manifest_describes_the_invocation(outputs, landscape):
     assert manifest["config"]["seed"] == 0 and manifest["config"]["pop_size"] == 10
     assert manifest["runs"] == [0, 1, 2, 3] and manifest["landscape"]["column"] == "best_fitness"
     assert manifest["pool_columns"] == list(rec.POOL_COLUMNS)
+    # the landscape is named relative to the records: no machine's absolute path
+    path = manifest["landscape"]["path"]
+    assert not Path(path).is_absolute()
+    assert (outputs["morph-only"] / path).resolve() == Path(landscape).resolve()
 
 
 def test_morph_only_fitness_is_the_landscape_value(outputs, landscape):
