@@ -119,6 +119,8 @@ def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated 
     try:
         grid = parse_body(body)
         actions = travelling_wave(grid.shape, -(-steps // ACTION_REPEAT), period)
+        _note("simulating (the first run compiles the simulator's kernels: about 30 s on 2 cores, "
+              "then cached on disk) ...")
         out = voxtaichi.rollout_open_loop(grid[None], actions[None], max_env_steps=steps,
                                           precision=precision.value, arch=arch.value)
     except _user_errors() as err:
@@ -536,7 +538,7 @@ def grad_train(morphology: list[int] = typer.Option(..., metavar="ID", help="mor
             typer.echo(f"starting from the best travelling waves (full-episode fitness "
                        f"{_numbers(gait_fitness)})")
         _note("compiling the differentiable simulator's kernels and running the first iteration "
-              "(about 20 s the first time) ...")
+              "(about 70 s on 2 cores the first time, seconds once cached) ...")
         result = train_gradient(bodies, morphology, seed=seed, config=config, init_params=start, callback=log)
     except _user_errors() as err:
         _fail(str(err))
@@ -662,6 +664,9 @@ def _analyze_command(name: str):
                 out: Path = typer.Option(Path("runs/analysis"), help="output directory")):
         from analysis.inputs import RecordsError
         from analysis.report import analyze
+        if name == "all":
+            _note("analyze all: every analysis whose inputs are given (minutes on 2 cores for a study; "
+                  "robustness re-simulates the champions) ...")
         try:
             result = analyze(name, landscape, runs or [], out)
         except (*_user_errors(), RecordsError) as err:

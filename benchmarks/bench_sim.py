@@ -65,8 +65,9 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
         for n in sizes:
             bodies = bodies_from_ids(rng.choice(viable, n), (3, 3))
             actions = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, n_control_steps, 9))
-            log(f"{precision}  N={n:>5}  warming up (the first run of a precision compiles "
-                "the simulator's kernels, about 20 s; Taichi caches them on disk) ...")
+            if n == sizes[0]:                   # once per precision: later sizes reuse its kernels
+                log(f"{precision}  warming up (the first run of a precision compiles the "
+                    "simulator's kernels, about 20 s; Taichi caches them on disk) ...")
             start = time.perf_counter()
             voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch)
             first_call = time.perf_counter() - start

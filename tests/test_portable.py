@@ -23,8 +23,10 @@ def test_exp_is_within_one_ulp_of_the_true_value():
     mpmath = pytest.importorskip("mpmath")
     mpmath.mp.prec = 120
     rng = np.random.default_rng(0)
-    x = np.concatenate([rng.uniform(-744, 709, 1500), rng.normal(size=1500) * 3,
-                        [0.0, 1e-300, -1e-300, 0.5 * math.log(2), 709.7, -708.4]])
+    # results whose ulp is a normal number: once Taichi has run, a process may flush
+    # subnormals to zero (its CPU runtime sets the FPU's FTZ/DAZ flags), so math.ulp would be 0
+    x = np.concatenate([rng.uniform(-650, 709, 1500), rng.normal(size=1500) * 3,
+                        [0.0, 1e-300, -1e-300, 0.5 * math.log(2), 709.7, -650.0]])
     got = portable.exp(x)
     for xi, gi in zip(x, got):
         true = mpmath.exp(mpmath.mpf(float(xi)))
@@ -36,7 +38,7 @@ def test_exp_limits_match_ieee():
     got = portable.exp(x)
     assert got[0] == np.inf and got[1] == 0.0 and np.isnan(got[2])
     assert got[3] == np.inf and got[4] == 0.0
-    assert got[5] == np.exp(-745.0) > 0          # the smallest subnormal, as libm gives it
+    assert got[5] == np.exp(-745.0)     # the smallest subnormal, or 0 where subnormals are flushed
     assert got[6] == got[7] == 1.0
 
 
