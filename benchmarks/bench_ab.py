@@ -54,9 +54,8 @@ def make_sim(pkg, ids, steps_per_call: int, precision: str):
     bodies_mod = importlib.import_module(pkg.__name__ + ".bodies")
     morph = importlib.import_module(pkg.__name__ + ".morphology")
     sim_mod = importlib.import_module(pkg.__name__ + ".physics.simulator")
-    rollout = importlib.import_module(pkg.__name__ + ".rollout")
     batch = bodies_mod.compile_bodies(morph.bodies_from_ids(ids, (3, 3)))
-    dims = rollout.grid_capacity((3, 3))
+    dims = bodies_mod.grid_capacity((3, 3))
     sim = sim_mod.Simulator(len(ids), *dims, precision=precision, max_steps_per_call=steps_per_call,
                             max_actions=dims[2])
     sim.load(batch)

@@ -4,6 +4,13 @@ Taichi literals take the runtime's default float type, so an honest f32 simulati
 `default_fp=f32`; switching precision or arch therefore re-initialises Taichi, which invalidates
 fields of earlier simulators (they check `generation` and refuse to run). Taichi itself is
 imported on first use, so the names below (e.g. for command-line choices) cost nothing.
+
+Precision per arch: Taichi 1.7's SPIR-V code generator (archs vulkan, metal, opengl, gles) has
+no f64 tanh, exp, log, pow or trigonometry, which the physics needs, so those archs run f32 only
+(f64 is refused up front, `PrecisionUnsupportedError`); cpu and cuda run both. Mesa's software
+Vulkan device (llvmpipe) silently stops a shader invocation's loops after 65,535 iterations in
+all, about two env steps of a 3x3 robot, so SPIR-V archs run one env step per kernel launch
+(`env_steps_per_kernel`).
 """
 
 from __future__ import annotations
@@ -12,22 +19,62 @@ import os
 
 PRECISION_NAMES = ("f64", "f32")
 ARCH_NAMES = ("cpu", "cuda", "vulkan", "metal", "gpu")
+SPIRV_ARCHS = ("vulkan", "metal", "opengl", "gles")  # Taichi's SPIR-V code generator: f32 only
+SPIRV_ENV_STEPS_PER_KERNEL = 1   # env steps per kernel launch there (llvmpipe's loop budget)
 THREADS_ENV = "VOXTAICHI_THREADS"  # Taichi CPU threads of this process (unset or 0: all cores)
 
 _current: tuple[str, str, bool] | None = None
 generation = 0
 
 
+class PrecisionUnsupportedError(ValueError):
+    """The arch cannot run the precision (f64 on a SPIR-V arch); the message names f32."""
+
+
+def supported_precisions(arch: str) -> tuple[str, ...]:
+    """Precisions an arch runs: f32 only on SPIR-V archs, both elsewhere ("gpu" is whichever
+    arch Taichi picks, so it is checked once that is known)."""
+    return ("f32",) if arch in SPIRV_ARCHS else PRECISION_NAMES
+
+
+def _check_precision(arch: str, precision: str, named: str | None = None) -> None:
+    if precision not in supported_precisions(arch):
+        via = f" (Taichi picked {arch} for arch={named!r})" if named and named != arch else ""
+        raise PrecisionUnsupportedError(
+            f"arch {arch!r}{via} runs precision 'f32' only (Taichi 1.7's SPIR-V code "
+            f"generator has no f64 tanh, exp, log or pow): use f32, or arch 'cpu' or 'cuda' "
+            f"for f64")
+
+
 def check_names(arch: str = "cpu", precision: str = "f64") -> None:
-    """Refuse an unknown arch or precision name (without starting Taichi).
+    """Refuse an unknown arch or precision name, or a precision the arch cannot run (without
+    starting Taichi).
 
     Raises:
-        ValueError: naming the allowed values.
+        ValueError: naming the allowed values; PrecisionUnsupportedError (a ValueError): f64
+            on a SPIR-V arch.
     """
     if precision not in PRECISION_NAMES:
         raise ValueError(f"precision must be one of {sorted(PRECISION_NAMES)}, got {precision!r}")
     if arch not in ARCH_NAMES:
         raise ValueError(f"arch must be one of {sorted(ARCH_NAMES)}, got {arch!r}")
+    _check_precision(arch, precision)
+
+
+def resolved_arch(arch: str) -> str:
+    """The arch that runs `arch`: itself, or for "gpu" the one Taichi picked (once started)."""
+    if arch == "gpu" and _current is not None and _current[0] == "gpu":
+        import taichi as ti
+        return ti.lang.impl.current_cfg().arch.name
+    return arch
+
+
+def env_steps_per_kernel(arch: str) -> int | None:
+    """Most env steps one kernel launch of the forward simulator may run on `arch`: 1 on SPIR-V
+    archs (`SPIRV_ENV_STEPS_PER_KERNEL`), None elsewhere (no limit: a whole
+    `Simulator.step` call, up to `voxtaichi.physics.cache.STEPS_PER_CALL` env steps in the
+    drivers, runs in one launch)."""
+    return SPIRV_ENV_STEPS_PER_KERNEL if resolved_arch(arch) in SPIRV_ARCHS else None
 
 
 def real_type(precision: str):
@@ -42,7 +89,8 @@ def ensure(arch: str = "cpu", precision: str = "f64", debug: bool = False) -> in
     """Initialise Taichi for (arch, precision) unless it already is; returns the generation.
 
     Raises:
-        ValueError: unknown arch or precision name, or an arch this machine lacks.
+        ValueError: unknown arch or precision name, or an arch this machine lacks;
+            PrecisionUnsupportedError (a ValueError): f64 on a SPIR-V arch.
     """
     import taichi as ti
 
@@ -57,11 +105,14 @@ def ensure(arch: str = "cpu", precision: str = "f64", debug: bool = False) -> in
         if threads and arch == "cpu":
             kwargs["cpu_max_num_threads"] = threads
         ti.init(**kwargs)
+        generation += 1           # earlier simulators' fields are gone, whatever follows
         actual = ti.lang.impl.current_cfg().arch
         if arch != "gpu" and actual != ti_arch:
             _current = None
             raise ValueError(f"arch {arch!r} is not available on this machine (Taichi would "
                              f"fall back to {actual.name}); use arch='cpu'")
+        if arch == "gpu" and precision not in supported_precisions(actual.name):
+            _current = None
+            _check_precision(actual.name, precision, named=arch)
         _current = wanted
-        generation += 1
     return generation

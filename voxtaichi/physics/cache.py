@@ -21,7 +21,9 @@ from voxtaichi import runtime
 from voxtaichi.bodies import Bodies, grid_capacity
 
 MIN_CAPACITY = 8            # smallest forward batch (capacities are powers of two)
-STEPS_PER_CALL = 50         # env steps one forward kernel call may run (open loop: 10 control steps)
+# env steps one forward `Simulator.step` call may run (open loop: 10 control steps): one kernel
+# launch, or on SPIR-V archs one launch per env step (`runtime.env_steps_per_kernel`)
+STEPS_PER_CALL = 50
 
 
 def _capacity(n: int, minimum: int = 1) -> int:

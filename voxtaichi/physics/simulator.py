@@ -36,7 +36,8 @@ class Simulator:
             kernel's robot-local arrays).
         precision: "f64" (default; EvoGym parity) or "f32".
         arch: Taichi arch name: "cpu" (default), "cuda", "vulkan", "metal".
-        max_steps_per_call: most env steps one `step` call may run and record.
+        max_steps_per_call: most env steps one `step` call may run and record (in one kernel
+            launch, or on SPIR-V archs one launch per env step: `runtime.env_steps_per_kernel`).
         max_actions: most actuators per robot.
         block_dim: robots per block of the kernel's parallel loop on GPUs (default 64); Taichi's
             CPU runtime ignores it (see `cpu_spread`).
@@ -57,6 +58,7 @@ class Simulator:
         self.n_loaded = 0
         self.layout = local_layout(n_pts, n_spr, n_vox, precision, block_dim or default_block_dim(arch))
         self.spread = cpu_spread(n) if arch == "cpu" else 1
+        self.env_steps_per_kernel = runtime.env_steps_per_kernel(arch)
         i32 = ti.i32
         # static description
         self.counts = ti.ndarray(i32, (n, 4))              # points, springs, surface, rigid
@@ -159,9 +161,14 @@ class Simulator:
         self._check_live()
         if not 1 <= n_env_steps <= self.max_steps_per_call:
             raise ValueError(f"n_env_steps must be in 1..{self.max_steps_per_call}, got {n_env_steps}")
-        _advance(n_env_steps, action_repeat or n_env_steps, self.spread, self.layout, self.counts,
-                 self.spring_i, self.spring_f, self.voxel_i, self.rigid, self.state,
-                 self.spring_state, self.stored_state, self.status, self.action, self.history)
+        # one launch, or on SPIR-V archs one per env step (runtime.env_steps_per_kernel): the
+        # same env steps either way, the state carried between launches in `state`
+        launch = self.env_steps_per_kernel or n_env_steps
+        for first in range(0, n_env_steps, launch):
+            _advance(first, min(launch, n_env_steps - first), action_repeat or n_env_steps,
+                     self.spread, self.layout, self.counts, self.spring_i, self.spring_f,
+                     self.voxel_i, self.rigid, self.state, self.spring_state, self.stored_state,
+                     self.status, self.action, self.history)
         return self.history.to_numpy()[:self.n_loaded, :n_env_steps]
 
     def stop(self, mask: np.ndarray):
@@ -297,19 +304,23 @@ def _save_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
 
 
 @ti.kernel
-def _advance(n_env_steps: ti.i32, action_repeat: ti.i32, spread: ti.i32, layout: ti.template(),
-             counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd, state: nd,
-             spring_state: nd, stored_state: nd, status: nd, action: nd, history: nd):
+def _advance(first: ti.i32, n_env_steps: ti.i32, action_repeat: ti.i32, spread: ti.i32,
+             layout: ti.template(), counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd,
+             rigid: nd, state: nd, spring_state: nd, stored_state: nd, status: nd, action: nd,
+             history: nd):
+    """Env steps first .. first + n_env_steps - 1 of a `Simulator.step` call (its action k
+    drives steps [k * action_repeat, (k + 1) * action_repeat); history is indexed likewise)."""
     ti.loop_config(block_dim=layout.block_dim)
     for t in range(counts.shape[0] * spread):     # robot t // spread at every spread-th index
         if t % spread == 0:
-            _advance_robot(t // spread, n_env_steps, action_repeat, layout, counts, spring_i,
-                           spring_f, voxel_i, rigid, state, spring_state, stored_state, status,
-                           action, history)
+            _advance_robot(t // spread, first, n_env_steps, action_repeat, layout, counts,
+                           spring_i, spring_f, voxel_i, rigid, state, spring_state, stored_state,
+                           status, action, history)
 
 
 @ti.func
-def _advance_robot(b, n_env_steps, action_repeat, layout: ti.template(), counts: ti.template(),
+def _advance_robot(b, first, n_env_steps, action_repeat, layout: ti.template(),
+                   counts: ti.template(),
                    spring_i: ti.template(), spring_f: ti.template(), voxel_i: ti.template(),
                    rigid: ti.template(), state: ti.template(), spring_state: ti.template(),
                    stored_state: ti.template(), status: ti.template(), action: ti.template(),
@@ -322,7 +333,7 @@ def _advance_robot(b, n_env_steps, action_repeat, layout: ti.template(), counts:
         act = ti.Vector.zero(layout.real, layout.n_voxels)    # at most one per voxel
         _load_body(b, body, counts, spring_i, spring_f, voxel_i, rigid)
         _load_state(b, body, st, state, spring_state)
-        for k in range(n_env_steps):
+        for k in range(first, first + n_env_steps):
             if status[b, 0] == RUNNING and k % action_repeat == 0:
                 for a in range(action.shape[2]):
                     act[a] = action[b, k // action_repeat, a]
@@ -343,7 +354,7 @@ def _advance_robot(b, n_env_steps, action_repeat, layout: ti.template(), counts:
                     history[b, k, p, d] = stored_state[b, 0, p, d]
         _save_state(b, body, st, state, spring_state)
     else:
-        for k in range(n_env_steps):
+        for k in range(first, first + n_env_steps):
             for p in range(n_points):
                 for d in ti.static(range(2)):
                     history[b, k, p, d] = stored_state[b, 0, p, d]
