@@ -751,12 +751,12 @@ app.add_typer(coopt_app, name="coopt")
 
 def _runs_option(algorithm: str):
     from evo.coopt import DEFAULTS
-    return typer.Option(None, min=1, help=f"runs 0..N-1 (default {DEFAULTS[algorithm][2]:,})")
+    return typer.Option(None, help=f"runs 0..N-1 (default {DEFAULTS[algorithm][2]:,})")
 
 
 def _generations_option(algorithm: str):
     from evo.coopt import DEFAULTS
-    return typer.Option(None, min=1, help=f"generations after the initial population (default "
+    return typer.Option(None, help=f"generations after the initial population (default "
                         f"{DEFAULTS[algorithm][1]:,}); the records hold N + 1, generation 0 the "
                         "initial one")
 
@@ -764,7 +764,7 @@ def _generations_option(algorithm: str):
 def _pop_option(algorithm: str):
     from evo.coopt import DEFAULTS
     what = "initial individuals" if algorithm == "map-elites" else "population"
-    return typer.Option(None, min=1, help=f"{what} (default {DEFAULTS[algorithm][0]})")
+    return typer.Option(None, help=f"{what} (default {DEFAULTS[algorithm][0]})")
 
 
 _RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --runs")

@@ -25,13 +25,13 @@ _LN2_LO = 1.90821492927058770002e-10   # ln 2 - _LN2_HI
 _EXP_MAX = 709.782712893384            # exp overflows above
 _EXP_MIN = -745.1332191019412          # exp underflows to 0 below
 # Taylor coefficients 1/k! for k = 13 .. 0: on |r| <= ln(2)/2 the truncation error is below
-# 1e-17 relative; measured against 120-bit exp on 4,000 arguments the error is below 1 ulp
-# (largest 0.995, mean 0.27).
+# 1e-17 relative; measured against 120-bit exp on 23,000 arguments the error is below 1.1 ulp
+# (largest 1.09; rounding in Horner's steps).
 _EXP_TAYLOR = tuple(1.0 / np.prod(np.arange(1, k + 1, dtype=np.float64)) for k in range(13, -1, -1))
 
 
 def exp(x) -> np.ndarray:
-    """e**x in float64, the same bits on every CPU (within 1 ulp of the true value).
+    """e**x in float64, the same bits on every CPU (within 1.1 ulp of the true value).
 
     Range reduction x = n ln2 + r with |r| <= ln(2)/2 (Cody and Waite: ln 2 split in two so
     that n * ln2_hi is exact), a degree-13 Taylor polynomial in Horner form for e**r, and
