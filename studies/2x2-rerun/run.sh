@@ -6,8 +6,6 @@ set -eu
 cd "$(dirname "$0")/../.."
 export STUDY_DIR=studies/2x2-rerun
 source studies/jobs.sh
-# The landscape in batches of 56 bodies (1,120 robots per simulator batch instead of 160); the
-# batch size never changes results, and a running batch checkpoints every 5 minutes of work.
-job $STUDY_DIR landscape sweep --grid 2x2 --seed 0 --generations 300 --pop 20 --batch-size 56 \
-    --chunk-size 8 --save-controllers --out $STUDY_DIR/landscape
+# studies/2x2/run.sh's jobs: its landscape in batches of 8 bodies, each stored when it finishes
+# (checkpoints are not committed, so a session keeps only finished batches)
 exec studies/2x2/run.sh
