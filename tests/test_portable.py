@@ -92,10 +92,11 @@ def test_evaluation_does_not_depend_on_numpy_cpu_features(here):
     """The same evaluations (closed loop f64 and f32, open loop, a gym episode) in a process
     whose NumPy may use only its baseline kernels: bit for bit. On an AVX-512 machine this
     stands in for one without (the controller's np.exp differed there)."""
+    off = os.environ.get("NPY_DISABLE_CPU_FEATURES", "").split()   # already off in this process
     features = dispatched_features()
     if not features:
         pytest.skip("NumPy dispatches to no optional CPU feature on this machine")
-    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(features))
+    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(dict.fromkeys(off + features)))
     proc = subprocess.run([sys.executable, str(ROOT / "tests" / "golden.py")], env=env,
                           capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
