@@ -80,13 +80,12 @@ def _top_controllers(landscape: Landscape, T: np.ndarray, champions: pd.DataFram
     order = np.lexsort((landscape.ids, -np.where(np.isnan(T), -np.inf, T)))[:TOP_BODIES]
     swept = {}
     if landscape.directory is not None:
-        try:
-            frame = records.load_landscape(landscape.directory, columns=["morphology_id", records.WEIGHTS])
-            wanted = set(landscape.ids[order].tolist())
-            swept = {int(i): np.asarray(w, np.float64) for i, w in
-                     zip(frame["morphology_id"], frame[records.WEIGHTS]) if int(i) in wanted}
-        except (records.LandscapeFileError, KeyError, ValueError):
-            swept = {}
+        for pos in order:                       # reads only the chunk holding each body
+            body = int(landscape.ids[pos])
+            try:
+                swept[body] = records.read_controller(landscape.directory, body)[1]
+            except records.LandscapeFileError:  # no controllers stored (an import, an update)
+                pass
     out = []
     for rank, pos in enumerate(order, 1):
         body, value = int(landscape.ids[pos]), float(T[pos])
@@ -99,6 +98,11 @@ def _top_controllers(landscape: Landscape, T: np.ndarray, champions: pd.DataFram
             item.update(source=f"{row['algorithm']} run {int(row['run'])}", weights=row["weights"])
         out.append(item)
     return out
+
+
+def _overlap(a: dict, b: dict) -> bool:
+    """Whether two individuals' perturbation ranges overlap: their order is within the noise."""
+    return bool(a["low"] <= b["high"] and b["low"] <= a["high"])
 
 
 def _spread(values: np.ndarray) -> dict:
@@ -137,7 +141,7 @@ def robustness_numbers(landscape: Landscape, T: np.ndarray, run_dirs, n: int = N
     bodies = [{k: v for k, v in t.items() if k != "weights"} | _spread(v)
               for t, v in zip(top, values[len(champions):])]
     for a, b in zip(bodies, bodies[1:]):
-        a["ties_next_within_noise"] = bool(a["low"] <= b["high"] and b["low"] <= a["high"])
+        a["ties_next_within_noise"] = _overlap(a, b)
     return {"perturbation": {"relative": scale, "n": n, "seed": 0}, "walking_above": NONFUNCTIONAL_BELOW,
             "near_optimal_threshold": thr, "groups": groups, "top_bodies": bodies,
             "coop_vs_control": _coop_vs_control(individuals), "individuals": individuals}
@@ -159,7 +163,7 @@ def _coop_vs_control(individuals: list[dict]) -> list[dict]:
             best = max(coop, key=lambda i: i["median"])
             entry.update(coop_champion_robust=best["median"], coop_champion_stored=max(i["stored"] for i in coop),
                          control_wins_robust=bool(control["median"] > best["median"]),
-                         within_noise=bool(control["low"] <= best["high"] and best["low"] <= control["high"]))
+                         within_noise=_overlap(control, best))
         out.append(entry)
     return out
 

@@ -331,12 +331,11 @@ def load_champions(directory) -> pd.DataFrame:
     return frame.sort_values("run", ignore_index=True)
 
 
-def read_champion(directory, run: int) -> tuple[str, int, np.ndarray, float]:
-    """One run's champion, to watch or re-evaluate: (grid, body id, flat weights, fitness).
+def _champion_row(directory, run: int) -> tuple[dict, pd.Series]:
+    """(manifest, champions-table row) of one run.
 
     Raises:
-        CooptFileError: no such run in the records, the invocation is unfinished, or the
-            records hold no controllers (morph-only evolves bodies alone).
+        CooptFileError: no such run in the records, or the invocation is unfinished.
     """
     manifest = read_coopt_manifest(directory)
     champions = load_champions(directory)
@@ -345,7 +344,17 @@ def read_champion(directory, run: int) -> tuple[str, int, np.ndarray, float]:
         runs = champions["run"].tolist()
         raise CooptFileError(f"{directory}: no run {run} (its runs: {runs[:10]}"
                              f"{' ...' if len(runs) > 10 else ''})")
-    row = rows.iloc[0]
+    return manifest, rows.iloc[0]
+
+
+def read_champion(directory, run: int) -> tuple[str, int, np.ndarray, float]:
+    """One run's champion, to watch or re-evaluate: (grid, body id, flat weights, fitness).
+
+    Raises:
+        CooptFileError: no such run in the records, the invocation is unfinished, or the
+            records hold no controllers (morph-only evolves bodies alone).
+    """
+    manifest, row = _champion_row(directory, run)
     if not len(row["weights"]):
         raise CooptFileError(f"{directory}: {manifest['algorithm']} records hold no controllers "
                              "(its fitness is read from a landscape)")
@@ -381,12 +390,8 @@ def lineage_bodies(directory, run: int) -> tuple[tuple[int, int], list[tuple[int
     """
     from voxtaichi.morphology import parse_grid
 
-    manifest = read_coopt_manifest(directory)
-    champions = load_champions(directory)
-    rows = champions[champions["run"] == run]
-    if not len(rows):
-        raise CooptFileError(f"{directory}: no run {run} (its runs: {champions['run'].tolist()[:10]})")
-    line = lineage(load_pool(directory, runs=[run]), run, int(rows["uid"].iloc[0]))
+    manifest, row = _champion_row(directory, run)
+    line = lineage(load_pool(directory, runs=[run]), run, int(row["uid"]))
     bodies, generations = line["body_id"].to_numpy(np.int64), line["generation"].to_numpy(np.int64)
     keep = np.r_[True, bodies[1:] != bodies[:-1]]
     return parse_grid(str(manifest["config"]["grid"])), [(int(b), int(g)) for b, g in
