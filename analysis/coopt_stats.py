@@ -15,7 +15,7 @@ import pandas as pd
 
 from analysis import figures, graph as mgraph
 from analysis.inputs import CooptRecords, newborn
-from analysis.landscape import COOPTIMIZERS, Landscape, Update
+from analysis.landscape import COOPTIMIZERS, Landscape, Update, top_positions
 from analysis.landscape_stats import NEAR_OPTIMAL, complete_graph, threshold
 from analysis.result import Result
 from analysis.stats import (MIN_CONTROL_RUNS, MIN_RUNS_PER_GROUP, PREDICTIVE, bootstrap_band, mann_whitney_pairs,
@@ -469,7 +469,7 @@ def coop_vs_control_numbers(landscape: Landscape, T: np.ndarray, records: CooptR
     control-only champions on it, and P(a control-only run reaches the co-optimized fitness):
     the Student-t predictive probability from those champions and the share that did
     (``analysis.stats.predictive_exceed_probability``: 5 to 10 runs cannot fit a t's df)."""
-    order = np.lexsort((landscape.ids, -np.where(np.isnan(T), -np.inf, T)))[:n_top]
+    order = top_positions(landscape, T, n_top)
     best = records.body_best()
     coop = best[best["algorithm"].isin(COOPTIMIZERS)]
     control = records.champions()

@@ -104,6 +104,12 @@ class Landscape:
         return self.trajectories
 
 
+def top_positions(landscape: Landscape, fitness: np.ndarray, n: int) -> np.ndarray:
+    """Row positions of the n fittest bodies by ``fitness`` (e.g. T), best first; ties keep id
+    order and NaN ranks last."""
+    return np.lexsort((landscape.ids, -np.where(np.isnan(fitness), -np.inf, fitness)))[:n]
+
+
 def load(directory) -> Landscape:
     """Reads a landscape directory's scalar columns (trajectories are read on demand).
 

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import figures
-from analysis.landscape import COOPTIMIZERS, Landscape
+from analysis.landscape import COOPTIMIZERS, Landscape, top_positions
 from analysis.landscape_stats import NEAR_OPTIMAL, NONFUNCTIONAL_BELOW, threshold
 from analysis.result import Result
 
@@ -77,7 +77,7 @@ def _top_controllers(landscape: Landscape, T: np.ndarray, champions: pd.DataFram
     the sweep's (when T is the swept value) or a run champion's of that body and fitness."""
     from evo import records
 
-    order = np.lexsort((landscape.ids, -np.where(np.isnan(T), -np.inf, T)))[:TOP_BODIES]
+    order = top_positions(landscape, T, TOP_BODIES)
     swept = {}
     if landscape.directory is not None:
         for pos in order:                       # reads only the chunk holding each body
