@@ -756,9 +756,9 @@ def _runs_option(algorithm: str):
 
 def _generations_option(algorithm: str):
     from evo.coopt import DEFAULTS
-    return typer.Option(None, help=f"generations after the initial population (default "
-                        f"{DEFAULTS[algorithm][1]:,}); the records hold N + 1, generation 0 the "
-                        "initial one")
+    return typer.Option(None, min=1, help=f"generations, the initial population included, as "
+                        f"sweep counts them (default {DEFAULTS[algorithm][1]:,}): the records "
+                        "hold generations 0..N-1, 0 the initial one")
 
 
 def _pop_option(algorithm: str):

@@ -69,7 +69,8 @@ def drive(config: CooptConfig, evaluate, out: Path):
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=100)
-    parser.add_argument("--generations", type=int, default=3, help="after the initial one")
+    parser.add_argument("--generations", type=int, default=4,
+                        help="generations, the initial one included (as coopt counts them)")
     parser.add_argument("--grid", default="3x3")
     parser.add_argument("--precision", default="f64")
     parser.add_argument("--arch", default="cpu")
@@ -89,7 +90,7 @@ def main(argv=None) -> None:
         voxtaichi.evaluate_mlp(bodies_from_ids(ids, args.grid), init_weights(rng, n, args.grid),
                                **kwargs)
     print(f"warm-up (compilation) {time.perf_counter() - start:.1f} s; {args.runs} runs, "
-          f"{args.generations} generations after the initial one, {args.grid}, {args.precision}, "
+          f"{args.generations} generations (the initial one included), {args.grid}, {args.precision}, "
           f"{args.arch}")
     print(f"{'algorithm':<11} {'driver gen/s':>12} {'raw sim gen/s':>13} {'outside eval':>12} "
           f"{'bookkeeping':>12} {'overhead':>9}")
@@ -128,11 +129,11 @@ def main(argv=None) -> None:
             summary = drive(config, stand_in_evaluator, Path(out))
             pool_bytes = sum(p.stat().st_size for p in Path(out).glob("pool-*.parquet"))
             checkpoint = (Path(out) / "checkpoint.npz").stat().st_size
-        rows = args.runs * (config.generations + 1)
+        rows = args.runs * config.generations
         print(f"records: {pool_bytes / rows:,.0f} bytes of pool table per run and generation "
               f"(AFPO, 41 rows; {pool_bytes / 1e6:.1f} MB for {args.runs} runs x "
-              f"{config.generations + 1} generations; paper budget of 3 algorithms: "
-              f"~{3 * pool_bytes / rows * PAPER_RUNS * (PAPER_GENERATIONS + 1) / 1e9:.1f} GB); "
+              f"{config.generations} generations; paper budget of 3 algorithms: "
+              f"~{3 * pool_bytes / rows * PAPER_RUNS * PAPER_GENERATIONS / 1e9:.1f} GB); "
               f"checkpoint {checkpoint / 1e6:.1f} MB")
 
 

@@ -78,7 +78,8 @@ class CooptConfig:
         grid: body grid, "RxC" (stored canonically, e.g. "3x3").
         pop_size: AFPO population, or the MAP-Elites initial individuals (None: the
             algorithm's default, ``DEFAULTS``).
-        generations: generations after the initial one (None: default).
+        generations: generations evaluated, the initial population's included, as the
+            sweep counts them (None: default).
         n_runs: runs 0..n_runs-1 (None: default); exclusive with ``run_ids``.
         run_ids: explicit run indices (sorted, unique).
         seed: run r draws from SeedSequence([seed, r]).
@@ -138,7 +139,7 @@ class CooptConfig:
         put("p_body", float(fixed if fixed is not None else
                             0.5 if self.p_body is None else self.p_body))
         checks = [(self.pop_size >= 1, f"--pop must be >= 1, got {self.pop_size}"),
-                  (self.generations >= 0, f"--generations must be >= 0, got {self.generations}"),
+                  (self.generations >= 1, f"--generations must be >= 1 (the initial population counts as one), got {self.generations}"),
                   (0.0 <= self.p_body <= 1.0, f"p_body must lie in [0, 1], got {self.p_body}"),
                   (self.sigma >= 0, f"sigma must be >= 0, got {self.sigma}"),
                   (self.random_injection >= 0,
@@ -391,8 +392,8 @@ class CoOptimizer:
                           next_uid=0, rng_state=rng_state)
 
     def done(self, state: CooptState) -> bool:
-        """Whether the initial generation and all ``generations`` later ones have been told."""
-        return state.generation > self.config.generations
+        """Whether all ``generations`` generations (the initial one first) have been told."""
+        return state.generation >= self.config.generations
 
     def ask(self, state: CooptState) -> tuple[Candidates, CooptState]:
         """The next candidates; a pure function of ``state``.

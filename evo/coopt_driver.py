@@ -217,13 +217,13 @@ def _episodes_per_generation(config: CooptConfig) -> int:
 
 def estimate_cost(config: CooptConfig, first_generation: int = 0,
                   episodes_per_s: float | None = None) -> CooptCost:
-    """Cost of generations ``first_generation..generations`` of every run of ``config``.
+    """Cost of generations ``first_generation..generations - 1`` of every run of ``config``.
 
     Per run: pop_size initial episodes, then pop_size + random_injection per generation
     (MAP-Elites: at most n_cells + random_injection).
     """
     n_runs = len(config.runs)
-    n_generations = config.generations + 1 - first_generation
+    n_generations = config.generations - first_generation
     later = n_generations - (1 if first_generation == 0 else 0)
     per_run = (config.pop_size if first_generation == 0 else 0) + later * _episodes_per_generation(config)
     episodes = n_runs * per_run
@@ -297,7 +297,7 @@ def _intact(out_dir: Path, config: CooptConfig) -> bool:
         stored = rec.stored_generations(out_dir)
     except rec.CooptFileError:
         return False
-    return stored == config.generations + 1 and all(
+    return stored == config.generations and all(
         (out_dir / name).exists() for name in (rec.CHAMPIONS, rec.BODY_BEST))
 
 
@@ -371,7 +371,7 @@ class _ChunkEdges:
     them, so that each recomputed chunk can be compared with the stored one."""
 
     def __init__(self, config: CooptConfig, stored: list[tuple[int, int]]):
-        self.every, self.total = config.checkpoint_every, config.generations + 1
+        self.every, self.total = config.checkpoint_every, config.generations
         self.stored = stored
         self.edges = {edge for span in stored for edge in span}
 
@@ -566,7 +566,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         if stored.get("complete") and _intact(out_dir, config):
             log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
                 f"co-optimization are complete in {out_dir}")
-            return CooptSummary(out_dir, len(config.runs), config.generations + 1, 0, None, 0.0,
+            return CooptSummary(out_dir, len(config.runs), config.generations, 0, None, 0.0,
                                 0.0, 0, 0, rec.load_champions(out_dir)["fitness"].to_numpy())
     optimizer = make_optimizer(config)
     if isinstance(executor, str) and executor not in EXECUTORS:
@@ -591,7 +591,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         log(f"coopt {config.algorithm} {config.grid} into {out_dir}{resumed}: {cost.describe()}")
 
         runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
-        total = config.generations + 1
+        total = config.generations
         bar = tqdm(total=total, initial=first, unit="gen", disable=not progress, dynamic_ncols=True,
                    desc=config.algorithm)
         tables: list[pa.Table] = []
@@ -643,7 +643,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         finally:
             bar.close()
         seconds = time.perf_counter() - start
-        log(f"coopt done: {len(states)} runs, generations {first}..{config.generations} in "
+        log(f"coopt done: {len(states)} runs, generations {first}..{config.generations - 1} in "
             f"{format_duration(seconds)} ({format_duration(evaluate_seconds)} evaluating); best "
             f"fitness {np.nanmax(best):.4f}; records in {out_dir}")
         return CooptSummary(out_dir, len(states), first, total - first, cost, seconds,

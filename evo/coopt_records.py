@@ -57,7 +57,19 @@ from evo import store
 from evo.population import MUTATIONS, NO_PARENT
 
 FORMAT = "voxtaichi-coopt"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: ``generations`` counts the initial population, as the sweep does
+
+
+def _counting_the_initial_population(manifest: dict) -> dict:
+    """A format-1 manifest, whose ``generations`` (and ``extended_from``) counted the
+    generations after the initial one, in format 2's terms; the records are unchanged."""
+    config = manifest.get("config")
+    if not isinstance(config, dict) or type(config.get("generations")) is not int:
+        return manifest  # left for the field checks to name
+    lengths = manifest.get("extended_from", [])
+    return {**manifest, "config": {**config, "generations": config["generations"] + 1},
+            **({"extended_from": [n + 1 if type(n) is int else n for n in lengths]}
+               if isinstance(lengths, list) else {})}
 KIND = "coopt"
 POOL_PREFIX = "pool"
 CHAMPIONS = "champions.parquet"
@@ -159,7 +171,8 @@ def read_coopt_manifest(directory) -> dict:
     if not directory.is_dir():
         raise CooptFileError(f"{directory}: no such co-optimization directory")
     manifest = store.read_manifest(directory, format=FORMAT, version=FORMAT_VERSION,
-                                   error=CooptFileError, fields=MANIFEST_FIELDS)
+                                   error=CooptFileError, fields=MANIFEST_FIELDS,
+                                   upgrades={1: _counting_the_initial_population})
     if manifest is None:
         raise CooptFileError(f"{directory}: no {store.MANIFEST}; not a co-optimization directory")
     if manifest["kind"] != KIND:

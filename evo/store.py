@@ -124,10 +124,14 @@ _MANIFEST_HINT = "the manifest is corrupt: restore it from a copy or use a new d
 
 def read_manifest(directory, *, format: str, version: int,
                   error: type[RecordFileError] = RecordFileError,
-                  fields: Mapping[str, type | tuple] | None = None) -> dict | None:
+                  fields: Mapping[str, type | tuple] | None = None,
+                  upgrades: Mapping[int, Callable[[dict], dict]] | None = None) -> dict | None:
     """The manifest of a directory, or None when it has none.
 
     Args:
+        upgrades: per older format version, a function turning such a manifest into one of
+            the version after it (applied in turn up to ``version``), so that records of an
+            older schema read as the current one.
         fields: types of the manifest's fields (a tuple: any of them; ``None`` in it admits
             a null or missing field); a bool never passes for an int.
 
@@ -146,6 +150,9 @@ def read_manifest(directory, *, format: str, version: int,
         found = (f"format {manifest.get('format')!r:.40}" if isinstance(manifest, dict)
                  else f"a JSON {type(manifest).__name__}")
         raise error(f"{path}: not a {format} manifest ({found}); give a {format} directory")
+    while manifest.get("format_version") in (upgrades or {}) and manifest["format_version"] < version:
+        manifest = {**upgrades[manifest["format_version"]](manifest),
+                    "format_version": manifest["format_version"] + 1}
     if manifest.get("format_version") != version:
         raise error(f"{path}: format version {manifest.get('format_version')!r:.40}, "
                     f"this code reads {version}; use the voxtaichi version that wrote it")

@@ -117,7 +117,7 @@ def write_fake_records(out_dir, algorithm: str, landscape_ids, values, grid, gen
         frame.insert(1, "run", r)
         frames.append(frame)
     pool = pd.concat(frames, ignore_index=True)
-    write_frames(out_dir, algorithm, pool, grid, pop=pop, generations=generations, seed=seed)
+    write_frames(out_dir, algorithm, pool, grid, pop=pop, generations=generations + 1, seed=seed)  # the initial one counts
     return out_dir
 
 

@@ -58,7 +58,7 @@ def test_defaults_are_the_papers():
     (dict(n_runs=0), "--runs must be >= 1"),
     (dict(run_ids=(1, 1)), "distinct"),
     (dict(n_runs=3, run_ids=(1,)), "not both"),
-    (dict(generations=-1), "--generations"),
+    (dict(generations=0), "--generations must be >= 1"),
     (dict(pop_size=0), "--pop"),
     (dict(grid="4x4"), "--grid"),
     (dict(precision="f16"), "--precision"),
@@ -164,7 +164,7 @@ def test_protocol_over_every_optimizer(algorithm):
         opt.tell(state2, stale, np.zeros(len(stale)))           # out of order
     while not opt.done(told):
         told, metrics = _step(opt, told)
-    assert told.generation == 4 and metrics["generation"] == 3
+    assert told.generation == 3 and metrics["generation"] == 2  # 3 generations: 0, 1, 2
     with pytest.raises(AskTellError, match="done"):
         opt.ask(told)
     with pytest.raises(ValueError):

@@ -28,7 +28,7 @@ from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 TESTS_DIR = Path(__file__).resolve().parent
 ROOT = TESTS_DIR.parent
 BODY = int(enumerate_viable("2x2")[7])
-SMALL = dict(grid="2x2", n_runs=4, generations=12, checkpoint_every=5)
+SMALL = dict(grid="2x2", n_runs=4, generations=13, checkpoint_every=5)
 
 
 def slow_toy_evaluate(bodies, weights, precision="f64", arch="cpu"):
@@ -61,7 +61,7 @@ def landscape(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def outputs(tmp_path_factory, landscape):
-    """Each algorithm's records on 2x2 (4 runs, 12 generations, chunks of 5 generations)."""
+    """Each algorithm's records on 2x2 (4 runs, 13 generations, chunks of 5 generations)."""
     dirs = {}
     for algorithm in ("afpo", "mip", "map-elites", "morph-only", "control-only"):
         dirs[algorithm] = tmp_path_factory.mktemp(algorithm)
@@ -240,9 +240,9 @@ def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path, overrid
 
 
 def test_resuming_from_any_checkpoint_with_another_interval(outputs, tmp_path):
-    quiet(small_config("map-elites", generations=7), tmp_path)    # stop at 7 ...
+    quiet(small_config("map-elites", generations=8), tmp_path)    # stop at 7 ...
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    manifest["config"]["generations"] = 12                         # ... as if killed there
+    manifest["config"]["generations"] = 13                         # ... as if killed there
     manifest["complete"] = False
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     (tmp_path / rec.CHAMPIONS).unlink()
@@ -276,9 +276,9 @@ def test_time_based_checkpoints_change_no_record(outputs, tmp_path):
 
 
 def test_a_lost_checkpoint_recomputes_into_the_stored_chunks_whatever_wrote_them(outputs, tmp_path):
-    quiet(small_config("mip", generations=7), tmp_path, checkpoint_seconds=1e-9)  # chunks of 1
+    quiet(small_config("mip", generations=8), tmp_path, checkpoint_seconds=1e-9)  # chunks of 1
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    manifest["config"]["generations"], manifest["complete"] = 12, False  # as if killed at 7
+    manifest["config"]["generations"], manifest["complete"] = 13, False  # as if killed at 7
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     (tmp_path / rec.CHECKPOINT).unlink()
     (tmp_path / rec.pool_chunk_name(3, 4)).unlink()                     # and one chunk lost
@@ -292,8 +292,8 @@ def test_a_lost_checkpoint_recomputes_into_the_stored_chunks_whatever_wrote_them
 def test_extend_runs_stored_runs_on_to_the_records_of_a_longer_invocation(outputs, landscape,
                                                                           tmp_path, monkeypatch,
                                                                           algorithm):
-    quiet(small_config(algorithm, landscape, generations=7), tmp_path)
-    with pytest.raises(CooptConfigError, match=r"generations: stored 7, requested 12.*--extend"):
+    quiet(small_config(algorithm, landscape, generations=8), tmp_path)
+    with pytest.raises(CooptConfigError, match=r"generations: stored 8, requested 13.*--extend"):
         quiet(small_config(algorithm, landscape), tmp_path)
     failing_writes(monkeypatch, "^pool-", 1, DISK_FULL)      # the extension stops midway ...
     with pytest.raises(store.RecordWriteError):
@@ -303,10 +303,28 @@ def test_extend_runs_stored_runs_on_to_the_records_of_a_longer_invocation(output
     assert summary.first_generation == 8 and "resuming at generation 8" in lines[0]
     assert_same_records(tables(tmp_path), tables(outputs[algorithm]))
     manifest = rec.read_coopt_manifest(tmp_path)
-    assert manifest["complete"] and manifest["config"]["generations"] == 12
-    assert manifest["extended_from"] == [7]
-    with pytest.raises(CooptConfigError, match="only lengthens runs, not to 7"):
-        quiet(small_config(algorithm, landscape, generations=7), tmp_path, extend=True)
+    assert manifest["complete"] and manifest["config"]["generations"] == 13
+    assert manifest["extended_from"] == [8]
+    with pytest.raises(CooptConfigError, match="only lengthens runs, not to 8"):
+        quiet(small_config(algorithm, landscape, generations=8), tmp_path, extend=True)
+
+
+def test_format_1_records_read_with_generations_counting_the_initial_population(outputs, tmp_path):
+    """Format 1 counted ``generations`` after the initial one; its records read as format 2's
+    (and a finished one is not rerun)."""
+    import json
+    import shutil
+
+    shutil.copytree(outputs["afpo"], tmp_path / "old")
+    path = tmp_path / "old" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["config"]["generations"] -= 1
+    path.write_text(json.dumps({**manifest, "format_version": 1, "extended_from": [4]}))
+    read = rec.read_coopt_manifest(tmp_path / "old")
+    assert read["format_version"] == 2 and read["config"]["generations"] == 13
+    assert read["extended_from"] == [5]
+    summary, lines = quiet(small_config("afpo"), tmp_path / "old")
+    assert summary.n_generations_run == 0 and "nothing to do" in lines[0]
 
 
 # --- errors -------------------------------------------------------------------------------------
@@ -364,13 +382,13 @@ def test_foreign_or_corrupt_files_get_clear_errors(outputs, tmp_path, landscape)
 
 def test_cost_of_the_papers_budget():
     afpo = estimate_cost(CooptConfig("afpo"), episodes_per_s=1000.0)
-    assert afpo.episodes == 100 * (20 + 10_000 * 21) and afpo.env_steps == afpo.episodes * 500
-    assert "21,002,000 episodes" in afpo.describe() and "5.8 h" in afpo.describe()
+    assert afpo.episodes == 100 * (20 + 9_999 * 21) and afpo.env_steps == afpo.episodes * 500
+    assert "20,999,900 episodes" in afpo.describe() and "5.8 h" in afpo.describe()
     me = estimate_cost(CooptConfig("map-elites"))
-    assert me.upper_bound and me.episodes == 100 * (20 + 10_000 * 29)
+    assert me.upper_bound and me.episodes == 100 * (20 + 9_999 * 29)
     morph = estimate_cost(CooptConfig("morph-only", landscape="x"))
     assert morph.env_steps == 0 and "no simulation" in morph.describe()
-    resumed = estimate_cost(CooptConfig("afpo"), first_generation=5_001)
+    resumed = estimate_cost(CooptConfig("afpo"), first_generation=5_000)
     assert resumed.episodes == 100 * 5_000 * 21
 
 
@@ -384,7 +402,7 @@ def _cli(*args):
 def test_cli_morph_only_and_one_line_errors(landscape, tmp_path):
     out = tmp_path / "morph"
     result = _cli("morph-only", "--landscape", str(landscape), "--grid", "2x2", "--runs", "3",
-                  "--generations", "20", "--out", str(out))
+                  "--generations", "21", "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert "3 runs x 21 generations" in result.stderr and "coopt done" in result.stderr
     pool = rec.load_pool(out)
@@ -393,7 +411,7 @@ def test_cli_morph_only_and_one_line_errors(landscape, tmp_path):
     sys.path.insert(0, str(ROOT))
     import cli
     longer = ["coopt", "morph-only", "--landscape", str(landscape), "--grid", "2x2", "--runs", "3",
-              "--generations", "30", "--out", str(out)]
+              "--generations", "31", "--out", str(out)]
     refused = CliRunner().invoke(cli.app, longer)
     assert refused.exit_code == 2 and "--extend" in refused.stderr
     extended = CliRunner().invoke(cli.app, [*longer, "--extend"])
@@ -417,7 +435,7 @@ def test_cli_morph_only_and_one_line_errors(landscape, tmp_path):
 
 def test_real_simulator_champions_reevaluate_bit_for_bit(tmp_path):
     import voxtaichi
-    config = CooptConfig("afpo", grid="2x2", n_runs=2, generations=2, pop_size=3)
+    config = CooptConfig("afpo", grid="2x2", n_runs=2, generations=3, pop_size=3)
     summary, _ = quiet(config, tmp_path, evaluate=None, episodes_per_s=None)
     assert summary.env_steps > 0
     champions = rec.load_champions(tmp_path)
@@ -433,7 +451,7 @@ def test_cli_reports_a_read_only_directory_in_one_line(landscape, tmp_path, monk
     import cli
 
     args = ["coopt", "morph-only", "--landscape", str(landscape), "--grid", "2x2", "--runs", "2",
-            "--generations", "12", "--checkpoint-every", "5"]
+            "--generations", "13", "--checkpoint-every", "5"]
     write_atomically = store.atomic_replace
     failing_writes(monkeypatch, "^pool-", 2, READ_ONLY)
     bad = CliRunner().invoke(cli.app, [*args, "--out", str(tmp_path / "a")])
@@ -453,7 +471,7 @@ def test_records_of_another_evaluator_version_are_not_resumed(tmp_path):
 
     from evo.evaluators import EvaluatorVersionError
 
-    config = small_config("afpo", generations=1, n_runs=1)
+    config = small_config("afpo", generations=2, n_runs=1)
     quiet(config, tmp_path, evaluate=None)
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["evaluator_version"] == 2
