@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks.readme_times import readme_blocks, readme_commands
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Smaller budgets: (pattern, replacement) applied to each command line; nothing else changes.
@@ -20,17 +22,6 @@ BUDGETS = [
 EXTRA = {"grad train": ["--horizon", "10"], "grad compare": ["--generations", "1", "--pop", "2",
                                                           "--horizon", "10"],
          "render": ["--steps", "40"]}
-
-
-def _blocks(language: str) -> list[str]:
-    return re.findall(rf"```{language}\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
-
-
-def readme_commands() -> list[str]:
-    """The README's `python cli.py ...` lines, in order, without comments (cluster ones left
-    out: they need a running Ray cluster)."""
-    lines = [line.split("#")[0].strip() for block in _blocks("bash") for line in block.splitlines()]
-    return [line for line in lines if line.startswith("python cli.py") and "--address" not in line]
 
 
 def _shrunk(command: str) -> list[str]:
@@ -64,7 +55,7 @@ def test_readme_commands_run_in_order_on_a_fresh_folder(tmp_path):
     assert not (tmp_path / "walk.gif").exists() and (tmp_path / "runs" / "walk.gif").exists()
 
 
-@pytest.mark.parametrize("block", _blocks("python"))
+@pytest.mark.parametrize("block", readme_blocks("python"))
 def test_readme_python_runs(block, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(block, "README.md", "exec"), {})
