@@ -70,6 +70,19 @@ def _user_errors():
             FileExistsError, NotADirectoryError)
 
 
+@contextlib.contextmanager
+def _long_run():
+    """Around a sweep or co-optimization: a user error is one line; a stop (Ctrl-C), after the
+    run's own line on what it kept, shows the command that resumes it and exits 130."""
+    try:
+        yield
+    except _user_errors() as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        _note(f"Resume with the same command:\n  {shlex.join(['python', *sys.argv])}")
+        raise typer.Exit(130)
+
+
 def _checkpoint_seconds_option():
     return typer.Option(300.0, min=0, help="seconds of work between checkpoints, so that a kill "
                         "loses at most that much (0: no time-based checkpoints)")
@@ -254,25 +267,11 @@ def sweep(grid: str = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3"
         records.check_output_dir(out)
     except _user_errors() as err:
         _fail(str(err))
-    created = not out.exists()
     _note("sweep: checking what is stored, then timing one batch to estimate the cost (the "
           "first run compiles the simulator's kernels, about 20 s) ...")
-    try:
+    with _long_run():
         run_sweep(config, out, executor=executor.value, address=address,
                   checkpoint_seconds=checkpoint_seconds)
-    except BaseException as err:
-        if created:
-            with contextlib.suppress(OSError):   # e.g. a directory that turned read-only
-                records.remove_if_empty(out)     # a run that stored nothing leaves nothing behind
-        if isinstance(err, KeyboardInterrupt):
-            kept = len(records.chunk_files(out)) if out.is_dir() else 0
-            _note(f"sweep stopped: {kept} finished chunk file(s) kept in {out}, with the running "
-                  f"batches' checkpoints. Resume with the same command:\n  "
-                  f"{shlex.join(['python', *sys.argv])}")
-            raise typer.Exit(130)
-        if isinstance(err, _user_errors()):
-            _fail(str(err))
-        raise
 
 
 @landscape_app.command("import")
@@ -642,23 +641,7 @@ analyze_app = typer.Typer(no_args_is_help=True, help="The paper's analyses of a 
                           "co-optimization records: PNG figures and JSON numbers.")
 app.add_typer(analyze_app, name="analyze")
 
-_ANALYZE_HELP = {
-    "ranking": "Spearman correlation of each generation's fitness with the final one (all, top 50/5/1%).",
-    "distribution": "Histogram of the landscape's fitness; fitness by actuator count and share.",
-    "ruggedness": "Local maxima and mean BFS distances on the morphology graph.",
-    "landscape-update": "How many bodies the runs raise, and by how much (figure and numbers).",
-    "champions": "Run champions against the near-optimal threshold; are they local maxima?",
-    "fitness-change": "Mean fitness change of body-mutation offspring, observed and in the landscape.",
-    "counterfactual": "Selection accuracy: recorded fates against selection replayed on the landscape.",
-    "morph-only": "Morphology-only evolution's champions against the co-optimizers'.",
-    "coop-vs-control": "The top-5 bodies: co-optimized best against control-only runs; lineages.",
-    "robustness": "Champions and T's best bodies re-evaluated under 1e-12 weight perturbations: "
-                  "robust values, upward bias of the stored ones, ties within the noise.",
-    "all": "Every analysis whose inputs are given, and report.html.",
-}
-
-
-def _analyze_command(name: str):
+def _analyze_command(name: str, help_text: str):
     def command(landscape: Optional[Path] = typer.Option(None, help="landscape directory (sweep, import or update)"),
                 runs: Optional[list[Path]] = typer.Option(None, metavar="DIR", help="a `cli.py coopt` output directory (repeat)"),
                 out: Path = typer.Option(Path("runs/analysis"), help="output directory")):
@@ -681,12 +664,18 @@ def _analyze_command(name: str):
         else:
             typer.echo(result.summary)
             typer.echo(f"wrote {out / (name + '.json')} and {', '.join(str(p) for p in result.figures)}")
-    command.__doc__ = _ANALYZE_HELP[name]
+    command.__doc__ = help_text
     analyze_app.command(name)(command)
 
 
-for _name in _ANALYZE_HELP:
-    _analyze_command(_name)
+def _analyze_commands() -> None:
+    from analysis.registry import ALL_HELP, ANALYSES
+    for spec in ANALYSES.values():
+        _analyze_command(spec.name, spec.help)
+    _analyze_command("all", ALL_HELP)
+
+
+_analyze_commands()
 
 
 @analyze_app.command("findings")
@@ -749,22 +738,24 @@ coopt_app = typer.Typer(no_args_is_help=True, help="Brain-body co-optimization (
                         "selection is recorded (docs/coopt.md).")
 app.add_typer(coopt_app, name="coopt")
 
+def _spec(algorithm: str):
+    from evo.coopt import ALGORITHMS
+    return ALGORITHMS[algorithm]
+
+
 def _runs_option(algorithm: str):
-    from evo.coopt import DEFAULTS
-    return typer.Option(None, help=f"runs 0..N-1 (default {DEFAULTS[algorithm][2]:,})")
+    return typer.Option(None, help=f"runs 0..N-1 (default {_spec(algorithm).n_runs:,})")
 
 
 def _generations_option(algorithm: str):
-    from evo.coopt import DEFAULTS
     return typer.Option(None, min=1, help=f"generations, the initial population included, as "
-                        f"sweep counts them (default {DEFAULTS[algorithm][1]:,}): the records "
+                        f"sweep counts them (default {_spec(algorithm).generations:,}): the records "
                         "hold generations 0..N-1, 0 the initial one")
 
 
 def _pop_option(algorithm: str):
-    from evo.coopt import DEFAULTS
-    what = "initial individuals" if algorithm == "map-elites" else "population"
-    return typer.Option(None, help=f"{what} (default {DEFAULTS[algorithm][0]})")
+    what = "initial individuals" if _spec(algorithm).archive else "population"
+    return typer.Option(None, help=f"{what} (default {_spec(algorithm).pop_size})")
 
 
 _RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --runs")
@@ -800,12 +791,11 @@ def _coopt(algorithm: str, options: dict) -> None:
             run_ids = tuple(int(t) for t in tokens)
         config = CooptConfig(algorithm=algorithm, n_runs=options.pop("runs"), run_ids=run_ids,
                              pop_size=options.pop("pop"), **options)
-        run_coopt(config, out, executor=executor, address=address,
-                  checkpoint_seconds=checkpoint_seconds, extend=extend)
     except _user_errors() as err:
         _fail(str(err))
-    except KeyboardInterrupt:
-        raise typer.Exit(130)
+    with _long_run():
+        run_coopt(config, out, executor=executor, address=address,
+                  checkpoint_seconds=checkpoint_seconds, extend=extend)
 
 
 def _co_optimizer_command(algorithm: str, summary: str) -> None:

@@ -13,14 +13,25 @@ from typing import Iterator
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
+from evo import coopt_records as rec
+from evo.population import MUTATIONS
+from evo.store import RecordFileError
+
+# the algorithms in the order the analyses present them (the records name them: evo.coopt)
 ALGORITHMS = ("afpo", "map-elites", "mip", "morph-only", "control-only")
-MUTATIONS = ("initial", "random", "body", "brain")
-POOL_COLUMNS = {"algorithm": object, "run": np.int64, "generation": np.int64, "slot": np.int64,
-                "uid": np.int64, "parent_uid": np.int64, "body_id": np.int64, "mutation": object,
-                "fitness": np.float64, "age": np.int64, "cell": np.int64, "selected": bool}
-CHAMPION_COLUMNS = {"run": np.int64, "uid": np.int64, "body_id": np.int64, "fitness": np.float64}
-BODY_BEST_COLUMNS = {"run": np.int64, "body_id": np.int64, "best_fitness": np.float64}
+
+
+def _dtypes(schema: dict, names=None) -> dict:
+    """The record schema's columns (``evo.coopt_records``) as the dtypes checked here."""
+    return {n: object if t == pa.string() else np.dtype(t.to_pandas_dtype()).type
+            for n, t in schema.items() if names is None or n in names}
+
+
+POOL_COLUMNS = _dtypes(rec.POOL_COLUMNS)
+CHAMPION_COLUMNS = _dtypes(rec.CHAMPION_COLUMNS, ("run", "uid", "body_id", "fitness"))
+BODY_BEST_COLUMNS = _dtypes(rec.BODY_BEST_COLUMNS)
 
 
 def newborn(pool: pd.DataFrame) -> np.ndarray:
@@ -41,8 +52,6 @@ class RecordsError(ValueError):
 
 # ------------------------------------------------------------------------------ the readers
 def _reading(read, directory: Path):
-    from evo.store import RecordFileError
-
     try:
         return read(directory)
     except RecordFileError as err:
@@ -50,23 +59,19 @@ def _reading(read, directory: Path):
 
 
 def _read_manifest(directory: Path) -> dict:
-    from evo.coopt_records import read_coopt_manifest
-    return _reading(read_coopt_manifest, directory)
+    return _reading(rec.read_coopt_manifest, directory)
 
 
 def _read_pool(directory: Path) -> pd.DataFrame:
-    from evo.coopt_records import load_pool
-    return _reading(load_pool, directory)
+    return _reading(rec.load_pool, directory)
 
 
 def _read_champions(directory: Path) -> pd.DataFrame:
-    from evo.coopt_records import load_champions
-    return _reading(load_champions, directory)
+    return _reading(rec.load_champions, directory)
 
 
 def _read_body_best(directory: Path) -> pd.DataFrame:
-    from evo.coopt_records import load_body_best
-    return _reading(load_body_best, directory)
+    return _reading(rec.load_body_best, directory)
 
 
 # ------------------------------------------------------------------------------ checked frames

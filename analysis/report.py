@@ -16,27 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import coopt_stats, landscape_stats, robustness
+from analysis import registry
 from analysis.graph import default_cache_dir
 from analysis.inputs import CooptRecords, read_runs
 from analysis.landscape import Landscape, Update, load, true_fitness, write_updated_landscape
 from analysis.result import Result, jsonable
-
-LANDSCAPE_ANALYSES = ("ranking", "distribution", "ruggedness")
-RUN_ANALYSES = ("landscape-update", "champions", "fitness-change", "counterfactual", "morph-only",
-                "coop-vs-control", "robustness")
-ANALYSES = LANDSCAPE_ANALYSES + RUN_ANALYSES
-TITLES = {"ranking": "Ranking of bodies during controller optimization",
-          "distribution": "Distribution of the landscape's fitness",
-          "ruggedness": "Ruggedness of the morphology-fitness landscape",
-          "landscape-update": "Landscape update",
-          "champions": "Run champions: near-optimality and local maxima",
-          "fitness-change": "Fitness change by body mutation",
-          "counterfactual": "Counterfactual selection accuracy",
-          "morph-only": "Morphology-only evolution against co-optimization",
-          "coop-vs-control": "Co-optimization against control-only optimization",
-          "robustness": "Stored fitness against re-evaluation under round-off perturbations"}
-
 
 @dataclass
 class Inputs:
@@ -85,35 +69,11 @@ def open_inputs(landscape_dir, run_dirs=(), cache_dir=None) -> Inputs:
 
 
 def run_one(name: str, inputs: Inputs, out_dir) -> Result:
-    """Runs one analysis and writes its JSON (its figures are written by the analysis)."""
+    """Runs one analysis (``analysis.registry``) and writes its JSON (its figures are written
+    by the analysis)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    lscape = inputs.landscape
-    if name == "ranking":
-        result = landscape_stats.ranking(lscape, out_dir)
-    elif name == "distribution":
-        result = landscape_stats.distribution(lscape, out_dir)
-    elif name == "ruggedness":
-        result = landscape_stats.ruggedness(lscape, out_dir, inputs.cache_dir)
-    elif name == "landscape-update":
-        if not lscape.is_updated:
-            inputs.need_records()
-        result = coopt_stats.landscape_update(lscape, inputs.update, out_dir)
-    elif name == "champions":
-        result = coopt_stats.champions(lscape, inputs.T, inputs.need_records(), out_dir, inputs.cache_dir)
-    elif name == "fitness-change":
-        result = coopt_stats.fitness_change(lscape, inputs.T, inputs.need_records(), out_dir)
-    elif name == "counterfactual":
-        result = coopt_stats.counterfactual(lscape, inputs.T, inputs.need_records(), out_dir)
-    elif name == "morph-only":
-        result = coopt_stats.morph_only(lscape, inputs.T, inputs.need_records(), out_dir)
-    elif name == "coop-vs-control":
-        result = coopt_stats.coop_vs_control(lscape, inputs.T, inputs.need_records(), out_dir)
-    elif name == "robustness":
-        inputs.need_records()
-        result = robustness.robustness(lscape, inputs.T, inputs.run_dirs, out_dir)
-    else:
-        raise ValueError(f"unknown analysis {name!r}; choose from {', '.join(ANALYSES)} or all")
+    result = registry.analysis(name).run(inputs, out_dir)
     result.write_json(out_dir)
     return result
 
@@ -125,8 +85,8 @@ def run_all(inputs: Inputs, out_dir) -> tuple[list[Result], dict[str, str], Path
         (results, skipped {name: reason}, report path).
     """
     results, skipped = [], {}
-    for name in ANALYSES:
-        if name in RUN_ANALYSES and (inputs.records is None or not inputs.records.sources) \
+    for name, spec in registry.ANALYSES.items():
+        if spec.needs_records and (inputs.records is None or not inputs.records.sources) \
                 and not (name == "landscape-update" and inputs.landscape.is_updated):
             skipped[name] = "no --runs given"
             continue
@@ -139,7 +99,7 @@ def run_all(inputs: Inputs, out_dir) -> tuple[list[Result], dict[str, str], Path
 
 
 def analyze(name: str, landscape_dir, run_dirs=(), out_dir="analysis-out", cache_dir=None):
-    """The CLI's entry point: ``name`` is one of ``ANALYSES`` or "all".
+    """The CLI's entry point: ``name`` is one of ``analysis.registry.ANALYSES`` or "all".
 
     Returns:
         The Result, or for "all" ``run_all``'s (results, skipped, report path).
@@ -222,7 +182,7 @@ def write_report(results: list[Result], skipped: dict[str, str], inputs: Inputs,
         rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>"
                        for k, v in _flat_numbers(result.numbers))
         images = "".join(_image_tag(p) for p in result.figures)
-        parts.append(f"<section id='{result.name}'><h2>{html.escape(TITLES.get(result.name, result.name))}</h2>"
+        parts.append(f"<section id='{result.name}'><h2>{html.escape(registry.ANALYSES[result.name].title)}</h2>"
                      f"<p class='what'>{html.escape(result.summary)}</p><div class='row'>"
                      f"<div class='figs'>{images}</div><div class='nums'><p>All numbers: "
                      f"<a href='{result.name}.json'>{result.name}.json</a></p><table>{rows}</table></div>"

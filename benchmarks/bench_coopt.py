@@ -29,36 +29,11 @@ from evo.coopt import CooptConfig
 from evo.coopt_driver import estimate_cost, run_coopt
 from evo.mlp import init_weights
 from evo.progress import format_duration
+from benchmarks.evaluators import TimedEvaluator, free_evaluator, stand_in_evaluator
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
 PAPER_GENERATIONS = 10_000  # CooptConfig's defaults are the paper's budget
 PAPER_RUNS = 100
-
-
-class RecordingEvaluator:
-    """Wraps an evaluator: accumulates its seconds and keeps the last batch it ran."""
-
-    def __init__(self, evaluate):
-        self.evaluate, self.seconds, self.last = evaluate, 0.0, None
-
-    def __call__(self, bodies, weights, precision="f64", arch="cpu"):
-        self.last = (bodies.copy(), weights.copy())
-        start = time.perf_counter()
-        out = self.evaluate(bodies, weights, precision=precision, arch=arch)
-        self.seconds += time.perf_counter() - start
-        return out
-
-
-def free_evaluator(bodies, weights, precision="f64", arch="cpu"):
-    """Costs (almost) nothing: isolates the driver's own work."""
-    return {"fitness": weights[:, 0].copy(), "env_steps": np.zeros(len(weights), np.int64)}
-
-
-def stand_in_evaluator(bodies, weights, precision="f64", arch="cpu"):
-    """Cheap, deterministic, body- and controller-dependent fitness (for record sizes)."""
-    code = bodies.reshape(len(bodies), -1).astype(np.float64) @ (np.arange(bodies[0].size) + 1.0)
-    fitness = np.tanh(weights @ np.cos(np.arange(weights.shape[1]) * 0.1) / 10.0) - 0.001 * code
-    return {"fitness": fitness, "env_steps": np.full(len(weights), 500)}
 
 
 def drive(config: CooptConfig, evaluate, out: Path):
@@ -98,7 +73,7 @@ def main(argv=None) -> None:
     for algorithm in args.algorithms.split(","):
         config = CooptConfig(algorithm, grid=args.grid, n_runs=args.runs,
                              generations=args.generations, **kwargs)
-        timed = RecordingEvaluator(voxtaichi.evaluate_mlp)
+        timed = TimedEvaluator(voxtaichi.evaluate_mlp)
         with tempfile.TemporaryDirectory() as out:
             summary = drive(config, timed, Path(out))
         driver_rate = summary.n_generations_run / summary.seconds

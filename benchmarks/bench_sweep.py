@@ -20,27 +20,10 @@ import time
 
 import numpy as np
 
+from benchmarks.evaluators import TimedEvaluator, free_evaluator
 from evo.mlp import init_weights
 from evo.sweep import SweepConfig, estimate_cost, run_sweep
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
-
-
-class TimedEvaluator:
-    """Wraps an evaluator and accumulates the seconds spent inside it."""
-
-    def __init__(self, evaluate):
-        self.evaluate, self.seconds = evaluate, 0.0
-
-    def __call__(self, bodies, weights, precision="f64", arch="cpu"):
-        start = time.perf_counter()
-        out = self.evaluate(bodies, weights, precision=precision, arch=arch)
-        self.seconds += time.perf_counter() - start
-        return out
-
-
-def free_evaluator(bodies, weights, precision="f64", arch="cpu"):
-    """Costs (almost) nothing: isolates the trainer's own work."""
-    return {"fitness": weights[:, 0].copy(), "env_steps": np.full(len(weights), 500)}
 
 
 def sweep_seconds(config: SweepConfig, evaluate) -> tuple[float, int]:

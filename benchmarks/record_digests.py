@@ -20,8 +20,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 G = ["--grid", "2x2", "--seed", "3"]
 JOBS = [
-    ["sweep", *G, "--generations", "4", "--pop", "4", "--limit", "24", "--batch-size", "8",
-     "--chunk-size", "8", "--save-controllers", "--out", "landscape"],
+    ["sweep", *G, "--generations", "4", "--pop", "4", "--batch-size", "16", "--chunk-size", "32",
+     "--save-controllers", "--out", "landscape"],
     ["sweep", *G, "--trainer", "pgpe", "--generations", "3", "--pop", "4", "--limit", "8",
      "--out", "landscape-pgpe"],
     *[["coopt", a, *G, "--runs", "3", "--generations", "6", "--checkpoint-every", "4",

@@ -40,7 +40,8 @@ from typing import Callable
 import numpy as np
 
 from evo import mlp
-from evo.evaluators import Evaluator
+from evo.evaluators import Evaluator, answers
+from evo.optimizer import Candidates, Optimizer, OptimizerState
 from evo.population import read_only
 from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import sweep_domination_counts, sweep_order, sweep_select
@@ -92,7 +93,7 @@ class AFPOConfig:
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class TrainerState:
+class TrainerState(OptimizerState):
     """What every controller trainer's state holds (arrays read-only).
 
     Attributes:
@@ -101,7 +102,7 @@ class TrainerState:
         generation: next generation to ask (0 before the initial population is told).
         rng_state: uint64 (M, 6), each morphology's PCG64 state.
         ask_id: number of asks so far; the id of the latest ask.
-        pending: float64 (M, K, W), the latest asked candidates not yet told, or None.
+        pending: the latest ask's candidates while not yet told, else None.
     """
 
     morphology_ids: np.ndarray
@@ -109,49 +110,23 @@ class TrainerState:
     generation: int
     rng_state: np.ndarray
     ask_id: int = 0
-    pending: np.ndarray | None = None
+    pending: Candidates | None = None
 
     @property
     def n_morphologies(self) -> int:
         return len(self.morphology_ids)
-
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """Every field as a named array (``evo.store.save_arrays``), so a run can stop and go on.
-
-        Raises:
-            ValueError: while an ask awaits its tell (save between a tell and the next ask).
-        """
-        if self.pending is not None:
-            raise ValueError("a state awaiting tell() cannot be saved")
-        return {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)
-                if isinstance(getattr(self, f.name), (int, np.ndarray)) and f.name != "pending"}
 
     def restored(self, arrays) -> "TrainerState":
         """This fresh state (``init`` of the same ids and seed) advanced to the saved ``arrays``.
 
         Raises:
             ValueError: if ``arrays`` belong to other morphologies or another seed, or lack
-                a field or have a field of another shape.
+                a field or have a field of another rank or leading length.
         """
         if (not np.array_equal(arrays.get("morphology_ids"), self.morphology_ids)
                 or int(arrays.get("seed", -1)) != self.seed):
             raise ValueError("the saved trainer state is of other morphologies or another seed")
-        fields = {}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if f.name == "pending" or not isinstance(value, (int, np.ndarray)):
-                continue  # subclasses restore what is not an array themselves
-            if f.name not in arrays:
-                raise ValueError(f"the saved trainer state lacks {f.name!r}")
-            if isinstance(value, int):
-                fields[f.name] = int(arrays[f.name])
-            elif isinstance(value, np.ndarray):
-                saved = np.asarray(arrays[f.name])
-                if saved.ndim != value.ndim or saved.shape[:1] != value.shape[:1]:
-                    raise ValueError(f"the saved {f.name!r} has shape {saved.shape}, not "
-                                     f"{value.shape[:1]} + ...")
-                fields[f.name] = read_only(saved.astype(value.dtype, copy=True))
-        return dataclasses.replace(self, **fields)
+        return super().restored(arrays)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -171,68 +146,18 @@ class AFPOState(TrainerState):
     init_bound: np.ndarray
 
 
-@dataclasses.dataclass(frozen=True)
-class Candidates:
-    """Controllers asked for evaluation.
-
-    Attributes:
-        weights: float64 (M, K, W), read-only; row [m, k] is to be run on morphology m.
-        morphology_ids: int64 (M,).
-        generation: the generation asked (0 = initial population).
-        ask_id: matches ``AFPOState.ask_id`` of the state returned with it.
-    """
-
-    weights: np.ndarray
-    morphology_ids: np.ndarray
-    generation: int
-    ask_id: int
-
-
 def morphology_rng(seed: int, morphology_id: int) -> np.random.Generator:
     """The random stream of one morphology's run: PCG64(SeedSequence([seed, id]))."""
     return keyed_rng(seed, morphology_id)
 
 
-def asked(state, weights: np.ndarray, rng_state: np.ndarray):
-    """The end of every trainer's ``ask``: the candidates and the state expecting their answer.
-
-    Args:
-        state: the state asked.
-        weights: float64 (M, K, W), the new candidates (frozen here).
-        rng_state: uint64 (M, 6), the streams after drawing them.
-    """
-    ask_id = state.ask_id + 1
-    cands = Candidates(weights=read_only(weights), morphology_ids=state.morphology_ids,
-                       generation=state.generation, ask_id=ask_id)
-    return cands, dataclasses.replace(state, rng_state=read_only(rng_state), ask_id=ask_id,
-                                      pending=weights)
-
-
-def check_answer(state, candidates: Candidates, fitness) -> np.ndarray:
-    """Checks that ``candidates`` is the latest ask of ``state`` and fitness answers it.
-
-    Returns:
-        fitness as float64 (M, K).
-
-    Raises:
-        ValueError: on a stale or repeated answer, or a fitness of the wrong shape.
-    """
-    if (state.pending is None or not isinstance(candidates, Candidates)
-            or candidates.ask_id != state.ask_id
-            or not (candidates.weights is state.pending
-                    or np.array_equal(candidates.weights, state.pending))):
-        raise ValueError("tell() must answer the latest ask() of this state: got "
-                         f"candidates of ask {getattr(candidates, 'ask_id', None)}, state expects "
-                         f"{state.ask_id if state.pending is not None else 'an ask() first'}")
-    fitness = np.asarray(fitness, np.float64)
-    expected = state.pending.shape[:2]
-    if fitness.shape != expected:
-        raise ValueError(f"fitness must have shape (M, K) = {expected}, got {fitness.shape}")
-    return fitness
-
-
-class AFPO:
+class AFPO(Optimizer):
     """Controller optimiser for fixed bodies; holds static configuration only.
+
+    Its candidates (``Candidates.for_bodies``) are float64 (M, K, W) controllers, K = pop_size
+    in generation 0 and pop_size + n_newcomers later: per morphology first the offspring in
+    parent order, then the newcomers; the tell's fitness is float (M, K). Its metrics:
+    ``best_fitness`` float64 (M,) and ``mean_fitness`` float64 (M,) of the population.
 
     Args:
         grid: "RxC" text or (R, C); fixes the padded controller layout.
@@ -276,10 +201,6 @@ class AFPO:
                          init_bound=read_only(bound.reshape(len(ids), n_params)),
                          rng_state=read_only(rng_state))
 
-    def done(self, state: AFPOState) -> bool:
-        """Whether all ``generations`` generations (the initial one included) have been told."""
-        return state.generation >= self.config.generations
-
     def _map_rows(self, fn, m_count: int) -> None:
         n_threads = min(self.n_threads, m_count)
         if n_threads > 1:
@@ -289,15 +210,8 @@ class AFPO:
             for m in range(m_count):
                 fn(m)
 
-    def ask(self, state: AFPOState) -> tuple[Candidates, AFPOState]:
-        """Proposes the next candidates; a pure function of ``state``.
-
-        Returns:
-            (candidates, state): candidates.weights is float64 (M, K, W) with K = pop_size
-            in generation 0 and pop_size + n_newcomers later, per morphology first the
-            offspring in parent order, then the newcomers. The returned state expects a
-            ``tell`` with exactly these candidates.
-        """
+    def _ask(self, state: AFPOState) -> tuple[Candidates, AFPOState]:
+        """Offspring (N(0, sigma^2) on the body's own weights) and newcomers, row by row."""
         cfg, m_count, n_params = self.config, state.n_morphologies, self.dims.n_params
         n_parents = state.weights.shape[1]
         n_new = cfg.pop_size if state.generation == 0 else cfg.n_newcomers
@@ -317,30 +231,17 @@ class AFPO:
             rng_state[m] = pack_rng(rng)
 
         self._map_rows(draw, m_count)
-        return asked(state, weights, rng_state)
+        return (Candidates.for_bodies(state.morphology_ids, weights),
+                dataclasses.replace(state, rng_state=read_only(rng_state)))
 
-    def tell(self, state: AFPOState, candidates: Candidates,
-             fitness: np.ndarray) -> tuple[AFPOState, dict[str, np.ndarray]]:
-        """Selects survivors from parents and the evaluated candidates.
+    def _tell(self, state: AFPOState, fitness: np.ndarray
+              ) -> tuple[AFPOState, dict[str, np.ndarray]]:
+        """Selects survivors from parents and the evaluated candidates (fitness (M, K)).
 
         Generation 0 only sorts the initial population (``evo.selection.sweep_order``);
         later generations select with ``evo.selection.sweep_select`` (drawing from each
         morphology's stream) and then age every survivor by one.
-
-        Args:
-            state: the state returned by the ask that produced ``candidates``.
-            candidates: that ask's candidates.
-            fitness: float (M, K); fitness[m, k] answers candidates.weights[m, k]; NaN = failed.
-
-        Returns:
-            (state, metrics): metrics has ``generation`` (int, the generation just told),
-            ``best_fitness`` float64 (M,) and ``mean_fitness`` float64 (M,) of the population.
-
-        Raises:
-            ValueError: if ``candidates`` is not the latest ask of ``state`` or fitness has
-                the wrong shape.
         """
-        fitness = check_answer(state, candidates, fitness)
         expected = fitness.shape
         m_count, n_parents = state.n_morphologies, state.weights.shape[1]
         initial = state.generation == 0
@@ -363,17 +264,16 @@ class AFPO:
         weights = np.empty(keep.shape + (self.dims.n_params,))
         old = keep < n_parents
         weights[old] = state.weights[rows[old], keep[old]]
-        weights[~old] = state.pending[rows[~old], keep[~old] - n_parents]
+        weights[~old] = state.pending.weights[rows[~old], keep[~old] - n_parents]
         fitness_kept = np.take_along_axis(pool_fitness, keep, axis=1)
         age = np.take_along_axis(pool_age, keep, axis=1) + (0 if initial else 1)
-        new_state = dataclasses.replace(state, generation=state.generation + 1, pending=None,
-                                        weights=read_only(weights), fitness=read_only(fitness_kept),
+        new_state = dataclasses.replace(state, weights=read_only(weights),
+                                        fitness=read_only(fitness_kept),
                                         age=read_only(age), rng_state=read_only(rng_state))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows give NaN
             mean = np.nanmean(fitness_kept, axis=1)
-        metrics = {"generation": state.generation, "best_fitness": fitness_kept[:, 0].copy(),
-                   "mean_fitness": mean}
+        metrics = {"best_fitness": fitness_kept[:, 0].copy(), "mean_fitness": mean}
         return new_state, metrics
 
     @staticmethod
@@ -462,13 +362,9 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
             repeated[n_cands] = np.repeat(bodies, n_cands, axis=0)
         out = evaluate(repeated[n_cands], cands.weights.reshape(m_count * n_cands, -1),
                        precision=precision, arch=arch)
-        fitness = np.asarray(out["fitness"], np.float64)
-        if fitness.shape != (m_count * n_cands,):
-            raise ValueError(f"evaluator returned fitness of shape {fitness.shape} for "
-                             f"{m_count * n_cands} candidates")
+        fitness, steps = answers(out, m_count * n_cands)
         n_episodes += fitness.size
-        if "env_steps" in out:
-            env_steps += int(np.sum(out["env_steps"]))
+        env_steps += int(steps.sum())
         state, metrics = trainer.tell(state, cands, fitness.reshape(m_count, n_cands))
         history[:, metrics["generation"]] = metrics["best_fitness"]
         if callback is not None:

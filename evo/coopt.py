@@ -15,7 +15,7 @@ The rules are those of the authors' co-optimization code (``real_evolution.py``:
   individuals (age 0) follow. The pool (parents, offspring in parent order, random ones) is
   cut to ``pop_size`` by ``evo.selection.coopt_select``. The initial population is
   ``pop_size`` random individuals of age 0.
-* **MIP**: AFPO in which a body-mutation offspring starts at age 0.
+* **MIP** (``MIP``): AFPO in which a body-mutation offspring starts at age 0.
 * **MAP-Elites** (``MapElites``): an archive over (actuator voxels, passive voxels),
   ``evo.selection.map_elites_cell``, 28 cells for 3x3, kept in cell order. It starts by
   inserting ``pop_size`` random individuals; each generation every elite (cell order) makes
@@ -25,6 +25,10 @@ The rules are those of the authors' co-optimization code (``real_evolution.py``:
 * **morph-only**: AFPO over bodies alone (every offspring a body mutant, no controller), the
   fitness read from a landscape. **control-only**: AFPO with the body fixed (every offspring
   a brain mutant; a random individual is a fresh controller on that body).
+
+``ALGORITHMS`` maps each name to its ``AlgorithmSpec`` (optimizer class, the paper's
+defaults, where fitness comes from, fixed options); code that needs to know what an algorithm
+does asks its spec (``algorithm_spec(name)``, ``CooptConfig.spec``), never its name.
 
 Random numbers: run ``r`` draws from ``PCG64(SeedSequence([seed, r]))`` only, so its records
 depend on (algorithm, configuration, seed, r) alone. Within a generation the draws are: one
@@ -42,7 +46,7 @@ import functools
 import numpy as np
 
 from evo import mlp
-from evo.optimizer import AskTellError, check_answers
+from evo.optimizer import Candidates, Optimizer, OptimizerState
 from evo.population import (BODY, BRAIN, INITIAL, NO_CELL, NO_PARENT, RANDOM, Population,
                             read_only)
 from evo.rng import keyed_rng, pack_rng, unpack_rng
@@ -50,14 +54,10 @@ from evo.selection import (coopt_select, map_elites_cell, map_elites_select,
                            n_map_elites_cells, selected_mask)
 from voxtaichi.morphology import (bodies_from_ids, count_materials, enumerate_viable, is_viable,
                                   neighbours)
+from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES  # plain names: Taichi is not started
 
-ALGORITHMS = ("afpo", "mip", "map-elites", "morph-only", "control-only")
-PRECISIONS = ("f64", "f32")
-ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")  # voxtaichi.runtime's (not imported: it starts Taichi)
-
-# per algorithm: (pop_size, generations, n_runs) of the paper (its table and treatments)
-DEFAULTS = {"afpo": (20, 10_000, 100), "mip": (20, 10_000, 100), "map-elites": (20, 10_000, 100),
-            "morph-only": (10, 1_000, 100), "control-only": (10, 10_000, 10)}
+SIMULATED, LANDSCAPE = "simulated", "landscape"  # AlgorithmSpec.fitness
+P_BODY = 0.5  # the paper's body-mutation probability where an algorithm leaves it free
 LAYOUT_FIELDS = ("checkpoint_every",)  # never change any record
 
 
@@ -74,16 +74,17 @@ class CooptConfig:
     """Configuration of one co-optimization invocation (every run of it).
 
     Attributes:
-        algorithm: one of ``ALGORITHMS``.
+        algorithm: a name in ``ALGORITHMS``.
         grid: body grid, "RxC" (stored canonically, e.g. "3x3").
         pop_size: AFPO population, or the MAP-Elites initial individuals (None: the
-            algorithm's default, ``DEFAULTS``).
+            algorithm's default, its ``AlgorithmSpec``).
         generations: generations evaluated, the initial population's included, as the
             sweep counts them (None: default).
         n_runs: runs 0..n_runs-1 (None: default); exclusive with ``run_ids``.
         run_ids: explicit run indices (sorted, unique).
         seed: run r draws from SeedSequence([seed, r]).
-        p_body: probability of a body mutation (fixed to 1 for morph-only, 0 for control-only).
+        p_body: probability of a body mutation (None: ``P_BODY``; morph-only fixes 1,
+            control-only 0).
         sigma: brain mutation noise standard deviation.
         random_injection: random individuals added each generation.
         morphology: the fixed body of control-only.
@@ -112,15 +113,13 @@ class CooptConfig:
 
     def __post_init__(self):
         put = functools.partial(object.__setattr__, self)
-        if self.algorithm not in ALGORITHMS:
-            _fail(f"unknown algorithm {self.algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+        spec = algorithm_spec(self.algorithm)
         try:
             put("grid", mlp.grid_name(self.grid))
         except ValueError as e:
             _fail(f"--grid: {e}")
-        pop, generations, runs = DEFAULTS[self.algorithm]
-        put("pop_size", pop if self.pop_size is None else int(self.pop_size))
-        put("generations", generations if self.generations is None else int(self.generations))
+        put("pop_size", spec.pop_size if self.pop_size is None else int(self.pop_size))
+        put("generations", spec.generations if self.generations is None else int(self.generations))
         if self.run_ids is not None:
             if self.n_runs is not None:
                 _fail("give --runs or --run-ids, not both")
@@ -130,14 +129,14 @@ class CooptConfig:
             put("run_ids", tuple(sorted(ids)))
             put("n_runs", None)
         else:
-            put("n_runs", runs if self.n_runs is None else int(self.n_runs))
+            put("n_runs", spec.n_runs if self.n_runs is None else int(self.n_runs))
             if self.n_runs < 1:
                 _fail(f"--runs must be >= 1, got {self.n_runs}")
-        fixed = {"morph-only": 1.0, "control-only": 0.0}.get(self.algorithm)
+        fixed = spec.p_body  # None: free
         if fixed is not None and self.p_body not in (None, fixed):
             _fail(f"{self.algorithm} fixes the body-mutation probability at {fixed}")
         put("p_body", float(fixed if fixed is not None else
-                            0.5 if self.p_body is None else self.p_body))
+                            P_BODY if self.p_body is None else self.p_body))
         checks = [(self.pop_size >= 1, f"--pop must be >= 1, got {self.pop_size}"),
                   (self.generations >= 1, f"--generations must be >= 1 (the initial population counts as one), got {self.generations}"),
                   (0.0 <= self.p_body <= 1.0, f"p_body must lie in [0, 1], got {self.p_body}"),
@@ -146,19 +145,19 @@ class CooptConfig:
                    f"--random-injection must be >= 0, got {self.random_injection}"),
                   (self.checkpoint_every >= 1,
                    f"--checkpoint-every must be >= 1, got {self.checkpoint_every}"),
-                  (self.precision in PRECISIONS,
-                   f"--precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"),
-                  (self.arch in ARCHS,
-                   f"--arch must be one of {', '.join(ARCHS)}, got {self.arch!r}")]
+                  (self.precision in PRECISION_NAMES,
+                   f"--precision must be one of {', '.join(PRECISION_NAMES)}, got {self.precision!r}"),
+                  (self.arch in ARCH_NAMES,
+                   f"--arch must be one of {', '.join(ARCH_NAMES)}, got {self.arch!r}")]
         for ok, message in checks:
             if not ok:
                 _fail(message)
-        self._check_treatment_options()
+        self._check_treatment_options(spec)
 
-    def _check_treatment_options(self):
-        if self.algorithm == "control-only":
+    def _check_treatment_options(self, spec: "AlgorithmSpec"):
+        if spec.fixed_body:
             if self.morphology is None:
-                _fail("control-only needs --morphology ID (the fixed body)")
+                _fail(f"{self.algorithm} needs --morphology ID (the fixed body)")
             try:
                 viable = is_viable(bodies_from_ids([int(self.morphology)], self.grid))[0]
             except ValueError as e:
@@ -168,13 +167,13 @@ class CooptConfig:
                       "(needs 4-connected voxels and >= 3 actuators)")
             object.__setattr__(self, "morphology", int(self.morphology))
         elif self.morphology is not None:
-            _fail("--morphology applies to control-only only")
-        if self.algorithm == "morph-only":
+            _fail(f"--morphology applies to {_names(lambda s: s.fixed_body)} only")
+        if spec.fitness == LANDSCAPE:
             if self.landscape is None:
-                _fail("morph-only needs --landscape DIR (a directory written by `cli.py sweep`)")
+                _fail(f"{self.algorithm} needs --landscape DIR (a directory written by `cli.py sweep`)")
             object.__setattr__(self, "landscape", str(self.landscape))
         elif self.landscape is not None or self.updated:
-            _fail("--landscape and --updated apply to morph-only only")
+            _fail(f"--landscape and --updated apply to {_names(lambda s: s.fitness == LANDSCAPE)} only")
 
     @property
     def runs(self) -> tuple[int, ...]:
@@ -182,8 +181,13 @@ class CooptConfig:
         return self.run_ids if self.run_ids is not None else tuple(range(self.n_runs))
 
     @property
+    def spec(self) -> "AlgorithmSpec":
+        """What the algorithm is (``ALGORITHMS[algorithm]``)."""
+        return ALGORITHMS[self.algorithm]
+
+    @property
     def evolves_brain(self) -> bool:
-        return self.algorithm != "morph-only"
+        return self.spec.evolves_brain
 
     @property
     def n_params(self) -> int:
@@ -193,10 +197,16 @@ class CooptConfig:
     @property
     def n_cells(self) -> int:
         """MAP-Elites archive cells (0 for the other algorithms)."""
-        if self.algorithm != "map-elites":
+        if not self.spec.archive:
             return 0
         n_rows, n_cols = mlp.grid_shape(self.grid)
         return n_map_elites_cells(n_rows * n_cols)
+
+    @property
+    def episodes_per_generation(self) -> int:
+        """Evaluations of each generation after the initial one (which has ``pop_size``): one
+        offspring per parent, or per elite (at most ``n_cells``), then the random individuals."""
+        return (self.n_cells if self.spec.archive else self.pop_size) + self.random_injection
 
     def result_fields(self) -> dict:
         """The fields that define a run's records (all but the run selection and layout)."""
@@ -290,73 +300,28 @@ def random_individuals(n: int, rng: np.random.Generator, *, body_choices: np.nda
 
 # --- state --------------------------------------------------------------------------------------
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class CooptState:
-    """Everything that changes during one run.
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True)
+class CooptState(OptimizerState):
+    """Everything that changes during one run (saved as a checkpoint in this field order).
 
     Attributes:
         run: the run index.
         generation: the next generation to ask (0 before the initial individuals are told).
+        next_uid: uid of the next individual created.
+        ask_id: number of asks so far (the id of the latest).
+        rng_state: uint64 (6,), the run's packed PCG64 state.
         population: AFPO/MIP: the population in selection order; MAP-Elites: the elites in
             cell order. During an ask/tell pair: with the ages the pool will have.
-        next_uid: uid of the next individual created.
-        rng_state: uint64 (6,), the run's packed PCG64 state.
-        ask_id: number of asks so far (the id of the latest).
         pending: the latest ask's candidates while not yet told, else None.
     """
 
     run: int
     generation: int
-    population: Population
     next_uid: int
-    rng_state: np.ndarray
     ask_id: int = 0
-    pending: "Candidates | None" = None
-
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """The state (between generations) as named arrays, for a checkpoint."""
-        if self.pending is not None:
-            raise ValueError("a state with an unanswered ask() cannot be checkpointed")
-        out = {"run": np.int64(self.run), "generation": np.int64(self.generation),
-               "next_uid": np.int64(self.next_uid), "ask_id": np.int64(self.ask_id),
-               "rng_state": self.rng_state}
-        out.update({f"population.{k}": v for k, v in self.population.arrays().items()})
-        return out
-
-    @classmethod
-    def from_arrays(cls, arrays) -> "CooptState":
-        """Inverse of ``to_arrays``.
-
-        Raises:
-            KeyError: if a field is missing.
-        """
-        population = Population.from_arrays({k.split(".", 1)[1]: v for k, v in arrays.items()
-                                             if k.startswith("population.")})
-        rng_state = read_only(np.array(arrays["rng_state"], np.uint64))
-        return cls(run=int(arrays["run"]), generation=int(arrays["generation"]),
-                   population=population, next_uid=int(arrays["next_uid"]),
-                   rng_state=rng_state, ask_id=int(arrays["ask_id"]))
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Candidates:
-    """Individuals asked for evaluation.
-
-    Attributes:
-        individuals: the candidates (fitness NaN); row i is to be evaluated as body
-            ``body_id[i]`` driven by ``weights[i]``.
-        run: the run that asked.
-        generation: the generation asked.
-        ask_id: equals the asking state's ``ask_id``.
-    """
-
-    individuals: Population
-    run: int
-    generation: int
-    ask_id: int
-
-    def __len__(self) -> int:
-        return len(self.individuals)
+    rng_state: np.ndarray
+    population: Population
+    pending: Candidates | None = None
 
 
 def _champion_index(population: Population) -> int:
@@ -364,26 +329,38 @@ def _champion_index(population: Population) -> int:
     return int(np.argmax(fitness))
 
 
-class CoOptimizer:
-    """Shared machinery of the co-optimizers: configuration, variation, the ask/tell checks.
+def body_choices(config: CooptConfig) -> np.ndarray:
+    """int64 (k,) bodies random individuals are drawn from: the fixed one, or every viable one."""
+    if config.spec.fixed_body:
+        return np.array([config.morphology], np.int64)
+    return enumerate_viable(mlp.grid_shape(config.grid))
+
+
+class CoOptimizer(Optimizer):
+    """Shared machinery of the co-optimizers: configuration, variation, the pool.
+
+    Candidates are ``Candidates.of`` individuals (K,); the tell's fitness is float (K,),
+    fitness[i] answering candidate i. Metrics: ``pool`` (the Population selection saw, in pool
+    order: parents or elites first, then the candidates), ``selected`` bool (K_pool,) (kept
+    after this selection), ``n_incumbents`` (leading pool members that were parents or
+    elites) and ``best_fitness`` (the champion's).
 
     Subclasses define ``_pool_selection(pool, n_incumbents)`` (the survivors, in the order of
-    the next population, and the selected mask) and how offspring ages and cells are set.
+    the next population, and the selected mask) and may set cells (``_with_cells``) and
+    ``body_age_zero``.
 
     Args:
-        config: the invocation's configuration (its algorithm decides the subclass).
+        config: the invocation's configuration (its algorithm's spec names the subclass).
     """
 
-    body_age_zero = False
+    body_age_zero = False  # body mutants start at age 0 (MIP)
+    archive = False  # the population is an archive of cells (MAP-Elites)
 
     def __init__(self, config: CooptConfig):
         self.config = config
         self.grid = mlp.grid_shape(config.grid)
         self.n_params = config.n_params
-        if config.algorithm == "control-only":
-            self.body_choices = np.array([config.morphology], np.int64)
-        else:
-            self.body_choices = enumerate_viable(self.grid)
+        self.body_choices = body_choices(config)
 
     def init(self, run: int) -> CooptState:
         """The state of run ``run`` before its initial individuals are asked."""
@@ -391,28 +368,11 @@ class CoOptimizer:
         return CooptState(run=int(run), generation=0, population=Population.empty(self.n_params),
                           next_uid=0, rng_state=rng_state)
 
-    def done(self, state: CooptState) -> bool:
-        """Whether all ``generations`` generations (the initial one first) have been told."""
-        return state.generation >= self.config.generations
-
-    def ask(self, state: CooptState) -> tuple[Candidates, CooptState]:
-        """The next candidates; a pure function of ``state``.
-
-        Generation 0 asks for ``pop_size`` initial random individuals. Every later generation
-        first grows each parent's (elite's) age by one, then asks for one offspring per parent
-        in population order followed by ``random_injection`` random individuals.
-
-        Returns:
-            (candidates, state): the state holds the parents with their grown ages and
-            expects a ``tell`` with exactly these candidates.
-
-        Raises:
-            AskTellError: if the state has an unanswered ask, or the run is done.
-        """
-        if state.pending is not None:
-            raise AskTellError("ask() on a state whose last ask() has not been told")
-        if self.done(state):
-            raise AskTellError(f"run {state.run} is done ({self.config.generations} generations)")
+    def _ask(self, state: CooptState) -> tuple[Candidates, CooptState]:
+        """Generation 0: ``pop_size`` initial random individuals. Later: every parent's
+        (elite's) age grows by one, then one offspring per parent in population order, then
+        ``random_injection`` random individuals; the state holds the parents with their
+        grown ages."""
         cfg, rng = self.config, unpack_rng(state.rng_state)
         uid = state.next_uid
         if state.generation == 0:
@@ -430,51 +390,20 @@ class CoOptimizer:
                                          first_uid=uid + len(offspring))
             new = Population.concat(offspring, randoms)
         new = self._with_cells(new)
-        ask_id = state.ask_id + 1
-        cands = Candidates(individuals=new, run=state.run, generation=state.generation,
-                           ask_id=ask_id)
         rng_state = read_only(pack_rng(rng))
-        return cands, dataclasses.replace(state, population=parents, next_uid=uid + len(new),
-                                          rng_state=rng_state, ask_id=ask_id, pending=cands)
+        return Candidates.of(new), dataclasses.replace(state, population=parents,
+                                                       next_uid=uid + len(new),
+                                                       rng_state=rng_state)
 
-    def tell(self, state: CooptState, candidates: Candidates, fitness
-             ) -> tuple[CooptState, dict]:
-        """Selects the next population (archive) from the pool.
-
-        Args:
-            state: the state returned by the ask that produced ``candidates``.
-            candidates: that ask's candidates.
-            fitness: float (K,); fitness[i] answers candidate i; NaN = failed (never preferred).
-
-        Returns:
-            (state, metrics): metrics has ``generation`` (the generation told), ``pool``
-            (the Population selection saw, in pool order: parents or elites first, then the
-            candidates), ``selected`` bool (K_pool,) (kept after this selection),
-            ``n_incumbents`` (leading pool members that were parents or elites) and
-            ``best_fitness`` (the champion's).
-
-        Raises:
-            AskTellError: if ``candidates`` is not the latest ask of ``state`` or fitness has
-                the wrong length.
-        """
-        fitness = np.asarray(fitness, np.float64).reshape(-1)
-        pending = state.pending
-        check_answers(None if pending is None else pending.ask_id,
-                      getattr(candidates, "ask_id", None), 0 if pending is None else len(pending),
-                      len(fitness))
-        if candidates is not pending and not np.array_equal(candidates.individuals.uid,
-                                                            pending.individuals.uid):
-            raise AskTellError("tell() got candidates that differ from the latest ask()'s")
+    def _tell(self, state: CooptState, fitness: np.ndarray) -> tuple[CooptState, dict]:
+        """Selects the next population (archive) from the parents and the evaluated candidates."""
         parents = state.population
-        pool = Population.concat(parents, pending.individuals.replace(fitness=fitness))
+        pool = Population.concat(parents, state.pending.individuals.replace(fitness=fitness))
         survivors, selected = self._pool_selection(pool, len(parents))
         population = pool.take(survivors)
-        new_state = dataclasses.replace(state, generation=state.generation + 1,
-                                        population=population, pending=None)
-        metrics = {"generation": state.generation, "pool": pool, "selected": selected,
-                   "n_incumbents": len(parents),
+        metrics = {"pool": pool, "selected": selected, "n_incumbents": len(parents),
                    "best_fitness": float(population.fitness[_champion_index(population)])}
-        return new_state, metrics
+        return dataclasses.replace(state, population=population), metrics
 
     def champion(self, state: CooptState) -> Population:
         """The run's best individual so far (first of the fittest; NaN never), one row."""
@@ -491,19 +420,21 @@ class CoOptimizer:
 
 
 class AgeFitnessPareto(CoOptimizer):
-    """AFPO as the authors' co-optimization code runs it; MIP with ``body_age_zero``.
+    """AFPO as the authors' co-optimization code runs it.
 
-    Used for afpo, mip, morph-only (bodies alone) and control-only (body fixed). Survivors are
+    Used for afpo, morph-only (bodies alone) and control-only (body fixed). Survivors are
     ``coopt_select(fitness, age, pop_size)`` of the pool, kept in that order.
     """
-
-    def __init__(self, config: CooptConfig):
-        super().__init__(config)
-        self.body_age_zero = config.algorithm == "mip"
 
     def _pool_selection(self, pool, n_incumbents):
         survivors = coopt_select(pool.fitness, pool.age, self.config.pop_size)
         return survivors, selected_mask(survivors, len(pool))
+
+
+class MIP(AgeFitnessPareto):
+    """Morphological innovation protection: AFPO in which a body mutant starts at age 0."""
+
+    body_age_zero = True
 
 
 class MapElites(CoOptimizer):
@@ -512,6 +443,8 @@ class MapElites(CoOptimizer):
     The elites are kept in cell order; the pool of a generation is the elites, then the
     offspring, then the random individuals, inserted by ``map_elites_select``.
     """
+
+    archive = True
 
     def __init__(self, config: CooptConfig):
         super().__init__(config)
@@ -531,6 +464,70 @@ class MapElites(CoOptimizer):
         return occupant[occupant >= 0], selected_mask(occupant, len(pool))
 
 
+# --- the algorithms -----------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class AlgorithmSpec:
+    """What an algorithm name stands for.
+
+    Attributes:
+        name: the name (``coopt NAME``, and the records' ``algorithm``).
+        optimizer: the ``CoOptimizer`` subclass that runs it.
+        pop_size, generations, n_runs: the paper's settings (its table and treatments).
+        fitness: ``SIMULATED`` (episodes of body and controller) or ``LANDSCAPE`` (a sweep's
+            fitness of the body looked up: its controller was trained there, so only bodies
+            evolve; needs ``--landscape``).
+        p_body: the body-mutation probability it fixes (1: body mutants only, 0: brain
+            mutants only), or None (free, default ``P_BODY``).
+        fixed_body: evolves controllers for one given body (needs ``--morphology``).
+    """
+
+    name: str
+    optimizer: type[CoOptimizer]
+    pop_size: int
+    generations: int
+    n_runs: int
+    fitness: str = SIMULATED
+    p_body: float | None = None
+    fixed_body: bool = False
+
+    @property
+    def evolves_brain(self) -> bool:
+        """Whether individuals carry controllers (not with landscape fitness)."""
+        return self.fitness == SIMULATED
+
+    @property
+    def archive(self) -> bool:
+        """Whether the population is a MAP-Elites archive: per generation one offspring per
+        elite, so its episode count is an upper bound."""
+        return self.optimizer.archive
+
+
+ALGORITHMS = {s.name: s for s in [
+    AlgorithmSpec("afpo", AgeFitnessPareto, 20, 10_000, 100),
+    AlgorithmSpec("mip", MIP, 20, 10_000, 100),
+    AlgorithmSpec("map-elites", MapElites, 20, 10_000, 100),
+    AlgorithmSpec("morph-only", AgeFitnessPareto, 10, 1_000, 100, fitness=LANDSCAPE, p_body=1.0),
+    AlgorithmSpec("control-only", AgeFitnessPareto, 10, 10_000, 10, p_body=0.0, fixed_body=True),
+]}
+"""Every co-optimization algorithm by name, in the paper's order."""
+
+
+def algorithm_spec(name: str) -> AlgorithmSpec:
+    """The spec of algorithm ``name``.
+
+    Raises:
+        CooptConfigError: if no algorithm has that name.
+    """
+    if name not in ALGORITHMS:
+        _fail(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[name]
+
+
+def _names(has) -> str:
+    return " and ".join(name for name, spec in ALGORITHMS.items() if has(spec))
+
+
 def make_optimizer(config: CooptConfig) -> CoOptimizer:
     """The co-optimizer of ``config.algorithm``."""
-    return MapElites(config) if config.algorithm == "map-elites" else AgeFitnessPareto(config)
+    return config.spec.optimizer(config)

@@ -30,15 +30,16 @@ import numpy as np
 import pyarrow as pa
 
 from evo import coopt_records as rec
-from evo import locking
-from evo import store
-from evo.coopt import LAYOUT_FIELDS, CooptConfig, CooptConfigError, CooptState, make_optimizer
-from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_second, evaluator_name,
+from evo import locking, rundir, store
+from evo.coopt import (LANDSCAPE, LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError, CooptState,
+                        body_choices, make_optimizer)
+from evo.evaluators import (Evaluator, answers, check_evaluator_version, episodes_per_second, evaluator_name,
                             evaluator_version, resolve_evaluator)
 from evo.executors import make_executor
 from evo.population import MUTATIONS
 from evo.rng import PACKED_LEN
 from evo.progress import default_log, format_duration
+from evo.rundir import Cost, seconds_at
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
@@ -72,12 +73,7 @@ class SimulatorFitness:
         bodies = bodies_from_ids(body_ids, self.grid)
         out = resolve_evaluator(self.evaluate)(bodies, weights, precision=self.precision,
                                                arch=self.arch)
-        fitness = np.asarray(out["fitness"], np.float64)
-        if fitness.shape != (len(body_ids),):
-            raise ValueError(f"evaluator returned fitness of shape {fitness.shape} for "
-                             f"{len(body_ids)} candidates")
-        steps = np.asarray(out.get("env_steps", np.zeros(len(body_ids))), np.int64)
-        return fitness, steps
+        return answers(out, len(body_ids))
 
     def name(self) -> str:
         return evaluator_name(self.evaluate)
@@ -153,7 +149,7 @@ class LandscapeFitness:
 
 def fitness_source(config: CooptConfig, evaluate: Evaluator | None = None):
     """The fitness of ``config``: a landscape lookup (morph-only) or the simulator."""
-    if config.algorithm == "morph-only":
+    if config.spec.fitness == LANDSCAPE:
         return LandscapeFitness.load(config.landscape, config.grid, config.updated)
     return SimulatorFitness(config.grid, evaluate, config.precision, config.arch)
 
@@ -176,26 +172,19 @@ def _evaluate(runner, source, n_shards: int, body_ids: np.ndarray, weights: np.n
 
 # --- cost ---------------------------------------------------------------------------------------
 
-@dataclasses.dataclass(frozen=True)
-class CooptCost:
-    """What (the rest of) an invocation costs.
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class CooptCost(Cost):
+    """What (the rest of) an invocation costs (``evo.rundir.Cost``: episodes, env steps at
+    most 500 per episode or 0 without simulation, the estimate).
 
     Attributes:
         n_runs: runs.
         n_generations: generations to run (the initial one counts as one).
-        episodes: evaluations; for MAP-Elites an upper bound (a full archive).
-        env_steps: at most 500 per episode (0 without simulation).
-        episodes_per_s: throughput of the estimate, or None.
-        seconds: estimated wall time, or None.
-        upper_bound: whether ``episodes`` is an upper bound (MAP-Elites).
+        upper_bound: whether ``episodes`` is an upper bound (MAP-Elites: a full archive).
     """
 
     n_runs: int
     n_generations: int
-    episodes: int
-    env_steps: int
-    episodes_per_s: float | None = None
-    seconds: float | None = None
     upper_bound: bool = False
 
     def describe(self) -> str:
@@ -204,15 +193,7 @@ class CooptCost:
                 f"{'<= ' if self.upper_bound else ''}{self.episodes:,} episodes")
         text += (f", <= {self.env_steps:,} env steps" if self.env_steps else
                  " (looked up, no simulation)")
-        if self.seconds is not None:
-            text += (f"; estimated {format_duration(self.seconds)} at "
-                     f"{self.episodes_per_s:,.1f} episodes/s")
-        return text
-
-
-def _episodes_per_generation(config: CooptConfig) -> int:
-    width = config.n_cells if config.algorithm == "map-elites" else config.pop_size
-    return width + config.random_injection
+        return text + self.estimate()
 
 
 def estimate_cost(config: CooptConfig, first_generation: int = 0,
@@ -225,12 +206,12 @@ def estimate_cost(config: CooptConfig, first_generation: int = 0,
     n_runs = len(config.runs)
     n_generations = config.generations - first_generation
     later = n_generations - (1 if first_generation == 0 else 0)
-    per_run = (config.pop_size if first_generation == 0 else 0) + later * _episodes_per_generation(config)
+    per_run = (config.pop_size if first_generation == 0 else 0) + later * config.episodes_per_generation
     episodes = n_runs * per_run
-    env_steps = episodes * MAX_ENV_STEPS if config.algorithm != "morph-only" else 0
-    seconds = None if not episodes_per_s else episodes / episodes_per_s
-    return CooptCost(n_runs, n_generations, episodes, env_steps, episodes_per_s, seconds,
-                     upper_bound=config.algorithm == "map-elites")
+    env_steps = episodes * MAX_ENV_STEPS if config.spec.fitness == SIMULATED else 0
+    return CooptCost(episodes=episodes, env_steps=env_steps, episodes_per_s=episodes_per_s,
+                     seconds=seconds_at(episodes, episodes_per_s), n_runs=n_runs,
+                     n_generations=n_generations, upper_bound=config.spec.archive)
 
 
 def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
@@ -238,9 +219,8 @@ def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
     from evo.mlp import init_weights
 
     rng = np.random.default_rng(0)
-    n = len(config.runs) * _episodes_per_generation(config)
-    choices = (np.array([config.morphology]) if config.algorithm == "control-only"
-               else enumerate_viable(config.grid))
+    n = len(config.runs) * config.episodes_per_generation
+    choices = body_choices(config)
     body_ids = choices[rng.integers(0, len(choices), n)]
     weights = init_weights(rng, n, config.grid) if config.n_params else np.zeros((n, 0))
     return episodes_per_second(lambda: source(body_ids, weights), n, repeats)
@@ -271,8 +251,7 @@ def _differences(stored: dict, wanted: dict) -> list[str]:
     a["landscape data"] = (stored.get("landscape") or {}).get("sha256")
     b["landscape data"] = (wanted.get("landscape") or {}).get("sha256")
     a.pop("landscape", None), b.pop("landscape", None)  # the path may move; the data must not
-    names = list(b) + [k for k in a if k not in b]
-    return [f"{k}: stored {a.get(k)!r}, requested {b.get(k)!r}" for k in names if a.get(k) != b.get(k)]
+    return rundir.differences(a, b)
 
 
 def _extension(stored: dict, generations: int, out_dir: Path) -> dict:
@@ -342,8 +321,8 @@ def _load_checkpoint(out_dir: Path, optimizer, runs: tuple[int, ...]) -> list[Co
         states = []
         for r in runs:
             prefix = f"run{r}."
-            states.append(CooptState.from_arrays({k[len(prefix):]: v for k, v in arrays.items()
-                                                  if k.startswith(prefix)}))
+            states.append(optimizer.init(r).restored({k[len(prefix):]: v for k, v in arrays.items()
+                                                      if k.startswith(prefix)}))
     except (KeyError, ValueError, TypeError) as e:
         raise rec.CooptFileError(f"{path}: not a checkpoint of these runs ({e}); "
                                  f"{CHECKPOINT_HINT}") from None
@@ -542,8 +521,6 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         RecordWriteError: if a file cannot be written (disk full, read-only); the chunks and
             the checkpoint written before stay, and a rerun continues from them.
     """
-    from tqdm import tqdm
-
     log = log or default_log
     out_dir = Path(out_dir)
     stored = _check_out_dir(out_dir)
@@ -557,12 +534,9 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         if stored.get("evaluator") == manifest["evaluator"] and source.simulates:
             check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
         diff = _differences(stored, manifest)
-        if diff:
-            hint = (" (or --extend, to run the stored runs on to the requested generations)"
-                    if [d.split(":")[0] for d in diff] == ["generations"] else "")
-            raise CooptConfigError(f"{out_dir} already holds another co-optimization; differing "
-                                   f"fields: {'; '.join(diff)}. Use a new --out directory or the "
-                                   f"stored settings{hint}.")
+        hint = (" (or --extend, to run the stored runs on to the requested generations)"
+                if [d.split(":")[0] for d in diff] == ["generations"] else "")
+        rundir.refuse_differences(out_dir, "another co-optimization", diff, CooptConfigError, hint)
         if stored.get("complete") and _intact(out_dir, config):
             log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
                 f"co-optimization are complete in {out_dir}")
@@ -576,9 +550,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         log(f"timing one generation's batch of the evaluator ({config.precision}, "
             f"{config.arch}) for the estimate...")
         episodes_per_s = calibrate(config, source)
-    with locking.hold_directory(out_dir, f"coopt {config.algorithm}", log):
-        out_dir.mkdir(parents=True, exist_ok=True)
-        store.remove_partial_files(out_dir)
+    with rundir.writing(out_dir, f"coopt {config.algorithm}", log):
         if stored is None or stored is not on_disk:  # new, or lengthened by --extend
             store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
         states = _load_checkpoint(out_dir, optimizer, config.runs)
@@ -592,8 +564,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
 
         runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
         total = config.generations
-        bar = tqdm(total=total, initial=first, unit="gen", disable=not progress, dynamic_ncols=True,
-                   desc=config.algorithm)
+        bar = rundir.progress_bar(total, first, "gen", config.algorithm, progress)
         tables: list[pa.Table] = []
         chunk_lo = first
         generation = first
@@ -632,13 +603,13 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                         _save_checkpoint(out_dir, states)
                         tables, chunk_lo = [], generation
                         last_checkpoint = time.perf_counter()
-                    bar.set_postfix(best=f"{np.nanmax(best):.4f}" if np.isfinite(best).any() else "nan",
-                                    refresh=False)
+                    bar.set_postfix(best=rundir.best_text(best), refresh=False)
                     bar.update(1)
                 _finish(out_dir, config, optimizer, states, manifest)
         except KeyboardInterrupt:
-            log(f"stopped at generation {generation}; rerun the same command to resume from "
-                f"generation {chunk_lo} (the last checkpoint)")
+            kept = (f"generations 0..{chunk_lo - 1} of every run stored in {out_dir} with a "
+                    "checkpoint" if chunk_lo else f"no generation stored yet in {out_dir}")
+            rundir.say_stopped(log, f"coopt {config.algorithm}", f"{kept}; generation {generation} was running")
             raise
         finally:
             bar.close()

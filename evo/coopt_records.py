@@ -132,14 +132,13 @@ def pool_table(*, algorithm: str, run, generation, slot, uid, parent_uid, body_i
 def champions_table(*, algorithm: str, run, uid, body_id, fitness, weights) -> pa.Table:
     """Champion rows: int (n,) run/uid/body_id, float64 (n,) fitness, float64 (n, W) weights."""
     weights = np.ascontiguousarray(weights, np.float64)
-    n, n_params = weights.shape
-    offsets = pa.array(np.arange(n + 1, dtype=np.int32) * n_params)
+    n = len(weights)
     return pa.table({
         "algorithm": _strings(np.zeros(n, np.int32), [algorithm]),
         "run": pa.array(np.asarray(run, np.int64)), "uid": pa.array(np.asarray(uid, np.int64)),
         "body_id": pa.array(np.asarray(body_id, np.int64)),
         "fitness": pa.array(np.asarray(fitness, np.float64)),
-        "weights": pa.ListArray.from_arrays(offsets, pa.array(weights.reshape(-1))),
+        "weights": store.list_column(weights, n, pa.float64()),
     }, schema=pa.schema(CHAMPION_COLUMNS.items()))
 
 

@@ -22,7 +22,8 @@ import warnings
 import numpy as np
 
 from evo import mlp
-from evo.afpo import Candidates, TrainerState, asked, check_answer, morphology_rng
+from evo.afpo import TrainerState, morphology_rng
+from evo.optimizer import Candidates, Optimizer
 from evo.population import read_only
 from evo.rng import pack_rng, unpack_rng
 from voxtaichi.morphology import bodies_from_ids
@@ -139,8 +140,9 @@ def _torch():
     return torch, functional
 
 
-class PGPE:
-    """PGPE controller trainer for fixed bodies (same protocol as ``evo.afpo.AFPO``)."""
+class PGPE(Optimizer):
+    """PGPE controller trainer for fixed bodies (candidates, fitness and metrics as
+    ``evo.afpo.AFPO``'s, ``best_fitness`` being the best evaluated so far)."""
 
     name = TRAINER_NAME
     version = TRAINER_VERSION
@@ -179,10 +181,7 @@ class PGPE:
                        best_fitness=read_only(np.full(len(ids), -np.inf)),
                        rng_state=read_only(np.array(rng_state, np.uint64).reshape(len(ids), 6)))
 
-    def done(self, state: ESState) -> bool:
-        return state.generation >= self.config.generations
-
-    def ask(self, state: ESState) -> tuple[Candidates, ESState]:
+    def _ask(self, state: ESState) -> tuple[Candidates, ESState]:
         """Per body: pop_size symmetric samples (+e1, -e1, +e2, ...), then the centre (g >= 1)."""
         cfg, n_params = self.config, self.dims.n_params
         n_pairs = cfg.pop_size // 2
@@ -201,40 +200,37 @@ class PGPE:
             if with_center:
                 weights[m, -1] = center
             rng_state[m] = pack_rng(rng)
-        return asked(state, weights, rng_state)
+        return (Candidates.for_bodies(state.morphology_ids, weights),
+                dataclasses.replace(state, rng_state=read_only(rng_state)))
 
-    def tell(self, state: ESState, candidates: Candidates,
-             fitness: np.ndarray) -> tuple[ESState, dict[str, np.ndarray]]:
+    def _tell(self, state: ESState, fitness: np.ndarray) -> tuple[ESState, dict[str, np.ndarray]]:
         """Updates every search from its samples' fitness (NaN ranks as -inf) and the best so far.
 
         Returns:
-            (state, metrics) with ``generation``, ``best_fitness`` (M,) (best evaluated so
-            far) and ``mean_fitness`` (M,) (of this generation's samples).
+            (state, metrics) with ``best_fitness`` (M,) (best evaluated so far) and
+            ``mean_fitness`` (M,) (of this generation's samples).
         """
         torch, functional = _torch()
-        fitness = check_answer(state, candidates, fitness)
-        cfg = self.config
+        cfg, pending = self.config, state.pending.weights
         scored = np.where(np.isnan(fitness), -np.inf, fitness)
         searches = []
         for m, search in enumerate(state.searches):
-            values = torch.from_numpy(state.pending[m, :cfg.pop_size].copy())
+            values = torch.from_numpy(pending[m, :cfg.pop_size].copy())
             samples = torch.from_numpy(scored[m, :cfg.pop_size].copy())
             searches.append(functional.pgpe_tell(search, values, samples))
         best_new = np.argmax(scored, axis=1)
         new_fitness = scored[np.arange(len(scored)), best_new]
         improved = new_fitness > state.best_fitness
-        best_weights = np.where(improved[:, None], state.pending[np.arange(len(scored)), best_new],
+        best_weights = np.where(improved[:, None], pending[np.arange(len(scored)), best_new],
                                 state.best_weights)
         best_fitness = np.where(improved, new_fitness, state.best_fitness)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             mean = np.nanmean(fitness[:, :cfg.pop_size], axis=1)
-        new_state = dataclasses.replace(state, generation=state.generation + 1, pending=None,
-                                        searches=tuple(searches),
+        new_state = dataclasses.replace(state, searches=tuple(searches),
                                         best_weights=read_only(best_weights),
                                         best_fitness=read_only(best_fitness))
-        metrics = {"generation": state.generation, "best_fitness": best_fitness.copy(),
-                   "mean_fitness": mean}
+        metrics = {"best_fitness": best_fitness.copy(), "mean_fitness": mean}
         return new_state, metrics
 
     @staticmethod

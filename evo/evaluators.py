@@ -13,6 +13,8 @@ import functools
 import time
 from typing import Callable
 
+import numpy as np
+
 Evaluator = Callable[..., dict]
 DEFAULT_EVALUATOR = "voxtaichi.evaluate_mlp"
 # What each version of the default evaluator's arithmetic was (voxtaichi.rollout.EVALUATOR_VERSION).
@@ -45,6 +47,21 @@ def default_evaluator() -> Evaluator:
 def resolve_evaluator(evaluate: Evaluator | None) -> Evaluator:
     """``evaluate`` itself, or the default simulator evaluator when None."""
     return default_evaluator() if evaluate is None else evaluate
+
+
+def answers(out: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """An evaluator's output for ``n`` candidates, checked once for every caller.
+
+    Returns:
+        (fitness float64 (n,), env_steps int64 (n,), zeros when the evaluator gives none).
+
+    Raises:
+        ValueError: if the fitness does not have one value per candidate.
+    """
+    fitness = np.asarray(out["fitness"], np.float64)
+    if fitness.shape != (n,):
+        raise ValueError(f"evaluator returned fitness of shape {fitness.shape} for {n} candidates")
+    return fitness, np.asarray(out.get("env_steps", np.zeros(n)), np.int64)
 
 
 def evaluator_name(evaluate: Evaluator | None) -> str:

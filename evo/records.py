@@ -69,14 +69,6 @@ def landscape_schema(with_weights: bool = False, with_updated: bool = False) -> 
     return pa.schema(fields)
 
 
-def _list_column(matrix, n: int, value_type: pa.DataType) -> pa.ListArray:
-    """(n, k) matrix (k may be 0) -> list<value_type> array of n rows, without Python loops."""
-    matrix = np.asarray(matrix, dtype=value_type.to_pandas_dtype())
-    matrix = np.ascontiguousarray(matrix.reshape(n, -1) if matrix.size else matrix.reshape(n, 0))
-    offsets = pa.array(np.arange(n + 1, dtype=np.int32) * matrix.shape[1])
-    return pa.ListArray.from_arrays(offsets, pa.array(matrix.reshape(-1), type=value_type))
-
-
 def landscape_table(*, morphology_ids, grid: str, n_active, n_passive, best_fitness,
                     fitness_per_generation, seed: int | None, best_weights=None,
                     updated_fitness=None) -> pa.Table:
@@ -103,11 +95,11 @@ def landscape_table(*, morphology_ids, grid: str, n_active, n_passive, best_fitn
         "n_active": pa.array(np.asarray(n_active, np.int64)),
         "n_passive": pa.array(np.asarray(n_passive, np.int64)),
         "best_fitness": pa.array(np.asarray(best_fitness, np.float64)),
-        TRAJECTORY: _list_column(fitness_per_generation, n, pa.float32()),
+        TRAJECTORY: store.list_column(fitness_per_generation, n, pa.float32()),
         "seed": pa.array([seed] * n, pa.int64()),
     }
     if best_weights is not None:
-        columns[WEIGHTS] = _list_column(best_weights, n, pa.float64())
+        columns[WEIGHTS] = store.list_column(best_weights, n, pa.float64())
     if updated_fitness is not None:
         columns[UPDATED] = pa.array(np.asarray(updated_fitness, np.float64))
     return pa.table(columns, schema=landscape_schema(best_weights is not None,
@@ -279,21 +271,6 @@ def check_output_dir(directory) -> None:
         LandscapeFileError: naming the path and why.
     """
     store.check_output_dir(directory, "landscape", LandscapeFileError, _BOOKKEEPING)
-
-
-def remove_if_empty(directory) -> bool:
-    """Delete a landscape directory that holds nothing but its manifest (a run that stored no
-    row), so that a run which never started leaves nothing behind; returns whether it did."""
-    path = Path(directory)
-    if not path.is_dir():
-        return False
-    remove_partial_files(path)
-    if any(p.name not in _BOOKKEEPING for p in path.iterdir()):
-        return False
-    for name in _BOOKKEEPING:
-        (path / name).unlink(missing_ok=True)
-    path.rmdir()
-    return True
 
 
 def read_landscape_table(directory, columns=None, with_weights: bool = False) -> pa.Table:

@@ -167,6 +167,14 @@ def read_manifest(directory, *, format: str, version: int,
     return manifest
 
 
+def list_column(matrix, n: int, value_type: pa.DataType) -> pa.ListArray:
+    """(n, k) matrix (k may be 0) -> list<value_type> array of n rows, without Python loops."""
+    matrix = np.asarray(matrix, dtype=value_type.to_pandas_dtype())
+    matrix = np.ascontiguousarray(matrix.reshape(n, -1) if matrix.size else matrix.reshape(n, 0))
+    offsets = pa.array(np.arange(n + 1, dtype=np.int32) * matrix.shape[1])
+    return pa.ListArray.from_arrays(offsets, pa.array(matrix.reshape(-1), type=value_type))
+
+
 def range_chunk_name(prefix: str, lo: int, hi: int) -> str:
     """File name of the chunk holding range lo..hi-1, e.g. ``part-000000000-000001000.parquet``."""
     return f"{prefix}-{lo:09d}-{hi:09d}.parquet"

@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
-from evo import locking, records, store
+from evo import records, rundir, store
 from evo.afpo import AFPOConfig, train_controllers
 from evo.es import ESConfig
 from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_second, evaluator_name,
@@ -34,6 +34,7 @@ from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_sec
 from evo.executors import make_executor
 from evo.mlp import grid_name, init_weights
 from evo.progress import default_log, format_duration
+from evo.rundir import Cost, seconds_at
 from evo.records import load_landscape  # re-exported: the sweep's reader
 from evo.id_lists import check_viable
 from voxtaichi.morphology import bodies_from_ids, count_materials, enumerate_viable
@@ -150,36 +151,27 @@ def select_ids(config: SweepConfig) -> np.ndarray:
     return ids
 
 
-@dataclasses.dataclass(frozen=True)
-class SweepCost:
-    """What a sweep costs.
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class SweepCost(Cost):
+    """What a sweep costs (``evo.rundir.Cost``: episodes, env steps, the estimate).
 
     Attributes:
         n_morphologies: morphologies to train.
-        episodes: episodes, n_morphologies * (pop_size + (generations - 1) * (pop_size + n_newcomers)).
-        env_steps: env steps if no episode ends early (500 per episode): an upper bound.
         substeps: physics substeps, 30 per env step (upper bound).
-        episodes_per_s: throughput the estimate uses, or None.
-        seconds: estimated wall time, or None without a throughput.
+
+    ``episodes`` = n_morphologies * (pop_size + (generations - 1) * (pop_size + n_newcomers));
+    ``env_steps`` assumes no episode ends early (500 per episode): an upper bound.
     """
 
     n_morphologies: int
-    episodes: int
-    env_steps: int
     substeps: int
-    episodes_per_s: float | None = None
-    seconds: float | None = None
 
     def describe(self) -> str:
         """One human-readable line."""
         per_morphology = self.episodes // max(self.n_morphologies, 1)
-        text = (f"{self.n_morphologies:,} morphologies x {per_morphology:,} "
+        return (f"{self.n_morphologies:,} morphologies x {per_morphology:,} "
                 f"episodes = {self.episodes:,} episodes, <= {self.env_steps:,} env steps, "
-                f"<= {self.substeps:,} substeps")
-        if self.seconds is not None:
-            text += (f"; estimated {format_duration(self.seconds)} at "
-                     f"{self.episodes_per_s:,.1f} episodes/s")
-        return text
+                f"<= {self.substeps:,} substeps{self.estimate()}")
 
 
 def estimate_cost(config: SweepConfig, n_morphologies: int | None = None,
@@ -194,9 +186,9 @@ def estimate_cost(config: SweepConfig, n_morphologies: int | None = None,
     n = len(select_ids(config)) if n_morphologies is None else int(n_morphologies)
     episodes = n * config.trainer_config.episodes_per_morphology
     env_steps = episodes * MAX_ENV_STEPS
-    seconds = None if not episodes_per_s else episodes / episodes_per_s
-    return SweepCost(n, episodes, env_steps, env_steps * SUBSTEPS,
-                     episodes_per_s, seconds)
+    return SweepCost(episodes=episodes, env_steps=env_steps, n_morphologies=n,
+                     substeps=env_steps * SUBSTEPS, episodes_per_s=episodes_per_s,
+                     seconds=seconds_at(episodes, episodes_per_s))
 
 
 def calibrate(config: SweepConfig, ids: np.ndarray, evaluate: Evaluator | None = None,
@@ -335,14 +327,12 @@ def _differences(stored: dict, wanted: dict) -> list[str]:
     a, b = dict(stored.get("config", {})), _normalised(wanted["config"])
     a.update({k: stored.get(k) for k in ("evaluator", "n_morphologies")})
     b.update({k: wanted[k] for k in ("evaluator", "n_morphologies")})
-    ignored = (*LAYOUT_FIELDS, "trainer")  # the trainer is compared by its manifest entry
-    names = [k for k in b if k not in ignored] + [k for k in a if k not in b and k not in ignored]
-    return [f"{k}: stored {a.get(k)!r}, requested {b.get(k)!r}" for k in names if a.get(k) != b.get(k)]
+    # the trainer is compared by its manifest entry
+    return rundir.differences(a, b, ignored=(*LAYOUT_FIELDS, "trainer"))
 
 
 def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> list[tuple[int, int]]:
     """Creates or checks the directory; returns the (lo, hi) position ranges already stored."""
-    out_dir.mkdir(parents=True, exist_ok=True)
     manifest = _manifest(config, evaluate, len(ids))
     stored = records.read_manifest(out_dir)
     if stored is None:
@@ -355,12 +345,8 @@ def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> l
             raise SweepConfigError(mismatch)
         if stored.get("kind") == "sweep" and stored.get("evaluator") == manifest["evaluator"]:
             check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
-        diff = _differences(stored, manifest)
-        if diff:
-            raise SweepConfigError(
-                f"{out_dir} already holds a sweep with a different configuration; differing "
-                f"fields: {'; '.join(diff)}. Use a new output directory or the stored settings.")
-    records.remove_partial_files(out_dir)
+        rundir.refuse_differences(out_dir, "a sweep with a different configuration",
+                                  _differences(stored, manifest), SweepConfigError)
     done = []
     for lo, hi, path in records.chunk_files(out_dir):
         if hi > len(ids):
@@ -499,12 +485,11 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
         RecordWriteError: if a file cannot be written (disk full, read-only); what was
             stored before stays, and a rerun continues from it.
     """
-    from tqdm import tqdm
-
     log = log or default_log
     out_dir = Path(out_dir)
     ids = select_ids(config)
-    with locking.hold_directory(out_dir, "sweep", log):
+    records.check_output_dir(out_dir)
+    with rundir.writing(out_dir, "sweep", log):
         done = _prepare(out_dir, config, evaluate, ids)
         n_done = sum(hi - lo for lo, hi in done)
         positions = _missing(len(ids), done)
@@ -528,8 +513,7 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
                                              for i in range(0, len(fresh), config.batch_size)]
         saved = [a for _, a in resumed] + [None] * (len(batches) - len(resumed))
         best = _stored_best(out_dir, done)
-        bar = tqdm(total=len(ids), initial=n_done, unit="morph", disable=not progress,
-                   dynamic_ncols=True, desc="sweep")
+        bar = rundir.progress_bar(len(ids), n_done, "morph", "sweep", progress)
 
         def on_generation(metrics):  # local executor only: shows progress inside a long batch
             running = metrics["best_fitness"]
@@ -562,8 +546,12 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
                     fitness = table["best_fitness"].to_numpy()
                     if np.isfinite(fitness).any():
                         best = max(best, float(np.nanmax(fitness)))
-                    bar.set_postfix(best=f"{best:.4f}", refresh=False)
+                    bar.set_postfix(best=rundir.best_text(best), refresh=False)
                     bar.update(len(batch))
+        except KeyboardInterrupt:
+            rundir.say_stopped(log, "sweep", f"{len(records.chunk_files(out_dir))} finished chunk file(s) "
+                               f"kept in {out_dir}, with the running batches' checkpoints")
+            raise
         finally:
             bar.close()
         seconds = time.perf_counter() - start

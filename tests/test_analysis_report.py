@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis import report
+from analysis import registry, report
 from fake_coopt import write_fake_study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +39,7 @@ def study(tmp_path_factory):
 
 def test_all_writes_every_analysis(study):
     root, _, _, results, skipped, path = study
-    assert skipped == {} and [r.name for r in results] == list(report.ANALYSES)
+    assert skipped == {} and [r.name for r in results] == list(registry.ANALYSES)
     for r in results:
         numbers = json.loads((root / "out" / f"{r.name}.json").read_text())
         assert set(ISSUE_KEYS[r.name]) <= set(numbers), r.name
@@ -58,8 +58,8 @@ def test_all_writes_every_analysis(study):
 def test_all_without_runs_skips_the_record_analyses(study, tmp_path):
     _, land, _, _, _, _ = study
     results, skipped, path = report.analyze("all", land, [], tmp_path, cache_dir=tmp_path / "cache")
-    assert [r.name for r in results] == list(report.LANDSCAPE_ANALYSES)
-    assert set(skipped) == set(report.RUN_ANALYSES) and "Not run" in path.read_text()
+    assert [r.name for r in results] == [a.name for a in registry.ANALYSES.values() if not a.needs_records]
+    assert set(skipped) == {a.name for a in registry.ANALYSES.values() if a.needs_records} and "Not run" in path.read_text()
 
 
 def test_an_updated_landscape_is_used_as_t(study, tmp_path):
@@ -118,7 +118,7 @@ def test_report_prints_to_pdf_whole_in_headless_chromium(study, tmp_path):
                           timeout=120).stdout
     flat = "".join(text.split())                 # table cells wrap long keys over lines
     for result in results:
-        assert "".join(report.TITLES[result.name].split()) in flat, result.name
+        assert "".join(registry.ANALYSES[result.name].title.split()) in flat, result.name
         rows = report._flat_numbers(result.numbers)
         if rows:
             assert "".join(rows[-1][0].split()) in flat, (result.name, rows[-1][0])

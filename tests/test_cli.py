@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from evo import coopt_records as rec
+
 ROOT = Path(__file__).resolve().parents[1]
 NUMBER = r"[-+]?\d[\d,]*(?:\.\d+)?(?:e[-+]?\d+)?"
 
@@ -120,26 +122,37 @@ def test_failed_sweep_leaves_no_directory(tmp_path):
     assert not out.exists()
 
 
-def test_ctrl_c_stops_a_sweep_and_says_how_to_resume(tmp_path):
+@pytest.mark.parametrize("job", ["sweep", "coopt afpo"])
+def test_ctrl_c_stops_a_run_and_says_how_to_resume(tmp_path, job):
     out = tmp_path / "stopped"
-    args = ["sweep", "--grid", "2x2", "--generations", "20", "--pop", "4", "--batch-size", "8",
-            "--chunk-size", "8", "--out", str(out)]
+    args = (["sweep", "--grid", "2x2", "--generations", "20", "--pop", "4", "--batch-size", "8",
+             "--chunk-size", "8", "--out", str(out)] if job == "sweep" else
+            ["coopt", "afpo", "--grid", "2x2", "--runs", "2", "--generations", "200",
+             "--checkpoint-every", "1", "--out", str(out)])
     proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), *args], cwd=ROOT, text=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen = ""
-    while "sweep 2x2 into" not in seen:             # training has started
+    while f"{job} 2x2 into" not in seen:             # training has started
         line = proc.stderr.readline()
         assert line, seen
         seen += line
     time.sleep(2)
+    deadline = time.time() + 300
+    while job != "sweep" and not list(out.glob("pool-*")) and time.time() < deadline:
+        time.sleep(0.5)                             # a generation stored before the stop
     proc.send_signal(signal.SIGINT)
     err = seen + proc.stderr.read()
     assert proc.wait(timeout=120) == 130
     assert "Traceback" not in err
-    (kept,) = _numbers(r"sweep stopped: {n} finished chunk file\(s\) kept in", err)
     assert "Resume with the same command" in err and "cli.py " + " ".join(args) in err
-    assert kept == len(list(out.glob("part-*.parquet")))
+    if job == "sweep":
+        (kept,) = _numbers(r"sweep stopped: {n} finished chunk file\(s\) kept in", err)
+        assert kept == len(list(out.glob("part-*.parquet")))
+    else:  # a chunk per generation: the one line names the last stored generation
+        (last,) = _numbers(r"coopt afpo stopped: generations 0..{n} of every run stored", err)
+        # (a stop between a chunk and its checkpoint leaves one more chunk, recomputed on resume)
+        assert rec.stored_generations(out) in (last + 1, last + 2), err
 
 
 def test_help_is_plain_text_listing_the_allowed_values():

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from evo import mlp
-from evo.coopt import (ALGORITHMS, AgeFitnessPareto, Candidates, CooptConfig, CooptConfigError,
-                       CooptState, MapElites, body_mutations, brain_mutations, make_offspring,
+from evo.coopt import (ALGORITHMS, LANDSCAPE, MIP, SIMULATED, AgeFitnessPareto,
+                       CooptConfig, CooptConfigError, CooptState, MapElites, algorithm_spec,
+                       body_choices, body_mutations, brain_mutations, make_offspring,
                        make_optimizer, random_individuals)
-from evo.optimizer import AskTellError, Optimizer
+from evo.optimizer import AskTellError, Candidates
 from evo.population import BODY, BRAIN, INITIAL, MUTATIONS, RANDOM, Population
 from evo.selection import map_elites_cell
 from voxtaichi.morphology import (bodies_from_ids, count_materials, enumerate_viable, is_viable,
@@ -143,25 +144,9 @@ def _step(opt, state, fitness_of=lambda cands: np.arange(len(cands), dtype=float
     return opt.tell(state, cands, fitness_of(cands))
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-def test_protocol_over_every_optimizer(algorithm):
-    opt = make_optimizer(config(algorithm))
-    assert isinstance(opt, Optimizer)
-    state = opt.init(0)
-    cands, asked = opt.ask(state)
-    again, _ = opt.ask(state)                                   # ask is pure
-    np.testing.assert_array_equal(cands.individuals.weights, again.individuals.weights)
-    assert state.pending is None and asked.pending is cands
-    with pytest.raises(AskTellError):
-        opt.ask(asked)                                          # unanswered ask
-    with pytest.raises(AskTellError, match="results"):
-        opt.tell(asked, cands, np.zeros(len(cands) + 1))
-    told, metrics = opt.tell(asked, cands, np.zeros(len(cands)))
-    with pytest.raises(AskTellError, match="latest ask"):
-        opt.tell(told, cands, np.zeros(len(cands)))             # answered twice
-    stale, state2 = cands, opt.ask(told)[1]
-    with pytest.raises(AskTellError):
-        opt.tell(state2, stale, np.zeros(len(stale)))           # out of order
+def test_a_finished_run_counts_the_initial_population_and_stays_frozen():
+    opt = make_optimizer(config("map-elites"))
+    told, metrics = _step(opt, opt.init(0))
     while not opt.done(told):
         told, metrics = _step(opt, told)
     assert told.generation == 3 and metrics["generation"] == 2  # 3 generations: 0, 1, 2
@@ -169,11 +154,6 @@ def test_protocol_over_every_optimizer(algorithm):
         opt.ask(told)
     with pytest.raises(ValueError):
         told.population.weights[0] = 1.0                        # frozen
-
-
-def test_the_landscape_trainer_follows_the_protocol_too():
-    from evo.afpo import AFPO
-    assert isinstance(AFPO("2x2"), Optimizer)
 
 
 @pytest.mark.parametrize("algorithm", ["afpo", "mip"])
@@ -197,7 +177,7 @@ def _hand_made(opt, parents: Population, kids: Population, run=0, generation=5):
     """A state waiting for a tell of ``kids`` with ``parents`` as its (aged) population."""
     state = CooptState(run=run, generation=generation, population=parents, next_uid=1000,
                        rng_state=opt.init(run).rng_state, ask_id=9)
-    cands = Candidates(kids, run, generation, ask_id=9)
+    cands = dataclasses.replace(Candidates.of(kids), generation=generation, ask_id=9)
     return dataclasses.replace(state, pending=cands), cands
 
 
@@ -285,7 +265,7 @@ def test_checkpointed_state_continues_identically():
     state = opt.init(3)
     for _ in range(2):
         state, _ = _step(opt, state)
-    restored = CooptState.from_arrays(state.to_arrays())
+    restored = opt.init(3).restored(state.to_arrays())
     a, _ = opt.ask(state)
     b, _ = opt.ask(restored)
     for name, value in a.individuals.arrays().items():
@@ -306,5 +286,35 @@ def test_nan_fitness_is_never_the_champion():
     opt = make_optimizer(config("afpo", pop_size=3))
     state, m = _step(opt, opt.init(0), lambda c: np.array([np.nan, -3.0, np.nan]))
     assert opt.champion(state).fitness[0] == -3.0
-    assert isinstance(opt, AgeFitnessPareto) and isinstance(make_optimizer(config("map-elites")),
-                                                            MapElites)
+
+
+# --- the registry -------------------------------------------------------------------------------
+
+def test_each_algorithm_name_has_its_optimizer_defaults_and_fixed_options():
+    assert list(ALGORITHMS) == ["afpo", "mip", "map-elites", "morph-only", "control-only"]
+    assert {n: (s.pop_size, s.generations, s.n_runs) for n, s in ALGORITHMS.items()} == {"afpo": (20, 10_000, 100), "mip": (20, 10_000, 100),
+                        "map-elites": (20, 10_000, 100), "morph-only": (10, 1_000, 100),
+                        "control-only": (10, 10_000, 10)}
+    kinds = {name: (type(make_optimizer(config(name))), s.fitness, s.p_body, s.fixed_body,
+                    s.evolves_brain, s.archive) for name, s in ALGORITHMS.items()}
+    assert kinds == {"afpo": (AgeFitnessPareto, SIMULATED, None, False, True, False),
+                     "mip": (MIP, SIMULATED, None, False, True, False),
+                     "map-elites": (MapElites, SIMULATED, None, False, True, True),
+                     "morph-only": (AgeFitnessPareto, LANDSCAPE, 1.0, False, False, False),
+                     "control-only": (AgeFitnessPareto, SIMULATED, 0.0, True, True, False)}
+    assert MIP.body_age_zero and not AgeFitnessPareto.body_age_zero
+    assert all(algorithm_spec(name) is config(name).spec for name in ALGORITHMS)
+    with pytest.raises(CooptConfigError, match="unknown algorithm 'cma-es'; choose one of afpo, mip"):
+        algorithm_spec("cma-es")
+
+
+def test_episodes_per_generation_are_one_per_parent_or_elite_plus_the_random_ones():
+    assert config("afpo", pop_size=4, random_injection=2).episodes_per_generation == 6
+    assert config("map-elites", pop_size=7).episodes_per_generation == 3 + 1   # 3 cells on 2x2
+    assert CooptConfig("map-elites").episodes_per_generation == 28 + 1
+    assert CooptConfig("afpo").episodes_per_generation == 21
+
+
+def test_body_choices_are_every_viable_body_or_the_fixed_one():
+    np.testing.assert_array_equal(body_choices(config("afpo")), VIABLE_2X2)
+    np.testing.assert_array_equal(body_choices(config("control-only")), [BODY_2X2])

@@ -7,6 +7,7 @@ import pytest
 
 from evo import selection
 from evo.afpo import AFPO, AFPOConfig, train_controllers
+from evo.optimizer import AskTellError
 from evo.rng import unpack_rng
 from evo.mlp import body_init_bounds
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
@@ -46,18 +47,24 @@ def test_tell_must_answer_latest_ask():
     state0 = opt.init(IDS, seed=0)
     cands, state1 = opt.ask(state0)
     good = np.zeros(cands.weights.shape[:2])
-    with pytest.raises(ValueError, match="latest ask"):
+    with pytest.raises(AskTellError, match="latest ask"):
         opt.tell(state0, cands, good)                      # tell before ask
-    cands2, state2 = opt.ask(state1)                        # ask again: cands is stale
-    with pytest.raises(ValueError, match="latest ask"):
+    with pytest.raises(AskTellError, match="not been told"):
+        opt.ask(state1)                                     # ask again before the tell
+    told, _ = opt.tell(state1, cands, good)
+    cands2, state2 = opt.ask(told)                          # cands is stale now
+    good2 = np.zeros(cands2.weights.shape[:2])
+    with pytest.raises(AskTellError, match="latest ask"):
         opt.tell(state2, cands, good)
-    with pytest.raises(ValueError, match="shape"):
-        opt.tell(state2, cands2, good[:, :-1])
-    with pytest.raises(ValueError, match="shape"):
-        opt.tell(state2, cands2, good.reshape(-1))
-    state3, _ = opt.tell(state2, cands2, good)
-    with pytest.raises(ValueError, match="latest ask"):
-        opt.tell(state3, cands2, good)                      # answered twice
+    with pytest.raises(AskTellError, match="shape"):
+        opt.tell(state2, cands2, good2[:, :-1])
+    with pytest.raises(AskTellError, match="shape"):
+        opt.tell(state2, cands2, good2.reshape(-1))
+    state3, _ = opt.tell(state2, cands2, good2)
+    with pytest.raises(AskTellError, match="latest ask"):
+        opt.tell(state3, cands2, good2)                     # answered twice
+    with pytest.raises(AskTellError, match="done"):
+        opt.ask(state3)                                     # both generations told
 
 
 def test_ask_is_pure_and_state_is_frozen():
