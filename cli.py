@@ -235,6 +235,9 @@ def sweep(grid: str = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3"
           ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
           sample: int = typer.Option(0, min=0, help="random sample of this many ids (0: all)"),
           limit: Optional[int] = typer.Option(None, min=0, help="first N ids only"),
+          shard: Optional[str] = typer.Option(None, metavar="I/N", help="train only block I (0..N-1) "
+                                              "of N of the selection, into its own --out (e.g. one "
+                                              "SLURM array task each); `landscape merge` joins them"),
           seed: int = typer.Option(0, help="seeds every morphology's trainer (with its id)"),
           out: Path = typer.Option(Path("runs/landscape"), help="landscape directory to write"),
           batch_size: int = typer.Option(64, min=1, help="morphologies trained together"),
@@ -261,7 +264,8 @@ def sweep(grid: str = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3"
                              seed=seed, precision=precision.value, arch=arch.value,
                              batch_size=batch_size,
                              chunk_size=chunk_size, save_controllers=save_controllers,
-                             ids=_read_ids(ids, grid), sample=sample or None, limit=limit)
+                             ids=_read_ids(ids, grid), sample=sample or None, limit=limit,
+                             shard=_shard(shard))
         check_names(config.arch, config.precision)
         select_ids(config)
         records.check_output_dir(out)
@@ -272,6 +276,29 @@ def sweep(grid: str = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3"
     with _long_run():
         run_sweep(config, out, executor=executor.value, address=address,
                   checkpoint_seconds=checkpoint_seconds)
+
+
+def _shard(text: Optional[str]) -> Optional[tuple[int, int]]:
+    """"I/N" as (I, N)."""
+    if text is None:
+        return None
+    index, _, count = text.partition("/")
+    if not (index.strip().isdigit() and count.strip().isdigit()):
+        raise ValueError(f"--shard must be I/N (block I of N, I = 0..N-1), e.g. 3/8; got {text!r}")
+    return int(index), int(count)
+
+
+@landscape_app.command("merge")
+def landscape_merge(shards: list[Path] = typer.Argument(..., metavar="SHARD_DIR...",
+                                                         help="the N directories of `sweep --shard I/N`"),
+                    out: Path = typer.Option(..., help="new landscape directory")):
+    """Join the shards of one sweep into the landscape of the whole (checked: same settings,
+    every shard once and finished)."""
+    from evo.shards import merge_shards
+    try:
+        merge_shards(shards, out, log=_note)
+    except _user_errors() as err:
+        _fail(str(err))
 
 
 @landscape_app.command("import")

@@ -78,6 +78,9 @@ class SweepConfig:
         ids: explicit morphology ids (sorted and deduplicated); None selects all viable ids.
         sample: draw this many ids (seeded by ``seed``) from the selection.
         limit: keep only the first ``limit`` ids (after ``sample``).
+        shard: (i, n): train only the i-th of n contiguous, near-equal blocks of the
+            selection (i = 0..n-1), into a directory of its own; ``landscape merge`` joins
+            the n directories into the landscape of the whole selection (``evo.shards``).
     """
 
     grid: str = "3x3"
@@ -95,6 +98,7 @@ class SweepConfig:
     ids: tuple[int, ...] | None = None
     sample: int | None = None
     limit: int | None = None
+    shard: tuple[int, int] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "grid", grid_name(self.grid))
@@ -107,6 +111,11 @@ class SweepConfig:
         for name in ("sample", "limit"):
             if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.shard is not None:
+            index, count = (int(v) for v in self.shard)
+            if not (count >= 1 and 0 <= index < count):
+                raise ValueError(f"--shard I/N needs 0 <= I < N, got {index}/{count}")
+            object.__setattr__(self, "shard", (index, count))
         if self.trainer not in TRAINERS:
             raise ValueError(f"unknown trainer {self.trainer!r}; choose one of {', '.join(TRAINERS)}")
         _ = self.trainer_config  # validates the trainer's fields
@@ -124,6 +133,10 @@ class SweepConfig:
         """JSON-ready fields (ids as a list)."""
         out = dataclasses.asdict(self)
         out["ids"] = None if self.ids is None else list(self.ids)
+        if self.shard is None:
+            del out["shard"]  # a whole sweep's manifest is as it was before shards existed
+        else:
+            out["shard"] = list(self.shard)
         return out
 
 
@@ -148,6 +161,9 @@ def select_ids(config: SweepConfig) -> np.ndarray:
         ids = np.sort(np.random.default_rng(config.seed).choice(ids, config.sample, replace=False))
     if config.limit is not None:
         ids = ids[:config.limit]
+    if config.shard is not None:
+        index, count = config.shard
+        ids = np.array_split(ids, count)[index]
     return ids
 
 
@@ -296,10 +312,16 @@ class SweepSummary:
         return self.n_done_before + self.n_run == self.n_total
 
 
-def _manifest(config: SweepConfig, evaluate, n_total: int) -> dict:
+def sweep_manifest(config: SweepConfig, evaluator: str, version: int | None, n_total: int) -> dict:
+    """The manifest a sweep of ``config`` writes (before ``records.write_manifest`` adds the
+    format); ``evo.shards`` writes a merged landscape's the same way."""
     return {"kind": "sweep", "trainer": config.trainer_config.manifest_entry(),
-            "config": config.to_dict(), "evaluator": evaluator_name(evaluate),
-            "evaluator_version": evaluator_version(evaluate), "n_morphologies": n_total}
+            "config": config.to_dict(), "evaluator": evaluator, "evaluator_version": version,
+            "n_morphologies": n_total}
+
+
+def _manifest(config: SweepConfig, evaluate, n_total: int) -> dict:
+    return sweep_manifest(config, evaluator_name(evaluate), evaluator_version(evaluate), n_total)
 
 
 def _trainer_mismatch(stored: dict, wanted: dict, out_dir: Path) -> str | None:
