@@ -8,7 +8,7 @@ import taichi as ti
 from voxtaichi.bodies import compile_bodies
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.physics import simulator as sim_module
-from voxtaichi.physics.substep import CONTACT_INTS, collide_pairs
+from voxtaichi.physics.substep import CONTACT_INTS, TerrainArgs, collide_pairs
 from voxtaichi.physics.cache import thread_cache
 
 from conftest import DATA
@@ -22,7 +22,9 @@ def _contacts_kernel(layout):
 
     @ti.kernel
     def contacts(robot: nd, counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd,
-                 state: nd, n_rec: nd, ids: nd, force: nd, crowded: nd):
+                 state: nd, n_rec: nd, ids: nd, force: nd, crowded: nd, t_corners: nd,
+                 t_surface: nd, t_columns: nd, t_bounds: nd):
+        terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
         for m in range(state.shape[0]):
             body = layout.body_type()
             st = layout.state_type()
@@ -33,7 +35,8 @@ def _contacts_kernel(layout):
                     st.x[p, d], st.v_true[p, d] = state[m, 0, p, d], state[m, 3, p, d]
             for variant in ti.static(range(2)):          # 0: with the broad phase, 1: without
                 rec = record_type(n=0)
-                crowded[m, variant] = ti.cast(collide_pairs(body, st, tmp, rec, variant == 0), ti.i32)
+                crowded[m, variant] = ti.cast(collide_pairs(body, st, tmp, rec, variant == 0,
+                                                            terrain), ti.i32)
                 n_rec[m, variant] = rec.n
                 for r in range(ti.min(rec.n, MAX_CONTACTS)):
                     for j in ti.static(range(CONTACT_INTS)):
@@ -72,7 +75,8 @@ def _compare(sim, states, robots):
     force = np.zeros((m, 2, n_pts, 2), sim.np_real)
     crowded = np.zeros((m, 2), np.int32)
     _contacts_kernel(sim.layout)(robots, sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i,
-                                 sim.rigid, states, n_rec, ids, force, crowded)
+                                 sim.rigid, states, n_rec, ids, force, crowded,
+                                 *sim.terrain_arrays)
     assert n_rec.max() <= MAX_CONTACTS
     np.testing.assert_array_equal(n_rec[:, 0], n_rec[:, 1])
     np.testing.assert_array_equal(ids[:, 0], ids[:, 1])

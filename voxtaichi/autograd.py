@@ -6,8 +6,9 @@ forward driver; its backward re-runs that control step with the differentiable d
 `ti.ad.Tape`, so an episode keeps only the states at control-step boundaries (checkpointing)
 and torch's autograd composes the physics with whatever produced the actions (e.g. an MLP of
 the observation, itself a differentiable function of the state). `episode` chains control steps
-into Walker-v0's closed loop; reward, termination and fitness are `voxtaichi.tasks.walker`'s,
-the very code `voxtaichi.rollout.run_episodes` runs on NumPy arrays, here on torch tensors.
+into a task's closed loop (Walker-v0 by default); reward, termination and fitness are the
+task's (`voxtaichi.tasks`), the very code `voxtaichi.rollout.run_episodes` runs on NumPy arrays,
+here on torch tensors.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import torch
 from torch.autograd.function import once_differentiable
 
 from voxtaichi.physics.diff import DiffSimulator
-from voxtaichi.tasks import walker
+from voxtaichi.tasks import Episodes, Task, walker
+from voxtaichi.tasks.walker import WALKER
 
 
 class ControlStep(torch.autograd.Function):
@@ -67,11 +69,13 @@ Policy = Callable[[int, torch.Tensor], torch.Tensor]
 
 
 def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: int | None = None,
-            control_penalty: float = walker.CONTROL_PENALTY, truncate: int = 0) -> dict:
-    """One differentiable Walker-v0 episode per loaded robot (the paper's closed loop).
+            control_penalty: float = walker.CONTROL_PENALTY, truncate: int = 0,
+            task: Task = WALKER) -> dict:
+    """One differentiable episode of `task` per loaded robot (the paper's closed loop).
 
     Args:
-        sim: a loaded DiffSimulator; its `env_steps` is the action repeat.
+        sim: a loaded DiffSimulator; its `env_steps` is the action repeat. It is put on the
+            task's terrain.
         policy: `policy(k, obs)` maps control step k and observations float [N, obs_dim] to
             actions [N, A] (actuator order; values outside [0.6, 1.6] are clipped, with zero
             gradient there, as EvoGym clips them).
@@ -81,21 +85,23 @@ def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: i
         control_penalty: subtracted from the fitness after every control step executed.
         truncate: if > 0, backpropagate through windows of this many control steps only
             (truncated backpropagation through time: the state entering a window is detached).
+        task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
 
     Returns:
         dict with fitness (tensor [N], differentiable; equals `run_episodes`' fitness) and
         env_steps (int array [N]).
     """
+    sim.set_terrain(task.terrain)
     x, v, vt = (torch.from_numpy(a) for a in sim.initial_state())
     vel = v                                       # what EvoGym reports (stored state)
-    episodes = walker.Episodes(x, sim.bodies.n_points)
+    episodes = Episodes(task, x, sim.bodies.n_points)
     for k in range(n_control_steps):
         if not episodes.live.any():
             break
         if truncate and k and k % truncate == 0:
             x, v, vt, vel = (a.detach() for a in (x, v, vt, vel))
             episodes.detach()
-        obs = walker.observation(episodes.positions, vel, episodes.n_points, obs_dim)
+        obs = task.observation(episodes.positions, vel, episodes.n_points, obs_dim)
         action = policy(k, obs)
         x_env, v_end, vt_end, completed = ControlStep.apply(sim, episodes.live.copy(), x, v, vt,
                                                             action)

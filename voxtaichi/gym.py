@@ -16,6 +16,9 @@ wrappers (`voxtaichi.wrappers`, `voxtaichi.wrappers.paper_env`).
 Spaces follow EvoGym: observation Box(-inf, inf, (2 + 2 * n_points,), float64), the COM
 velocity then point positions relative to the COM (all x, then all y); action Box(0.6, 1.6,
 (n_actuators,), float64), actuators in row-major cell order.
+
+Both envs take `task=` (a `voxtaichi.tasks.Task`, Walker-v0 by default): its terrain, its
+observation, its reward and termination, and its step info (Walker: `reached_goal`).
 """
 
 from __future__ import annotations
@@ -30,7 +33,9 @@ from gymnasium.vector.utils import batch_space
 
 from voxtaichi.morphology import parse_body, validate_body
 from voxtaichi.physics import constants as c
-from voxtaichi.tasks import walker
+from voxtaichi.tasks import Task, walker
+from voxtaichi.tasks.arrays import center_of_mass, reported
+from voxtaichi.tasks.walker import WALKER
 
 ENV_ID = "voxtaichi/Walker-v0"
 RENDER_FPS = 50
@@ -47,37 +52,40 @@ def as_body(body) -> np.ndarray:
     return parse_body(body) if isinstance(body, str) else validate_body(body)
 
 
-class _WalkerBatch:
-    """Walker-v0 episodes of a batch of robots in one Simulator (shared by both envs).
+class _TaskBatch:
+    """Episodes of a task for a batch of robots in one Simulator (shared by both envs).
 
-    Holds the simulator, each robot's centre of mass and the initial state; `step` returns
-    Walker-v0's reward and termination exactly as `voxtaichi.rollout.run_episodes` computes
-    them.
+    Holds the simulator (on the task's terrain), each robot's centre of mass, the task's carry
+    and the initial state; `step` returns the task's reward and termination exactly as
+    `voxtaichi.rollout.run_episodes` computes them.
     """
 
-    def __init__(self, bodies: list[np.ndarray], precision: str, arch: str):
+    def __init__(self, bodies: list[np.ndarray], precision: str, arch: str, task: Task):
         from voxtaichi.bodies import compile_bodies, grid_capacity
         from voxtaichi.physics.simulator import Simulator
 
+        self.task = task
         self.compiled = compile_bodies(bodies)
         self.grid = self.compiled.grid
         dims = grid_capacity(self.grid)
         self.sim = Simulator(len(bodies), *dims, precision=precision, arch=arch,
-                             max_steps_per_call=1, max_actions=dims[2])
+                             max_steps_per_call=1, max_actions=dims[2], terrain=task.terrain)
         self.sim.load(self.compiled)
         self.n_points = self.compiled.n_points
         self.n_actuators = self.compiled.n_actuators
         self.max_actuators = int(self.n_actuators.max())
-        self.obs_dim = walker.grid_observation_dim(self.grid)   # 34 for 3x3
+        self.obs_dim = task.observation_dim(dims[0])   # the grid's padding: 34 for 3x3
         self._initial = self.sim.get_state()
-        self.com = walker.center_of_mass(self.sim.stored()[0], self.n_points)
+        self.com = center_of_mass(self.sim.stored()[0], self.n_points)
         self._initial_com = self.com.copy()
+        self.carry = task.start(self._initial_com.copy())
 
     def reset(self, mask: np.ndarray | None = None):
         """Restore every robot (mask None) or those where `mask` is true to the start."""
+        start = self.task.start(self._initial_com.copy())
         if mask is None:
             self.sim.reset()
-            self.com = self._initial_com.copy()
+            self.com, self.carry = self._initial_com.copy(), start
             return
         mask = np.asarray(mask, dtype=bool)
         if not mask.any():
@@ -87,30 +95,34 @@ class _WalkerBatch:
             value[:len(mask)][mask] = self._initial[name][:len(mask)][mask]
         self.sim.set_state(state)
         self.com[mask] = self._initial_com[mask]
+        if self.carry is not None:
+            self.carry[mask] = start[mask]
 
     def observe(self, obs_dim: int | None = None) -> np.ndarray:
-        """Walker-v0 observations float64 [N, obs_dim] (default width: the grid's padding)."""
+        """The task's observations float64 [N, obs_dim] (default width: the grid's padding)."""
         pos, vel = self.sim.stored()
-        return walker.observation(pos, vel, self.n_points, obs_dim or self.obs_dim)
+        return self.task.observation(pos, vel, self.n_points, obs_dim or self.obs_dim)
 
     def positions(self) -> np.ndarray:
         """Reported point positions float [N, P, 2] (rows past a robot's points: padding)."""
-        return walker.reported(self.sim.stored()[0])
+        return reported(self.sim.stored()[0])
 
     def step(self, actions: np.ndarray):
         """One env step of every robot; actions float [N, <= max_actuators].
 
         Returns:
-            (reward float [N], terminated bool [N], unstable bool [N], reached_goal bool [N]).
+            (reward float [N], terminated bool [N], info dict of NumPy [N] arrays: `unstable`,
+            then the task's step info).
         """
         from voxtaichi.physics.simulator import UNSTABLE
 
         self.sim.set_actions(actions)
         after = self.sim.step(1)[:, 0]
         unstable = self.sim.status_and_time()[0] == UNSTABLE
-        self.com, reward, terminated, reached = walker.env_step(self.com, after, ~unstable,
-                                                                self.n_points)
-        return reward, terminated, unstable, reached
+        com_after = center_of_mass(after, self.n_points)
+        outcome = self.task.step(self.com, com_after, unstable, self.carry)
+        self.com, self.carry = com_after, outcome.carry
+        return outcome.reward, outcome.terminated, dict(unstable=unstable, **outcome.info)
 
 
 def _check_actions(actions, shape: tuple[int, ...]) -> np.ndarray:
@@ -123,7 +135,7 @@ def _check_actions(actions, shape: tuple[int, ...]) -> np.ndarray:
 
 
 class WalkerEnv(gymnasium.Env):
-    """EvoGym's Walker-v0 for one robot (one env step per `step`).
+    """EvoGym's Walker-v0 (or another task) for one robot (one env step per `step`).
 
     Args:
         body: int [R, C] material grid or CLI text such as "3,3,3/3,0,3/3,0,3".
@@ -131,6 +143,7 @@ class WalkerEnv(gymnasium.Env):
         precision: "f64" (default, EvoGym parity) or "f32".
         arch: Taichi arch ("cpu", "cuda", ...).
         frame_config: `voxtaichi.render.FrameConfig` of rendered frames.
+        task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
 
     Raises:
         InvalidBodyError: invalid body; ValueError: unknown render mode.
@@ -139,20 +152,20 @@ class WalkerEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
     def __init__(self, body=None, render_mode: str | None = None, precision: str = "f64",
-                 arch: str = "cpu", frame_config=None):
+                 arch: str = "cpu", frame_config=None, task: Task = WALKER):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}, got {render_mode!r}")
         self.body = as_body(body)
         self.render_mode = render_mode
         self._frame_config = frame_config
-        self._batch = _WalkerBatch([self.body], precision, arch)
+        self._batch = _TaskBatch([self.body], precision, arch, task)
         self.n_points = int(self._batch.n_points[0])
         self.n_actuators = int(self._batch.n_actuators[0])
         cells = self._batch.compiled.actuator_cells[0]
         self.actuator_cells = cells[cells >= 0].copy()   # row-major cell of each action entry
         self.observation_space = spaces.Box(-np.inf, np.inf,
-                                            (walker.observation_dim(self.n_points),), np.float64)
+                                            (task.observation_dim(self.n_points),), np.float64)
         self.action_space = spaces.Box(c.ACTION_LOW, c.ACTION_HIGH, (self.n_actuators,),
                                        np.float64)
         self._renderer = None
@@ -162,7 +175,7 @@ class WalkerEnv(gymnasium.Env):
         return self._batch.observe(self.observation_space.shape[0])[0]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start a new episode (Walker-v0 has no randomness: every episode starts alike)."""
+        """Start a new episode (no randomness: every episode starts alike)."""
         super().reset(seed=seed)
         self._batch.reset()
         self._t, self._return = 0, 0.0
@@ -170,12 +183,12 @@ class WalkerEnv(gymnasium.Env):
 
     def step(self, action):
         """One env step; returns (obs, reward, terminated, truncated=False, info) with info
-        keys `unstable` and `reached_goal` (bool)."""
+        keys `unstable` (bool) and the task's (Walker: `reached_goal`, bool)."""
         action = _check_actions(action, self.action_space.shape)
-        reward, terminated, unstable, reached = self._batch.step(action[None])
+        reward, terminated, info = self._batch.step(action[None])
         self._t += 1
         self._return += float(reward[0])
-        info = {"unstable": bool(unstable[0]), "reached_goal": bool(reached[0])}
+        info = {key: value[0].item() for key, value in info.items()}
         return self._obs(), float(reward[0]), bool(terminated[0]), False, info
 
     def positions(self) -> np.ndarray:
@@ -215,6 +228,7 @@ class WalkerVectorEnv(VectorEnv):
         render_mode: None or "rgb_array" (`render` returns one frame per robot).
         autoreset_mode: an `AutoresetMode` or its value ("NextStep", "SameStep").
         precision, arch: simulator settings.
+        task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS,
@@ -224,7 +238,8 @@ class WalkerVectorEnv(VectorEnv):
                  max_episode_steps: int | None = walker.MAX_ENV_STEPS,
                  render_mode: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 precision: str = "f64", arch: str = "cpu", frame_config=None):
+                 precision: str = "f64", arch: str = "cpu", frame_config=None,
+                 task: Task = WALKER):
         if (bodies is None) == (body is None):
             raise TypeError("give either bodies (one per robot) or body (with num_envs)")
         if bodies is None:
@@ -249,7 +264,7 @@ class WalkerVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.max_episode_steps = max_episode_steps
         self._frame_config = frame_config
-        self._batch = _WalkerBatch(self.bodies, precision, arch)
+        self._batch = _TaskBatch(self.bodies, precision, arch, task)
         self.num_envs = len(self.bodies)
         self.n_points = self._batch.n_points.astype(np.int64)
         self.n_actuators = self._batch.n_actuators.astype(np.int64)
@@ -294,10 +309,10 @@ class WalkerVectorEnv(VectorEnv):
         Returns:
             (obs float64 [num_envs, obs_dim], rewards float64 [num_envs], terminations bool,
             truncations bool, info dict of arrays with `_key` masks: action_mask, unstable,
-            reached_goal, and in SAME_STEP mode final_obs / final_info).
+            the task's (Walker: reached_goal), and in SAME_STEP mode final_obs / final_info).
         """
         actions = _check_actions(actions, self.action_space.shape)
-        reward, terminated, unstable, reached = self._batch.step(actions)
+        reward, terminated, step_info = self._batch.step(actions)
         resetting = self._autoreset.copy()
         self._elapsed += 1
         if self.max_episode_steps is None:
@@ -308,12 +323,12 @@ class WalkerVectorEnv(VectorEnv):
             self._batch.reset(resetting)
             self._elapsed[resetting] = 0
             reward[resetting] = 0.0
-            for flags in (terminated, truncated, unstable, reached):
+            for flags in (terminated, truncated, *step_info.values()):
                 flags[resetting] = False
         obs = self._batch.observe()
         done = terminated | truncated
         info = self._info()
-        for key, value in (("unstable", unstable), ("reached_goal", reached)):
+        for key, value in step_info.items():
             info[key], info["_" + key] = value.copy(), ~resetting
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             if done.any():
@@ -321,9 +336,10 @@ class WalkerVectorEnv(VectorEnv):
                 for i in np.flatnonzero(done):
                     final_obs[i] = obs[i].copy()
                 info["final_obs"], info["_final_obs"] = final_obs, done.copy()
-                info["final_info"] = {"unstable": unstable.copy(), "_unstable": done.copy(),
-                                      "reached_goal": reached.copy(),
-                                      "_reached_goal": done.copy()}
+                final_info = {}
+                for key, value in step_info.items():
+                    final_info[key], final_info["_" + key] = value.copy(), done.copy()
+                info["final_info"] = final_info
                 info["_final_info"] = done.copy()
                 self._batch.reset(done)
                 self._elapsed[done] = 0

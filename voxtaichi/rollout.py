@@ -1,7 +1,10 @@
-"""Batched Walker-v0 episodes: open-loop action schedules and the paper's MLP controller.
+"""Batched episodes of a task (Walker-v0 by default): open-loop action schedules and the
+paper's MLP controller.
 
 These are the simulator's public contract (`voxtaichi.rollout_open_loop`,
-`voxtaichi.evaluate_mlp`). Every robot's result depends only on its own body and inputs.
+`voxtaichi.evaluate_mlp`). Every robot's result depends only on its own body and inputs. The
+task (`voxtaichi.tasks.Task`) brings its world (the terrain the simulator loads) and its
+observation, reward and termination; the simulator never sees it.
 """
 
 from __future__ import annotations
@@ -10,11 +13,13 @@ from typing import Callable
 
 import numpy as np
 
-from voxtaichi.bodies import Bodies, compile_bodies
+from voxtaichi.bodies import Bodies, compile_bodies, grid_capacity
 from voxtaichi.mlp import MLPBatch, mlp_dims
 from voxtaichi.physics.cache import STEPS_PER_CALL, SimulatorCache, thread_cache
 from voxtaichi.physics.constants import ACTION_LOW
-from voxtaichi.tasks import walker
+from voxtaichi.tasks import Episodes, Task, walker
+from voxtaichi.tasks.arrays import reported
+from voxtaichi.tasks.walker import WALKER
 
 # Version of `evaluate_mlp`'s arithmetic, recorded in every manifest: the same inputs give the
 # same fitness, to the bit, exactly when the versions agree. 1: NumPy's einsum and exp (their
@@ -28,8 +33,9 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
                  max_env_steps: int = walker.MAX_ENV_STEPS,
                  control_penalty: float = walker.CONTROL_PENALTY, obs_dim: int | None = None,
                  record_positions: bool = False, observe: bool = True, precision: str = "f64",
-                 arch: str = "cpu", cache: SimulatorCache | None = None) -> dict:
-    """Run one Walker-v0 episode per robot; `policy(k, obs)` gives control step k's actions.
+                 arch: str = "cpu", cache: SimulatorCache | None = None,
+                 task: Task = WALKER) -> dict:
+    """Run one episode of `task` per robot; `policy(k, obs)` gives control step k's actions.
 
     Args:
         bodies: compiled batch of N robots.
@@ -44,6 +50,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         observe: compute observations for the policy (open-loop policies pass False and
             receive None).
         cache: where the simulator comes from (default: the calling thread's own cache).
+        task: the task (default Walker-v0): its terrain, observation, reward and termination.
 
     Returns:
         dict with rewards [N, T] (NaN after termination), done_at int [N] (env step of
@@ -54,12 +61,13 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
     n = bodies.size
     n_env = min(max_env_steps, n_control_steps * action_repeat)
     cache = thread_cache() if cache is None else cache
-    sim = cache.simulator(bodies, precision, arch, max(STEPS_PER_CALL, action_repeat))
+    sim = cache.simulator(bodies, precision, arch, max(STEPS_PER_CALL, action_repeat),
+                          task.terrain)
     # closed loop: one control step per kernel call; open loop: as many as fit in one call
     per_call = 1 if observe else max(1, sim.max_steps_per_call // action_repeat)
     n_points = bodies.n_points
     pos, vel = sim.stored()
-    episodes = walker.Episodes(pos, n_points)
+    episodes = Episodes(task, pos, n_points)
     rewards = np.full((n, n_env), np.nan)
     done_at = np.full(n, -1, dtype=np.int64)
     com_log = np.full((n, n_control_steps + 1, 2), np.nan)
@@ -68,7 +76,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
     positions = None
     if record_positions:
         positions = np.full((n, n_env + 1, n_slots, 2), np.nan)
-        positions[:, 0] = walker.reported(pos)
+        positions[:, 0] = reported(pos)
     absent = np.arange(n_slots)[None, :] >= n_points[:, None]
     t = 0
     for k0 in range(0, n_control_steps, per_call):
@@ -76,7 +84,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         steps = min(action_repeat * len(controls), n_env - t)
         if steps <= 0 or not episodes.live.any():
             break
-        obs = walker.observation(pos, vel, n_points, obs_dim) if observe else None
+        obs = task.observation(pos, vel, n_points, obs_dim) if observe else None
         sim.set_actions(np.stack([policy(k, obs) for k in controls], axis=1))
         history = sim.step(steps, action_repeat)
         completed = sim.status_and_time()[1][:, None] > t + np.arange(steps)[None, :]
@@ -87,7 +95,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
             reward, stepped, ended = episodes.step(history[:, r], completed[:, r])
             rewards[stepped, t + r] = reward[stepped]
             if record_positions:
-                positions[stepped, t + r + 1] = walker.reported(history[stepped, r])
+                positions[stepped, t + r + 1] = reported(history[stepped, r])
             done_at[ended] = t + r + 1
             if r % action_repeat == action_repeat - 1 or r == steps - 1:
                 episodes.end_control_step(in_control, control_penalty)
@@ -116,19 +124,21 @@ def _bodies_array(bodies) -> np.ndarray:
 
 def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT,
                       max_env_steps: int = walker.MAX_ENV_STEPS, precision: str = "f64",
-                      arch: str = "cpu", cache: SimulatorCache | None = None) -> dict:
-    """Open-loop Walker-v0 episodes.
+                      arch: str = "cpu", cache: SimulatorCache | None = None,
+                      task: Task = WALKER) -> dict:
+    """Open-loop episodes of `task` (default Walker-v0).
 
     Args:
         bodies: int [N, R, C] material grids (R, C <= 3).
         actions: float [N, n_ctrl, R*C], row-major voxel order; entries of non-actuator voxels
             are ignored. Each row is held for `action_repeat` env steps.
         cache: where the simulator comes from (default: the calling thread's own cache).
+        task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
 
     Returns:
         dict: positions [N, T+1, P, 2] (P = points of the full grid, 16 for 3x3; EvoGym point
         order, NaN for absent points and after
-        termination), rewards [N, T] (Walker-v0's, without the per-control-step penalty; NaN
+        termination), rewards [N, T] (the task's, without the per-control-step penalty; NaN
         after termination), done_at int [N] (-1 if none), fitness [N] (rewards minus 0.05 per
         control step executed), env_steps int [N].
     """
@@ -146,15 +156,16 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
 
     out = run_episodes(batch, policy, actions.shape[1], action_repeat, max_env_steps,
                        record_positions=True, observe=False, precision=precision, arch=arch,
-                       cache=cache)
+                       cache=cache, task=task)
     return {key: out[key] for key in ("positions", "rewards", "done_at", "fitness", "env_steps")}
 
 
 def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
                  max_env_steps: int = walker.MAX_ENV_STEPS,
                  action_repeat: int = walker.ACTION_REPEAT, return_first_steps: int = 0,
-                 record_positions: bool = False, cache: SimulatorCache | None = None) -> dict:
-    """The paper's closed loop: MLP controllers on Walker-v0, one per robot.
+                 record_positions: bool = False, cache: SimulatorCache | None = None,
+                 task: Task = WALKER) -> dict:
+    """The paper's closed loop: MLP controllers on `task` (default Walker-v0), one per robot.
 
     Args:
         bodies: int [N, R, C] material grids, all of one grid size.
@@ -164,10 +175,16 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
         record_positions: also return `positions` [N, T+1, P, 2] and `rewards` [N, T], as
             `rollout_open_loop` does (for rendering and analysis).
         cache: where the simulator comes from (default: the calling thread's own cache).
+        task: the task (`voxtaichi.tasks.Task`), default Walker-v0; its observation of a full
+            grid must be the MLP's input width (34 for 3x3, as Walker-v0's).
 
     Returns:
         dict: fitness [N], env_steps int [N], com [N, 101, 2] (COM after each control step,
         NaN after termination).
+
+    Raises:
+        ValueError: weights of the wrong shape, or a task whose observation width is not the
+            MLP's.
     """
     arr = _bodies_array(bodies)
     grid = arr.shape[1:]
@@ -176,6 +193,9 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     if weights.shape != (arr.shape[0], dims.n_params):
         raise ValueError(f"weights must have shape [N={arr.shape[0]}, {dims.n_params}] for {grid[0]}x"
                          f"{grid[1]} bodies, got {weights.shape}")
+    if task.observation_dim(grid_capacity(grid)[0]) != dims.obs_dim:
+        raise ValueError(f"the task observes {task.observation_dim(grid_capacity(grid)[0])} "
+                         f"values per robot, the MLP takes {dims.obs_dim}")
     batch = compile_bodies(arr)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
     first_obs, first_actions = [], []
@@ -192,7 +212,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     n_ctrl = -(-max_env_steps // action_repeat)
     out = run_episodes(batch, policy, n_ctrl, action_repeat, max_env_steps, obs_dim=dims.obs_dim,
                        record_positions=record_positions, precision=precision, arch=arch,
-                       cache=cache)
+                       cache=cache, task=task)
     result = dict(fitness=out["fitness"], env_steps=out["env_steps"], com=out["com"])
     if record_positions:
         result.update(positions=out["positions"], rewards=out["rewards"], done_at=out["done_at"])

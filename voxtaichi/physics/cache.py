@@ -19,6 +19,7 @@ import numpy as np
 
 from voxtaichi import runtime
 from voxtaichi.bodies import Bodies, grid_capacity
+from voxtaichi.terrain import FLAT, Terrain
 
 MIN_CAPACITY = 8            # smallest forward batch (capacities are powers of two)
 # env steps one forward `Simulator.step` call may run (open loop: 10 control steps): one kernel
@@ -58,13 +59,14 @@ class SimulatorCache:
                                "voxtaichi.physics.cache.thread_cache(), already is)")
 
     def simulator(self, bodies: Bodies, precision: str = "f64", arch: str = "cpu",
-                  steps_per_call: int = STEPS_PER_CALL):
-        """A forward `Simulator` that fits `bodies`, loaded and reset.
+                  steps_per_call: int = STEPS_PER_CALL, terrain: Terrain = FLAT):
+        """A forward `Simulator` that fits `bodies`, loaded and reset, on `terrain`.
 
         Args:
             bodies: the batch to load.
             precision, arch: simulator settings.
             steps_per_call: most env steps one `step` call may run.
+            terrain: the world's fixed voxels (default: Walker-v0's flat ground).
 
         Raises:
             RuntimeError: if the cache is used from a thread other than its owner.
@@ -83,13 +85,14 @@ class SimulatorCache:
         self._forward[key] = sim
         while len(self._forward) > self.max_simulators:
             self._forward.popitem(last=False)
+        sim.set_terrain(terrain)
         sim.load(bodies)
         return sim
 
     def diff_simulator(self, bodies: Bodies, env_steps: int, precision: str = "f64",
-                       arch: str = "cpu"):
+                       arch: str = "cpu", terrain: Terrain = FLAT):
         """A `DiffSimulator` that fits `bodies` (segments of `env_steps` env steps: one
-        control step), loaded.
+        control step), loaded, on `terrain` (default: Walker-v0's flat ground).
 
         Raises:
             RuntimeError: if the cache is used from a thread other than its owner.
@@ -106,6 +109,7 @@ class SimulatorCache:
                                             arch=arch, env_steps=env_steps,
                                             max_actions=grid[0] * grid[1])
         sim = self._diff[key]
+        sim.set_terrain(terrain)
         sim.load(bodies)
         return sim
 

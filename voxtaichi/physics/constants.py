@@ -42,7 +42,8 @@ DIVERGED = 1e30                    # |x| or |v| not below this (or NaN): the sta
 ACTION_LOW, ACTION_HIGH = 0.6, 1.6  # actions are clipped to this range (the MLP's output is
                                     # ACTION_LOW + sigmoid, inside it)
 
-# Walker-v0 world: a 100 x 1 ground of fixed voxels with its bottom-left at cell (0, 0); the
-# robot's body array has its bottom-left at cell (1, 1).
+# Walker-v0 world: a 100 x 1 ground of fixed voxels with its bottom-left at cell (0, 0) (built
+# by `voxtaichi.terrain.Terrain.flat`; the simulator reads the terrain as data); the robot's
+# body array has its bottom-left at cell (1, 1).
 GROUND_CELLS = 100
 ROBOT_CELL_X, ROBOT_CELL_Y = 1, 1

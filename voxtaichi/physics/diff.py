@@ -37,10 +37,12 @@ from voxtaichi.physics.formulas import (
     relaxed_rest_length, spring_force)
 from voxtaichi.physics.simulator import RUNNING, STOPPED, Simulator, _load_body, local_layout
 from voxtaichi.physics.substep import (
-    CONTACT_INTS, apply_actions, ground_corner, ground_side, recorded_substep)
+    CONTACT_INTS, TerrainArgs, apply_actions, recorded_substep, terrain_corner, terrain_side)
+from voxtaichi.terrain import FLAT, Terrain
 
 STAGES = 4               # RK4
 SERIAL_BELOW = 128       # on the CPU, smaller batches run each phase on the calling thread
+nd = ti.types.ndarray()
 
 
 @contextlib.contextmanager
@@ -84,7 +86,8 @@ def rigid_chain(bodies: Bodies, n_robots: int, n_points: int, n_steps: int):
 
 @ti.data_oriented
 class DiffSimulator:
-    """Differentiable EvoGym Walker-v0 physics for a padded batch of robots, one segment at a time.
+    """Differentiable EvoGym physics for a padded batch of robots on one terrain, one segment
+    at a time.
 
     A segment is `env_steps` env steps driven by one action per robot (the paper's control step:
     `voxtaichi.tasks.walker.ACTION_REPEAT` env steps). Robot state between segments is
@@ -97,13 +100,16 @@ class DiffSimulator:
         precision: "f64" or "f32"; arch: Taichi arch name.
         env_steps: env steps per segment.
         max_contacts: most contacts one robot may have in one substep (more raise an error).
+        terrain: the world's fixed voxels (default: Walker-v0's flat ground); `set_terrain`
+            changes it.
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
                  precision: str = "f64", arch: str = "cpu", *, env_steps: int,
-                 max_actions: int = 9, max_contacts: int = 64):
+                 max_actions: int = 9, max_contacts: int = 64, terrain: Terrain = FLAT):
         self.fast = Simulator(n_robots, max_points, max_springs, max_voxels, precision=precision,
-                              arch=arch, max_steps_per_call=env_steps, max_actions=max_actions)
+                              arch=arch, max_steps_per_call=env_steps, max_actions=max_actions,
+                              terrain=terrain)
         self.generation = self.fast.generation
         self.precision, self.np_real = precision, self.fast.np_real
         self.n, self.dims, self.n_actions = n_robots, (max_points, max_springs, max_voxels), max_actions
@@ -160,6 +166,14 @@ class DiffSimulator:
         self._record_untaped = ti.ad.no_grad(self._record)     # discrete decisions: no adjoint
 
     # ------------------------------------------------------------------ host side
+    @property
+    def terrain(self) -> Terrain:
+        return self.fast.terrain
+
+    def set_terrain(self, terrain: Terrain):
+        """Load the world's fixed voxels (both drivers read the fast driver's arrays)."""
+        self.fast.set_terrain(terrain)
+
     def load(self, bodies: Bodies):
         """Put `bodies` in slots 0..len-1 (the forward driver's packing, mirrored in fields)."""
         self._check_live()
@@ -282,11 +296,12 @@ class DiffSimulator:
                                "create the DiffSimulator with a larger max_contacts")
 
     def _segment(self):
-        self._record_untaped()
+        terrain = self.fast.terrain_arrays
+        self._record_untaped(*terrain)
         self._begin()
         substep = self._substep
         for t in range(self.n_substeps):
-            substep(t)
+            substep(t, *terrain)
 
     def _outputs(self):
         nl, n_t = self.n_loaded, self.n_substeps
@@ -326,10 +341,11 @@ class DiffSimulator:
             self.goal[b, s] = goal
 
     @ti.kernel
-    def _record(self):
+    def _record(self, t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd):
         """The forward driver's own substeps on robot-local state, listing every substep's
         contacts and which substeps run (a robot stops after the substep EvoGym reports
         unstable, as in `Simulator.step`)."""
+        terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
         ti.loop_config(serialize=self.serial)
         for b in range(self.n):
             run = self.running[b]
@@ -352,7 +368,7 @@ class DiffSimulator:
             for t in range(self.n_substeps):
                 if run > 0:
                     rec = self.record_type(n=0)
-                    if recorded_substep(body, st, tmp, rec):
+                    if recorded_substep(body, st, tmp, rec, terrain):
                         run = 0
                     self.n_rec[t, b] = rec.n
                     for r in range(ti.min(rec.n, self.max_contacts)):
@@ -378,14 +394,15 @@ class DiffSimulator:
     # loop), and one ti.func cannot be both. The formulas are shared (formulas.py); the order is
     # guarded by tests/test_grad.py::test_forward_equals_forward_driver_bit_for_bit.
     @ti.kernel
-    def _substep(self, t: ti.i32):
+    def _substep(self, t: ti.i32, t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd):
         """One substep, slot t -> t + 1, in EvoGym's order; each loop is one phase."""
+        terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
         # contact forces of the recorded contacts, summed in the forward driver's order
         ti.loop_config(serialize=self.serial)
         for b in range(self.n):
             for r in range(self.max_contacts):
                 if r < self.n_rec[t, b]:
-                    self._contact(t, b, self.rec[t, b, r])
+                    self._contact(t, b, self.rec[t, b, r], terrain)
         # rest lengths relax towards their goals
         ti.loop_config(serialize=self.serial)
         for b, s in ti.ndrange(self.n, self.dims[1]):
@@ -475,17 +492,20 @@ class DiffSimulator:
             self.v[t + 1, b, p] = v_new
 
     @ti.func
-    def _contact(self, t, b, ids):
+    def _contact(self, t, b, ids, terrain: ti.template()):
         """Add one recorded contact's forces (see `substep.record_contact` for `ids`)."""
         zero = ti.Vector([0.0, 0.0])
         p, ia, ib, repeat = ids[0], ids[2], ids[3], ids[5]
-        xp, vp = ground_corner(ids[1] // 4, ids[1] % 4), zero
+        xp, vp = zero, zero
         if p >= 0:
             xp, vp = self.x[t, b, p], self.vt[t, b, p]
-        ea, eb, _surface = ground_side(ids[4] // 4, ids[4] % 4)
-        va, vb = zero, zero
+        else:
+            xp = terrain_corner(terrain, ids[1] // 4, ids[1] % 4)
+        ea, eb, va, vb = zero, zero, zero, zero
         if ia >= 0:
             ea, eb, va, vb = self.x[t, b, ia], self.x[t, b, ib], self.vt[t, b, ia], self.vt[t, b, ib]
+        else:
+            ea, eb, _surface = terrain_side(terrain, ids[4] // 4, ids[4] % 4)
         to_p, to_a, to_b, fr = contact_forces(xp, vp, ea, eb, va, vb, line_distance(xp, ea, eb))
         for rep in ti.static(range(2)):
             if rep < repeat:

@@ -2,7 +2,9 @@
 
 One kernel call advances every running robot by whole env steps (30 substeps each); robots are
 independent (one parallel loop over robots, substeps serial inside), so a robot's trajectory
-never depends on its batch neighbours. No reward, observation or termination logic lives here.
+never depends on its batch neighbours. The world's fixed voxels are data (`voxtaichi.terrain`),
+loaded like the bodies and shared by every robot of the batch. No reward, observation or
+termination logic lives here.
 
 Storage is Taichi ndarrays passed to module-level kernels, so every simulator of the same
 padding and precision shares one compiled kernel, whatever its batch size.
@@ -16,7 +18,8 @@ from voxtaichi import runtime
 from voxtaichi.bodies import Bodies
 from voxtaichi.physics import constants as c
 from voxtaichi.physics.layout import LocalLayout
-from voxtaichi.physics.substep import apply_actions, substep
+from voxtaichi.physics.substep import TerrainArgs, apply_actions, substep
+from voxtaichi.terrain import FLAT, Terrain
 
 RUNNING, UNSTABLE, STOPPED = 0, 1, 2
 
@@ -28,7 +31,7 @@ VOXEL_INTS = 15
 
 
 class Simulator:
-    """EvoGym Walker-v0 physics for a padded batch of up to `n_robots` robots.
+    """EvoGym physics for a padded batch of up to `n_robots` robots on one terrain.
 
     Args:
         n_robots: capacity of the batch.
@@ -41,11 +44,13 @@ class Simulator:
         max_actions: most actuators per robot.
         block_dim: robots per block of the kernel's parallel loop on GPUs (default 64); Taichi's
             CPU runtime ignores it (see `cpu_spread`).
+        terrain: the world's fixed voxels (default: Walker-v0's flat ground); `set_terrain`
+            changes it.
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
                  precision: str = "f64", arch: str = "cpu", max_steps_per_call: int = 1,
-                 max_actions: int = 9, block_dim: int | None = None):
+                 max_actions: int = 9, block_dim: int | None = None, terrain: Terrain = FLAT):
         if max_actions > max_voxels:
             raise ValueError(f"max_actions ({max_actions}) exceeds max_voxels ({max_voxels})")
         self.generation = runtime.ensure(arch, precision)
@@ -74,6 +79,8 @@ class Simulator:
         self.status = ti.ndarray(i32, (n, 2))              # status, env steps completed
         self.action = ti.ndarray(real, (n, max_steps_per_call, max_actions))
         self.history = ti.ndarray(real, (n, max_steps_per_call, n_pts, 2))
+        self.terrain = None
+        self.set_terrain(terrain)
 
     @classmethod
     def for_bodies(cls, bodies: Bodies, **kwargs) -> "Simulator":
@@ -84,6 +91,17 @@ class Simulator:
         return sim
 
     # ------------------------------------------------------------------ host side
+    def set_terrain(self, terrain: Terrain):
+        """Load the world's fixed voxels (kept by `load` and `reset`; the kernels are the same
+        for every terrain)."""
+        self._check_live()
+        if terrain == self.terrain:
+            return
+        arrays = terrain.arrays(self.np_real)
+        self.terrain_arrays = tuple(
+            _ndarray_of(getattr(arrays, name)) for name in TerrainArgs._fields)
+        self.terrain = terrain
+
     def _check_live(self):
         if runtime.generation != self.generation:
             raise RuntimeError("this Simulator's Taichi runtime was re-initialised (another "
@@ -168,7 +186,7 @@ class Simulator:
             _advance(first, min(launch, n_env_steps - first), action_repeat or n_env_steps,
                      self.spread, self.layout, self.counts, self.spring_i, self.spring_f,
                      self.voxel_i, self.rigid, self.state, self.spring_state, self.stored_state,
-                     self.status, self.action, self.history)
+                     self.status, self.action, self.history, *self.terrain_arrays)
         return self.history.to_numpy()[:self.n_loaded, :n_env_steps]
 
     def stop(self, mask: np.ndarray):
@@ -239,6 +257,15 @@ def local_layout(n_points: int, n_springs: int, n_voxels: int, precision: str,
     return _LAYOUTS[key]
 
 
+def _ndarray_of(values: np.ndarray):
+    """A Taichi ndarray holding `values` (int32 or the simulator's float type)."""
+    dtype = {np.dtype(np.int32): ti.i32, np.dtype(np.float32): ti.f32,
+             np.dtype(np.float64): ti.f64}[values.dtype]
+    out = ti.ndarray(dtype, values.shape)
+    out.from_numpy(values)
+    return out
+
+
 # ---------------------------------------------------------------------- kernels
 nd = ti.types.ndarray()
 
@@ -307,15 +334,16 @@ def _save_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
 def _advance(first: ti.i32, n_env_steps: ti.i32, action_repeat: ti.i32, spread: ti.i32,
              layout: ti.template(), counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd,
              rigid: nd, state: nd, spring_state: nd, stored_state: nd, status: nd, action: nd,
-             history: nd):
+             history: nd, t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd):
     """Env steps first .. first + n_env_steps - 1 of a `Simulator.step` call (its action k
     drives steps [k * action_repeat, (k + 1) * action_repeat); history is indexed likewise)."""
+    terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
     ti.loop_config(block_dim=layout.block_dim)
     for t in range(counts.shape[0] * spread):     # robot t // spread at every spread-th index
         if t % spread == 0:
             _advance_robot(t // spread, first, n_env_steps, action_repeat, layout, counts,
                            spring_i, spring_f, voxel_i, rigid, state, spring_state, stored_state,
-                           status, action, history)
+                           status, action, history, terrain)
 
 
 @ti.func
@@ -324,7 +352,7 @@ def _advance_robot(b, first, n_env_steps, action_repeat, layout: ti.template(),
                    spring_i: ti.template(), spring_f: ti.template(), voxel_i: ti.template(),
                    rigid: ti.template(), state: ti.template(), spring_state: ti.template(),
                    stored_state: ti.template(), status: ti.template(), action: ti.template(),
-                   history: ti.template()):
+                   history: ti.template(), terrain: ti.template()):
     n_points = counts[b, 0]
     if status[b, 0] == RUNNING:
         body = layout.body_type()
@@ -340,7 +368,7 @@ def _advance_robot(b, first, n_env_steps, action_repeat, layout: ti.template(),
                 apply_actions(body, st, act)
             if status[b, 0] == RUNNING:
                 for _ in range(c.SUBSTEPS):
-                    if substep(body, st, tmp):
+                    if substep(body, st, tmp, terrain):
                         status[b, 0] = UNSTABLE
                         break
                 if status[b, 0] == RUNNING:

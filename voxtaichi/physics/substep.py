@@ -7,7 +7,12 @@ Every function here takes those structs by reference (`ti.template()`).
 
 Order of a substep (EvoGym's): contact forces from the substep's start, rest lengths, RK4,
 length clamps, true velocity, instability check.
+
+The terrain (EvoGym's fixed voxels, `voxtaichi.terrain`) is data: a `TerrainArgs` of the
+kernel's terrain arrays, passed down to `collide` and `point_contact` like the robot structs.
 """
+
+from typing import NamedTuple
 
 import taichi as ti
 
@@ -37,16 +42,53 @@ def add_row(m: ti.template(), i, value):
     m[i, 1] += value[1]
 
 
+class TerrainArgs(NamedTuple):
+    """The terrain arrays of a kernel (`voxtaichi.terrain.TerrainArrays`: corners, surface,
+    columns, bounds), bundled at compile time with `ti.static(TerrainArgs(...))`."""
+    corners: object
+    surface: object
+    columns: object
+    bounds: object
+
+
 @ti.func
-def ground_corner(g, k):
-    """Corner k (TL, TR, BR, BL) of Walker's ground cell g, computed as EvoGym computes it."""
-    col = g
-    if k == 1 or k == 2:
-        col = g + 1
-    y = 0.1 - 0.0 * c.VOXEL_SIZE
-    if k >= 2:
-        y = 0.1 - 1.0 * c.VOXEL_SIZE
-    return ti.Vector([0.0 + ti.cast(col, float) * c.VOXEL_SIZE, y])
+def terrain_corner(terrain: ti.template(), g, k):
+    """Corner k (TL, TR, BR, BL) of terrain voxel g."""
+    return ti.Vector([terrain.corners[g, k, 0], terrain.corners[g, k, 1]])
+
+
+@ti.func
+def terrain_box(terrain: ti.template(), g):
+    """Box (min x, min y, max x, max y) of terrain voxel g, whose corners are axis-aligned."""
+    return ti.Vector([terrain.corners[g, 0, 0], terrain.corners[g, 3, 1], terrain.corners[g, 1, 0],
+                      terrain.corners[g, 0, 1]])
+
+
+@ti.func
+def terrain_side(terrain: ti.template(), g, e):
+    """Side e (top, right, bottom, left) of terrain voxel g: (start, end, is_surface). Surface
+    sides are oriented outward as robot sides are (bottom BR->BL, left BL->TL); interior ones
+    keep EvoGym's orientation (bottom BL->BR, left TL->BL)."""
+    surface = terrain.surface[g, e] != 0
+    start, stop = e, (e + 1) % 4
+    if not surface and e >= 2:
+        start, stop = stop, start
+    return terrain_corner(terrain, g, start), terrain_corner(terrain, g, stop), surface
+
+
+@ti.func
+def terrain_near(terrain: ti.template(), box):
+    """(first, last) terrain voxel that may overlap `box`: those of the columns the box spans,
+    one more on each side against round-off (last < first: none)."""
+    lo, hi = 0, -1
+    bounds = ti.static(terrain.bounds)
+    if box[1] <= bounds[3] and box[3] >= bounds[1] and box[2] >= bounds[0] \
+            and box[0] <= bounds[2]:
+        n_cols = terrain.columns.shape[0] - 1
+        c_lo = ti.max(ti.cast(ti.floor(box[0] / c.VOXEL_SIZE), ti.i32) - 1, 0)
+        c_hi = ti.min(ti.cast(ti.floor(box[2] / c.VOXEL_SIZE), ti.i32) + 1, n_cols - 1)
+        lo, hi = terrain.columns[c_lo], terrain.columns[c_hi + 1] - 1
+    return lo, hi
 
 
 @ti.func
@@ -59,10 +101,11 @@ def apply_actions(body: ti.template(), st: ti.template(), action: ti.template())
 
 
 @ti.func
-def substep(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
-    """Advance the robot by one substep; returns True where EvoGym reports instability (or
-    the state is no longer finite)."""
-    return recorded_substep(body, st, tmp, None)
+def substep(body: ti.template(), st: ti.template(), tmp: ti.template(),
+            terrain: ti.template()) -> bool:
+    """Advance the robot by one substep on `terrain` (a `TerrainArgs`); returns True where
+    EvoGym reports instability (or the state is no longer finite)."""
+    return recorded_substep(body, st, tmp, None, terrain)
 
 
 # Phase order of a substep (EvoGym's): contact forces, rest lengths, RK4 (per stage: spring
@@ -76,10 +119,10 @@ def substep(body: ti.template(), st: ti.template(), tmp: ti.template()) -> bool:
 # guarded by tests/test_grad.py::test_forward_equals_forward_driver_bit_for_bit.
 @ti.func
 def recorded_substep(body: ti.template(), st: ti.template(), tmp: ti.template(),
-                     rec: ti.template()) -> bool:
+                     rec: ti.template(), terrain: ti.template()) -> bool:
     """`substep`, also listing the substep's contacts in `rec` unless it is None (see
     `collide`)."""
-    crowded = collide(body, st, tmp, rec)
+    crowded = collide(body, st, tmp, rec, terrain)
     relax_rest_lengths(body, st, tmp)
     integrate(body, st, tmp)
     clamp_lengths(body, st, tmp)
@@ -246,20 +289,21 @@ def recording(rec) -> bool:
 
 
 @ti.func
-def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template()) -> bool:
+def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
+            terrain: ti.template()) -> bool:
     """This substep's contact forces into tmp.contact. Every overlapping pair of surface-voxel
     boxes is processed: robot-robot pairs in both orders (self contacts count twice, as in
-    EvoGym), robot-ground pairs once. Returns EvoGym's crowding test: more overlapping
+    EvoGym), robot-terrain pairs once. Returns EvoGym's crowding test: more overlapping
     non-neighbouring surface-voxel pairs than surface voxels.
 
     With a record struct `rec` (`n`, `ids`: see `record_contact`) instead of None, the contacts
     are also listed in the order their forces are applied, for the differentiable driver."""
-    return collide_pairs(body, st, tmp, rec, True)
+    return collide_pairs(body, st, tmp, rec, True, terrain)
 
 
 @ti.func
 def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
-                  broad_phase: ti.template()) -> bool:
+                  broad_phase: ti.template(), terrain: ti.template()) -> bool:
     """`collide`, with or without (`broad_phase`, compile time) its broad phase: robot-robot
     pairs none of whose corner tests can pass are skipped, from bit masks of the points near
     each surface voxel's box (`near_points`). The contacts found, their order and the forces
@@ -281,30 +325,26 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
     for i in range(n_surf):
         vi = body.surface_voxel[i]
         box_i = ti.Vector([tmp.box[i, 0], tmp.box[i, 1], tmp.box[i, 2], tmp.box[i, 3]])
-        # partners of voxel i: the later surface voxels, then the ground cells near its box
-        g_lo, g_hi = 0, -1
-        if box_i[1] <= 0.1 and box_i[3] >= 0.0 and box_i[2] >= 0.0 \
-                and box_i[0] <= c.GROUND_CELLS * c.VOXEL_SIZE:
-            g_lo = ti.max(ti.cast(ti.floor(box_i[0] / c.VOXEL_SIZE), ti.i32) - 1, 0)
-            g_hi = ti.min(ti.cast(ti.floor(box_i[2] / c.VOXEL_SIZE), ti.i32) + 1, c.GROUND_CELLS - 1)
+        # partners of voxel i: the later surface voxels, then the terrain voxels near its box
+        g_lo, g_hi = terrain_near(terrain, box_i)
         for t in range(i + 1, n_surf + ti.max(0, g_hi - g_lo + 1)):
-            on_ground = t >= n_surf
+            on_terrain = t >= n_surf
             vj, g = -1, -1
             box_j = ti.Vector([0.0, 0.0, 0.0, 0.0])
-            if on_ground:
+            if on_terrain:
                 g = g_lo + t - n_surf
-                box_j = ti.Vector([ground_corner(g, 0)[0], 0.0, ground_corner(g, 1)[0], 0.1])
+                box_j = terrain_box(terrain, g)
             else:
                 vj = body.surface_voxel[t]
                 box_j = ti.Vector([tmp.box[t, 0], tmp.box[t, 1], tmp.box[t, 2], tmp.box[t, 3]])
             if boxes_overlap(box_i, box_j):
-                if not on_ground and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
+                if not on_terrain and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
                                       or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
                     crowding += 2                 # ordered pairs: (i, j) and (j, i)
                 # broad phase: skip the pair when none of its corner tests below can pass
                 visit = True
                 if ti.static(broad_phase and use_point_masks(st)):
-                    if not on_ground:
+                    if not on_terrain:
                         visit = ((tmp.near[t] & corner_bits(body, vi))
                                  | (tmp.near[i] & corner_bits(body, vj))) != 0
                 # corners of i inside j, then corners of j inside i; robot-robot contacts are
@@ -315,13 +355,16 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                         if direction == 1:
                             main_v, main_g, ref_v, ref_g, ref_box = vj, g, vi, -1, box_i
                         p = -1
-                        x = ground_corner(main_g, k)
+                        x = ti.Vector([0.0, 0.0])
                         if main_v >= 0:
                             p = body.corner[main_v, k]
                             x = row(st.x, p)
-                        if near_box(x, ref_box) and (on_ground or not is_corner_of(body, p, ref_v)):
-                            point_contact(body, st, tmp, rec, p, x, main_v, k, main_g, ref_v,
-                                          ref_g, 1 if on_ground else 2)
+                        else:
+                            x = terrain_corner(terrain, main_g, k)
+                        if near_box(x, ref_box) and (on_terrain
+                                                     or not is_corner_of(body, p, ref_v)):
+                            point_contact(body, st, tmp, rec, terrain, p, x, main_v, k, main_g,
+                                          ref_v, ref_g, 1 if on_terrain else 2)
     return crowding > n_surf
 
 
@@ -356,20 +399,22 @@ def near_points(body: ti.template(), st: ti.template(), box):
 
 
 @ti.func
-def voxel_corner(body: ti.template(), st: ti.template(), v, g, k):
-    """Corner k (TL, TR, BR, BL) of robot voxel v, or of ground cell g when v < 0."""
-    x = ground_corner(g, k)
+def voxel_corner(body: ti.template(), st: ti.template(), terrain: ti.template(), v, g, k):
+    """Corner k (TL, TR, BR, BL) of robot voxel v, or of terrain voxel g when v < 0."""
+    x = ti.Vector([0.0, 0.0])
     if v >= 0:
         x = row(st.x, body.corner[v, k])
+    else:
+        x = terrain_corner(terrain, g, k)
     return x
 
 
 @ti.func
-def voxel_side(body: ti.template(), st: ti.template(), v, g, e):
-    """Side e (top, right, bottom, left) of robot voxel v, or of ground cell g when v < 0:
-    (start, end, is_surface, start index, end index), ground points having index -1.
+def voxel_side(body: ti.template(), st: ti.template(), terrain: ti.template(), v, g, e):
+    """Side e (top, right, bottom, left) of robot voxel v, or of terrain voxel g when v < 0:
+    (start, end, is_surface, start index, end index), terrain points having index -1.
     Surface sides are oriented so that rotating them by +90 degrees points outward; interior
-    sides keep EvoGym's orientation (ground: TL->TR, TR->BR, BR->BL, TL->BL)."""
+    sides keep EvoGym's orientation."""
     ia, ib = -1, -1
     surface = True
     ea = ti.Vector([0.0, 0.0])
@@ -380,57 +425,41 @@ def voxel_side(body: ti.template(), st: ti.template(), v, g, e):
         ea, eb = row(st.x, ia), row(st.x, ib)
         surface = body.surf[v, e] != 0
     else:
-        ea, eb, surface = ground_side(g, e)
+        ea, eb, surface = terrain_side(terrain, g, e)
     return ea, eb, surface, ia, ib
 
 
 @ti.func
-def ground_side(g, e):
-    """Side e of ground cell g: (start, end, is_surface)."""
-    start, stop = 0, 3
-    if e < 3:
-        start, stop = e, e + 1
-    elif g == 0:
-        start, stop = 3, 0
-    surface = True
-    if e == 1:
-        surface = g == c.GROUND_CELLS - 1
-    elif e == 3:
-        surface = g == 0
-    return ground_corner(g, start), ground_corner(g, stop), surface
-
-
-@ti.func
 def point_contact(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
-                  p, x, main_v, k, main_g, ref_v, ref_g, repeat):
-    """EvoGym's contact of corner k (robot point p, or a ground point at x when p < 0) of a
-    main voxel (robot voxel main_v, or ground cell main_g when main_v < 0) with a reference
-    voxel (robot voxel ref_v, or ground cell ref_g when ref_v < 0).
+                  terrain: ti.template(), p, x, main_v, k, main_g, ref_v, ref_g, repeat):
+    """EvoGym's contact of corner k (robot point p, or a terrain point at x when p < 0) of a
+    main voxel (robot voxel main_v, or terrain voxel main_g when main_v < 0) with a reference
+    voxel (robot voxel ref_v, or terrain voxel ref_g when ref_v < 0).
 
     If x is inside the reference voxel, the reference's surface sides that cross one of the
     two main-voxel sides meeting at x are candidates; the nearest (first on ties) carries the
     contact force. Forces go to robot points only, `repeat` times; a record struct `rec` also
     receives the contact.
     """
-    if point_in_voxel(x, voxel_corner(body, st, ref_v, ref_g, 0),
-                      voxel_corner(body, st, ref_v, ref_g, 1),
-                      voxel_corner(body, st, ref_v, ref_g, 2),
-                      voxel_corner(body, st, ref_v, ref_g, 3)):
+    if point_in_voxel(x, voxel_corner(body, st, terrain, ref_v, ref_g, 0),
+                      voxel_corner(body, st, terrain, ref_v, ref_g, 1),
+                      voxel_corner(body, st, terrain, ref_v, ref_g, 2),
+                      voxel_corner(body, st, terrain, ref_v, ref_g, 3)):
         side1 = 0 if k < 2 else 2                 # the two main sides meeting at corner k
         side2 = 3 if k == 0 or k == 3 else 1
-        m1a, m1b, _s1, _a1, _b1 = voxel_side(body, st, main_v, main_g, side1)
-        m2a, m2b, _s2, _a2, _b2 = voxel_side(body, st, main_v, main_g, side2)
+        m1a, m1b, _s1, _a1, _b1 = voxel_side(body, st, terrain, main_v, main_g, side1)
+        m2a, m2b, _s2, _a2, _b2 = voxel_side(body, st, terrain, main_v, main_g, side2)
         best = -1
         best_d = 0.0
         for e in range(4):
-            ea, eb, surface, _ia, _ib = voxel_side(body, st, ref_v, ref_g, e)
+            ea, eb, surface, _ia, _ib = voxel_side(body, st, terrain, ref_v, ref_g, e)
             if surface and (segments_intersect(m1a, m1b, ea, eb)
                             or segments_intersect(m2a, m2b, ea, eb)):
                 d = line_distance(x, ea, eb)
                 if best < 0 or d < best_d:
                     best, best_d = e, d
         if best >= 0:
-            ea, eb, _s, ia, ib = voxel_side(body, st, ref_v, ref_g, best)
+            ea, eb, _s, ia, ib = voxel_side(body, st, terrain, ref_v, ref_g, best)
             if ti.static(recording(rec)):
                 record_contact(rec, p, main_g * 4 + k, ia, ib, ref_g * 4 + best, repeat)
             zero = ti.Vector([0.0, 0.0])
@@ -457,13 +486,13 @@ CONTACT_INTS = 6         # a recorded contact: see record_contact
 
 
 @ti.func
-def record_contact(rec: ti.template(), p, ground_point, ia, ib, ground_side_id, repeat):
+def record_contact(rec: ti.template(), p, terrain_point, ia, ib, terrain_side_id, repeat):
     """Append a contact to rec.ids (rec.n counts past the capacity, so overflow is visible):
-    (robot point p, or -1 and ground point 4 * cell + corner; reference side endpoints ia, ib,
-    or -1, -1 and ground side 4 * cell + side; repeat count). Identifiers only: positions,
+    (robot point p, or -1 and terrain point 4 * voxel + corner; reference side endpoints ia, ib,
+    or -1, -1 and terrain side 4 * voxel + side; repeat count). Identifiers only: positions,
     depth and forces are re-evaluated from them."""
     if rec.n < rec.ids.n:
-        rec.ids[rec.n, 0], rec.ids[rec.n, 1] = p, ground_point
+        rec.ids[rec.n, 0], rec.ids[rec.n, 1] = p, terrain_point
         rec.ids[rec.n, 2], rec.ids[rec.n, 3] = ia, ib
-        rec.ids[rec.n, 4], rec.ids[rec.n, 5] = ground_side_id, repeat
+        rec.ids[rec.n, 4], rec.ids[rec.n, 5] = terrain_side_id, repeat
     rec.n += 1

@@ -1,0 +1,138 @@
+"""What an evaluator needs from a task (`Task`), and the one episode tally every task shares.
+
+A task is brax's `Env` without the physics: the world it runs in (`terrain`, loaded by the
+simulator like the bodies), what a controller observes, and each env step's reward and
+termination, read from the simulated state. The simulator never sees a task; the evaluators
+(`voxtaichi.rollout`, `voxtaichi.autograd.episode`, `voxtaichi.gym`) take one, Walker-v0
+(`voxtaichi.tasks.walker.WALKER`) by default. Rewards are functions of the centre of mass as
+EvoGym reports it, so a task is written once for NumPy arrays and torch tensors.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+
+from voxtaichi.tasks.arrays import center_of_mass, namespace
+from voxtaichi.terrain import Terrain
+
+
+class StepOutcome(NamedTuple):
+    """A task's verdict on one env step of every robot.
+
+    Attributes:
+        reward: float [N] (array or tensor, like the centre of mass given).
+        terminated: bool [N] NumPy: the step ended the episode.
+        carry: what the task keeps between steps ([N, ...] like the reward, or None).
+        info: dict of NumPy [N] arrays describing the step (e.g. Walker's `reached_goal`).
+    """
+
+    reward: Any
+    terminated: np.ndarray
+    carry: Any
+    info: dict
+
+
+class Task(Protocol):
+    """A task: its world, its observation, and its reward and termination per env step.
+
+    Attributes:
+        terrain: the fixed voxels the robots move on (`voxtaichi.terrain.Terrain`).
+    """
+
+    terrain: Terrain
+
+    def observation_dim(self, n_points: int) -> int:
+        """Width of the observation of a robot with `n_points` points."""
+
+    def observation(self, positions, velocities, n_points: np.ndarray, obs_dim: int | None = None):
+        """Observations [N, obs_dim] (zero-padded) from internal positions and velocities
+        [N, P, 2]; `n_points` int [N] real points per row."""
+
+    def start(self, com):
+        """The carry at the start of an episode, from the centre of mass [N, 2] (None if the
+        task keeps nothing)."""
+
+    def step(self, com_before, com_after, unstable: np.ndarray, carry) -> StepOutcome:
+        """One env step's outcome from the centre of mass [N, 2] before and after it;
+        `unstable` bool [N]: EvoGym's instability test stopped the step (the robot did not
+        move)."""
+
+
+class Episodes:
+    """Episodes of `task` for a batch of robots, advanced one env step at a time.
+
+    The one place where an env step's outcome is tallied: positions reported after the step
+    (unchanged where EvoGym found it unstable), centre of mass, the task's reward, carry and
+    termination, fitness and the per-control-step penalty. Robots that terminated are frozen.
+    Works on NumPy arrays and on torch tensors alike (fitness then backpropagates).
+
+    Args:
+        task: the task that scores the episodes.
+        positions: float [N, P, 2] internal positions at the start.
+        n_points: int [N] real points per robot.
+
+    Attributes:
+        positions: float [N, P, 2] internal positions as last reported.
+        com: float [N, 2] centre of mass as last reported.
+        carry: the task's carry as of each robot's last live step.
+        fitness: float64 [N] rewards so far minus the control penalties.
+        live: bool [N] (NumPy) robots whose episode has not terminated.
+        env_steps: int64 [N] (NumPy) env steps each robot has taken.
+    """
+
+    def __init__(self, task: Task, positions, n_points: np.ndarray):
+        self.task = task
+        self.ops = namespace(positions)
+        self.n_points = np.asarray(n_points)
+        self.positions = positions
+        self.com = center_of_mass(positions, self.n_points)
+        self.carry = task.start(self.com)
+        self.fitness = self.ops.zeros(len(self.n_points), positions, np.float64)
+        self.live = np.ones(len(self.n_points), dtype=bool)
+        self.env_steps = np.zeros(len(self.n_points), dtype=np.int64)
+
+    def step(self, new_positions, completed: np.ndarray):
+        """Tally one env step of every live robot.
+
+        Args:
+            new_positions: float [N, P, 2] internal positions after the step (ignored where
+                the step did not complete).
+            completed: bool [N] the step ran to its end (EvoGym's instability test did not
+                stop it).
+
+        Returns:
+            (reward float [N], live_before bool [N], terminated bool [N]): the step's reward
+            (meaningful where live_before) and which robots it ended.
+        """
+        ops, alive = self.ops, self.live.copy()
+        completed = np.asarray(completed, dtype=bool)
+        positions = ops.where(ops.asarray(completed, new_positions)[:, None, None],
+                              new_positions, self.positions)
+        com_after = center_of_mass(positions, self.n_points)
+        outcome = self.task.step(self.com, com_after, ~completed, self.carry)
+        reward = outcome.reward
+        live = ops.asarray(alive, reward)
+        self.fitness = ops.where(live, self.fitness + reward, self.fitness)
+        self.positions = ops.where(live[:, None, None], positions, self.positions)
+        self.com = ops.where(live[:, None], com_after, self.com)
+        if outcome.carry is not None:
+            shape = (-1,) + (1,) * (outcome.carry.ndim - 1)
+            self.carry = ops.where(live.reshape(shape), outcome.carry, self.carry)
+        self.env_steps += alive
+        ended = alive & outcome.terminated
+        self.live = alive & ~outcome.terminated
+        return reward, alive, ended
+
+    def detach(self):
+        """Cut the torch graph at the current positions, centre of mass and carry (truncated
+        backpropagation through time; the fitness so far keeps its graph)."""
+        self.positions, self.com = self.positions.detach(), self.com.detach()
+        if self.carry is not None:
+            self.carry = self.carry.detach()
+
+    def end_control_step(self, in_control: np.ndarray, penalty: float):
+        """Subtract `penalty` from every robot that was live when the control step began."""
+        live = self.ops.asarray(in_control, self.fitness)
+        self.fitness = self.ops.where(live, self.fitness - penalty, self.fitness)

@@ -1,0 +1,130 @@
+"""The world a robot moves in, as data: EvoGym's fixed voxels (ground, steps, holes, walls).
+
+EvoGym builds a world from objects, each a grid of voxels; an object of FIXED voxels never moves
+and serves only as contact geometry: robot points inside its voxels, and its corners inside
+robot voxels, get EvoGym's penalty contact (`../shared/PHYSICS.md`, sections 1, 2 and 5). A
+`Terrain` lists such objects; `Terrain.flat()`, Walker-v0's 100 x 1 ground, is the default
+everywhere. The simulator loads a terrain's arrays (`Terrain.arrays`) into Taichi ndarrays, as
+it loads bodies, so every terrain runs on the same compiled kernels.
+
+Walker-v0's ground is the only terrain compared with EvoGym recordings; on others the contacts
+are EvoGym's, summed in this simulator's order (robot surface voxels, then terrain voxels by
+column), which EvoGym's box trees (PHYSICS.md section 10) may not follow to the last bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from voxtaichi.physics import constants as c
+
+
+@dataclasses.dataclass(frozen=True)
+class FixedObject:
+    """One EvoGym object of FIXED voxels.
+
+    Attributes:
+        col, row: world cell of the grid's bottom-left corner (both >= 0).
+        cells: rows of 0/1, top row first (like a body); 4-adjacent voxels of one object are
+            connected (the side they share is interior), voxels of different objects are not.
+    """
+
+    col: int
+    row: int
+    cells: tuple[tuple[int, ...], ...]
+
+    def __post_init__(self):
+        cells = tuple(tuple(int(bool(v)) for v in r) for r in self.cells)
+        object.__setattr__(self, "cells", cells)
+        if not cells or len({len(r) for r in cells}) != 1 or not any(map(any, cells)):
+            raise ValueError("a fixed object needs a rectangular grid with at least one voxel")
+        if self.col < 0 or self.row < 0:
+            raise ValueError(f"fixed objects lie at cells >= 0, got ({self.col}, {self.row})")
+
+    @classmethod
+    def box(cls, col: int, row: int, width: int, height: int) -> "FixedObject":
+        """A solid width x height rectangle with its bottom-left cell at (col, row)."""
+        return cls(col, row, ((1,) * width,) * height)
+
+
+@dataclasses.dataclass(frozen=True)
+class TerrainArrays:
+    """A terrain as the simulator loads it, its voxels sorted by column.
+
+    Attributes:
+        corners: float [V, 4, 2] corner positions (TL, TR, BR, BL), EvoGym's expressions
+            (0.1 gx + c 0.1, (0.1 gy + H 0.1) - r 0.1) evaluated in the simulator's precision.
+        surface: int32 [V, 4] whether each side (top, right, bottom, left) is a surface side.
+        columns: int32 [W + 1]: the voxels of world column k are columns[k] .. columns[k+1] - 1.
+        bounds: float [4] (min x, min y, max x, max y) of all voxels.
+        cells: int32 [V, 2] world cell (col, row) of each voxel.
+    """
+
+    corners: np.ndarray
+    surface: np.ndarray
+    columns: np.ndarray
+    bounds: np.ndarray
+    cells: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Terrain:
+    """The fixed voxels of a world (EvoGym's FIXED objects); see the module docstring."""
+
+    objects: tuple[FixedObject, ...]
+
+    def __post_init__(self):
+        object.__setattr__(self, "objects", tuple(self.objects))
+        if not self.objects:
+            raise ValueError("a terrain needs at least one fixed object")
+
+    @classmethod
+    def flat(cls, length: int = c.GROUND_CELLS) -> "Terrain":
+        """Walker-v0's ground: `length` x 1 fixed voxels with their bottom-left at cell (0, 0)."""
+        return cls((FixedObject.box(0, 0, length, 1),))
+
+    @classmethod
+    def from_heights(cls, heights, col: int = 0) -> "Terrain":
+        """One object whose column k, from world column `col` on, is heights[k] voxels tall
+        (0: a hole down to the plane y = 0): steps, holes and walls in one profile."""
+        heights = [int(h) for h in heights]
+        top = max(heights)
+        return cls((FixedObject(col, 0, tuple(tuple(int(h >= top - r) for h in heights)
+                                              for r in range(top))),))
+
+    def plus(self, *objects: FixedObject) -> "Terrain":
+        """This terrain with more fixed objects (unconnected to the others)."""
+        return Terrain(self.objects + tuple(objects))
+
+    def arrays(self, dtype=np.float64) -> TerrainArrays:
+        """The voxels as the simulator loads them, in precision `dtype`."""
+        real = np.dtype(dtype).type
+        cs = real(c.VOXEL_SIZE)
+        corners, surface, cells = [], [], []
+        for obj in self.objects:
+            grid = np.array(obj.cells, dtype=bool)
+            n_rows, n_cols = grid.shape
+            filled = np.pad(grid, 1)
+            y_top = real(obj.row) * cs + real(n_rows) * cs
+            for r, k in zip(*np.nonzero(grid)):
+                xs = [real(obj.col) * cs + real(k + dc) * cs for dc in (0, 1, 1, 0)]
+                ys = [y_top - real(r + dr) * cs for dr in (0, 0, 1, 1)]
+                corners.append(np.stack([xs, ys], axis=1))
+                # neighbours across top, right, bottom, left (padded grid: cell r, k at r+1, k+1)
+                surface.append([not filled[r, k + 1], not filled[r + 1, k + 2],
+                                not filled[r + 2, k + 1], not filled[r + 1, k]])
+                cells.append((obj.col + k, obj.row + n_rows - 1 - r))
+        cells = np.array(cells, dtype=np.int32)
+        order = np.argsort(cells[:, 0], kind="stable")
+        corners = np.array(corners, dtype=real)[order]
+        cells = cells[order]
+        columns = np.searchsorted(cells[:, 0], np.arange(cells[:, 0].max() + 2)).astype(np.int32)
+        bounds = np.array([corners[:, 0, 0].min(), corners[:, 3, 1].min(),
+                           corners[:, 1, 0].max(), corners[:, 0, 1].max()], dtype=real)
+        return TerrainArrays(corners, np.array(surface, dtype=np.int32)[order], columns, bounds,
+                             cells)
+
+
+FLAT = Terrain.flat()
