@@ -73,7 +73,7 @@ def main(argv=None) -> int:
             print(result.stderr[-2000:])
             return 1
     (args.out / "digests.json").write_text(json.dumps(digests(args.out), indent=1))
-    print(f"{len(digests(args.out))} files digested into {args.out / 'digests.json'}")
+    print(f"{len(json.loads((args.out / 'digests.json').read_text()))} files digested into {args.out / 'digests.json'}")
     return 0
 
 

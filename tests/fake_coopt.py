@@ -1,15 +1,25 @@
 """Co-optimization records without a simulator, for testing the analyses.
 
-A toy model of fragile co-adaptation: an individual is a body and a controller "quality" q;
-its fitness is lo + (T(body) - lo) * q. A body mutation keeps the controller but multiplies q
-by 0.6 (the controller fits the new body badly); a brain mutation moves q by N(0, 0.05²)
-(clipped to [0, 1.15], so runs can beat the landscape). Selection is the real one
-(``evo.selection``), and the records follow issue 11's pool table exactly, in the provisional
-directory layout that ``analysis.inputs`` reads.
+The records are written by the real driver (``evo.coopt_driver.run_coopt``) running the real
+co-optimizers (``evo.coopt``: variation, selection, ages, archive, records); only the
+evaluator is a toy (``ToyEvaluator``) standing in for the simulator. morph-only looks its
+fitness up in a landscape directory, as it always does.
+
+The toy is a model of fragile co-adaptation. Each body b has a fixed random unit direction
+d_b in controller space; a controller w fits b by its projection w . d_b, and the fitness is
+
+    lo + (T(b) - lo) * q,   q = 0.575 * (1 + tanh(w . d_b / 0.5))   (q in (0, 1.15))
+
+with T the landscape values and lo their minimum. A fresh controller has q near 0.575; brain
+mutations (N(0, 0.1^2) on every weight) move w . d_b by N(0, 0.1^2), so selection climbs q
+on a body; a body mutation keeps the controller, whose projection on the new body's direction
+is no better than chance, so q falls back (the controller fits the new body badly). q can
+exceed 1, so runs can beat the landscape (the landscape update has something to raise).
 """
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -18,107 +28,108 @@ import pyarrow as pa
 
 from evo import coopt_records as rec, store
 from evo.population import MUTATIONS
+from voxtaichi.morphology import bodies_from_ids, count_materials, morphology_ids
 
-from evo.selection import coopt_select, map_elites_select
-from voxtaichi.morphology import bodies_from_ids, count_materials, neighbours
+POOL_ROW_KEYS = ("algorithm", "generation", "slot", "uid", "parent_uid", "body_id", "mutation", "age",
+                 "fitness", "cell", "selected")
+Q_MAX = 1.15
+PROJECTION_SCALE = 0.5
 
 
-class _Run:
-    def __init__(self, algorithm, landscape_ids, values, grid, rng, body=None, exact=False):
-        self.algorithm, self.ids, self.values, self.grid, self.rng = algorithm, landscape_ids, values, grid, rng
-        self.exact = exact or algorithm == "morph-only"
-        self.lo = float(np.nanmin(values))
-        self.next_uid = 0
-        self.rows = []
-        self.fixed_body = body
-        counts = count_materials(bodies_from_ids(landscape_ids, grid))
-        self.cell_of = dict(zip(landscape_ids.tolist(),
-                                (counts["n_active"] * 100 + counts["n_passive"]).tolist()))
-        keys = sorted(set(self.cell_of.values()))
-        self.cell_index = {k: i for i, k in enumerate(keys)}
-        self.n_cells = len(keys)
+class ToyEvaluator:
+    """``evaluate(bodies, weights, precision, arch) -> {"fitness", "env_steps"}`` (the
+    ``evo.evaluators`` contract: row i answers row i alone, deterministically).
 
-    def fitness(self, body, q):
-        t = self.values[np.searchsorted(self.ids, body)]
-        return t if self.exact else self.lo + (t - self.lo) * q
+    Args:
+        ids: the landscape's morphology ids.
+        values: T, the landscape's fitness of each.
+        exact: fitness is T(body) itself, whatever the controller.
+        seed: draws the bodies' directions (one toy world for every algorithm by default).
+    """
 
-    def new(self, body, q, parent, mutation, age):
-        uid = self.next_uid
-        self.next_uid += 1
-        return dict(uid=uid, parent_uid=parent, body_id=int(body), q=float(q), mutation=mutation,
-                    age=int(age), fitness=float(self.fitness(body, q)),
-                    cell=self.cell_index[self.cell_of[int(body)]] if self.algorithm == "map-elites" else -1)
+    version = 1
 
-    def random(self):
-        body = self.fixed_body if self.fixed_body is not None else int(self.rng.choice(self.ids))
-        return self.new(body, self.rng.uniform(0.3, 0.7), -1, "random", 0)
+    def __init__(self, ids, values, exact: bool = False, seed: int = 0):
+        order = np.argsort(np.asarray(ids, np.int64), kind="stable")
+        self.ids = np.asarray(ids, np.int64)[order]
+        self.values = np.asarray(values, np.float64)[order]
+        self.lo = float(np.nanmin(self.values))
+        self.exact, self.seed = exact, seed
+        self._directions: dict[tuple[int, int], np.ndarray] = {}
 
-    def offspring(self, parent):
-        kind = {"morph-only": "body", "control-only": "brain"}.get(self.algorithm)
-        kind = kind or ("body" if self.rng.random() < 0.5 else "brain")
-        if kind == "body":
-            offsets, nb = neighbours([parent["body_id"]], self.grid)
-            body, q = int(self.rng.choice(nb)), parent["q"] * 0.6
-            age = 0 if self.algorithm == "mip" else parent["age"]
-        else:
-            body, q = parent["body_id"], float(np.clip(parent["q"] + self.rng.normal(0, 0.05), 0, 1.15))
-            age = parent["age"]
-        return self.new(body, q, parent["uid"], kind, age)
+    def landscape_value(self, body_ids) -> np.ndarray:
+        """T of each body."""
+        body_ids = np.asarray(body_ids, np.int64)
+        index = np.minimum(np.searchsorted(self.ids, body_ids), len(self.ids) - 1)
+        if not np.array_equal(self.ids[index], body_ids):
+            raise ValueError(f"bodies not in the toy landscape: {body_ids[self.ids[index] != body_ids][:5]}")
+        return self.values[index]
 
-    def record(self, generation, pool, selected):
-        for slot, (ind, sel) in enumerate(zip(pool, selected)):
-            self.rows.append(dict(algorithm=self.algorithm, generation=generation, slot=slot,
-                                  **{k: v for k, v in ind.items() if k != "q"}, selected=bool(sel)))
+    def direction(self, body_id: int, n_weights: int) -> np.ndarray:
+        key = (int(body_id), n_weights)
+        if key not in self._directions:
+            d = np.random.default_rng([self.seed, int(body_id)]).standard_normal(n_weights)
+            self._directions[key] = d / np.linalg.norm(d)
+        return self._directions[key]
+
+    def quality(self, body_ids, weights) -> np.ndarray:
+        """q of each (body, controller) row."""
+        weights = np.asarray(weights, np.float64)
+        directions = np.array([self.direction(b, weights.shape[1]) for b in body_ids]).reshape(weights.shape)
+        projection = np.einsum("ij,ij->i", weights, directions)
+        return 0.5 * Q_MAX * (1 + np.tanh(projection / PROJECTION_SCALE))
+
+    def __call__(self, bodies, weights, precision="f64", arch="cpu") -> dict:
+        body_ids = morphology_ids(bodies)
+        t = self.landscape_value(body_ids)
+        fitness = t.copy() if self.exact else self.lo + (t - self.lo) * self.quality(body_ids, weights)
+        return {"fitness": fitness, "env_steps": np.full(len(body_ids), 500, np.int64)}
+
+
+def _quiet_coopt(config, out_dir, evaluate) -> Path:
+    from evo.coopt_driver import run_coopt
+
+    run_coopt(config, out_dir, evaluate=evaluate, episodes_per_s=1.0, progress=False, log=lambda _: None)
+    return Path(out_dir)
+
+
+def _config(algorithm, grid, generations, pop, runs, seed, body, landscape):
+    from evo.coopt import CooptConfig
+
+    return CooptConfig(algorithm, grid=grid, pop_size=pop, generations=generations, n_runs=runs, seed=seed,
+                       morphology=None if body is None else int(body),
+                       landscape=None if landscape is None else str(landscape))
 
 
 def fake_run(algorithm: str, landscape_ids, values, grid, generations: int, pop: int, seed: int,
              body: int | None = None, exact: bool = False) -> list[dict]:
-    """Pool rows (dicts) of one run of ``algorithm`` on landscape values T (fitness = T(body)
-    exactly with ``exact``, as morphology-only evolution always has)."""
-    run = _Run(algorithm, np.asarray(landscape_ids), np.asarray(values, float), grid,
-               np.random.default_rng(seed), body, exact)
-    initial = [run.random() for _ in range(pop)]
-    for ind in initial:
-        ind["mutation"] = "initial"
-    if algorithm == "map-elites":
-        occupant = map_elites_select([i["cell"] for i in initial], [i["fitness"] for i in initial], run.n_cells)
-        kept = sorted(int(k) for k in occupant if k >= 0)
-        run.record(0, initial, [k in kept for k in range(len(initial))])
-        population = [initial[k] for k in kept]
-    else:
-        run.record(0, initial, [True] * pop)
-        population = initial
-    for g in range(1, generations + 1):
-        if algorithm == "map-elites":
-            children = [run.offspring(p) for p in population] + [run.random()]
-            pool = population + children
-            occupant = map_elites_select([i["cell"] for i in pool], [i["fitness"] for i in pool],
-                                         run.n_cells, len(population))
-            kept = sorted(int(k) for k in occupant if k >= 0)
-        else:
-            for p in population:
-                p["age"] += 1
-            pool = population + [run.offspring(p) for p in population] + [run.random()]
-            kept = coopt_select([i["fitness"] for i in pool], [i["age"] for i in pool], pop).tolist()
-        run.record(g, [dict(i) for i in pool], [k in kept for k in range(len(pool))])
-        population = [pool[k] for k in kept]
-    return run.rows
+    """Pool rows (dicts, the keys of ``POOL_ROW_KEYS``) of run 0 of ``algorithm`` with
+    ``generations`` generations, the initial one included (generations 0..generations-1), on
+    landscape values T: the real co-optimizer, the toy evaluator (fitness = T(body) exactly
+    with ``exact``; morph-only looks T up, as it always does)."""
+    with tempfile.TemporaryDirectory(prefix="fake-coopt-") as tmp:
+        tmp = Path(tmp)
+        landscape = (_write_landscape(tmp / "landscape", grid, landscape_ids, values)
+                     if algorithm == "morph-only" else None)
+        out = _quiet_coopt(_config(algorithm, grid, generations, pop, 1, seed, body, landscape), tmp / "records",
+                           ToyEvaluator(landscape_ids, values, exact=exact))
+        pool = rec.load_pool(out)
+    return pool[list(POOL_ROW_KEYS)].to_dict("records")
 
 
 def write_fake_records(out_dir, algorithm: str, landscape_ids, values, grid, generations: int = 40,
-                       pop: int = 6, runs: int = 3, seed: int = 0, body: int | None = None) -> Path:
-    """Writes one provisional coopt records directory (manifest, pool, champions, body_best)."""
+                       pop: int = 6, runs: int = 3, seed: int = 0, body: int | None = None,
+                       landscape=None) -> Path:
+    """Runs ``cli.py coopt``'s driver into ``out_dir``: ``runs`` runs of ``generations``
+    generations (the initial one included, as coopt counts them) with the toy evaluator on T =
+    ``values``. morph-only reads ``landscape`` (a landscape directory of these values; None
+    writes one beside ``out_dir``)."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    frames = []
-    for r in range(runs):
-        rows = fake_run(algorithm, landscape_ids, values, grid, generations, pop, seed * 1000 + r, body)
-        frame = pd.DataFrame(rows)
-        frame.insert(1, "run", r)
-        frames.append(frame)
-    pool = pd.concat(frames, ignore_index=True)
-    write_frames(out_dir, algorithm, pool, grid, pop=pop, generations=generations + 1, seed=seed)  # the initial one counts
-    return out_dir
+    if algorithm == "morph-only" and landscape is None:
+        landscape = _write_landscape(out_dir.with_name(out_dir.name + "-landscape"), grid, landscape_ids, values)
+    config = _config(algorithm, grid, generations, pop, runs, seed, body,
+                     landscape if algorithm == "morph-only" else None)
+    return _quiet_coopt(config, out_dir, ToyEvaluator(landscape_ids, values))
 
 
 def champions_of(pool: pd.DataFrame) -> pd.DataFrame:
@@ -145,8 +156,8 @@ def _fake_controllers(algorithm: str, n: int, grid: str) -> np.ndarray:
 
 
 def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None, **config) -> Path:
-    """Writes given frames as ``cli.py coopt`` records (``evo.coopt_records``); champions and
-    body_best are derived from the pool when None."""
+    """Writes given (hand-made) frames as ``cli.py coopt`` records (``evo.coopt_records``);
+    champions and body_best are derived from the pool when None."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     champions = champions_of(pool) if champions is None else champions
@@ -171,39 +182,52 @@ def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None,
     return out_dir
 
 
-def write_fake_landscape(out_dir, grid: str = "2x2", generations: int = 12, seed: int = 0) -> Path:
-    """A landscape directory over every viable body of ``grid`` with made-up fitness: a
-    body's value is a random walk over generations that ends at its best_fitness."""
+def _write_landscape(out_dir, grid: str, ids, best, trajectories=None, seed: int = 0) -> Path:
+    """A landscape directory (``evo.records``) of the given bodies and best_fitness; the
+    trajectories default to one generation at the best value."""
     from evo import records
-    from voxtaichi.morphology import enumerate_viable
 
-    rng = np.random.default_rng(seed)
-    ids = enumerate_viable(grid)
+    ids, best = np.asarray(ids, np.int64), np.asarray(best, np.float64)
+    order = np.argsort(ids, kind="stable")
+    ids, best = ids[order], best[order]
+    trajectories = best[:, None] if trajectories is None else np.asarray(trajectories)[order]
     counts = count_materials(bodies_from_ids(ids, grid))
-    best = np.round(-5 + 6 * rng.beta(1.2, 4, len(ids)), 6)
-    steps = rng.exponential(1, (len(ids), generations))
-    traj = -5 + (best[:, None] + 5) * np.cumsum(steps, 1) / steps.sum(1, keepdims=True)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     records.write_manifest(out_dir, {"kind": "sweep", "grid": grid, "n_morphologies": len(ids)})
     table = records.landscape_table(morphology_ids=ids, grid=grid, n_active=counts["n_active"],
                                     n_passive=counts["n_passive"], best_fitness=best,
-                                    fitness_per_generation=traj, seed=seed)
+                                    fitness_per_generation=trajectories, seed=seed)
     records.write_table_atomic(table, out_dir / records.chunk_name(0, len(ids)))
     return out_dir
 
 
+def write_fake_landscape(out_dir, grid: str = "2x2", generations: int = 12, seed: int = 0) -> Path:
+    """A landscape directory over every viable body of ``grid`` with made-up fitness: a
+    body's value is a random walk over generations that ends at its best_fitness."""
+    from voxtaichi.morphology import enumerate_viable
+
+    rng = np.random.default_rng(seed)
+    ids = enumerate_viable(grid)
+    best = np.round(-5 + 6 * rng.beta(1.2, 4, len(ids)), 6)
+    steps = rng.exponential(1, (len(ids), generations))
+    traj = -5 + (best[:, None] + 5) * np.cumsum(steps, 1) / steps.sum(1, keepdims=True)
+    return _write_landscape(out_dir, grid, ids, best, traj, seed)
+
+
 def write_fake_study(root, grid: str = "2x2", generations: int = 40, runs: int = 4, seed: int = 0,
                      control_bodies: int = 2) -> tuple[Path, list[Path]]:
-    """A fake landscape and records of the three co-optimizers and the two treatments (on the
-    landscape's best bodies): (landscape dir, record dirs)."""
+    """A fake landscape and records of the three co-optimizers, morph-only on that landscape
+    and control-only on its ``control_bodies`` best bodies, each of ``generations``
+    generations (the initial one included): (landscape dir, record dirs)."""
     from evo import records as rec
 
     root = Path(root)
     land = write_fake_landscape(root / "landscape", grid, seed=seed)
     frame = rec.load_landscape(land, columns=["morphology_id", "best_fitness"])
     ids, values = frame.morphology_id.to_numpy(), frame.best_fitness.to_numpy()
-    dirs = [write_fake_records(root / a, a, ids, values, grid, generations, pop=6, runs=runs, seed=seed + k)
+    dirs = [write_fake_records(root / a, a, ids, values, grid, generations, pop=6, runs=runs, seed=seed + k,
+                               landscape=land)
             for k, a in enumerate(("afpo", "map-elites", "mip", "morph-only"))]
     top = ids[np.argsort(-values, kind="stable")[:control_bodies]]
     for k, body in enumerate(top):

@@ -112,7 +112,8 @@ def test_counterfactual_is_perfect_when_fitness_is_T():
     numbers = cs.counterfactual_numbers(land, land.initial, _records(*sets))
     for algorithm, entry in numbers["algorithms"].items():
         assert entry["mean_accuracy"] == 1.0 and entry["mean_accuracy_body"] == 1.0, algorithm
-        assert entry["replay_check"]["reproduced"] == entry["replay_check"]["generations"] == 20
+        # generations 0..19: the selections of 1..19 replay
+        assert entry["replay_check"]["reproduced"] == entry["replay_check"]["generations"] == 19
 
 
 def test_counterfactual_replays_simulated_records():
@@ -122,8 +123,8 @@ def test_counterfactual_replays_simulated_records():
             for a in ("afpo", "mip", "map-elites")]
     numbers = cs.counterfactual_numbers(land, land.initial, _records(*sets))
     for entry in numbers["algorithms"].values():
-        assert entry["replay_check"] == {"generations": 30, "reproduced": 30}
-        assert 0 < entry["mean_accuracy"] < 1 and len(entry["accuracy"]) == 30
+        assert entry["replay_check"] == {"generations": 29, "reproduced": 29}  # generations 1..29
+        assert 0 < entry["mean_accuracy"] < 1 and len(entry["accuracy"]) == 29
 
 
 def test_fitness_change_hand_made():

@@ -128,8 +128,44 @@ def _with_fitness(source, out, fitness):
     return out
 
 
-def test_compare_landscapes_measures_gain_and_rank_agreement(land_dir, tmp_path):
+def _drawn_figures(monkeypatch) -> list:
+    """Every matplotlib Figure the analyses save from now on, in order (before it is written)."""
+    from analysis import figures
+    drawn, save = [], figures.save
+
+    def recording_save(fig, path):
+        drawn.append(fig)
+        return save(fig, path)
+    monkeypatch.setattr(figures, "save", recording_save)
+    return drawn
+
+
+def _check_comparison_figure(fig, a, b, n, labels):
+    """The scatter of b against a and the histogram of the gains, against the inputs and the JSON."""
+    import matplotlib.collections as mcoll
+    left, right = fig.axes
+    dots = {c.get_label(): np.asarray(c.get_offsets(), float) for c in left.collections
+            if isinstance(c, mcoll.PathCollection)}
+    top = dots.pop(f"top {n['top_fraction']:.0%} of either")
+    every = np.vstack([dots.pop("bodies"), top])
+    assert not dots and len(every) == n["n_bodies"] == len(a)
+    drawn_pairs = every[np.lexsort((every[:, 1], every[:, 0]))]
+    pairs = np.c_[a, b][np.lexsort((b, a))]
+    np.testing.assert_array_equal(drawn_pairs, pairs)                # one dot (a, b) per body
+    assert len(top) == n["spearman_top_union"]["n"]
+    assert left.get_xlabel().startswith(f"{labels[0]}: ") and left.get_ylabel() == labels[1]
+    assert f"Spearman {n['spearman_all']['rho']:.3f} (all)" in left.get_title()
+    counts, edges = np.histogram(b - a, bins=40)
+    np.testing.assert_allclose([p.get_height() for p in right.patches], counts)
+    np.testing.assert_allclose([p.get_x() for p in right.patches], edges[:-1])
+    vertical = sorted(line.get_xdata()[0] for line in right.lines)
+    np.testing.assert_allclose(vertical, sorted([0.0, n["median_gain"]]))
+    assert right.get_title() == f"{n['share_improved']:.0%} of {n['n_bodies']} bodies improved"
+
+
+def test_compare_landscapes_measures_gain_and_rank_agreement(land_dir, tmp_path, monkeypatch):
     from analysis.landscape_compare import compare_landscapes
+    drawn = _drawn_figures(monkeypatch)
     a = records.load_landscape(land_dir, columns=["morphology_id", "best_fitness"])["best_fitness"].to_numpy()
     gain = np.where(np.arange(len(a)) % 4 == 0, -0.1, 0.3)  # 3 of 4 bodies improve by 0.3
     b_dir = _with_fitness(land_dir, tmp_path / "b", a + gain)
@@ -141,7 +177,11 @@ def test_compare_landscapes_measures_gain_and_rank_agreement(land_dir, tmp_path)
     monotone = compare_landscapes(land_dir, _with_fitness(land_dir, tmp_path / "c", 2 * a + 1), tmp_path / "out")
     assert monotone.numbers["spearman_all"]["rho"] == pytest.approx(1.0)
     assert monotone.numbers["spearman_top_by_a"]["rho"] == pytest.approx(1.0)
-    assert (tmp_path / "out" / "compare.json").exists() and result.figures[0].stat().st_size > 5_000
+    assert (tmp_path / "out" / "compare.json").exists() and result.figures[0].exists()
+    assert len(drawn) == 2                                     # one figure per comparison
+    written = json.loads((tmp_path / "out" / "compare.json").read_text())  # the second's numbers
+    _check_comparison_figure(drawn[0], a, a + gain, n, ("A", "B"))
+    _check_comparison_figure(drawn[1], a, 2 * a + 1, written, ("land", "c"))
     other = write_fake_landscape(tmp_path / "other", "2x3", generations=3)
     with pytest.raises(ValueError, match="hold different bodies"):
         compare_landscapes(land_dir, other, tmp_path / "out")

@@ -5,11 +5,19 @@ import os
 import shutil
 import subprocess
 import sys
+from fractions import Fraction
 from pathlib import Path
 
+import matplotlib.collections as mcoll
+import matplotlib.image as mimage
+import numpy as np
 import pytest
 
-from analysis import registry, report
+from analysis import figures, registry, report
+from analysis.coopt_stats import smoothing_window
+from analysis.landscape import load
+from analysis.robustness import GROUPS
+from analysis.stats import moving_average, significance_stars
 from fake_coopt import write_fake_study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,10 +38,24 @@ ISSUE_KEYS = {
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory):
+def drawn():
+    """The matplotlib Figure of every PNG the study's analyses save, by file name (``study``
+    fills it)."""
+    return {}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory, drawn):
     root = tmp_path_factory.mktemp("study")
     land, dirs = write_fake_study(root, generations=15, runs=3)
-    results, skipped, path = report.analyze("all", land, dirs, root / "out", cache_dir=root / "cache")
+    save = figures.save
+
+    def recording_save(fig, path):
+        drawn[Path(path).name] = fig
+        return save(fig, path)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(figures, "save", recording_save)
+        results, skipped, path = report.analyze("all", land, dirs, root / "out", cache_dir=root / "cache")
     return root, land, dirs, results, skipped, path
 
 
@@ -43,16 +65,304 @@ def test_all_writes_every_analysis(study):
     for r in results:
         numbers = json.loads((root / "out" / f"{r.name}.json").read_text())
         assert set(ISSUE_KEYS[r.name]) <= set(numbers), r.name
-        assert r.figures and all(p.exists() and p.stat().st_size > 5_000 for p in r.figures)
+        assert r.figures and all(p.exists() for p in r.figures)
         assert r.summary
     cf = json.loads((root / "out" / "counterfactual.json").read_text())["algorithms"]
     assert set(cf) == {"afpo", "map-elites", "mip"}
     for entry in cf.values():
-        assert len(entry["accuracy"]) == len(entry["accuracy_body"]) == 15
-        assert entry["replay_check"]["reproduced"] == entry["replay_check"]["generations"] == 45
+        # generations 0..14: the selections of generations 1..14 of 3 runs replay
+        assert len(entry["accuracy"]) == len(entry["accuracy_body"]) == 14
+        assert entry["replay_check"]["reproduced"] == entry["replay_check"]["generations"] == 42
     text = path.read_text()
     assert text.count("<section") == len(results) and text.count("data:image/png;base64,") == sum(
         len(r.figures) for r in results)
+
+
+# --- what each figure draws, against the numbers in its analysis's JSON -------------------------
+
+def _close(actual, expected):
+    np.testing.assert_allclose(np.asarray(actual, float), np.asarray(expected, float), rtol=1e-9, atol=1e-12,
+                               equal_nan=True)
+
+
+def _lines(ax) -> dict:
+    return {line.get_label(): line for line in ax.lines}
+
+
+def _scatters(ax, size=None) -> list:
+    """The axes' scatter collections (of marker area ``size``), in drawing order."""
+    found = [c for c in ax.collections if isinstance(c, mcoll.PathCollection)]
+    return [c for c in found if size is None or (len(c.get_sizes()) and c.get_sizes()[0] == size)]
+
+
+def _labelled(ax) -> dict:
+    return {c.get_label(): np.asarray(c.get_offsets(), float) for c in _scatters(ax)}
+
+
+def _vertical(ax) -> list[float]:
+    """x of every axvline (a line at one x spanning the axes)."""
+    return sorted(float(line.get_xdata()[0]) for line in ax.lines
+                  if len(line.get_xdata()) == 2 and line.get_xdata()[0] == line.get_xdata()[1]
+                  and list(line.get_ydata()) == [0, 1])
+
+
+def _groups_drawn(ax, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """``figures.distributions`` group ``i``: (y of its jittered points, y of its marker at x = i)."""
+    points = np.vstack([np.asarray(c.get_offsets(), float).reshape(-1, 2) for c in _scatters(ax)])
+    near = points[np.abs(points[:, 0] - i) < 0.5]
+    return near[near[:, 0] != i, 1], near[near[:, 0] == i, 1]
+
+
+def _tick_labels(ax) -> list[str]:
+    return [t.get_text() for t in ax.get_xticklabels()]
+
+
+def _check_violins(ax, numbers):
+    algorithms = numbers["algorithms"]
+    labels = _tick_labels(ax)
+    assert len(labels) == len(algorithms)
+    for i, (algorithm, s) in enumerate(algorithms.items()):
+        assert labels[i].startswith(figures.label(algorithm))
+        assert ("one value" in labels[i]) == s["all_same_fitness"]
+        points, marker = _groups_drawn(ax, i)
+        _close(np.sort(points), np.sort(s["champion_fitness"]))        # one dot per run champion
+        _close(marker, [s["mean"]])                                      # the red cross
+    thr = numbers["near_optimal_threshold"]
+    _close(_lines(ax)[f"near-optimal threshold {thr:.2f}"].get_ydata(), [thr, thr])
+    stars = [significance_stars(t["p_value"]) for t in numbers["mann_whitney"]]
+    assert sorted(t.get_text() for t in ax.texts) == sorted(s for s in stars if s)
+
+
+def _ranking(fig, n, study):
+    ax, = fig.axes
+    assert ax.get_title() == registry.ANALYSES["ranking"].title
+    lines, drawn_curves = _lines(ax), 0
+    for key, rho in n["spearman"].items():
+        label = f"top {key.split('_')[1]}% ({n['n_bodies_in'][key]:,} bodies)"
+        if rho is None:
+            assert len(lines[f"{label}: {n['no_curve_reason'][key]}, not drawn"].get_xdata()) == 0
+            continue
+        _close(lines[label].get_xdata(), np.arange(1, n["n_generations"] + 1))
+        _close(lines[label].get_ydata(), rho)
+        drawn_curves += 1
+    assert drawn_curves and sum(len(line.get_xdata()) == n["n_generations"] for line in ax.lines) == drawn_curves
+
+
+def _distribution(fig, n, study):
+    ax, = fig.axes
+    edges, counts = np.asarray(n["histogram"]["edges"]), np.asarray(n["histogram"]["counts"])
+    assert len(ax.patches) == len(counts) and counts.sum() == n["n_bodies"]
+    _close([b.get_height() for b in ax.patches], counts)
+    _close([b.get_x() for b in ax.patches], edges[:-1])
+    _close([b.get_width() for b in ax.patches], np.diff(edges))
+    f = n["functional"]
+    _close(_vertical(ax), sorted([n["nonfunctional_below"], f["mean"], f["median"], n["max"]]))
+    floor = next(line for line in ax.lines if line.get_xdata()[0] == n["nonfunctional_below"])
+    assert floor.get_label().endswith(f"hardly move ({n['n_nonfunctional']:,})")
+    assert ax.get_title() == f"Fitness of all {n['n_bodies']:,} bodies (as swept)"
+
+
+def _distribution_by_actuators(fig, n, study):
+    land = load(study[1])
+    top, bottom = fig.axes
+    by_count = {k: land.initial[land.n_active == int(k)] for k in n["by_n_active"]}
+    share = land.n_active / (land.n_active + land.n_passive)
+    by_share = {k: land.initial[share == float(Fraction(k))] for k in n["by_active_share"]}
+    for ax, groups, stats, labels in (
+            (top, by_count, n["by_n_active"], list(n["by_n_active"])),
+            (bottom, by_share, n["by_active_share"], [f"{100 * float(Fraction(k)):.0f}%" for k in n["by_active_share"]])):
+        assert _tick_labels(ax) == labels
+        assert [t.get_text() for t in ax.texts] == [f"{s['count']:,}" for s in stats.values()]
+        for i, (key, s) in enumerate(stats.items()):
+            points, marker = _groups_drawn(ax, i)
+            assert len(points) == s["count"] == len(groups[key])            # every body a dot (n <= 400)
+            _close(np.sort(points), np.sort(groups[key]))
+            _close([points.min(), points.max()], [s["min"], s["max"]])
+            _close(marker, [s["max"]])                                       # the best-of-group bar
+
+
+def _ruggedness(fig, n, study):
+    keys = {"nearest_local_max": ("mean_distance_to_nearest_local_max", f"({n['n_local_maxima']:,})"),
+            "global_max": ("mean_distance_to_global_max", "global maximum"),
+            "near_optimal_local_max": ("mean_distance_to_near_optimal_local_max",
+                                       f"({n['n_near_optimal_local_maxima']:,})")}
+    assert len(fig.axes) == 3
+    for ax, (key, (mean_key, in_title)) in zip(fig.axes, keys.items()):
+        counts = np.asarray(n["distance_counts"][key], float)
+        assert counts.sum() + n["n_unreachable"][key] == n["n_bodies"]
+        _close([b.get_height() for b in ax.patches], 100 * counts / counts.sum())
+        _close([b.get_x() + b.get_width() / 2 for b in ax.patches], np.arange(len(counts)))
+        _close(_vertical(ax), [n[mean_key]])
+        assert in_title in ax.get_title()
+    assert f"fitness >= {n['near_optimal_local_max_threshold']:.2f})" in fig.get_suptitle()
+
+
+def _landscape_update(fig, n, study):
+    ax, = fig.axes
+    drawn = _labelled(ax)
+    unchanged = drawn.pop(f"unchanged ({n['n_bodies'] - n['n_updated']:,})")
+    assert len(unchanged) == n["n_bodies"] - n["n_updated"]
+    _close(unchanged[:, 1], unchanged[:, 0])
+    assert set(drawn) == {f"raised by {figures.label(a)} ({k:,})" for a, k in n["n_updated_by_algorithm"].items()}
+    for a, k in n["n_updated_by_algorithm"].items():
+        assert len(drawn[f"raised by {figures.label(a)} ({k:,})"]) == k
+    raised = np.vstack(list(drawn.values()))
+    gain = raised[:, 1] - raised[:, 0]
+    assert len(raised) == n["n_updated"] and (gain > 0).all()
+    _close([gain.mean(), gain.max()], [n["mean_gain"], n["max_gain"]])
+    _close(max(raised[:, 1].max(), unchanged[:, 1].max()), n["updated_max"])
+    _close(max(raised[:, 0].max(), unchanged[:, 0].max()), n["initial_max"])
+
+
+def _champions(fig, n, study):
+    ax, = fig.axes
+    _check_violins(ax, n)
+    for a, s in n["algorithms"].items():
+        assert f"{figures.label(a)} {s['n_reaching_near_optimal']} of {s['n_runs']}" in ax.get_title()
+
+
+def _champions_local_maxima(fig, n, study):
+    ax, = fig.axes
+    drawn = _labelled(ax)
+    algorithms = list(n["algorithms"])
+    assert len(drawn) == len(algorithms)
+    for k, a in enumerate(algorithms):
+        s = n["algorithms"][a]
+        xy = drawn[f"{figures.label(a)}: {s['n_local_maxima']} of {s['n_runs']} at a local maximum"]
+        _close(xy[:, 0], s["champion_fitness"])
+        _close(xy[:, 1] - (k - (len(algorithms) - 1) / 2) * 0.12, s["uphill_steps_to_local_max"])
+    _close(_vertical(ax), [n["near_optimal_threshold"]])
+
+
+def _fitness_change(fig, n, study):
+    ax, = fig.axes
+    lines = _lines(ax)
+    for a, entry in n["algorithms"].items():
+        for value, suffix in (("observed", " (observed)"), ("true", "* (in T)")):
+            line = lines[figures.label(a) + suffix]
+            _close(line.get_xdata(), np.arange(1, entry["n_generations"] + 1))
+            _close(line.get_ydata(), entry[value]["mean"])
+    bands = iter([c for c in ax.collections if isinstance(c, mcoll.PolyCollection)])
+    for a, entry in n["algorithms"].items():
+        for value in ("observed", "true"):                          # each curve's bootstrap band
+            corners = np.vstack([path.vertices for path in next(bands).get_paths()])
+            x = np.arange(1, entry["n_generations"] + 1, dtype=float)
+            for edge in ("low", "high"):
+                want = np.c_[x, np.asarray(entry[value][edge], float)]
+                want = want[np.isfinite(want[:, 1])]
+                assert all(np.isclose(corners, w).all(axis=1).any() for w in want), (a, value, edge)
+    assert next(bands, None) is None
+    assert f"{n['window']}-generation moving average" in ax.get_title()
+
+
+def _counterfactual(fig, n, study):
+    window = smoothing_window(max(e["n_generations"] for e in n["algorithms"].values()))
+    assert len(fig.axes) == 2
+    for ax, key in zip(fig.axes, ("accuracy", "accuracy_body")):
+        lines = _lines(ax)
+        assert len(lines) == len(n["algorithms"])
+        for a, entry in n["algorithms"].items():
+            line = lines[f"{figures.label(a)} (mean {entry[f'mean_{key}']:.2f})"]
+            curve = np.asarray(entry[key], float)
+            assert len(curve) == entry["n_generations"]
+            _close(line.get_xdata(), np.arange(1, len(curve) + 1))
+            _close(line.get_ydata(), moving_average(curve, window))
+
+
+def _morph_only(fig, n, study):
+    ax, = fig.axes
+    assert "morph-only" in n["algorithms"]
+    _check_violins(ax, n)
+
+
+def _coop_vs_control(fig, n, study):
+    ax, = fig.axes
+    bodies = n["bodies"]
+    control, initial = _scatters(ax, 26), _scatters(ax, 300)
+    assert len(control) == len(initial) == len(bodies)
+    for i, (b, c, t) in enumerate(zip(bodies, control, initial)):
+        xy = np.asarray(c.get_offsets(), float).reshape(-1, 2)
+        assert len(xy) == b["n_control_runs"]
+        _close(np.sort(xy[:, 1]), np.sort(b["control_only_fitness"]))
+        _close(np.asarray(t.get_offsets(), float), [[i, b["initial_fitness"]]])
+    stars = np.vstack([np.asarray(c.get_offsets(), float) for c in _scatters(ax, 220)])
+    with_coop = [(i, b["coop_best"]) for i, b in enumerate(bodies) if b["coop_best"] is not None]
+    _close(stars, with_coop)
+    top, = ax.child_axes
+    labels = _tick_labels(top)
+    for b, text in zip(bodies, labels):
+        if b["p_control_reaches"] is None:
+            assert text == f"P: n/a ({b['n_control_runs']} runs)"
+        else:
+            assert text.endswith(f"; {b['control_reaching']['n_reaching']} of {b['n_control_runs']} reach it")
+    assert len(labels) == len(bodies) and len(ax.artists) == len(bodies)   # a drawn body under each
+
+
+def _coop_vs_control_lineage(fig, n, study):
+    rows = [b for b in n["bodies"] if b["coop_best"] is not None]
+    lineage_axes = fig.axes[::2]
+    assert len(fig.axes) == 2 * len(rows)
+    for ax, b in zip(lineage_axes, rows):
+        assert ax.get_title() == f"#{b['rank']} body {b['body_id']} ({b['body']})"
+        lines = _lines(ax)
+        coop = lines[f"best co-optimized lineage ({figures.label(b['coop_algorithm'])})"]
+        _close(coop.get_ydata()[-1], b["coop_best"])                  # it ends at the best individual
+        assert np.all(np.diff(coop.get_xdata()) > 0)                   # ancestors in generation order
+        control = [line for line in ax.lines if line is not coop]
+        assert len(control) == b["n_control_runs"]
+        _close(sorted(line.get_ydata()[-1] for line in control), np.sort(b["control_only_fitness"]))
+
+
+def _robustness(fig, n, study):
+    groups = [g for g in GROUPS if g in n["groups"]]
+    assert len(fig.axes) == len(groups)
+    for ax, group in zip(fig.axes, groups):
+        rows = sorted((i for i in n["individuals"] if i["group"] == group), key=lambda i: -i["stored"])
+        assert len(rows) == n["groups"][group]["n"]
+        x = np.arange(len(rows))
+        median, = _scatters(ax, 14)
+        stored, = _scatters(ax, 60)
+        _close(median.get_offsets(), np.c_[x, [i["median"] for i in rows]])
+        _close(stored.get_offsets(), np.c_[x, [i["stored"] for i in rows]])
+        ranges, = [c for c in ax.collections if isinstance(c, mcoll.LineCollection)]
+        _close(np.array(ranges.get_segments()), [[[k, i["low"]], [k, i["high"]]] for k, i in enumerate(rows)])
+        assert ax.get_title() == f"{figures.label(group)}: bias {n['groups'][group]['mean_upward_bias']:+.2f}"
+        threshold, = ax.lines
+        _close(threshold.get_ydata(), [n["near_optimal_threshold"]] * 2)
+    assert fig.axes[0].collections[0].get_label() == f"{n['perturbation']['n']} perturbations (range)"
+    assert f"perturbations of {n['perturbation']['relative']:g}" in fig.get_suptitle()
+
+
+FIGURE_CHECKS = {
+    "ranking.png": _ranking, "distribution.png": _distribution,
+    "distribution-by-actuators.png": _distribution_by_actuators, "ruggedness.png": _ruggedness,
+    "landscape-update.png": _landscape_update, "champions.png": _champions,
+    "champions-local-maxima.png": _champions_local_maxima, "fitness-change.png": _fitness_change,
+    "counterfactual.png": _counterfactual, "morph-only.png": _morph_only,
+    "coop-vs-control.png": _coop_vs_control, "coop-vs-control-lineage.png": _coop_vs_control_lineage,
+    "robustness.png": _robustness,
+}
+
+
+def test_every_figure_is_checked_and_written_as_drawn(study, drawn):
+    """Each figure an analysis returns was drawn once through figures.save and written as a PNG
+    of that figure's size (110 dpi)."""
+    results = study[3]
+    paths = [p for r in results for p in r.figures]
+    assert sorted(p.name for p in paths) == sorted(drawn) == sorted(FIGURE_CHECKS)
+    for p in paths:
+        fig = drawn[p.name]
+        height, width = mimage.imread(p).shape[:2]
+        assert (width, height) == (round(fig.get_figwidth() * 110), round(fig.get_figheight() * 110)), p.name
+
+
+@pytest.mark.parametrize("name", list(registry.ANALYSES))
+def test_figures_draw_the_numbers_of_the_json(study, drawn, name):
+    root, _, _, results, _, _ = study
+    result, = [r for r in results if r.name == name]
+    numbers = json.loads((root / "out" / f"{name}.json").read_text())
+    for path in result.figures:
+        FIGURE_CHECKS[path.name](drawn[path.name], numbers, study)
 
 
 def test_all_without_runs_skips_the_record_analyses(study, tmp_path):

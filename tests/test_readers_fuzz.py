@@ -433,9 +433,69 @@ def test_flipped_bits_are_refused_or_harmless(materials, workdir, name, data):
     _equal_or_refused(reader, folder, path, original)
 
 
-def test_every_reader_is_tried_with_at_least_ten_kinds():
-    assert set(kinds_per_reader()) == set(READERS)
-    assert min(kinds_per_reader().values()) >= 10, kinds_per_reader()
+# --- the messages docs/bad_input.md promises -----------------------------------------------------
+
+BAD_INPUT_MD = Path(__file__).resolve().parents[1] / "docs" / "bad_input.md"
+
+
+def _documented() -> tuple[dict[str, dict[str, str]], dict[str, str], dict[str, int], str]:
+    """docs/bad_input.md: per reader its {bad input: message} rows and its hint, the closing
+    table's kinds tried per reader, and the whole text."""
+    text = BAD_INPUT_MD.read_text()
+    closing, rest = text.split("## Closing figures", 1)[1].split("## Every input and its message", 1)
+    kinds = {}
+    for line in closing.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if line.startswith("| ") and len(cells) == 2 and cells[1].isdigit():
+            kinds[cells[0]] = int(cells[1])
+    rows: dict[str, dict[str, str]] = {}
+    hints: dict[str, str] = {}
+    section = None
+    for line in rest.splitlines():
+        if line.startswith("### "):
+            section = line[4:].strip()
+            rows[section] = {}
+        elif section and line.startswith("*(hint)*: "):
+            hints[section] = line[len("*(hint)*: "):].rstrip(".")
+        elif section and line.startswith("| ") and not line.startswith("| bad input |"):
+            kind, message = line[2:].rstrip(" |").split(" | ", 1)
+            rows[section][kind] = message
+    return rows, hints, kinds, text
+
+
+def _as_documented(message: str, folder: Path, hint: str | None) -> str:
+    """A reader's message as the doc prints it: the directory left out, the hint as *(hint)*."""
+    message = message.replace(f"{folder}/", "")
+    if hint and message.endswith(f"; {hint}"):
+        return f"`{message[:-len(hint) - 2]}`; *(hint)*"
+    return f"`{message}`"
+
+
+def test_each_reader_prints_what_docs_bad_input_md_lists(materials, workdir, monkeypatch):
+    """For every hand-made bad input, the exact line its reader prints (or that it reads it as
+    valid data) is the one docs/bad_input.md documents, and the doc's closing figures count the
+    kinds this file tries. The readers get paths relative to the working directory, as the doc
+    shows them. (The truncated and bit-flipped rows are examples of what hypothesis draws, and
+    are not compared.)"""
+    rows, hints, kinds, text = _documented()
+    assert set(rows) == set(kinds) == set(CASES) == set(READERS)
+    assert kinds == kinds_per_reader()
+    assert f"feeds {len(READERS)} readers {sum(kinds.values())} kinds of bad input" in " ".join(text.split())
+    monkeypatch.chdir(workdir)
+    wrong = {}
+    for name, cases in CASES.items():
+        for kind, mutate in cases.items():
+            reader, _, path, _ = _target(materials, workdir, name)
+            folder = Path(reader.folder)
+            mutate(path)
+            try:
+                reader.read(folder)
+                printed = "read: valid data"
+            except reader.error as e:
+                printed = _as_documented(str(e), folder, hints.get(name))
+            if rows[name].get(kind) != printed:
+                wrong[f"{name}: {kind}"] = {"docs/bad_input.md": rows[name].get(kind), "printed": printed}
+    assert not wrong, json.dumps(wrong, indent=1)
 
 
 # --- a resume over a corrupted chunk ------------------------------------------------------------

@@ -92,7 +92,8 @@ def test_simulated_records_agree_with_the_analysis():
                            for r in range(2)], ignore_index=True)) for a in ("afpo", "mip", "map-elites")]
     mine = _mine(land, sets)
     _assert_same(mine, _project(land, sets))
-    assert all(e["replay_check"] == {"generations": 50, "reproduced": 50} for e in mine.values())
+    # 2 runs of generations 0..24: the selections of 1..24 replay
+    assert all(e["replay_check"] == {"generations": 48, "reproduced": 48} for e in mine.values())
 
 
 def test_max_difference_reads_json_nulls():
