@@ -562,7 +562,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         resumed = f", resuming at generation {first}" if first else ""
         log(f"coopt {config.algorithm} {config.grid} into {out_dir}{resumed}: {cost.describe()}")
 
-        runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
+        runner = make_executor(executor, address=address, num_cpus=num_cpus, log=log, **ray_options)
         total = config.generations
         bar = rundir.progress_bar(total, first, "gen", config.algorithm, progress)
         tables: list[pa.Table] = []

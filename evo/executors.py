@@ -1,7 +1,9 @@
 """Where sweep work runs: in this process, or as Ray tasks whose results return to the driver.
 
 An executor maps a picklable function over argument tuples and yields ``(index, result)``
-as results arrive (in any order); only the caller writes files.
+as results arrive (in any order); only the caller writes files. A task's result depends only
+on its arguments, so a Ray task lost with its node (a killed raylet, a crashed worker) is run
+again elsewhere, and the run's records are those of a run without the failure.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import os
 import sys
 from typing import Any, Callable, Iterator, Sequence
 
+from evo.progress import default_log
 from voxtaichi import runtime
 
 
@@ -62,16 +65,21 @@ class RayExecutor:
         runtime_env: Ray runtime environment for the job (e.g. {"py_modules": [...]} on a
             cluster whose nodes lack this code).
         max_in_flight: most tasks submitted at once (default: twice the task slots).
+        max_attempts: runs of a task lost with its node or worker before the run fails.
+        log: receives one line per lost task and what is done about it (default: stderr).
     """
 
     name = "ray"
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None,
                  cpus_per_task: float = 1, gpus_per_task: float = 0,
-                 runtime_env: dict | None = None, max_in_flight: int | None = None):
+                 runtime_env: dict | None = None, max_in_flight: int | None = None,
+                 max_attempts: int = 3, log: Callable[[str], None] | None = None):
         self.address, self.num_cpus = address, num_cpus
         self.cpus_per_task, self.gpus_per_task = cpus_per_task, gpus_per_task
         self.runtime_env, self.max_in_flight = runtime_env, max_in_flight
+        self.max_attempts, self.log = max_attempts, log or default_log
+        self.redone = 0  # tasks run again after a loss
         self._started = False
 
     def _ensure_ray(self):
@@ -94,24 +102,44 @@ class RayExecutor:
     def map_unordered(self, fn: Callable, tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
         """Submits tasks (at most max_in_flight at a time) and yields (index, result) as each ends.
 
+        A task lost with its node or worker is submitted again (up to ``max_attempts`` runs),
+        with one line saying so; an error the task itself raised is not retried.
+
         Raises:
-            Whatever a task raised (as a Ray task error) once its result is fetched.
+            Whatever a task raised (as a Ray task error) once its result is fetched, or the
+            loss of a task that ran ``max_attempts`` times.
         """
         ray = self._ensure_ray()
+        lost = _node_failures()
         remote = ray.remote(num_cpus=self.cpus_per_task, num_gpus=self.gpus_per_task,
-                            max_retries=0)(fn)
+                            max_retries=0)(fn)  # retried here, where the loss can be reported
         limit = self.max_in_flight
         if limit is None:
             limit = 2 * self.n_slots()
         pending: dict = {}
+        runs: dict[int, int] = {}
         next_task = 0
         while next_task < len(tasks) or pending:
             while next_task < len(tasks) and len(pending) < limit:
                 pending[remote.remote(*tasks[next_task])] = next_task
+                runs[next_task] = 1
                 next_task += 1
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                yield pending.pop(ref), ray.get(ref)
+                index = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except lost as err:
+                    if runs[index] >= self.max_attempts:
+                        raise
+                    runs[index] += 1
+                    self.redone += 1
+                    self.log(f"ray: task {index} was lost with its node or worker "
+                             f"({type(err).__name__}); running it again, attempt {runs[index]} of "
+                             f"{self.max_attempts} (same result: a task depends on its inputs only)")
+                    pending[remote.remote(*tasks[index])] = index
+                    continue
+                yield index, result
 
     def n_slots(self) -> int:
         """Tasks the cluster runs at once (its CPUs, or GPUs, over what one task reserves)."""
@@ -136,8 +164,16 @@ class RayExecutor:
         self.close()
 
 
+def _node_failures() -> tuple[type[BaseException], ...]:
+    """Ray's errors for a task lost with its worker or node (not raised by the task itself)."""
+    import ray.exceptions as errors
+
+    names = ("WorkerCrashedError", "NodeDiedError", "ObjectLostError", "LocalRayletDiedError")
+    return tuple(getattr(errors, n) for n in names if hasattr(errors, n))
+
+
 def make_executor(executor="local", address: str | None = None, num_cpus: int | None = None,
-                  **ray_options):
+                  log: Callable[[str], None] | None = None, **ray_options):
     """An executor from a name ("local" or "ray") or an executor instance (returned as is).
 
     Raises:
@@ -148,5 +184,5 @@ def make_executor(executor="local", address: str | None = None, num_cpus: int | 
     if executor == "local":
         return LocalExecutor()
     if executor == "ray":
-        return RayExecutor(address=address, num_cpus=num_cpus, **ray_options)
+        return RayExecutor(address=address, num_cpus=num_cpus, log=log, **ray_options)
     raise ValueError(f"executor must be 'local' or 'ray', got {executor!r}")

@@ -542,7 +542,7 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
             running = max(best, float(np.nanmax(running))) if np.isfinite(running).any() else best
             bar.set_postfix(best=f"{running:.4f}", gen=f"{metrics['generation'] + 1}/{config.generations}")
 
-        runner = make_executor(executor, address=address, num_cpus=num_cpus, **ray_options)
+        runner = make_executor(executor, address=address, num_cpus=num_cpus, log=log, **ray_options)
         local = getattr(runner, "name", None) == "local"
         shared_disk = local or getattr(runner, "address", None) is None
         if checkpoint_seconds > 0 and not shared_disk:
