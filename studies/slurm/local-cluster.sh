@@ -14,7 +14,7 @@ start)
     cpus=$(nproc)
     cat > "$dir/slurm.conf" <<CONF
 ClusterName=voxtaichi-local
-SlurmctldHost=$host
+SlurmctldHost=$host(127.0.0.1)
 AuthType=auth/munge
 SlurmUser=root
 SlurmctldPort=${SLURMCTLD_PORT:-6817}
@@ -34,7 +34,7 @@ SelectType=select/cons_tres
 SelectTypeParameters=CR_Core
 ReturnToService=2
 MpiDefault=none
-NodeName=$host CPUs=$cpus State=UNKNOWN
+NodeName=$host NodeAddr=127.0.0.1 CPUs=$cpus State=UNKNOWN
 PartitionName=local Nodes=$host Default=YES MaxTime=INFINITE State=UP
 CONF
     if ! pgrep -x munged >/dev/null; then

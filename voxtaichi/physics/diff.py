@@ -42,7 +42,10 @@ from voxtaichi.terrain import FLAT, Terrain
 
 STAGES = 4               # RK4
 SERIAL_BELOW = 128       # on the CPU, smaller batches run each phase on the calling thread
-nd = ti.types.ndarray()
+
+
+_TAICHI_TYPES = {np.dtype(np.int32): ti.i32, np.dtype(np.float32): ti.f32, np.dtype(np.float64): ti.f64}
+TERRAIN_VOXELS, TERRAIN_COLUMNS = 1024, 512  # the differentiable driver's room for a terrain
 
 
 @contextlib.contextmanager
@@ -164,6 +167,14 @@ class DiffSimulator:
         # CPU threads pay only for large batches: waking them costs more than a phase's work
         self.serial = arch == "cpu" and n_robots < SERIAL_BELOW
         self._record_untaped = ti.ad.no_grad(self._record)     # discrete decisions: no adjoint
+        # the terrain as fields, not the forward driver's ndarrays: Taichi's checker of taped
+        # kernels (ti.ad.Tape(validation=True)) handles field loads only. They are allocated
+        # once, with room for terrains of up to TERRAIN_VOXELS voxels and TERRAIN_COLUMNS columns.
+        arrays = self.fast.terrain.arrays(self.np_real)
+        self.terrain_fields = TerrainArgs(*(
+            ti.field(_TAICHI_TYPES[getattr(arrays, name).dtype], (size, *getattr(arrays, name).shape[1:]))
+            for name, size in zip(TerrainArgs._fields, self._terrain_capacity(arrays))))
+        self._fill_terrain(arrays)
 
     # ------------------------------------------------------------------ host side
     @property
@@ -171,8 +182,35 @@ class DiffSimulator:
         return self.fast.terrain
 
     def set_terrain(self, terrain: Terrain):
-        """Load the world's fixed voxels (both drivers read the fast driver's arrays)."""
+        """Load the world's fixed voxels into both drivers.
+
+        Raises:
+            ValueError: for a terrain whose arrays differ in size from the one this simulator
+                was made with (its fields are allocated once: make a DiffSimulator with it).
+        """
+        arrays = terrain.arrays(self.np_real)
+        if len(arrays.corners) > self.terrain_fields.corners.shape[0] or \
+                len(arrays.columns) > self.terrain_fields.columns.shape[0]:
+            raise ValueError(f"a terrain of {len(arrays.corners)} voxels over {len(arrays.columns) - 1} "
+                             f"columns exceeds this DiffSimulator's room ({self.terrain_fields.corners.shape[0]}"
+                             f" voxels, {self.terrain_fields.columns.shape[0] - 1} columns): create one "
+                             "with terrain= set to it")
         self.fast.set_terrain(terrain)
+        self._fill_terrain(arrays)
+
+    @staticmethod
+    def _terrain_capacity(arrays) -> tuple[int, int, int, int]:
+        voxels = max(len(arrays.corners), TERRAIN_VOXELS)
+        return voxels, voxels, max(len(arrays.columns), TERRAIN_COLUMNS + 1), len(arrays.bounds)
+
+    def _fill_terrain(self, arrays):
+        """The terrain's arrays into the fields, padded: voxels beyond its own are never read,
+        and columns beyond its own hold none (their index ranges are empty), so every search
+        visits the voxels the forward driver visits, in its order."""
+        for name, field in zip(TerrainArgs._fields, self.terrain_fields):
+            values = getattr(arrays, name)
+            pad = [(0, field.shape[0] - len(values))] + [(0, 0)] * (values.ndim - 1)
+            field.from_numpy(np.pad(values, pad, mode="edge" if name == "columns" else "constant"))
 
     def load(self, bodies: Bodies):
         """Put `bodies` in slots 0..len-1 (the forward driver's packing, mirrored in fields)."""
@@ -296,12 +334,11 @@ class DiffSimulator:
                                "create the DiffSimulator with a larger max_contacts")
 
     def _segment(self):
-        terrain = self.fast.terrain_arrays
-        self._record_untaped(*terrain)
+        self._record_untaped()
         self._begin()
         substep = self._substep
         for t in range(self.n_substeps):
-            substep(t, *terrain)
+            substep(t)
 
     def _outputs(self):
         nl, n_t = self.n_loaded, self.n_substeps
@@ -341,11 +378,11 @@ class DiffSimulator:
             self.goal[b, s] = goal
 
     @ti.kernel
-    def _record(self, t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd):
+    def _record(self):
         """The forward driver's own substeps on robot-local state, listing every substep's
         contacts and which substeps run (a robot stops after the substep EvoGym reports
         unstable, as in `Simulator.step`)."""
-        terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
+        terrain = ti.static(self.terrain_fields)
         ti.loop_config(serialize=self.serial)
         for b in range(self.n):
             run = self.running[b]
@@ -394,9 +431,9 @@ class DiffSimulator:
     # loop), and one ti.func cannot be both. The formulas are shared (formulas.py); the order is
     # guarded by tests/test_grad.py::test_forward_equals_forward_driver_bit_for_bit.
     @ti.kernel
-    def _substep(self, t: ti.i32, t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd):
+    def _substep(self, t: ti.i32):
         """One substep, slot t -> t + 1, in EvoGym's order; each loop is one phase."""
-        terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
+        terrain = ti.static(self.terrain_fields)
         # contact forces of the recorded contacts, summed in the forward driver's order
         ti.loop_config(serialize=self.serial)
         for b in range(self.n):
