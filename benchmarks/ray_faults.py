@@ -46,17 +46,20 @@ class Cluster:
         self.root = root
         self.port = _free_port()
         self.workers_started = 0
-        self.env = {**os.environ, "RAY_TMPDIR": str(root / "ray"), "PYTHONPATH": str(ROOT),
+        # a short session directory: Ray's socket paths must fit in 107 characters
+        self.ray_dir = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
+        self.env = {**os.environ, "RAY_TMPDIR": str(self.ray_dir), "PYTHONPATH": str(ROOT),
                     "RAY_USAGE_STATS_ENABLED": "0"}
-        (root / "ray").mkdir(parents=True, exist_ok=True)
 
     @property
     def address(self) -> str:
         return f"127.0.0.1:{self.port}"
 
     def _ray(self, *args: str) -> None:
-        subprocess.run([sys.executable, "-m", "ray.scripts.scripts", *args], env=self.env,
-                       check=True, capture_output=True, text=True, timeout=180)
+        done = subprocess.run([sys.executable, "-m", "ray.scripts.scripts", *args], env=self.env,
+                              capture_output=True, text=True, timeout=180)
+        if done.returncode:
+            raise RuntimeError(f"ray {' '.join(args[:2])} failed:\n{(done.stderr or done.stdout)[-2000:]}")
 
     def start(self, workers: int = 2) -> None:
         self._ray("start", "--head", "--num-cpus", "0", "--port", str(self.port),
@@ -80,7 +83,7 @@ class Cluster:
                 cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
             except OSError:
                 continue
-            if str(self.root) in cmd and "node:__internal_head__" not in cmd:
+            if str(self.ray_dir) in cmd and "node:__internal_head__" not in cmd:
                 pids.append(pid)
         return pids
 
@@ -98,6 +101,7 @@ class Cluster:
     def stop(self) -> None:
         subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "stop", "--force"],
                        env=self.env, capture_output=True, timeout=120)
+        shutil.rmtree(self.ray_dir, ignore_errors=True)
 
 
 def _free_port() -> int:
