@@ -42,8 +42,7 @@ COOPT = ["coopt", "afpo", "--grid", "2x2", "--runs", "4", "--generations", "8",
 class Cluster:
     """Ray nodes started with ``ray start`` in a temporary session directory of their own."""
 
-    def __init__(self, root: Path):
-        self.root = root
+    def __init__(self):
         self.port = _free_port()
         self.workers_started = 0
         # a short session directory: Ray's socket paths must fit in 107 characters
@@ -169,7 +168,7 @@ def run(keep: Path | None = None, outcomes: list | None = None) -> int:
         local = root / f"{name}-local"
         seconds, _ = _cli(args, local)
         print(f"  local executor: {seconds:7.1f} s", flush=True)
-        cluster = Cluster(root / f"{name}-cluster")
+        cluster = Cluster()
         try:
             cluster.start(workers=2)
             runs = {}

@@ -138,7 +138,8 @@ class CooptConfig:
         put("p_body", float(fixed if fixed is not None else
                             P_BODY if self.p_body is None else self.p_body))
         checks = [(self.pop_size >= 1, f"--pop must be >= 1, got {self.pop_size}"),
-                  (self.generations >= 1, f"--generations must be >= 1 (the initial population counts as one), got {self.generations}"),
+                  (self.generations >= 1, "--generations must be >= 1 (the initial population counts "
+                   f"as one), got {self.generations}"),
                   (0.0 <= self.p_body <= 1.0, f"p_body must lie in [0, 1], got {self.p_body}"),
                   (self.sigma >= 0, f"sigma must be >= 0, got {self.sigma}"),
                   (self.random_injection >= 0,

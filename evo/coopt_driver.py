@@ -31,10 +31,10 @@ import pyarrow as pa
 
 from evo import coopt_records as rec
 from evo import locking, rundir, store
-from evo.coopt import (LANDSCAPE, LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError, CooptState,
-                        body_choices, make_optimizer)
-from evo.evaluators import (Evaluator, answers, check_evaluator_version, episodes_per_second, evaluator_name,
-                            evaluator_version, resolve_evaluator)
+from evo.coopt import (LANDSCAPE, LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError,
+                        CooptState, body_choices, make_optimizer)
+from evo.evaluators import (Evaluator, answers, check_evaluator_version, episodes_per_second,
+                            evaluator_name, evaluator_version, resolve_evaluator)
 from evo.executors import make_executor
 from evo.population import MUTATIONS
 from evo.rng import PACKED_LEN
@@ -609,7 +609,8 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         except KeyboardInterrupt:
             kept = (f"generations 0..{chunk_lo - 1} of every run stored in {out_dir} with a "
                     "checkpoint" if chunk_lo else f"no generation stored yet in {out_dir}")
-            rundir.say_stopped(log, f"coopt {config.algorithm}", f"{kept}; generation {generation} was running")
+            rundir.say_stopped(log, f"coopt {config.algorithm}",
+                               f"{kept}; generation {generation} was running")
             raise
         finally:
             bar.close()

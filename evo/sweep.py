@@ -571,8 +571,8 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
                     bar.set_postfix(best=rundir.best_text(best), refresh=False)
                     bar.update(len(batch))
         except KeyboardInterrupt:
-            rundir.say_stopped(log, "sweep", f"{len(records.chunk_files(out_dir))} finished chunk file(s) "
-                               f"kept in {out_dir}, with the running batches' checkpoints")
+            rundir.say_stopped(log, "sweep", f"{len(records.chunk_files(out_dir))} finished chunk "
+                               f"file(s) kept in {out_dir}, with the running batches' checkpoints")
             raise
         finally:
             bar.close()

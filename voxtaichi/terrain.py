@@ -2,14 +2,14 @@
 
 EvoGym builds a world from objects, each a grid of voxels; an object of FIXED voxels never moves
 and serves only as contact geometry: robot points inside its voxels, and its corners inside
-robot voxels, get EvoGym's penalty contact (`../shared/PHYSICS.md`, sections 1, 2 and 5). A
+robot voxels, get EvoGym's penalty contact (the simulator's point/voxel contacts). A
 `Terrain` lists such objects; `Terrain.flat()`, Walker-v0's 100 x 1 ground, is the default
 everywhere. The simulator loads a terrain's arrays (`Terrain.arrays`) into Taichi ndarrays, as
 it loads bodies, so every terrain runs on the same compiled kernels.
 
 Walker-v0's ground is the only terrain compared with EvoGym recordings; on others the contacts
 are EvoGym's, summed in this simulator's order (robot surface voxels, then terrain voxels by
-column), which EvoGym's box trees (PHYSICS.md section 10) may not follow to the last bit.
+column), which EvoGym's box trees may not follow to the last bit.
 """
 
 from __future__ import annotations
