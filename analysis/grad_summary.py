@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from evo.records import TRAJECTORY, load_landscape, read_manifest
+from evo.landscape.records import TRAJECTORY, load_landscape, read_manifest
 from voxtaichi.gaits import gait_family
 from voxtaichi.morphology import format_body
 from voxtaichi.tasks.walker import MAX_ENV_STEPS

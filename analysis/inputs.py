@@ -1,7 +1,7 @@
 """The one place that reads co-optimization records (``cli.py coopt`` output directories).
 
 Everything else in ``analysis`` sees only the frames this module returns, read through
-``evo.coopt_records`` (``read_coopt_manifest``, ``load_pool``, ``load_champions``,
+``evo.coopt.records`` (``read_coopt_manifest``, ``load_pool``, ``load_champions``,
 ``load_body_best``) and checked here for the columns and values the analyses rely on.
 """
 
@@ -15,16 +15,16 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from evo import coopt_records as rec
+from evo.coopt import records as rec
 from evo.population import MUTATIONS
 from evo.store import RecordFileError
 
-# the algorithms in the order the analyses present them (the records name them: evo.coopt)
+# the algorithms in the order the analyses present them (the records name them: evo.coopt.algorithms)
 ALGORITHMS = ("afpo", "map-elites", "mip", "morph-only", "control-only")
 
 
 def _dtypes(schema: dict, names=None) -> dict:
-    """The record schema's columns (``evo.coopt_records``) as the dtypes checked here."""
+    """The record schema's columns (``evo.coopt.records``) as the dtypes checked here."""
     return {n: object if t == pa.string() else np.dtype(t.to_pandas_dtype()).type
             for n, t in schema.items() if names is None or n in names}
 

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from evo import records
+from evo.landscape import records
 
 COOPTIMIZERS = ("afpo", "map-elites", "mip")
 """Algorithms whose observed fitness updates the landscape (not the two treatments)."""
@@ -53,7 +53,7 @@ class Landscape:
 
     @classmethod
     def from_frame(cls, frame: pd.DataFrame, manifest: dict | None = None, directory=None) -> "Landscape":
-        """From a ``evo.records.load_landscape`` frame (trajectories kept if the column is there)."""
+        """From a ``evo.landscape.records.load_landscape`` frame (trajectories kept if the column is there)."""
         frame = frame.sort_values("morphology_id", kind="stable")
         grids = frame["grid"].unique()
         if len(grids) != 1:
@@ -114,7 +114,7 @@ def load(directory) -> Landscape:
     """Reads a landscape directory's scalar columns (trajectories are read on demand).
 
     Raises:
-        evo.records.LandscapeFileError: if the directory is not a readable landscape.
+        evo.landscape.records.LandscapeFileError: if the directory is not a readable landscape.
     """
     names = records.column_names(directory)
     columns = _SCALARS + [c for c in (records.UPDATED, *UPDATE_COLUMNS) if c in names]

@@ -58,7 +58,7 @@ def perturbed_fitness(body_ids, grid: str, weights: np.ndarray, n: int = N_PERTU
 
 def _champions(run_dirs) -> pd.DataFrame:
     """Every run champion of the co-optimizers and control-only, with its controller."""
-    from evo.coopt_records import load_champions, read_coopt_manifest
+    from evo.coopt.records import load_champions, read_coopt_manifest
 
     frames = []
     for source, directory in enumerate(run_dirs):
@@ -75,7 +75,7 @@ def _champions(run_dirs) -> pd.DataFrame:
 def _top_controllers(landscape: Landscape, T: np.ndarray, champions: pd.DataFrame) -> list[dict]:
     """T's best bodies, each with the controller that scored its T value where one is stored:
     the sweep's (when T is the swept value) or a run champion's of that body and fitness."""
-    from evo import records
+    from evo.landscape import records
 
     order = top_positions(landscape, T, TOP_BODIES)
     swept = {}

@@ -5,7 +5,7 @@ Usage::
     PYTHONPATH=. python benchmarks/bench_coopt.py --runs 100 --generations 3
 
 For each of AFPO, MIP and MAP-Elites on 3x3 with ``--runs`` runs it prints generations/s of
-(a) the whole driver (``evo.coopt_driver.run_coopt``: asks, one batched simulator call per
+(a) the whole driver (``evo.coopt.driver.run_coopt``: asks, one batched simulator call per
 generation, tells, pool records, checkpoints) and (b) the bare simulator (``evaluate_mlp``)
 re-running the very batch of the driver's last generation, and the driver's overhead: its
 time outside the evaluator over its time inside it (measured in the same run), and the
@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from evo.coopt import CooptConfig
-from evo.coopt_driver import estimate_cost, run_coopt
+from evo.coopt.algorithms import CooptConfig
+from evo.coopt.driver import estimate_cost, run_coopt
 from evo.mlp import init_weights
 from evo.progress import format_duration
 from benchmarks.evaluators import TimedEvaluator, free_evaluator, stand_in_evaluator

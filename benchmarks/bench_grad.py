@@ -60,7 +60,7 @@ def run(sizes=(1, 8), precision="f64", seed=0, timing=True) -> list[dict]:
     import torch
 
     from evo import mlp
-    from evo.gradient import mlp_policy
+    from evo.trainers.gradient import mlp_policy
     from voxtaichi import autograd
     from voxtaichi.bodies import compile_bodies
     from voxtaichi.morphology import bodies_from_ids, enumerate_viable

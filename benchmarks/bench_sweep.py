@@ -21,8 +21,8 @@ import time
 import numpy as np
 
 from benchmarks.evaluators import TimedEvaluator, free_evaluator
+from evo.landscape.sweep import SweepConfig, estimate_cost, run_sweep
 from evo.mlp import init_weights
-from evo.sweep import SweepConfig, estimate_cost, run_sweep
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
 

@@ -15,9 +15,9 @@
    N = 1,024 ... 65,536 (f64, then f32; precisions the arch lacks are skipped), compile time
    excluded; `--block-dims` also times other robots-per-block settings at the largest N.
 3. One co-optimization generation (AFPO, `--coopt-runs` runs, default 100, on 3x3: the
-   initial population and one more generation, through `evo.coopt_driver.run_coopt`) and one
+   initial population and one more generation, through `evo.coopt.driver.run_coopt`) and one
    sweep batch (`--sweep-batch` morphologies, default the largest N / 21, for two AFPO
-   generations, through `evo.sweep.run_sweep`), each with the paper's budget extrapolated
+   generations, through `evo.landscape.sweep.run_sweep`), each with the paper's budget extrapolated
    (3 algorithms x 100 runs x 10,000 generations; the full 3x3 sweep).
 
 `--control-steps` (default 100: Walker-v0's full 500 env steps) is the episode length of every
@@ -234,8 +234,8 @@ def _paper_time(seconds: float) -> str:
 def coopt_generation(arch: str, precision: str, n_runs: int, control_steps: int) -> None:
     """One AFPO co-optimization generation of `n_runs` runs on 3x3 (the initial population and
     one more), through the driver, and the paper's budget at that rate."""
-    from evo.coopt import CooptConfig
-    from evo.coopt_driver import estimate_cost, run_coopt
+    from evo.coopt.algorithms import CooptConfig
+    from evo.coopt.driver import estimate_cost, run_coopt
 
     config = CooptConfig("afpo", grid="3x3", n_runs=n_runs, generations=1, precision=precision,
                          arch=arch)
@@ -258,7 +258,7 @@ def coopt_generation(arch: str, precision: str, n_runs: int, control_steps: int)
 def sweep_batch(arch: str, precision: str, n_morphologies: int, control_steps: int) -> None:
     """One sweep batch (`n_morphologies` 3x3 morphologies, two AFPO generations) through
     `run_sweep`, and the paper's full 3x3 sweep at that rate."""
-    from evo.sweep import SweepConfig, estimate_cost, run_sweep
+    from evo.landscape.sweep import SweepConfig, estimate_cost, run_sweep
     from voxtaichi.morphology import enumerate_viable
 
     viable = enumerate_viable((3, 3))

@@ -1,6 +1,6 @@
 """Independent re-computation of the counterfactual-selection accuracy, to check the analysis.
 
-``analysis.coopt_stats.counterfactual_numbers`` replays every recorded selection with each
+``analysis.coopt_numbers.counterfactual_numbers`` replays every recorded selection with each
 member's fitness replaced by T(body) and scores the fates of each generation's new offspring.
 This script recomputes the same numbers from the pool tables alone, with its own plain-loop
 selection rules written from docs/coopt.md and docs/analysis.md (it imports nothing

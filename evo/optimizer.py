@@ -13,8 +13,8 @@ state. The call shape, with pyribs' ordering contract::
 ``Optimizer.ask`` and ``Optimizer.tell`` enforce that contract once for every optimizer;
 subclasses implement ``init``, ``_ask`` and ``_tell`` (and ``done`` when their budget is not
 ``config.generations``), as evosax's algorithms implement ``_init/_ask/_tell``. Implementations:
-``evo.afpo.AFPO`` and ``evo.es.PGPE`` (the landscape's controller trainers) and the
-co-optimizers of ``evo.coopt``.
+``evo.trainers.afpo.AFPO`` and ``evo.trainers.es.PGPE`` (the landscape's controller trainers) and the
+co-optimizers of ``evo.coopt.algorithms``.
 """
 
 from __future__ import annotations
@@ -206,12 +206,7 @@ class Optimizer(abc.ABC):
             AskTellError: if ``candidates`` is not the latest ask of ``state`` (none pending,
                 stale, or answered already), or ``results`` has another shape.
         """
-        pending = state.pending
-        if pending is None or not pending.same(candidates):
-            expected = "an ask() first" if pending is None else f"ask {pending.ask_id}"
-            raise AskTellError(f"tell() must answer the latest ask() of this state: got "
-                               f"candidates of ask {getattr(candidates, 'ask_id', None)}, the "
-                               f"state expects {expected}")
+        pending = self._pending(state, candidates)
         results = np.asarray(results, np.float64)
         if results.shape != pending.shape:
             raise AskTellError(f"tell() got results of shape {results.shape} for candidates of "
@@ -219,6 +214,42 @@ class Optimizer(abc.ABC):
         told, metrics = self._tell(state, results)
         return (dataclasses.replace(told, generation=state.generation + 1, pending=None),
                 {"generation": state.generation, **metrics})
+
+    def inherit(self, state: S, candidates: Candidates, weights) -> tuple[Candidates, S]:
+        """The latest ask's candidates with other controllers, before they are told: Lamarckian
+        learning (``evo.coopt.learning``) makes the learned controller the genome's.
+
+        Args:
+            state, candidates: as for ``tell``.
+            weights: float64 (*candidates.shape, W), the controllers to keep instead.
+
+        Returns:
+            (candidates, state): the revised candidates, which the tell must then answer.
+
+        Raises:
+            AskTellError: as ``tell``, or if ``weights`` has another shape.
+        """
+        pending = self._pending(state, candidates)
+        weights = np.asarray(weights, np.float64)
+        if weights.shape != pending.weights.shape:
+            raise AskTellError(f"inherit() got controllers of shape {weights.shape} for "
+                               f"candidates' controllers of shape {pending.weights.shape}")
+        weights = read_only(weights.copy())
+        individuals = (None if pending.individuals is None else
+                       pending.individuals.replace(weights=weights))
+        revised = dataclasses.replace(pending, weights=weights, individuals=individuals)
+        return revised, dataclasses.replace(state, pending=revised)
+
+    @staticmethod
+    def _pending(state: OptimizerState, candidates: Candidates) -> Candidates:
+        """The state's pending ask, which ``candidates`` must be."""
+        pending = state.pending
+        if pending is None or not pending.same(candidates):
+            expected = "an ask() first" if pending is None else f"ask {pending.ask_id}"
+            raise AskTellError(f"tell() must answer the latest ask() of this state: got "
+                               f"candidates of ask {getattr(candidates, 'ask_id', None)}, the "
+                               f"state expects {expected}")
+        return pending
 
     @abc.abstractmethod
     def _ask(self, state: S) -> tuple[Candidates, S]:

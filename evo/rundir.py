@@ -1,6 +1,6 @@
 """The life of a long run's output directory, shared by the sweep and the co-optimizers.
 
-A run (``evo.sweep.run_sweep``, ``evo.coopt_driver.run_coopt``) goes through the same steps:
+A run (``evo.landscape.sweep.run_sweep``, ``evo.coopt.driver.run_coopt``) goes through the same steps:
 refuse an output path that cannot hold its records, compare a stored manifest with the one it
 would write and refuse on any result-defining difference, print its cost with an estimate
 from a measured throughput, hold the directory for one writer while it works, show progress,
@@ -17,8 +17,9 @@ from typing import Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 
-from evo import locking, store
+from evo import store
 from evo.progress import format_duration
+from evo.store import locking
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,7 +76,7 @@ def refuse_differences(out_dir: Path, what: str, diff: list[str], error: type[Ex
 
 @contextlib.contextmanager
 def writing(out_dir: Path, job: str, log: Callable[[str], None]) -> Iterator[None]:
-    """Holds ``out_dir`` for this run's writes (one writer, ``evo.locking``), with no partial
+    """Holds ``out_dir`` for this run's writes (one writer, ``evo.store.locking``), with no partial
     file of an interrupted write left in it. A directory this call created that holds no
     record when the run fails or is stopped is removed, so a run that never started leaves
     nothing behind."""

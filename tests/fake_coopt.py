@@ -1,7 +1,7 @@
 """Co-optimization records without a simulator, for testing the analyses.
 
-The records are written by the real driver (``evo.coopt_driver.run_coopt``) running the real
-co-optimizers (``evo.coopt``: variation, selection, ages, archive, records); only the
+The records are written by the real driver (``evo.coopt.driver.run_coopt``) running the real
+co-optimizers (``evo.coopt.algorithms``: variation, selection, ages, archive, records); only the
 evaluator is a toy (``ToyEvaluator``) standing in for the simulator. morph-only looks its
 fitness up in a landscape directory, as it always does.
 
@@ -26,7 +26,8 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from evo import coopt_records as rec, store
+from evo import store
+from evo.coopt import records as rec
 from evo.population import MUTATIONS
 from voxtaichi.morphology import bodies_from_ids, count_materials, morphology_ids
 
@@ -87,14 +88,14 @@ class ToyEvaluator:
 
 
 def _quiet_coopt(config, out_dir, evaluate) -> Path:
-    from evo.coopt_driver import run_coopt
+    from evo.coopt.driver import run_coopt
 
     run_coopt(config, out_dir, evaluate=evaluate, episodes_per_s=1.0, progress=False, log=lambda _: None)
     return Path(out_dir)
 
 
 def _config(algorithm, grid, generations, pop, runs, seed, body, landscape):
-    from evo.coopt import CooptConfig
+    from evo.coopt.algorithms import CooptConfig
 
     return CooptConfig(algorithm, grid=grid, pop_size=pop, generations=generations, n_runs=runs, seed=seed,
                        morphology=None if body is None else int(body),
@@ -156,7 +157,7 @@ def _fake_controllers(algorithm: str, n: int, grid: str) -> np.ndarray:
 
 
 def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None, **config) -> Path:
-    """Writes given (hand-made) frames as ``cli.py coopt`` records (``evo.coopt_records``);
+    """Writes given (hand-made) frames as ``cli.py coopt`` records (``evo.coopt.records``);
     champions and body_best are derived from the pool when None."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -183,9 +184,9 @@ def write_frames(out_dir, algorithm, pool, grid, champions=None, body_best=None,
 
 
 def _write_landscape(out_dir, grid: str, ids, best, trajectories=None, seed: int = 0) -> Path:
-    """A landscape directory (``evo.records``) of the given bodies and best_fitness; the
+    """A landscape directory (``evo.landscape.records``) of the given bodies and best_fitness; the
     trajectories default to one generation at the best value."""
-    from evo import records
+    from evo.landscape import records
 
     ids, best = np.asarray(ids, np.int64), np.asarray(best, np.float64)
     order = np.argsort(ids, kind="stable")
@@ -220,7 +221,7 @@ def write_fake_study(root, grid: str = "2x2", generations: int = 40, runs: int =
     """A fake landscape and records of the three co-optimizers, morph-only on that landscape
     and control-only on its ``control_bodies`` best bodies, each of ``generations``
     generations (the initial one included): (landscape dir, record dirs)."""
-    from evo import records as rec
+    from evo.landscape import records as rec
 
     root = Path(root)
     land = write_fake_landscape(root / "landscape", grid, seed=seed)

@@ -7,8 +7,9 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from analysis import coopt_stats as cs, graph as mg, landscape as ls
+from analysis import coopt_numbers as cn, coopt_queries as cq, coopt_stats as cs, coopt_text as ct, graph as mg, landscape as ls
 from analysis.inputs import CooptRecords
+from evo.coopt import records as rec
 from fake_coopt import body_best_of, champions_of, fake_run
 from test_analysis_graph import _brute_graph
 from voxtaichi.morphology import enumerate_viable, neighbours_of
@@ -72,11 +73,11 @@ def _records(*sets):
 
 def test_counterfactual_afpo_hand_made():
     land = _landscape(T_HAND)
-    replayed, checks = cs.replay_pool("afpo", _checked(_afpo_pool()), land.initial[land.index_of(
+    replayed, checks = cq.replay_pool("afpo", _checked(_afpo_pool()), land.initial[land.index_of(
         _afpo_pool().body_id)], check_generations=5)
     assert replayed.tolist() == [True, True, False, False, True, False, True]
     assert checks == (1, 1)  # the recorded fitness reproduces the recorded flags
-    numbers = cs.counterfactual_numbers(land, land.initial, _records(("afpo", _afpo_pool())))
+    numbers = cn.counterfactual_numbers(land, land.initial, _records(("afpo", _afpo_pool())))
     entry = numbers["algorithms"]["afpo"]
     assert entry["accuracy"].tolist() == [0.5] and entry["accuracy_body"].tolist() == [0.0]
     assert entry["recall"].tolist() == [0.0] and entry["mean_accuracy"] == 0.5
@@ -90,7 +91,7 @@ def _checked(pool):
 
 def test_counterfactual_map_elites_hand_made():
     land = _landscape(T_HAND)
-    numbers = cs.counterfactual_numbers(land, land.initial, _records(("map-elites", _map_elites_pool())))
+    numbers = cn.counterfactual_numbers(land, land.initial, _records(("map-elites", _map_elites_pool())))
     entry = numbers["algorithms"]["map-elites"]
     assert entry["accuracy"].tolist() == [0.0] and entry["accuracy_body"].tolist() == [0.0]
     assert entry["replay_check"] == {"generations": 1, "reproduced": 1}
@@ -101,7 +102,7 @@ def test_counterfactual_refuses_misplaced_elites():
     pool.loc[pool.generation == 1, "slot"] = [3, 1, 2, 0, 4]   # an offspring before an elite
     land = _landscape(T_HAND)
     with pytest.raises(ValueError, match="not the elites kept in generation 0"):
-        cs.counterfactual_numbers(land, land.initial, _records(("map-elites", pool)))
+        cn.counterfactual_numbers(land, land.initial, _records(("map-elites", pool)))
 
 
 def test_counterfactual_is_perfect_when_fitness_is_T():
@@ -109,7 +110,7 @@ def test_counterfactual_is_perfect_when_fitness_is_T():
     land = _landscape({int(i): float(v) for i, v in zip(IDS, np.random.default_rng(0).normal(size=len(IDS)))})
     sets = [(a, pd.DataFrame(fake_run(a, IDS, land.initial, "2x2", 20, 5, seed=3, exact=True)).assign(run=0))
             for a in ("afpo", "mip", "map-elites")]
-    numbers = cs.counterfactual_numbers(land, land.initial, _records(*sets))
+    numbers = cn.counterfactual_numbers(land, land.initial, _records(*sets))
     for algorithm, entry in numbers["algorithms"].items():
         assert entry["mean_accuracy"] == 1.0 and entry["mean_accuracy_body"] == 1.0, algorithm
         # generations 0..19: the selections of 1..19 replay
@@ -121,7 +122,7 @@ def test_counterfactual_replays_simulated_records():
     land = _landscape({int(i): float(v) for i, v in zip(IDS, np.random.default_rng(1).normal(size=len(IDS)))})
     sets = [(a, pd.DataFrame(fake_run(a, IDS, land.initial, "2x2", 30, 6, seed=5)).assign(run=0))
             for a in ("afpo", "mip", "map-elites")]
-    numbers = cs.counterfactual_numbers(land, land.initial, _records(*sets))
+    numbers = cn.counterfactual_numbers(land, land.initial, _records(*sets))
     for entry in numbers["algorithms"].values():
         assert entry["replay_check"] == {"generations": 29, "reproduced": 29}  # generations 1..29
         assert 0 < entry["mean_accuracy"] < 1 and len(entry["accuracy"]) == 29
@@ -130,7 +131,7 @@ def test_counterfactual_replays_simulated_records():
 def test_fitness_change_hand_made():
     land = _landscape(T_HAND)
     recs = _records(("afpo", pd.concat([_afpo_pool(0, 0.2), _afpo_pool(1, 0.0)])))
-    numbers = cs.fitness_change_numbers(land, land.initial, recs, window=1, n_resamples=100)
+    numbers = cn.fitness_change_numbers(land, land.initial, recs, window=1, n_resamples=100)
     entry = numbers["algorithms"]["afpo"]
     assert entry["n_runs"] == 2 and entry["n_body_offspring"] == 2 and entry["n_generations"] == 1
     assert entry["mean_observed"] == pytest.approx(-0.9) and entry["mean_true"] == pytest.approx(2.0)
@@ -144,7 +145,7 @@ def test_fitness_change_mean_per_run_then_over_runs():
     pool0 = _afpo_pool(0, 0.2)
     pool0.loc[pool0.uid == 3, ["mutation", "body_id", "fitness"]] = ["body", B3, 0.1]  # T: -1 - 1, obs 0.1 - 0.5
     recs = _records(("afpo", pd.concat([pool0, _afpo_pool(1, 0.0)])))
-    entry = cs.fitness_change_numbers(land, land.initial, recs, window=1, n_resamples=100)["algorithms"]["afpo"]
+    entry = cn.fitness_change_numbers(land, land.initial, recs, window=1, n_resamples=100)["algorithms"]["afpo"]
     run0 = np.mean([0.2 - 1.0, 0.1 - 0.5])
     assert entry["observed"]["mean"][0] == pytest.approx((run0 + -1.0) / 2)
     assert entry["true"]["mean"][0] == pytest.approx((np.mean([2.0, -2.0]) + 2.0) / 2)
@@ -158,7 +159,7 @@ def test_champions_hand_made_and_uphill_against_networkx(tmp_path):
     champs = pd.DataFrame({"algorithm": ["afpo"] * 3 + ["mip"] * 2, "source": [0, 0, 0, 1, 1],
                            "run": [0, 1, 2, 0, 1], "uid": [5] * 5, "body_id": IDS[[0, 10, 20, 30, 40]],
                            "fitness": [2.5, -1.0, 0.3, 3.0, 2.9]})
-    n = cs.champions_numbers(land, land.initial, champs, g)
+    n = cn.champions_numbers(land, land.initial, champs, g)
     top, bottom = max(values.values()), min(values.values())
     thr = bottom + 0.7 * (top - bottom)
     assert n["near_optimal_threshold"] == pytest.approx(thr)
@@ -181,7 +182,7 @@ def test_morph_only_compares_with_every_cooptimizer():
     champs = pd.DataFrame({"algorithm": ["afpo"] * 3 + ["morph-only"] * 3, "source": [0] * 3 + [1] * 3,
                            "run": [0, 1, 2] * 2, "uid": [0] * 6, "body_id": [B1] * 6,
                            "fitness": [0.0, 0.1, 0.2, 1.0, 1.1, 1.2]})
-    n = cs.morph_only_numbers(np.array([-5.0, 5.0]), champs)
+    n = cn.morph_only_numbers(np.array([-5.0, 5.0]), champs)
     assert n["near_optimal_threshold"] == pytest.approx(2.0)
     assert n["morph_only_vs"] == {"afpo": pytest.approx(stats.mannwhitneyu([0, .1, .2], [1, 1.1, 1.2]).pvalue)}
     assert n["algorithms"]["morph-only"]["n_reaching_near_optimal"] == 0
@@ -200,7 +201,7 @@ def test_coop_vs_control_and_lineage():
              body_best=pd.DataFrame({"run": [0, 0], "body_id": [B2, B1], "best_fitness": [2.9, 1.0]})),
         dict(algorithm="control-only", pool=pd.concat([control.assign(run=r) for r in range(5)]),
              champions=ctrl_champs, body_best=pd.DataFrame({"run": [0], "body_id": [B2], "best_fitness": [2.5]}))])
-    n = cs.coop_vs_control_numbers(land, T, recs, n_top=2)
+    n = cn.coop_vs_control_numbers(land, T, recs, n_top=2)
     first = n["bodies"][0]
     assert [b["body_id"] for b in n["bodies"]] == [B2, B1] and first["coop_best"] == 2.9
     scale = np.std(c_fit, ddof=1) * np.sqrt(1 + 1 / 5)          # Student-t predictive, df = 4
@@ -208,7 +209,7 @@ def test_coop_vs_control_and_lineage():
     assert first["predictive"]["df"] == 4 and first["control_reaching"]["n_reaching"] == 0
     assert n["bodies"][1]["n_control_runs"] == 0 and n["bodies"][1]["p_control_reaches"] is None
     assert n["bodies"][1]["reason"].startswith("no control-only records") and n["bodies_without_control_runs"] == [B1]
-    found = cs.lineages(recs, [B2])
+    found = cq.lineages(recs, [B2])
     line = found[B2]["coop"]
     assert line.uid.tolist() == [0, 2] and line.mutation.tolist() == ["initial", "body"]
     assert line.generation.tolist() == [0, 1] and found[B2]["coop_algorithm"] == "afpo"
@@ -219,13 +220,13 @@ def test_lineage_reports_missing_ancestors():
     pool = _afpo_pool()
     pool = pool[pool.uid != 0]
     with pytest.raises(ValueError, match="individual 0 is not in the pool table"):
-        cs.lineage(pool, 0, 2)
+        rec.lineage(pool, 0, 2)
 
 
 def test_landscape_update_numbers():
     land = _landscape(T_HAND)
     best = pd.DataFrame({"algorithm": ["mip"], "source": [0], "run": [0], "body_id": [B1], "best_fitness": [4.0]})
-    n = cs.update_numbers(land, ls.compute_update(land, best))
+    n = cn.update_numbers(land, ls.compute_update(land, best))
     assert n["n_updated"] == 1 and n["n_updated_by_algorithm"] == {"mip": 1}
     assert n["updated_max"] == 4.0 and n["max_gain"] == pytest.approx(3.0)
 
@@ -258,12 +259,12 @@ def test_newborn_marks_each_individuals_first_row():
 def test_survivors_are_not_counted_again_as_offspring():
     land = _landscape(T_HAND)
     recs = _records(("afpo", _long_lived_mutant_pool()))
-    change = cs.fitness_change_numbers(land, land.initial, recs, window=1, n_resamples=100)["algorithms"]["afpo"]
+    change = cn.fitness_change_numbers(land, land.initial, recs, window=1, n_resamples=100)["algorithms"]["afpo"]
     assert change["n_body_offspring"] == 1                     # uid2, once, in generation 1
     assert change["mean_observed"] == 0.5 and change["mean_true"] == 2.0
     assert np.isnan(change["observed"]["mean"][1])            # generation 2 made no body mutant
-    counted = cs.counterfactual_numbers(land, land.initial, recs)["algorithms"]["afpo"]
-    relabelled = cs.counterfactual_numbers(land, land.initial, _records(
+    counted = cn.counterfactual_numbers(land, land.initial, recs)["algorithms"]["afpo"]
+    relabelled = cn.counterfactual_numbers(land, land.initial, _records(
         ("afpo", _long_lived_mutant_pool("initial"))))["algorithms"]["afpo"]
     assert np.isnan(counted["accuracy_body"][1])              # no body offspring in generation 2
     for key in ("accuracy", "accuracy_body", "recall"):
@@ -306,9 +307,9 @@ def test_champion_tests_name_the_minimum(tmp_path):
 def test_coop_vs_control_without_control_runs_says_which_are_needed(tmp_path):
     land = _landscape(T_HAND)
     recs = _records(("afpo", _afpo_pool()))
-    n = cs.coop_vs_control_numbers(land, land.initial, recs, n_top=2)
+    n = cn.coop_vs_control_numbers(land, land.initial, recs, n_top=2)
     assert n["n_with_control_runs"] == 0 and n["bodies_without_control_runs"] == [B2, B1]
-    text = cs.coop_vs_control_text(n)
+    text = ct.coop_vs_control_text(n)
     assert "0 bodies have them" not in text and "no control-only records" in text
     assert f"bodies {B2}, {B1}" in text and "at least 5 each" in text and "cli.py coopt control-only" in text
 
@@ -318,8 +319,8 @@ def test_coop_vs_control_text_prints_probabilities_with_sensible_precision():
             "control_reaching": {"n_reaching": 5}, "reason": None}
     few = {"rank": 2, "body_id": 8, "n_control_runs": 3, "p_control_reaches": None,
            "control_reaching": {"n_reaching": 1}, "reason": "too few runs (n < 5)"}
-    text = cs.coop_vs_control_text({"n_top": 2, "bodies": [body, few], "n_p_below_0_01": 0})
+    text = ct.coop_vs_control_text({"n_top": 2, "bodies": [body, few], "n_p_below_0_01": 0})
     assert "#1 (id 7) P > 0.999 (5 of 5 runs reach it)" in text and "0.99999" not in text
     assert "#2 (id 8): too few runs (n < 5) (3 runs)" in text
-    alone = cs.coop_vs_control_text({"n_top": 1, "bodies": [few], "n_p_below_0_01": 0})
+    alone = ct.coop_vs_control_text({"n_top": 1, "bodies": [few], "n_p_below_0_01": 0})
     assert "0 of 0" not in alone and "No probability for #2 (id 8)" in alone

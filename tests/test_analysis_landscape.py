@@ -8,7 +8,7 @@ import pyarrow as pa
 import pytest
 
 from analysis import inputs, landscape as ls
-from evo import records
+from evo.landscape import records
 from fake_coopt import write_fake_landscape, write_frames
 
 

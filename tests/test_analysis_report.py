@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from analysis import figures, registry, report
-from analysis.coopt_stats import smoothing_window
+from analysis.coopt_numbers import smoothing_window
 from analysis.landscape import load
 from analysis.robustness import GROUPS
 from analysis.stats import moving_average, significance_stars

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evo import coopt_records as rec
+from evo.coopt import records as rec
 
 ROOT = Path(__file__).resolve().parents[1]
 NUMBER = r"[-+]?\d[\d,]*(?:\.\d+)?(?:e[-+]?\d+)?"
@@ -97,7 +97,7 @@ def test_sweep_refuses_a_file_or_a_foreign_directory_and_leaves_them_alone(tmp_p
 
 
 def test_sweep_of_one_generation_and_sample_zero_means_every_id(tmp_path):
-    from evo.records import fitness_matrix, load_landscape
+    from evo.landscape.records import fitness_matrix, load_landscape
     from voxtaichi.morphology import enumerate_viable
 
     # one generation = the initial population only: a one-value curve
@@ -139,7 +139,7 @@ def test_ctrl_c_stops_a_run_and_says_how_to_resume(tmp_path, job):
         seen += line
     time.sleep(2)
     deadline = time.time() + 300
-    while job != "sweep" and not list(out.glob("pool-*")) and time.time() < deadline:
+    while job != "sweep" and not (out / "checkpoint.npz").exists() and time.time() < deadline:
         time.sleep(0.5)                             # a generation stored before the stop
     proc.send_signal(signal.SIGINT)
     err = seen + proc.stderr.read()
@@ -168,7 +168,7 @@ def test_help_is_plain_text_listing_the_allowed_values():
 
 
 def test_landscape_best_ranks_by_the_updated_fitness_where_there_is_one(tmp_path):
-    from evo import records
+    from evo.landscape import records
     from voxtaichi.morphology import bodies_from_ids, count_materials, enumerate_viable
     ids = enumerate_viable("2x2")[:4]
     counts = count_materials(bodies_from_ids(ids, "2x2"))

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evo.coopt_records import lineage_bodies, read_champion
+from evo.coopt.records import lineage_bodies, read_champion
 from fake_coopt import write_fake_study
 
 ROOT = Path(__file__).resolve().parents[1]

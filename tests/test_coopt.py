@@ -1,4 +1,4 @@
-"""evo.coopt: configuration, variation operators, the co-optimizers' ask/tell and selection rules."""
+"""evo.coopt.algorithms: configuration, variation operators, the co-optimizers' ask/tell and selection rules."""
 
 import dataclasses
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from evo import mlp
-from evo.coopt import (ALGORITHMS, LANDSCAPE, MIP, SIMULATED, AgeFitnessPareto,
+from evo.coopt.algorithms import (ALGORITHMS, LANDSCAPE, MIP, SIMULATED, AgeFitnessPareto,
                        CooptConfig, CooptConfigError, CooptState, MapElites, algorithm_spec,
                        body_choices, body_mutations, brain_mutations, make_offspring,
                        make_optimizer, random_individuals)

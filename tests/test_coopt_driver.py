@@ -1,4 +1,4 @@
-"""evo.coopt_driver and evo.coopt_records: records that replay, determinism, resume, errors, CLI."""
+"""evo.coopt.driver and evo.coopt.records: records that replay, determinism, resume, errors, CLI."""
 
 import json
 import os
@@ -16,12 +16,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from evo import coopt_records as rec
 from evo import store
-from evo.coopt import CooptConfig, CooptConfigError
-from evo.coopt_driver import estimate_cost, run_coopt
+from evo.coopt import records as rec
+from evo.coopt.algorithms import CooptConfig, CooptConfigError
+from evo.coopt.driver import estimate_cost, run_coopt
+from evo.landscape.sweep import SweepConfig, run_sweep
 from evo.selection import coopt_select, map_elites_select, selected_mask
-from evo.sweep import SweepConfig, run_sweep
 from test_sweep import DISK_FULL, READ_ONLY, failing_writes, toy_evaluate
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
@@ -169,7 +169,7 @@ def test_manifest_describes_the_invocation(outputs, landscape):
 
 
 def test_morph_only_fitness_is_the_landscape_value(outputs, landscape):
-    from evo.records import load_landscape
+    from evo.landscape.records import load_landscape
     table = load_landscape(landscape, columns=["morphology_id", "best_fitness"])
     lookup = dict(zip(table.morphology_id, table.best_fitness))
     pool = rec.load_pool(outputs["morph-only"])
@@ -209,7 +209,7 @@ def test_resume_after_sigkill_gives_identical_records(outputs, tmp_path, overrid
         import sys
         sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
         from test_coopt_driver import slow_toy_evaluate, small_config
-        from evo.coopt_driver import run_coopt
+        from evo.coopt.driver import run_coopt
         run_coopt(small_config("afpo", **{overrides!r}), sys.argv[1], evaluate=slow_toy_evaluate,
                   progress=False, episodes_per_s=1e4, checkpoint_seconds={seconds!r})
     """)

@@ -1,4 +1,4 @@
-"""evo.afpo: the ask/tell contract, the paper's generation count, age and selection timing, batch invariance."""
+"""evo.trainers.afpo: the ask/tell contract, the paper's generation count, age and selection timing, batch invariance."""
 
 import dataclasses
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from evo import selection
-from evo.afpo import AFPO, AFPOConfig, train_controllers
+from evo.mlp import body_init_bounds
 from evo.optimizer import AskTellError
 from evo.rng import unpack_rng
-from evo.mlp import body_init_bounds
+from evo.trainers.afpo import AFPO, AFPOConfig, train_controllers
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
 GRID = "2x2"
@@ -193,7 +193,7 @@ def test_evaluator_length_mismatch_raises():
 @pytest.mark.parametrize("trainer", ["afpo", "pgpe"])
 def test_a_run_restarted_from_any_checkpoint_ends_as_if_never_stopped(tmp_path, trainer):
     from evo import store
-    from evo.es import ESConfig
+    from evo.trainers.es import ESConfig
 
     cfg = (AFPOConfig(pop_size=5, generations=6) if trainer == "afpo"
            else ESConfig(pop_size=4, generations=6))

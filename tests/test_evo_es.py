@@ -1,12 +1,12 @@
-"""evo.es: the PGPE trainer's protocol, budget, body masks, determinism and progress."""
+"""evo.trainers.es: the PGPE trainer's protocol, budget, body masks, determinism and progress."""
 
 import numpy as np
 import pytest
 
-from evo.afpo import train_controllers
-from evo.es import PGPE, ESConfig
+from evo.landscape.sweep import SweepConfig, SweepConfigError, run_sweep
 from evo.mlp import body_used_mask
-from evo.sweep import SweepConfig, SweepConfigError, run_sweep
+from evo.trainers.afpo import train_controllers
+from evo.trainers.es import PGPE, ESConfig
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
 GRID = "2x2"
@@ -63,7 +63,7 @@ def test_pgpe_climbs_is_deterministic_and_ignores_batch_neighbours():
 def test_sweep_with_pgpe_names_it_and_refuses_to_mix_trainers(tmp_path):
     config = SweepConfig(grid=GRID, trainer="pgpe", generations=3, pop_size=4, limit=3)
     run_sweep(config, tmp_path, evaluate=toy, progress=False, log=lambda _: None, episodes_per_s=1e3)
-    from evo import records
+    from evo.landscape import records
     assert records.read_manifest(tmp_path)["trainer"]["name"] == "pgpe"
     with pytest.raises(SweepConfigError, match="'pgpe' version 1.*'afpo-paper'"):
         run_sweep(SweepConfig(grid=GRID, generations=3, pop_size=4, limit=3), tmp_path, evaluate=toy,

@@ -8,8 +8,8 @@ import torch
 import voxtaichi
 from conftest import DATA
 from evo import mlp
-from evo.afpo import AFPOConfig
-from evo.gradient import (GradConfig, clip_per_body, compare, exploding, mlp_policy,
+from evo.trainers.afpo import AFPOConfig
+from evo.trainers.gradient import (GradConfig, clip_per_body, compare, exploding, mlp_policy,
                           open_loop_policy)
 from voxtaichi import autograd
 from voxtaichi.bodies import compile_bodies
@@ -217,7 +217,7 @@ def test_clipping_limits_each_body_and_zeroes_overflowed_gradients():
 
 
 def test_gait_start_reproduces_the_travelling_wave():
-    from evo.gradient import gait_start, open_loop_cell_actions
+    from evo.trainers.gradient import gait_start, open_loop_cell_actions
     from voxtaichi.gaits import gait_family, screen_gaits, travelling_wave
 
     bodies = np.array([[[3, 3, 3], [3, 0, 3], [3, 0, 3]], [[0, 4, 4], [3, 3, 0], [1, 0, 0]]])
@@ -229,7 +229,7 @@ def test_gait_start_reproduces_the_travelling_wave():
         used = cells[cells >= 0]                      # the wave, its extremes pulled 1e-3 inside the range
         np.testing.assert_allclose(actions[m][:, used], np.clip(waves[m][:, used], 0.601, 1.599), atol=1e-12)
     with pytest.raises(ValueError, match="cell_actions must have shape"):
-        from evo.gradient import open_loop_theta
+        from evo.trainers.gradient import open_loop_theta
         open_loop_theta(bodies, actions[:, :, :4])
 
 

@@ -5,9 +5,9 @@ import pandas as pd
 import pytest
 
 from analysis.grad_summary import afpo_curves, plot_budget_curves, summary_table
-from evo.afpo import AFPOConfig
-from evo.gradient import GradConfig, compare
-from evo.sweep import SweepConfig, run_sweep
+from evo.landscape.sweep import SweepConfig, run_sweep
+from evo.trainers.afpo import AFPOConfig
+from evo.trainers.gradient import GradConfig, compare
 from test_grad_cli import _check_figure
 from voxtaichi.morphology import bodies_from_ids
 

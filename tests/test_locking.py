@@ -1,4 +1,4 @@
-"""evo.locking: one writer per output directory, with real processes."""
+"""evo.store.locking: one writer per output directory, with real processes."""
 
 import json
 import os
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evo import locking
+from evo.store import locking
 
 ROOT = Path(__file__).resolve().parent.parent
 TESTS_DIR = ROOT / "tests"
@@ -21,7 +21,7 @@ SWEEP = textwrap.dedent(f"""
     import sys
     sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
     from test_sweep import slow_toy_evaluate, toy_config
-    from evo.sweep import run_sweep
+    from evo.landscape.sweep import run_sweep
     run_sweep(toy_config(batch_size=2, chunk_size=2, generations=6), sys.argv[1],
               evaluate=slow_toy_evaluate, progress=False, episodes_per_s=1000.0)
 """)
@@ -70,14 +70,14 @@ def test_lock_is_released_after_an_error_inside(tmp_path):
 
 
 def test_a_coopt_run_refuses_a_directory_another_process_holds(tmp_path):
-    from evo import coopt_driver
-    from evo.coopt import CooptConfig
+    from evo.coopt import driver as coopt_driver
+    from evo.coopt.algorithms import CooptConfig
 
     out = tmp_path / "coopt"
     holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import sys, time
         sys.path.insert(0, {str(ROOT)!r})
-        from evo import locking
+        from evo.store import locking
         with locking.hold_directory({str(out)!r}, "coopt afpo"):
             print("held", flush=True)
             time.sleep(120)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from evo import store
-from evo.afpo import AFPOConfig
-from evo.coopt import ALGORITHMS, CooptConfig, make_optimizer
-from evo.es import ESConfig
+from evo.coopt.algorithms import ALGORITHMS, CooptConfig, make_optimizer
 from evo.optimizer import AskTellError, Candidates, Optimizer
+from evo.trainers.afpo import AFPOConfig
+from evo.trainers.es import ESConfig
 from voxtaichi.morphology import enumerate_viable
 
 GRID = "2x2"

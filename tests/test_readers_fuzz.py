@@ -41,10 +41,12 @@ import pyarrow.parquet as pq
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from evo import coopt_driver, coopt_records as rec, landscape_io, records, store
-from evo.coopt import CooptConfig, make_optimizer
-from evo.id_lists import IdListError, read_ids
-from evo.sweep import SweepConfig, run_sweep
+from evo import store
+from evo.coopt import driver as coopt_driver, records as rec
+from evo.coopt.algorithms import CooptConfig, make_optimizer
+from evo.landscape import paper_files, records
+from evo.landscape.id_lists import IdListError, read_ids
+from evo.landscape.sweep import SweepConfig, run_sweep
 from test_sweep import toy_evaluate
 from voxtaichi.mlp import mlp_dims
 from voxtaichi.morphology import enumerate_viable
@@ -68,7 +70,8 @@ class Reader:
 
 
 def _states(directory: Path):
-    states = coopt_driver._load_checkpoint(directory, make_optimizer(COOPT), COOPT.runs)
+    states, _ = coopt_driver._load_checkpoint(directory, make_optimizer(COOPT), COOPT.runs,
+                                              coopt_driver._Spending.fresh(COOPT))
     return [s.to_arrays() for s in states]
 
 
@@ -86,10 +89,10 @@ READERS = {
                               rec.CooptFileError, False),
     "checkpoint": Reader("coopt", rec.CHECKPOINT, _states, rec.CooptFileError, True),
     "raw_results.npy": Reader("paper", "raw_results.npy",
-                              lambda d: landscape_io.read_raw_results(d / "raw_results.npy"),
-                              landscape_io.MalformedFileError, False),
-    "updated_results.pkl": Reader("paper", "updated_results.pkl", lambda d: landscape_io.read_published(
-        d / "raw_results.npy", d / "updated_results.pkl"), landscape_io.MalformedFileError, False),
+                              lambda d: paper_files.read_raw_results(d / "raw_results.npy"),
+                              paper_files.MalformedFileError, False),
+    "updated_results.pkl": Reader("paper", "updated_results.pkl", lambda d: paper_files.read_published(
+        d / "raw_results.npy", d / "updated_results.pkl"), paper_files.MalformedFileError, False),
     "id list (text)": Reader("inputs", "ids.txt", lambda d: read_ids(d / "ids.txt", "2x2"),
                              IdListError, False),
     "id list (.npy)": Reader("inputs", "ids.npy", lambda d: read_ids(d / "ids.npy", "2x2"),

@@ -196,7 +196,7 @@ def test_cli_render_and_draw(tmp_path):
 
 
 def _write_landscape(directory, ids, weights=None):
-    from evo.records import chunk_name, landscape_table, write_table_atomic
+    from evo.landscape.records import chunk_name, landscape_table, write_table_atomic
     directory.mkdir()
     n = len(ids)
     table = landscape_table(morphology_ids=ids, grid="3x3", n_active=[3] * n, n_passive=[0] * n,

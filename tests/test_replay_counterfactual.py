@@ -1,12 +1,12 @@
 """benchmarks/replay_counterfactual.py (an independent counterfactual replay) against
-analysis.coopt_stats.counterfactual_numbers on the same in-memory records."""
+analysis.coopt_numbers.counterfactual_numbers on the same in-memory records."""
 
 import math
 
 import numpy as np
 import pandas as pd
 
-from analysis import coopt_stats as cs, landscape as ls
+from analysis import coopt_numbers as cn, landscape as ls
 from analysis.inputs import CooptRecords
 from benchmarks import replay_counterfactual as rc
 from fake_coopt import body_best_of, champions_of, fake_run
@@ -55,7 +55,7 @@ def _lived_pool(run: int, mutant_body: int) -> pd.DataFrame:
 def _project(land, sets):
     recs = CooptRecords.from_frames([dict(algorithm=a, pool=p, champions=champions_of(p),
                                           body_best=body_best_of(p)) for a, p in sets])
-    return cs.counterfactual_numbers(land, land.initial, recs)["algorithms"]
+    return cn.counterfactual_numbers(land, land.initial, recs)["algorithms"]
 
 
 def _mine(land, sets):

@@ -1,4 +1,4 @@
-"""evo.safe_pickle: pickled data files load; files that would run code are refused unrun."""
+"""evo.store.safe_pickle: pickled data files load; files that would run code are refused unrun."""
 
 import os
 import pickle
@@ -7,8 +7,9 @@ import subprocess
 import numpy as np
 import pytest
 
-from evo import landscape_io, safe_pickle
-from evo.landscape_io import MalformedFileError
+from evo.landscape import paper_files
+from evo.landscape.paper_files import MalformedFileError
+from evo.store import safe_pickle
 
 
 class _RunsCommand:
@@ -40,7 +41,7 @@ def test_a_file_that_would_run_a_command_is_refused_and_the_command_does_not_run
             pickle.dump(evil, f)
     with pytest.raises(safe_pickle.UnsafePickleError, match=r"refusing to load (posix\.system|subprocess\.call)"):
         safe_pickle.load(path)
-    reader = landscape_io.read_raw_results if as_npy else lambda p: landscape_io.read_updated_results(p, np.array([93]))
+    reader = paper_files.read_raw_results if as_npy else lambda p: paper_files.read_updated_results(p, np.array([93]))
     with pytest.raises(MalformedFileError, match="refusing to load.*not loaded"):
         reader(path)
     assert not marker.exists()
@@ -55,12 +56,12 @@ def test_the_papers_layouts_load(tmp_path, protocol):
     np.testing.assert_array_equal(loaded[93], trajectories[np.int64(93)])
     assert loaded[118] == trajectories[118]
     np.save(tmp_path / "raw_results.npy", trajectories, allow_pickle=True)
-    ids, traj, best = landscape_io.read_raw_results(tmp_path / "raw_results.npy")
+    ids, traj, best = paper_files.read_raw_results(tmp_path / "raw_results.npy")
     assert ids.tolist() == [93, 118] and traj.shape == (2, 300) and best[1] == -3.0
     updated = {93: np.float64(-3.5), 118: -2.0}
     with open(tmp_path / "updated_results.pkl", "wb") as f:
         pickle.dump(updated, f, protocol=protocol)
-    assert landscape_io.read_updated_results(tmp_path / "updated_results.pkl", ids).tolist() == [-3.5, -2.0]
+    assert paper_files.read_updated_results(tmp_path / "updated_results.pkl", ids).tolist() == [-3.5, -2.0]
 
 
 def test_plain_npy_arrays_load_without_pickle(tmp_path):

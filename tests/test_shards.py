@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from evo import records
-from evo.shards import ShardError, merge_shards
-from evo.sweep import select_ids
+from evo.landscape import records
+from evo.landscape.shards import ShardError, merge_shards
+from evo.landscape.sweep import select_ids
 from test_sweep import assert_same_rows, quiet_run, toy_config
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from evo import records
-from evo.sweep import SweepConfig, run_sweep
+from evo.landscape import records
+from evo.landscape.sweep import SweepConfig, run_sweep
 from test_sweep import assert_same_rows
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""evo.sweep, evo.records and evo.landscape_io: storage, resume, determinism, import/export."""
+"""evo.landscape.sweep, evo.landscape.records and evo.landscape.paper_files: storage, resume, determinism, import/export."""
 
 import errno
 import os
@@ -18,9 +18,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from evo import landscape_io, locking, records, store
-from evo.records import LandscapeFileError, fitness_matrix, load_landscape
-from evo.sweep import (SweepConfig, SweepConfigError, estimate_cost, run_sweep, select_ids)
+from evo import store
+from evo.landscape import paper_files, records
+from evo.landscape.records import LandscapeFileError, fitness_matrix, load_landscape
+from evo.landscape.sweep import (SweepConfig, SweepConfigError, estimate_cost, run_sweep, select_ids)
+from evo.store import locking
 from voxtaichi.morphology import InvalidBodyError, bodies_from_ids, enumerate_viable
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -169,7 +171,7 @@ def test_resume_after_sigkill_matches_uninterrupted_run(tmp_path):
         import sys
         sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
         from test_sweep import slow_toy_evaluate, toy_config
-        from evo.sweep import run_sweep
+        from evo.landscape.sweep import run_sweep
         run_sweep(toy_config(batch_size=2, chunk_size=2, generations=6), sys.argv[1],
                   evaluate=slow_toy_evaluate, progress=False, episodes_per_s=1000.0)
     """)
@@ -200,7 +202,7 @@ def test_kill_in_the_middle_of_a_batch_continues_from_its_checkpoint(tmp_path):
         import sys
         sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
         from test_sweep import slow_toy_evaluate, toy_config
-        from evo.sweep import run_sweep
+        from evo.landscape.sweep import run_sweep
         run_sweep(toy_config(**{overrides!r}), sys.argv[1], evaluate=slow_toy_evaluate,
                   progress=False, episodes_per_s=1000.0, checkpoint_seconds=1e-9)
     """)
@@ -288,12 +290,12 @@ def test_a_failing_write_stops_the_sweep_and_a_rerun_completes_it(tmp_path, refe
 
 def test_cli_reports_a_full_disk_in_one_line(tmp_path, monkeypatch, reference):
     from typer.testing import CliRunner
-    import evo.sweep
+    import evo.landscape.sweep
     sys.path.insert(0, str(ROOT))
     import cli
 
-    real = evo.sweep.run_sweep
-    monkeypatch.setattr(evo.sweep, "run_sweep", lambda *a, **kw: real(
+    real = evo.landscape.sweep.run_sweep
+    monkeypatch.setattr(evo.landscape.sweep, "run_sweep", lambda *a, **kw: real(
         *a, **kw, evaluate=toy_evaluate, episodes_per_s=1e3, progress=False))
     args = ["sweep", "--grid", "2x2", "--generations", "4", "--pop", "5", "--limit", "23",
             "--batch-size", "4", "--chunk-size", "5", "--save-controllers", "--out", str(tmp_path)]
@@ -411,7 +413,7 @@ def published_files(tmp_path, n=40, as_lists=False):
 @pytest.mark.parametrize("as_lists", [False, True])
 def test_import_export_round_trip(tmp_path, as_lists):
     raw, updated = published_files(tmp_path, as_lists=as_lists)
-    n = landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "imported",
+    n = paper_files.import_landscape(tmp_path / "raw_results.npy", tmp_path / "imported",
                                       tmp_path / "updated_results.pkl", chunk_size=16)
     assert n == 40 and len(records.chunk_files(tmp_path / "imported")) == 3
     frame = load_landscape(tmp_path / "imported")
@@ -422,7 +424,7 @@ def test_import_export_round_trip(tmp_path, as_lists):
     np.testing.assert_array_equal(fitness_matrix(frame), np.array([raw[i] for i in ids], np.float32))
     assert frame["seed"].isna().all() and (frame["grid"] == "3x3").all()
 
-    landscape_io.export_landscape(tmp_path / "imported", tmp_path / "out.npy", tmp_path / "out.pkl")
+    paper_files.export_landscape(tmp_path / "imported", tmp_path / "out.npy", tmp_path / "out.pkl")
     raw_back = np.load(tmp_path / "out.npy", allow_pickle=True).item()
     with open(tmp_path / "out.pkl", "rb") as f:
         updated_back = pickle.load(f)
@@ -430,7 +432,7 @@ def test_import_export_round_trip(tmp_path, as_lists):
     for i in ids:
         assert raw_back[i].dtype == np.float64 and raw_back[i].shape == (300,)
         np.testing.assert_array_equal(raw_back[i], np.float32(raw[i]).astype(np.float64))
-    landscape_io.import_landscape(tmp_path / "out.npy", tmp_path / "again", tmp_path / "out.pkl")
+    paper_files.import_landscape(tmp_path / "out.npy", tmp_path / "again", tmp_path / "out.pkl")
     again = load_landscape(tmp_path / "again")
     np.testing.assert_array_equal(fitness_matrix(again), fitness_matrix(frame))
     np.testing.assert_array_equal(again["updated_fitness"], frame["updated_fitness"])
@@ -438,7 +440,7 @@ def test_import_export_round_trip(tmp_path, as_lists):
 
 def test_export_of_a_sweep_without_updates_uses_best_fitness(tmp_path, reference):
     quiet_run(toy_config(), tmp_path / "sweep")
-    landscape_io.export_landscape(tmp_path / "sweep", tmp_path / "raw.npy", tmp_path / "up.pkl")
+    paper_files.export_landscape(tmp_path / "sweep", tmp_path / "raw.npy", tmp_path / "up.pkl")
     with open(tmp_path / "up.pkl", "rb") as f:
         exported = pickle.load(f)
     ids = reference["morphology_id"].tolist()
@@ -463,32 +465,32 @@ def _write_raw(path, obj):
 ])
 def test_malformed_raw_results_raise(tmp_path, payload, message):
     path = _write_raw(tmp_path / "raw_results.npy", payload)
-    with pytest.raises(landscape_io.MalformedFileError, match=message):
-        landscape_io.import_landscape(path, tmp_path / "out")
+    with pytest.raises(paper_files.MalformedFileError, match=message):
+        paper_files.import_landscape(path, tmp_path / "out")
     assert not (tmp_path / "out").exists()
 
 
 def test_malformed_files_raise(tmp_path):
     (tmp_path / "garbage.npy").write_bytes(b"\x00\x01 this is not numpy")
-    with pytest.raises(landscape_io.MalformedFileError, match="not a readable"):
-        landscape_io.import_landscape(tmp_path / "garbage.npy", tmp_path / "out")
-    with pytest.raises(landscape_io.MalformedFileError, match="no such file"):
-        landscape_io.import_landscape(tmp_path / "absent.npy", tmp_path / "out")
-    with pytest.raises(landscape_io.MalformedFileError, match="not viable"):
-        landscape_io.import_landscape(_write_raw(tmp_path / "nv.npy", {0: [1.0]}), tmp_path / "out")
-    with pytest.raises(landscape_io.MalformedFileError, match="out of range"):
-        landscape_io.import_landscape(_write_raw(tmp_path / "big.npy", {5**9: [1.0]}), tmp_path / "out")
+    with pytest.raises(paper_files.MalformedFileError, match="not a readable"):
+        paper_files.import_landscape(tmp_path / "garbage.npy", tmp_path / "out")
+    with pytest.raises(paper_files.MalformedFileError, match="no such file"):
+        paper_files.import_landscape(tmp_path / "absent.npy", tmp_path / "out")
+    with pytest.raises(paper_files.MalformedFileError, match="not viable"):
+        paper_files.import_landscape(_write_raw(tmp_path / "nv.npy", {0: [1.0]}), tmp_path / "out")
+    with pytest.raises(paper_files.MalformedFileError, match="out of range"):
+        paper_files.import_landscape(_write_raw(tmp_path / "big.npy", {5**9: [1.0]}), tmp_path / "out")
     raw, updated = published_files(tmp_path)
     first = next(iter(updated))
     for name, bad in [("missing", dict(list(updated.items())[1:])), ("text", {**updated, first: "x"})]:
         with open(tmp_path / f"{name}.pkl", "wb") as f:
             pickle.dump(bad, f)
-        with pytest.raises(landscape_io.MalformedFileError, match="ids differ|values must be numbers"):
-            landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / name,
+        with pytest.raises(paper_files.MalformedFileError, match="ids differ|values must be numbers"):
+            paper_files.import_landscape(tmp_path / "raw_results.npy", tmp_path / name,
                                           tmp_path / f"{name}.pkl")
-    landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
+    paper_files.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
     with pytest.raises(LandscapeFileError, match="new directory"):
-        landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
+        paper_files.import_landscape(tmp_path / "raw_results.npy", tmp_path / "ok")
     with pytest.raises(SweepConfigError, match="kind"):
         quiet_run(SweepConfig(grid="3x3", limit=2), tmp_path / "ok")
 
@@ -510,12 +512,12 @@ def test_manifest_names_the_trainer_and_old_trainer_sweeps_are_refused(tmp_path,
         quiet_run(toy_config(), tmp_path / "old")
     with pytest.raises(LandscapeFileError, match="holds a sweep landscape"):
         raw, _ = published_files(tmp_path)
-        landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "new")
+        paper_files.import_landscape(tmp_path / "raw_results.npy", tmp_path / "new")
 
 
 def test_imported_paper_files_and_our_sweep_line_up_generation_for_generation(tmp_path):
     published_files(tmp_path)
-    landscape_io.import_landscape(tmp_path / "raw_results.npy", tmp_path / "imported")
+    paper_files.import_landscape(tmp_path / "raw_results.npy", tmp_path / "imported")
     imported = fitness_matrix(load_landscape(tmp_path / "imported"))
     config = SweepConfig(grid="2x2", generations=imported.shape[1], pop_size=2, limit=1)
     assert config.trainer_config.episodes_per_morphology == 2 + (imported.shape[1] - 1) * 3

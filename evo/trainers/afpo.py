@@ -321,7 +321,7 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
         evaluate: ``evaluate(bodies (N, R, C), weights (N, W), precision=, arch=) -> dict``
             with ``fitness`` float64 (N,) (row i answers row i) and optionally ``env_steps``.
         seed: run seed.
-        config: the trainer's settings (``AFPOConfig`` or ``evo.es.ESConfig``); its
+        config: the trainer's settings (``AFPOConfig`` or ``evo.trainers.es.ESConfig``); its
             ``make(grid)`` builds the trainer.
         precision, arch: passed to ``evaluate``.
         callback: called after each tell with the metrics dict.

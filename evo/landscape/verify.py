@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from evo import records
 from evo.evaluators import (Evaluator, check_evaluator_version, evaluator_name, evaluator_version,
                             resolve_evaluator)
+from evo.landscape import records
 from voxtaichi.morphology import bodies_from_ids
 
 

@@ -6,7 +6,7 @@ The paper's data (mertan-a/morphology-fitness-landscape, results/compressed_data
   fitnesses} (1-D float64 arrays or lists).
 * ``updated_results.pkl``: a pickled dict {morphology id: float}, the updated estimate.
 
-Both are pickles. They are read with ``evo.safe_pickle``, which admits only plain data and
+Both are pickles. They are read with ``evo.store.safe_pickle``, which admits only plain data and
 refuses, unrun, a file that names anything else. Imported rows get
 ``best_fitness = max(trajectory)`` (NaN ignored), the trajectory as float32, a null ``seed``
 and, when given, ``updated_fitness``. Export writes float64 arrays, so a trajectory
@@ -23,8 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from evo import records, safe_pickle, store
+from evo import store
+from evo.landscape import records
 from evo.mlp import grid_name
+from evo.store import safe_pickle
 from voxtaichi.morphology import bodies_from_ids, count_materials, is_viable
 
 _BLOCK = 65536  # rows converted at a time, bounding float64 temporaries
@@ -171,7 +173,7 @@ def read_published(raw_path, updated_path=None) -> PublishedLandscape:
 
 def import_landscape(raw_path, out_dir, updated_path=None, grid="3x3",
                      chunk_size: int = 100_000) -> int:
-    """Imports the paper's files into a new landscape directory (``evo.records`` layout).
+    """Imports the paper's files into a new landscape directory (``evo.landscape.records`` layout).
 
     Args:
         raw_path: ``raw_results.npy``.

@@ -81,6 +81,11 @@ POOL_COLUMNS = {
     "uid": pa.int64(), "parent_uid": pa.int64(), "body_id": pa.int64(), "mutation": pa.string(),
     "fitness": pa.float64(), "age": pa.int64(), "cell": pa.int64(), "selected": pa.bool_(),
 }
+# with lifetime learning (``evo.coopt.learning``) the pool table also holds, per row: the
+# fitness before learning (NaN for an individual that did not learn in that generation:
+# survivors and non-learners) and the episodes spent on it in that generation (its evaluation
+# and its learning; 0 for a survivor), so a run's cost is the sum of its rows
+LEARNING_COLUMNS = {"fitness_before_learning": pa.float64(), "episodes": pa.int64()}
 CHAMPION_COLUMNS = {
     "algorithm": pa.string(), "run": pa.int64(), "uid": pa.int64(), "body_id": pa.int64(),
     "fitness": pa.float64(), "weights": pa.list_(pa.float64()),
@@ -105,8 +110,16 @@ def _strings(codes: np.ndarray, names) -> pa.Array:
     return dictionary.cast(pa.string())
 
 
+def pool_columns(manifest: dict) -> dict:
+    """The pool table's columns in the records ``manifest`` describes (``LEARNING_COLUMNS``
+    added when its runs learn)."""
+    learning = isinstance(manifest.get("config"), dict) and "learning" in manifest["config"]
+    return {**POOL_COLUMNS, **LEARNING_COLUMNS} if learning else POOL_COLUMNS
+
+
 def pool_table(*, algorithm: str, run, generation, slot, uid, parent_uid, body_id, mutation,
-               fitness, age, cell, selected) -> pa.Table:
+               fitness, age, cell, selected, fitness_before_learning=None,
+               episodes=None) -> pa.Table:
     """Builds pool-table rows (columns as documented above).
 
     Args:
@@ -115,18 +128,23 @@ def pool_table(*, algorithm: str, run, generation, slot, uid, parent_uid, body_i
         mutation: int (n,) codes into ``evo.population.MUTATIONS``.
         fitness: float64 (n,).
         selected: bool (n,).
+        fitness_before_learning, episodes: float64 and int (n,), given together, for runs
+            that learn (``LEARNING_COLUMNS``).
     """
     def ints(values):
         return pa.array(np.asarray(values, np.int64))
     n = len(np.asarray(run))
+    learning = {} if episodes is None else {
+        "fitness_before_learning": pa.array(np.asarray(fitness_before_learning, np.float64)),
+        "episodes": ints(episodes)}
     return pa.table({
         "algorithm": _strings(np.zeros(n, np.int32), [algorithm]), "run": ints(run),
         "generation": ints(generation), "slot": ints(slot), "uid": ints(uid),
         "parent_uid": ints(parent_uid), "body_id": ints(body_id),
         "mutation": _strings(mutation, MUTATIONS),
         "fitness": pa.array(np.asarray(fitness, np.float64)), "age": ints(age),
-        "cell": ints(cell), "selected": pa.array(np.asarray(selected, bool)),
-    }, schema=pa.schema(POOL_COLUMNS.items()))
+        "cell": ints(cell), "selected": pa.array(np.asarray(selected, bool)), **learning,
+    }, schema=pa.schema({**POOL_COLUMNS, **(LEARNING_COLUMNS if learning else {})}.items()))
 
 
 def champions_table(*, algorithm: str, run, uid, body_id, fitness, weights) -> pa.Table:
@@ -197,8 +215,10 @@ def check_pool_rows(path, table: pa.Table, lo: int, hi: int, manifest: dict) -> 
     """
     store.check_values(path, table, CooptFileError, POOL_HINT, keys=["run", "generation", "slot"],
                        minimum={"run": 0, "generation": lo, "slot": 0, "uid": 0,
-                                "parent_uid": NO_PARENT, "body_id": 0, "age": 0, "cell": -1},
-                       finite=["fitness"], nan_ok=["fitness"], one_value=["algorithm"])
+                                "parent_uid": NO_PARENT, "body_id": 0, "age": 0, "cell": -1,
+                                **({"episodes": 0} if "episodes" in table.column_names else {})},
+                       finite=[c for c in ("fitness", "fitness_before_learning") if c in table.column_names],
+                       nan_ok=["fitness", "fitness_before_learning"], one_value=["algorithm"])
     if not len(table):
         return
     generation, slot = table["generation"].to_numpy(), table["slot"].to_numpy()
@@ -266,12 +286,13 @@ def load_pool(directory, columns=None, runs=None, allow_partial: bool = False) -
         _require_complete(directory, manifest, "complete pool table")
     n_generations = stored_generations(directory)
     paths = [path for _, _, path in pool_chunks(directory)]
-    columns = list(POOL_COLUMNS) if columns is None else list(columns)
-    unknown = [c for c in columns if c not in POOL_COLUMNS]
+    schema = pool_columns(manifest)
+    columns = list(schema) if columns is None else list(columns)
+    unknown = [c for c in columns if c not in schema]
     if unknown:
-        raise CooptFileError(f"no pool column(s) {unknown}; the columns are {list(POOL_COLUMNS)}")
+        raise CooptFileError(f"no pool column(s) {unknown}; the columns are {list(schema)}")
     if not paths:
-        frame = pa.schema(POOL_COLUMNS.items()).empty_table().select(columns).to_pandas()
+        frame = pa.schema(schema.items()).empty_table().select(columns).to_pandas()
     else:
         table = read_pool_chunks(directory, manifest, columns,
                                  None if runs is None else [("run", "in", [int(r) for r in runs])])
@@ -291,13 +312,14 @@ def read_pool_chunks(directory, manifest: dict, columns=None, filters=None) -> p
         CooptFileError: naming the first unreadable or bad chunk.
     """
     chunks = pool_chunks(directory)
-    columns = list(POOL_COLUMNS) if columns is None else list(columns)
-    store.check_chunks([p for _, _, p in chunks], POOL_COLUMNS, what="pool chunk",
+    schema = pool_columns(manifest)
+    columns = list(schema) if columns is None else list(columns)
+    store.check_chunks([p for _, _, p in chunks], schema, what="pool chunk",
                        error=CooptFileError, hint=POOL_HINT)
     bounds = {path: (lo, hi) for lo, hi, path in chunks}
     keys = [k for k in ("run", "generation", "slot") if k not in columns]
     if not chunks:
-        return pa.schema(POOL_COLUMNS.items()).empty_table().select(columns + keys)
+        return pa.schema(schema.items()).empty_table().select(columns + keys)
     return store.read_tables(
         [p for _, _, p in chunks], columns + keys, CooptFileError, filters,
         check=lambda path, table: check_pool_rows(path, table, *bounds[path], manifest),

@@ -2,7 +2,7 @@
 
 ``run_sweep`` trains controllers for a selection of viable morphologies (all of a grid,
 explicit ids, a seeded sample, or the first ``limit``), ``batch_size`` morphologies per
-simulator batch, and stores one row per morphology (``evo.records``). Each batch's rows are
+simulator batch, and stores one row per morphology (``evo.landscape.records``). Each batch's rows are
 written atomically as soon as the batch finishes, as chunk files of at most ``chunk_size``
 rows, and while a batch trains its trainer's whole state is saved every
 ``checkpoint_seconds`` of work (``checkpoint-<lo>-<hi>.npz``, deleted once its rows are
@@ -26,17 +26,18 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
-from evo import records, rundir, store
-from evo.afpo import AFPOConfig, train_controllers
-from evo.es import ESConfig
+from evo import rundir, store
 from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_second, evaluator_name,
                             evaluator_version, resolve_evaluator)
 from evo.executors import make_executor
+from evo.landscape import records
+from evo.landscape.id_lists import check_viable
+from evo.landscape.records import load_landscape  # re-exported: the sweep's reader
 from evo.mlp import grid_name, init_weights
 from evo.progress import default_log, format_duration
 from evo.rundir import Cost, seconds_at
-from evo.records import load_landscape  # re-exported: the sweep's reader
-from evo.id_lists import check_viable
+from evo.trainers.afpo import AFPOConfig, train_controllers
+from evo.trainers.es import ESConfig
 from voxtaichi.morphology import bodies_from_ids, count_materials, enumerate_viable
 from voxtaichi.physics.constants import SUBSTEPS
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
@@ -60,7 +61,7 @@ class SweepConfig:
 
     Attributes:
         grid: morphology grid, "RxC" (stored canonically, e.g. "3x3").
-        trainer: "afpo-paper" (the paper's AFPO, ``evo.afpo``) or "pgpe" (``evo.es``, the
+        trainer: "afpo-paper" (the paper's AFPO, ``evo.trainers.afpo``) or "pgpe" (``evo.trainers.es``, the
             same network and episode budget).
         generations: trainer generations, the initial population included (the paper's 300:
             6,299 episodes per morphology and a 300-value fitness curve).
@@ -80,7 +81,7 @@ class SweepConfig:
         limit: keep only the first ``limit`` ids (after ``sample``).
         shard: (i, n): train only the i-th of n contiguous, near-equal blocks of the
             selection (i = 0..n-1), into a directory of its own; ``landscape merge`` joins
-            the n directories into the landscape of the whole selection (``evo.shards``).
+            the n directories into the landscape of the whole selection (``evo.landscape.shards``).
     """
 
     grid: str = "3x3"
@@ -314,7 +315,7 @@ class SweepSummary:
 
 def sweep_manifest(config: SweepConfig, evaluator: str, version: int | None, n_total: int) -> dict:
     """The manifest a sweep of ``config`` writes (before ``records.write_manifest`` adds the
-    format); ``evo.shards`` writes a merged landscape's the same way."""
+    format); ``evo.landscape.shards`` writes a merged landscape's the same way."""
     return {"kind": "sweep", "trainer": config.trainer_config.manifest_entry(),
             "config": config.to_dict(), "evaluator": evaluator, "evaluator_version": version,
             "n_morphologies": n_total}

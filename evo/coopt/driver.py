@@ -2,10 +2,10 @@
 generation, every selection recorded, checkpointed and resumable.
 
 ``run_coopt(config, out_dir)`` steps every run of ``config`` one generation at a time: it asks
-each run's optimizer (``evo.coopt``), evaluates all runs' candidates in one batched evaluator
+each run's optimizer (``evo.coopt.algorithms``), evaluates all runs' candidates in one batched evaluator
 call (100 runs x 21 = 2,100 robots with the paper's AFPO settings; with Ray the batch is
 split into one contiguous shard per worker), tells each run its slice, and appends the
-generation's pools to the pool table (``evo.coopt_records``). Every ``checkpoint_every``
+generation's pools to the pool table (``evo.coopt.records``). Every ``checkpoint_every``
 generations, and also once ``checkpoint_seconds`` of work have passed since the last time, it
 writes the generations not yet stored as one chunk file and then a checkpoint of every run's
 full state, both atomically, so a kill loses at most that much work. A rerun of the same
@@ -29,17 +29,20 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
-from evo import coopt_records as rec
-from evo import locking, rundir, store
-from evo.coopt import (LANDSCAPE, LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError,
+from evo import rundir, store
+from evo.coopt import records as rec
+from evo.coopt.algorithms import (LANDSCAPE, LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError,
                         CooptState, body_choices, make_optimizer)
+from evo.coopt.learning import learn
 from evo.evaluators import (Evaluator, answers, check_evaluator_version, episodes_per_second,
                             evaluator_name, evaluator_version, resolve_evaluator)
 from evo.executors import make_executor
+from evo.optimizer import Candidates
 from evo.population import MUTATIONS
-from evo.rng import PACKED_LEN
 from evo.progress import default_log, format_duration
+from evo.rng import PACKED_LEN
 from evo.rundir import Cost, seconds_at
+from evo.store import locking
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
@@ -99,13 +102,13 @@ class LandscapeFitness:
 
     @classmethod
     def load(cls, directory, grid: str, updated: bool = False) -> "LandscapeFitness":
-        """Reads a landscape directory (``evo.records``) covering every viable body of ``grid``.
+        """Reads a landscape directory (``evo.landscape.records``) covering every viable body of ``grid``.
 
         Raises:
             LandscapeFileError: if the directory is not a readable landscape.
             CooptConfigError: if it is of another grid, lacks bodies or updated values.
         """
-        from evo import records
+        from evo.landscape import records
 
         column = records.UPDATED if updated else "best_fitness"
         available = records.load_landscape(directory, columns=["morphology_id", "grid"])
@@ -201,17 +204,24 @@ def estimate_cost(config: CooptConfig, first_generation: int = 0,
     """Cost of generations ``first_generation..generations - 1`` of every run of ``config``.
 
     Per run: pop_size initial episodes, then pop_size + random_injection per generation
-    (MAP-Elites: at most n_cells + random_injection).
+    (MAP-Elites: at most n_cells + random_injection); with learning at most that many times
+    1 + episodes_per_learner, and at most ``budget_episodes``.
     """
     n_runs = len(config.runs)
     n_generations = config.generations - first_generation
     later = n_generations - (1 if first_generation == 0 else 0)
     per_run = (config.pop_size if first_generation == 0 else 0) + later * config.episodes_per_generation
+    upper_bound = config.spec.archive
+    if config.learning is not None:  # at most: every new individual learns
+        per_run *= 1 + config.learning.episodes_per_learner
+        upper_bound = True
+    if config.budget_episodes is not None and config.budget_episodes < per_run:
+        per_run, upper_bound = config.budget_episodes, True
     episodes = n_runs * per_run
     env_steps = episodes * MAX_ENV_STEPS if config.spec.fitness == SIMULATED else 0
     return CooptCost(episodes=episodes, env_steps=env_steps, episodes_per_s=episodes_per_s,
                      seconds=seconds_at(episodes, episodes_per_s), n_runs=n_runs,
-                     n_generations=n_generations, upper_bound=config.spec.archive)
+                     n_generations=n_generations, upper_bound=upper_bound)
 
 
 def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
@@ -233,7 +243,7 @@ def _manifest(config: CooptConfig, source, out_dir=None) -> dict:
                 "runs": list(config.runs), "evaluator": source.name(),
                 "evaluator_version": source.version(),
                 "n_params": config.n_params, "n_cells": config.n_cells,
-                "pool_columns": list(rec.POOL_COLUMNS), "complete": False}
+                "pool_columns": list(rec.pool_columns({"config": config.to_dict()})), "complete": False}
     if isinstance(source, LandscapeFitness):
         # relative to the records, so that a committed study names no machine's paths
         path = source.source["path"] if out_dir is None else os.path.relpath(
@@ -269,14 +279,14 @@ def _extension(stored: dict, generations: int, out_dir: Path) -> dict:
             "complete": False, "extended_from": [*stored.get("extended_from", []), before]}
 
 
-def _intact(out_dir: Path, config: CooptConfig) -> bool:
+def _intact(out_dir: Path, manifest: dict, config: CooptConfig) -> bool:
     """Whether a finished invocation still has every chunk and final table (one moved aside is
     recomputed by a rerun)."""
     try:
         stored = rec.stored_generations(out_dir)
     except rec.CooptFileError:
         return False
-    return stored == config.generations and all(
+    return stored == manifest.get("generations_run", config.generations) and all(
         (out_dir / name).exists() for name in (rec.CHAMPIONS, rec.BODY_BEST))
 
 
@@ -290,9 +300,31 @@ def _check_out_dir(out_dir: Path) -> dict | None:
         raise rec.CooptFileError(f"{e}; use a new --out directory") from None
 
 
-def _save_checkpoint(out_dir: Path, states: list[CooptState]) -> None:
-    arrays = {"generation": np.int64(states[0].generation),
-              "runs": np.array([s.run for s in states], np.int64)}
+@dataclasses.dataclass
+class _Spending:
+    """The episodes each run has spent and whether it goes on: a run with ``budget_episodes``
+    stops before the generation that would exceed it, so runs may end at different
+    generations. Checkpointed only when the config learns or has a budget, so other runs'
+    checkpoints are as they always were."""
+
+    episodes: np.ndarray
+    active: np.ndarray
+    tracked: bool
+
+    @classmethod
+    def fresh(cls, config: CooptConfig) -> "_Spending":
+        n = len(config.runs)
+        return cls(np.zeros(n, np.int64), np.ones(n, bool),
+                   config.learning is not None or config.budget_episodes is not None)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"episodes": self.episodes.copy(), "active": self.active.copy()} if self.tracked else {}
+
+
+def _save_checkpoint(out_dir: Path, states: list[CooptState], generation: int,
+                     spending: _Spending) -> None:
+    arrays = {"generation": np.int64(generation),
+              "runs": np.array([s.run for s in states], np.int64), **spending.arrays()}
     for s in states:
         arrays.update({f"run{s.run}.{k}": v for k, v in s.to_arrays().items()})
     store.save_arrays(out_dir / rec.CHECKPOINT, arrays)
@@ -302,13 +334,16 @@ CHECKPOINT_HINT = ("move it aside and rerun the same command: the run restarts a
                    "and checks every stored chunk against its recomputation")
 
 
-def _load_checkpoint(out_dir: Path, optimizer, runs: tuple[int, ...]) -> list[CooptState] | None:
-    """The states of a checkpoint, each array's dtype and shape checked against a fresh state's."""
+def _load_checkpoint(out_dir: Path, optimizer, runs: tuple[int, ...], spending: _Spending
+                     ) -> tuple[list[CooptState], int] | None:
+    """(states, generation) of a checkpoint, each array's dtype and shape checked against a
+    fresh state's; ``spending`` (fresh) is set to the checkpoint's."""
     path = out_dir / rec.CHECKPOINT
     if not path.exists():
         return None
     arrays = store.load_arrays(path, rec.CooptFileError, CHECKPOINT_HINT)
-    expected = {"generation": np.int64(0), "runs": np.zeros(len(runs), np.int64)}
+    expected = {"generation": np.int64(0), "runs": np.zeros(len(runs), np.int64),
+                **spending.arrays()}
     for r in runs:
         expected.update({f"run{r}.{k}": np.asarray(v) for k, v in
                          optimizer.init(r).to_arrays().items()})
@@ -327,12 +362,14 @@ def _load_checkpoint(out_dir: Path, optimizer, runs: tuple[int, ...]) -> list[Co
         raise rec.CooptFileError(f"{path}: not a checkpoint of these runs ({e}); "
                                  f"{CHECKPOINT_HINT}") from None
     generation = int(arrays["generation"])
-    for r, s in zip(runs, states):
+    if spending.tracked:
+        spending.episodes[:], spending.active[:] = arrays["episodes"], arrays["active"]
+    for r, s, active in zip(runs, states, spending.active):
         codes = s.population.mutation
         problem = next((text for bad, text in [
             (s.run != r, f"holds run {s.run} under run {r}"),
-            (s.generation != generation or generation < 0,
-             f"is at generation {s.generation}, the checkpoint's is {generation}"),
+            (not (s.generation == generation or not active and 0 <= s.generation < generation)
+             or generation < 0, f"is at generation {s.generation}, the checkpoint's is {generation}"),
             (s.rng_state.shape != (PACKED_LEN,), f"has a random state of shape {s.rng_state.shape}"),
             (len(codes) and not 0 <= codes.min() <= codes.max() < len(MUTATIONS),
              "has mutation codes outside evo.population.MUTATIONS"),
@@ -340,7 +377,7 @@ def _load_checkpoint(out_dir: Path, optimizer, runs: tuple[int, ...]) -> list[Co
         ] if bad), None)
         if problem:
             raise rec.CooptFileError(f"{path}: the state of run {r} {problem}; {CHECKPOINT_HINT}")
-    return states
+    return states, generation
 
 
 class _ChunkEdges:
@@ -362,11 +399,10 @@ class _ChunkEdges:
         return generation % self.every == 0 or generation == self.total or overdue
 
 
-def _resume_point(out_dir: Path, states: list[CooptState] | None, config: CooptConfig) -> int:
-    """Where the run resumes: the checkpoint's generation (chunks beyond it are dropped, to be
-    recomputed), or 0 without a checkpoint (stored chunks are kept, to be checked against the
-    recomputation); checks the values of every chunk kept."""
-    generation = 0 if states is None else states[0].generation
+def _resume_point(out_dir: Path, states: list[CooptState] | None, generation: int) -> int:
+    """Where the run resumes: the checkpoint's ``generation`` (chunks beyond it are dropped,
+    to be recomputed), or 0 without a checkpoint (stored chunks are kept, to be checked against
+    the recomputation); checks the values of every chunk kept."""
     manifest = rec.read_coopt_manifest(out_dir)
     if states is not None:
         refill = (f"move {rec.CHECKPOINT} aside and rerun the same command: the run restarts at "
@@ -387,6 +423,63 @@ def _resume_point(out_dir: Path, states: list[CooptState] | None, config: CooptC
             path.unlink()
     rec.read_pool_chunks(out_dir, manifest, ["run"])
     return generation
+
+
+# --- one generation -----------------------------------------------------------------------------
+
+def _asks(config: CooptConfig, optimizer, states: list[CooptState], spending: _Spending
+          ) -> list[tuple[int, Candidates]]:
+    """(run position, candidates) of every run that goes on, its state advanced to the ask;
+    a run whose generation would take its episodes past ``budget_episodes`` stops instead
+    (its state stays as it was: an ask changes nothing until told)."""
+    asks = []
+    for i, s in enumerate(states):
+        if not spending.active[i]:
+            continue
+        cands, asked = optimizer.ask(s)
+        cost = len(cands)
+        if config.learning is not None:
+            cost += int(config.learning.learns(cands.individuals.mutation).sum()
+                        ) * config.learning.episodes_per_learner
+        if config.budget_episodes is not None and spending.episodes[i] + cost > config.budget_episodes:
+            spending.active[i] = False
+            continue
+        states[i] = asked
+        asks.append((i, cands))
+    return asks
+
+
+def _learn(config: CooptConfig, optimizer, states: list[CooptState], asks, fitness: np.ndarray,
+           evaluate) -> tuple[np.ndarray, np.ndarray, list]:
+    """Lifetime learning of a generation's learners, all runs in one set of searches
+    (``evo.coopt.learning.learn``).
+
+    Returns:
+        (fitness after learning (n,), episodes per candidate (n,): 1 + the learning's, the
+        asks: with Lamarckian inheritance revised to the learned controllers).
+    """
+    learning = config.learning
+    individuals = [c.individuals for _, c in asks]
+    learns = np.concatenate([learning.learns(p.mutation) for p in individuals])
+    run = np.concatenate([np.full(len(p), states[i].run) for (i, _), p in zip(asks, individuals)])
+    uid = np.concatenate([p.uid for p in individuals])
+    body_id = np.concatenate([p.body_id for p in individuals])
+    weights = np.concatenate([p.weights for p in individuals])
+    learned = learn(learning, config.grid, config.seed, np.stack([run, uid], 1)[learns],
+                    body_id[learns], weights[learns], fitness[learns], evaluate)
+    after = fitness.copy()
+    after[learns] = learned.fitness
+    spent = np.ones(len(fitness), np.int64)
+    spent[learns] += learned.episodes
+    if learning.inheritance == "lamarckian":
+        weights[learns] = learned.weights
+        revised, lo = [], 0
+        for i, cands in asks:
+            cands, states[i] = optimizer.inherit(states[i], cands, weights[lo:lo + len(cands)])
+            revised.append((i, cands))
+            lo += len(cands)
+        asks = revised
+    return after, spent, asks
 
 
 # --- the run ------------------------------------------------------------------------------------
@@ -426,11 +519,25 @@ class CooptSummary:
 
 
 def _generation_table(algorithm: str, metrics: list[dict]) -> pa.Table:
-    """The pool rows of one generation of every run (run order, then slot)."""
+    """The pool rows of one generation of every run (run order, then slot); with the learning
+    columns when the metrics carry ``learned`` (uid, fitness before learning, episodes of the
+    generation's new individuals)."""
     pools = [m["pool"] for m in metrics]
     sizes = [len(p) for p in pools]
     cat = lambda name: np.concatenate([getattr(p, name) for p in pools])  # noqa: E731
-    return rec.pool_table(
+    learning = {}
+    if "learned" in metrics[0]:
+        before, episodes = [], []
+        for m, pool in zip(metrics, pools):
+            uid, fitness_before, spent = m["learned"]
+            order = np.argsort(uid, kind="stable")
+            at = order[np.minimum(np.searchsorted(uid, pool.uid, sorter=order), len(uid) - 1)]
+            new = uid[at] == pool.uid  # born this generation (the others survived from before)
+            before.append(np.where(new, fitness_before[at], np.nan))
+            episodes.append(np.where(new, spent[at], 0))
+        learning = {"fitness_before_learning": np.concatenate(before),
+                    "episodes": np.concatenate(episodes)}
+    return rec.pool_table(**learning,
         algorithm=algorithm, run=np.repeat([m["run"] for m in metrics], sizes),
         generation=np.full(sum(sizes), metrics[0]["generation"]),
         slot=np.concatenate([np.arange(n) for n in sizes]), uid=cat("uid"),
@@ -452,13 +559,15 @@ def _write_pool_chunk(out_dir: Path, tables: list[pa.Table], lo: int, hi: int,
         return
     stored = store.read_tables([path], None, rec.CooptFileError, hint=rec.POOL_HINT, check=lambda
                                p, t: rec.check_pool_rows(p, t, lo, hi, manifest))
-    if not stored.equals(table):
+    if not store.same_table(stored, table):
         raise rec.CooptFileError(f"{path}: differs from its recomputation; the directory mixes "
                                  "records of different runs: use a new --out directory")
 
 
-def _finish(out_dir: Path, config: CooptConfig, optimizer, states, manifest: dict) -> None:
-    """Champions, per-body bests, and the manifest marked complete."""
+def _finish(out_dir: Path, config: CooptConfig, optimizer, states, manifest: dict,
+            generation: int, spending: _Spending) -> None:
+    """Champions, per-body bests, and the manifest marked complete (with each run's episodes
+    and generations when they are tracked: learning or a budget)."""
     champions = [optimizer.champion(s) for s in states]
     store.write_table_atomic(rec.champions_table(
         algorithm=config.algorithm, run=[s.run for s in states],
@@ -474,6 +583,10 @@ def _finish(out_dir: Path, config: CooptConfig, optimizer, states, manifest: dic
                 ["run", "body_id", "fitness"]))
         best = part
     store.write_table_atomic(best, out_dir / rec.BODY_BEST)
+    if spending.tracked:
+        manifest = {**manifest, "generations_run": generation,
+                    "run_generations": [int(s.generation) for s in states],
+                    "run_episodes": [int(e) for e in spending.episodes]}
     store.write_manifest(out_dir, {**manifest, "complete": True}, format=rec.FORMAT,
                          version=rec.FORMAT_VERSION)
 
@@ -537,7 +650,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         hint = (" (or --extend, to run the stored runs on to the requested generations)"
                 if [d.split(":")[0] for d in diff] == ["generations"] else "")
         rundir.refuse_differences(out_dir, "another co-optimization", diff, CooptConfigError, hint)
-        if stored.get("complete") and _intact(out_dir, config):
+        if stored.get("complete") and _intact(out_dir, stored, config):
             log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
                 f"co-optimization are complete in {out_dir}")
             return CooptSummary(out_dir, len(config.runs), config.generations, 0, None, 0.0,
@@ -553,8 +666,10 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
     with rundir.writing(out_dir, f"coopt {config.algorithm}", log):
         if stored is None or stored is not on_disk:  # new, or lengthened by --extend
             store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
-        states = _load_checkpoint(out_dir, optimizer, config.runs)
-        first = _resume_point(out_dir, states, config)
+        spending = _Spending.fresh(config)
+        loaded = _load_checkpoint(out_dir, optimizer, config.runs, spending)
+        states, first = loaded if loaded is not None else (None, 0)
+        first = _resume_point(out_dir, states, first)
         if states is None:
             states = [optimizer.init(r) for r in config.runs]
         edges = _ChunkEdges(config, [(lo, hi) for lo, hi, _ in rec.pool_chunks(out_dir)])
@@ -576,21 +691,35 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         try:
             with runner:
                 n_shards = 1 if not source.simulates else (workers or runner.n_slots())
-                while generation < total:
-                    asks = []
-                    for i, s in enumerate(states):
-                        cands, states[i] = optimizer.ask(s)
-                        asks.append(cands)
-                    body_ids = np.concatenate([c.individuals.body_id for c in asks])
-                    weights = np.concatenate([c.individuals.weights for c in asks])
+
+                def evaluate_batch(body_ids, weights):
+                    nonlocal evaluate_seconds, episodes, env_steps
                     t0 = time.perf_counter()
                     fitness, steps = _evaluate(runner, source, n_shards, body_ids, weights)
                     evaluate_seconds += time.perf_counter() - t0
                     episodes += len(fitness)
                     env_steps += int(steps.sum())
+                    return fitness, steps
+
+                while generation < total and spending.active.any():
+                    asks = _asks(config, optimizer, states, spending)
+                    if not asks:
+                        break
+                    body_ids = np.concatenate([c.individuals.body_id for _, c in asks])
+                    weights = np.concatenate([c.individuals.weights for _, c in asks])
+                    before = fitness = evaluate_batch(body_ids, weights)[0]
+                    spent = np.ones(len(fitness), np.int64)
+                    if config.learning is not None:
+                        fitness, spent, asks = _learn(config, optimizer, states, asks, fitness,
+                                                      evaluate_batch)
                     metrics, lo = [], 0
-                    for i, cands in enumerate(asks):
-                        states[i], m = optimizer.tell(states[i], cands, fitness[lo:lo + len(cands)])
+                    for i, cands in asks:
+                        rows = slice(lo, lo + len(cands))
+                        states[i], m = optimizer.tell(states[i], cands, fitness[rows])
+                        if config.learning is not None:
+                            m["learned"] = (cands.individuals.uid, np.where(
+                                spent[rows] > 1, before[rows], np.nan), spent[rows])
+                        spending.episodes[i] += int(spent[rows].sum())
                         lo += len(cands)
                         m["run"] = states[i].run
                         best[i] = m["best_fitness"]
@@ -600,12 +729,16 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                     overdue = 0 < checkpoint_seconds <= time.perf_counter() - last_checkpoint
                     if edges.due(generation, overdue):
                         _write_pool_chunk(out_dir, tables, chunk_lo, generation, manifest)
-                        _save_checkpoint(out_dir, states)
+                        _save_checkpoint(out_dir, states, generation, spending)
                         tables, chunk_lo = [], generation
                         last_checkpoint = time.perf_counter()
                     bar.set_postfix(best=rundir.best_text(best), refresh=False)
                     bar.update(1)
-                _finish(out_dir, config, optimizer, states, manifest)
+                if tables:  # every run stopped at its budget before the last generation
+                    _write_pool_chunk(out_dir, tables, chunk_lo, generation, manifest)
+                    _save_checkpoint(out_dir, states, generation, spending)
+                    tables, chunk_lo = [], generation
+                _finish(out_dir, config, optimizer, states, manifest, generation, spending)
         except KeyboardInterrupt:
             kept = (f"generations 0..{chunk_lo - 1} of every run stored in {out_dir} with a "
                     "checkpoint" if chunk_lo else f"no generation stored yet in {out_dir}")

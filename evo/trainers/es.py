@@ -22,10 +22,10 @@ import warnings
 import numpy as np
 
 from evo import mlp
-from evo.afpo import TrainerState, morphology_rng
 from evo.optimizer import Candidates, Optimizer
 from evo.population import read_only
-from evo.rng import pack_rng, unpack_rng
+from evo.rng import keyed_rng, pack_rng, unpack_rng
+from evo.trainers.afpo import TrainerState, morphology_rng
 from voxtaichi.morphology import bodies_from_ids
 
 TRAINER_NAME = "pgpe"
@@ -142,7 +142,7 @@ def _torch():
 
 class PGPE(Optimizer):
     """PGPE controller trainer for fixed bodies (candidates, fitness and metrics as
-    ``evo.afpo.AFPO``'s, ``best_fitness`` being the best evaluated so far)."""
+    ``evo.trainers.afpo.AFPO``'s, ``best_fitness`` being the best evaluated so far)."""
 
     name = TRAINER_NAME
     version = TRAINER_VERSION
@@ -152,20 +152,24 @@ class PGPE(Optimizer):
         self.config = config
         self.dims = mlp.mlp_dims(self.grid, config.hidden_dim)
 
-    def init(self, morphology_ids, seed: int, bodies=None) -> ESState:
+    def init(self, morphology_ids, seed: int, bodies=None, centers=None, keys=None) -> ESState:
         """Starts one search per body, centred on an nn.Linear-initialised controller.
 
-        Args as ``evo.afpo.AFPO.init``.
+        Args as ``evo.trainers.afpo.AFPO.init``, and for searches that start from given
+        controllers (lifetime learning, ``evo.coopt.learning``):
+            centers: float64 (M, W), the starting centres instead of random ones.
+            keys: int (M, k), each search's stream ``keyed_rng(seed, *keys[m])`` instead of
+                ``morphology_rng(seed, morphology_ids[m])`` (two searches of one body differ).
         """
         torch, functional = _torch()
         cfg = self.config
         ids = np.asarray(morphology_ids, np.int64).reshape(-1)
         bodies = bodies_from_ids(ids, self.grid) if bodies is None else np.asarray(bodies)
         searches, masks, rng_state = [], [], []
-        for morphology_id, body in zip(ids, bodies):
-            rng = morphology_rng(seed, morphology_id)
+        for m, (morphology_id, body) in enumerate(zip(ids, bodies)):
+            rng = morphology_rng(seed, morphology_id) if keys is None else keyed_rng(seed, *keys[m])
             bound = mlp.body_init_bounds(body, cfg.hidden_dim)
-            center = rng.uniform(-bound, bound)
+            center = rng.uniform(-bound, bound) if centers is None else np.array(centers[m], np.float64)
             searches.append(functional.pgpe(
                 center_init=torch.from_numpy(center), center_learning_rate=cfg.center_lr,
                 stdev_learning_rate=cfg.stdev_lr, objective_sense="max", ranking_method="centered",

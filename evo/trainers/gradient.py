@@ -3,7 +3,7 @@ with the paper's evolutionary trainer (AFPO) at an equal number of simulated env
 
 `train_gradient` trains one controller per body (the paper's MLP, or an open-loop action
 sequence) with Adam on the episode's fitness, backpropagated through the physics
-(`voxtaichi.autograd`). `compare` runs it and `evo.afpo.train_controllers` on the same bodies,
+(`voxtaichi.autograd`). `compare` runs it and `evo.trainers.afpo.train_controllers` on the same bodies,
 counts the env steps each simulates and returns both best-so-far fitness curves
 (`analysis.grad_summary.plot_compare` draws them).
 """
@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from evo import mlp
-from evo.afpo import AFPOConfig, morphology_rng, train_controllers
+from evo.trainers.afpo import AFPOConfig, morphology_rng, train_controllers
 from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 from voxtaichi.tasks import walker
 
@@ -222,7 +222,7 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
     Args:
         bodies: int (M, R, C), all on one grid.
         morphology_ids: int (M,); initial parameters are drawn from each morphology's own
-            stream `evo.afpo.morphology_rng(seed, id)` (MLP: `evo.mlp.init_weights`).
+            stream `evo.trainers.afpo.morphology_rng(seed, id)` (MLP: `evo.mlp.init_weights`).
         seed: run seed.
         config: training settings.
         init_params: optional float (M, W) starting parameters instead.
@@ -293,7 +293,7 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
     """Gradient training against AFPO on the same bodies with the same simulated env steps.
 
     Both optimise the fitness of episodes of `grad.horizon` env steps (500: the paper's).
-    AFPO runs first (the paper's trainer, `evo.afpo.train_controllers` with
+    AFPO runs first (the paper's trainer, `evo.trainers.afpo.train_controllers` with
     `voxtaichi.evaluate_mlp`); every episode's env steps are counted per body. Gradient training
     then runs until every body has simulated at least as many env steps (`grad.iterations` is
     ignored), or for `max_iterations` (default: 4 x AFPO's episodes; episodes that end early,

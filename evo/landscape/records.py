@@ -30,7 +30,8 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from evo import locking, store
+from evo import store
+from evo.store import locking
 
 FORMAT = "voxtaichi-landscape"
 FORMAT_VERSION = 1

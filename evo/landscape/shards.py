@@ -18,9 +18,10 @@ from typing import Callable
 import numpy as np
 import pyarrow as pa
 
-from evo import records, rundir
+from evo import rundir
+from evo.landscape import records
+from evo.landscape.sweep import SweepConfig, select_ids, sweep_manifest
 from evo.progress import default_log
-from evo.sweep import SweepConfig, select_ids, sweep_manifest
 
 
 class ShardError(ValueError):

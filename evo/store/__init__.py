@@ -7,8 +7,8 @@ atomically (temporary file, fsync, ``os.replace``), so a reader or a resumed wri
 a partial file; the debris of a killed write (``*.tmp-<pid>``) is removed on resume. Chunks carry
 Parquet page checksums, verified on every read, so a flipped bit in a data page is an error
 rather than a wrong number (files written before checksums still read). Errors name the file,
-what is wrong with it and what to do: one line each, ``RecordFileError`` or a subclass. Both the landscape records (``evo.records``) and the
-co-optimization records (``evo.coopt_records``) are stores of this kind.
+what is wrong with it and what to do: one line each, ``RecordFileError`` or a subclass. Both the landscape records (``evo.landscape.records``) and the
+co-optimization records (``evo.coopt.records``) are stores of this kind.
 
 This module needs only numpy, pyarrow and ``voxtaichi.npy``, so ``analysis`` can import the
 record readers.
@@ -90,6 +90,23 @@ def remove_file(path) -> None:
         Path(path).unlink(missing_ok=True)
     except OSError as e:
         raise RecordWriteError.of(path, e, "remove") from e
+
+
+def same_table(a: pa.Table, b: pa.Table) -> bool:
+    """Whether two tables hold the same columns and values, floats compared bit for bit (so a
+    NaN equals itself, which ``Table.equals`` denies): a recomputed chunk must be the stored one."""
+    if a.schema != b.schema or a.num_rows != b.num_rows:
+        return False
+    for name in a.column_names:
+        x, y = a[name], b[name]
+        if pa.types.is_floating(x.type) and x.null_count == y.null_count == 0:
+            x, y = x.to_numpy(), y.to_numpy()
+            bits = f"u{x.dtype.itemsize}"
+            if not np.array_equal(x.view(bits), y.view(bits)):
+                return False
+        elif not x.equals(y):
+            return False
+    return True
 
 
 def write_table_atomic(table: pa.Table, path) -> None:

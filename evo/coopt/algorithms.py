@@ -46,6 +46,7 @@ import functools
 import numpy as np
 
 from evo import mlp
+from evo.coopt.learning import Learning
 from evo.optimizer import Candidates, Optimizer, OptimizerState
 from evo.population import (BODY, BRAIN, INITIAL, NO_CELL, NO_PARENT, RANDOM, Population,
                             read_only)
@@ -92,6 +93,9 @@ class CooptConfig:
         updated: morph-only reads the landscape's ``updated_fitness`` instead of ``best_fitness``.
         precision, arch: simulator settings, passed to the evaluator.
         checkpoint_every: generations between pool chunks and checkpoints (no effect on records).
+        learning: lifetime learning of new individuals (``evo.coopt.learning``; None: none).
+        budget_episodes: a run stops before the generation that would take its episodes
+            (learning's included) past this; ``generations`` then only caps it (None: no cap).
     """
 
     algorithm: str
@@ -110,6 +114,8 @@ class CooptConfig:
     precision: str = "f64"
     arch: str = "cpu"
     checkpoint_every: int = 100
+    learning: Learning | None = None
+    budget_episodes: int | None = None
 
     def __post_init__(self):
         put = functools.partial(object.__setattr__, self)
@@ -154,6 +160,16 @@ class CooptConfig:
             if not ok:
                 _fail(message)
         self._check_treatment_options(spec)
+        if self.learning is not None and not (spec.evolves_brain and not spec.fixed_body):
+            _fail(f"--learning applies to {_names(lambda s: s.evolves_brain and not s.fixed_body)} "
+                  "only (it trains the controllers of new bodies)")
+        if self.budget_episodes is not None:
+            put("budget_episodes", int(self.budget_episodes))
+            first = self.pop_size * (1 + (self.learning.episodes_per_learner if self.learning is not None
+                                          and "random" in self.learning.learn_on else 0))
+            if self.budget_episodes < first:
+                _fail(f"--budget-episodes must cover the initial population ({first:,} episodes, "
+                      f"its learning included), got {self.budget_episodes:,}")
 
     def _check_treatment_options(self, spec: "AlgorithmSpec"):
         if spec.fixed_body:
@@ -215,9 +231,15 @@ class CooptConfig:
                 if k not in LAYOUT_FIELDS + ("n_runs", "run_ids")}
 
     def to_dict(self) -> dict:
-        """JSON-ready fields."""
+        """JSON-ready fields; ``learning`` and ``budget_episodes`` only when set, so records
+        made before they existed still describe the same invocation."""
         out = dataclasses.asdict(self)
         out["run_ids"] = None if self.run_ids is None else list(self.run_ids)
+        for key in ("learning", "budget_episodes"):
+            if getattr(self, key) is None:
+                del out[key]
+        if self.learning is not None:
+            out["learning"] = self.learning.to_dict()
         return out
 
 

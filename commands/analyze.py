@@ -1,0 +1,90 @@
+"""The `analyze` group: one command per analysis of analysis.registry, `all`, `findings` and
+`compare`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from commands.common import fail, note, user_errors
+
+app = typer.Typer(no_args_is_help=True, help="The paper's analyses of a landscape and "
+                  "co-optimization records: PNG figures and JSON numbers.")
+
+
+def _analyze_command(name: str, help_text: str):
+    def command(landscape: Optional[Path] = typer.Option(None, help="landscape directory (sweep, import or update)"),
+                runs: Optional[list[Path]] = typer.Option(None, metavar="DIR", help="a `cli.py coopt` output directory (repeat)"),
+                out: Path = typer.Option(Path("runs/analysis"), help="output directory")):
+        from analysis.inputs import RecordsError
+        from analysis.report import analyze
+        if name == "all":
+            note("analyze all: every analysis whose inputs are given (minutes on 2 cores for a study; "
+                 "robustness re-simulates the champions) ...")
+        try:
+            result = analyze(name, landscape, runs or [], out)
+        except (*user_errors(), RecordsError) as err:
+            fail(str(err))
+        if name == "all":
+            results, skipped, report = result
+            for r in results:
+                typer.echo(f"{r.name}: {', '.join(p.name for p in r.figures)}")
+            for n, reason in skipped.items():
+                typer.echo(f"{n}: not run ({reason})")
+            typer.echo(f"wrote {report}")
+        else:
+            typer.echo(result.summary)
+            typer.echo(f"wrote {out / (name + '.json')} and {', '.join(str(p) for p in result.figures)}")
+    command.__doc__ = help_text
+    app.command(name)(command)
+
+
+def _analyze_commands() -> None:
+    from analysis.registry import ALL_HELP, ANALYSES
+    for spec in ANALYSES.values():
+        _analyze_command(spec.name, spec.help)
+    _analyze_command("all", ALL_HELP)
+
+
+_analyze_commands()
+
+
+@app.command("findings")
+def analyze_findings(study: list[str] = typer.Option(..., metavar="LABEL=DIR", help="LABEL=DIR: an `analyze all` output "
+                                                      "directory (repeat, one per column)")):
+    """The paper's findings beside each study's, as a markdown table (docs/reproduction.md)."""
+    from analysis.findings import findings_table
+    studies = {}
+    for item in study:
+        label, sep, directory = item.partition("=")
+        if not sep or not label or not directory:
+            fail(f"--study must be LABEL=DIR, e.g. 2x2=studies/2x2/analysis; got {item!r}")
+        studies[label] = Path(directory)
+    try:
+        typer.echo(findings_table(studies))
+    except user_errors() as err:
+        fail(str(err))
+
+
+@app.command("compare")
+def analyze_compare(a: Path = typer.Option(..., help="the first landscape directory (the baseline)"),
+                    b: Path = typer.Option(..., help="the second landscape of the same bodies"),
+                    labels: str = typer.Option("", help="LABEL_A,LABEL_B for the figure (default: "
+                                               "the directory names)"),
+                    name: str = typer.Option("compare", help="stem of the JSON and PNG files"),
+                    out: Path = typer.Option(Path("runs/analysis"), help="output directory"),
+                    common: bool = typer.Option(False, help="compare the bodies both hold (e.g. "
+                                                "a replicate sweep of some of the bodies)")):
+    """Two landscapes of the same bodies (e.g. two trainers): gain per body, rank agreement."""
+    from analysis.landscape_compare import compare_landscapes
+    pair = tuple(labels.split(",")) if labels else None
+    if pair is not None and len(pair) != 2:
+        fail(f"--labels must be two comma-separated names; got {labels!r}")
+    try:
+        result = compare_landscapes(a, b, out, labels=pair, name=name, common=common)
+    except user_errors() as err:
+        fail(str(err))
+    typer.echo(result.summary)
+    typer.echo(f"wrote {out / (name + '.json')} and {result.figures[0]}")

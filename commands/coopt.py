@@ -1,0 +1,176 @@
+"""The `coopt` group: the three co-optimizers (AFPO, MIP, MAP-Elites) and the morphology-only
+and control-only treatments."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from commands.common import (Arch, Precision, arch_option, checkpoint_seconds_option, fail,
+                             long_run, note, precision_option, user_errors)
+
+app = typer.Typer(no_args_is_help=True, help="Brain-body co-optimization (AFPO, MIP, "
+                  "MAP-Elites) and the morphology-only and control-only treatments; every "
+                  "selection is recorded (docs/coopt.md).")
+
+
+def _spec(algorithm: str):
+    from evo.coopt.algorithms import ALGORITHMS
+    return ALGORITHMS[algorithm]
+
+
+def _runs_option(algorithm: str):
+    return typer.Option(None, help=f"runs 0..N-1 (default {_spec(algorithm).n_runs:,})")
+
+
+def _generations_option(algorithm: str):
+    return typer.Option(None, min=1, help=f"generations, the initial population included, as "
+                        f"sweep counts them (default {_spec(algorithm).generations:,}): the records "
+                        "hold generations 0..N-1, 0 the initial one")
+
+
+def _pop_option(algorithm: str):
+    what = "initial individuals" if _spec(algorithm).archive else "population"
+    return typer.Option(None, help=f"{what} (default {_spec(algorithm).pop_size})")
+
+
+_RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --runs")
+_GRID = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3")
+_SEED = typer.Option(0, help="run r draws from the seed sequence (seed, r)")
+_OUT = typer.Option(None, help="records directory (default runs/coopt-ALGORITHM)")
+_EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over workers)")
+_ADDRESS = typer.Option(None, help="address of a running Ray cluster")
+_CHECKPOINT = typer.Option(100, min=1, help="generations between stored chunks and checkpoints")
+_CHECKPOINT_SECONDS = checkpoint_seconds_option()
+_INJECTION = typer.Option(1, min=0, help="random individuals added each generation")
+_EXTEND = typer.Option(False, help="run the runs stored in --out on to a larger --generations "
+                                   "(records as if run that long from the start)")
+_LEARNING = typer.Option(None, metavar="METHOD:K", help="lifetime learning before selection: "
+                         "es:K trains each learner's controller on its body by K inner PGPE "
+                         "generations (docs/learning.md)")
+_INHERITANCE = typer.Option("lamarckian", help="lamarckian (the learned controller is inherited) "
+                            "or baldwinian (only the learned fitness counts)")
+_LEARN_ON = typer.Option("body,random", help="who learns, by how they were made: body, brain, "
+                         "random (random includes the initial population)")
+_LEARNING_POP = typer.Option(10, help="samples per inner generation of the learning search (even)")
+_BUDGET = typer.Option(None, min=1, help="stop each run before the generation that would take its "
+                       "episodes (learning included) past this; --generations then only caps it")
+
+
+def _coopt(algorithm: str, options: dict) -> None:
+    """Builds the configuration from a coopt command's options and runs it."""
+    from evo.coopt.algorithms import CooptConfig
+    from evo.coopt.driver import run_coopt
+    options = dict(options)
+    out = options.pop("out") or Path(f"runs/coopt-{algorithm}")
+    executor, address = options.pop("executor"), options.pop("address")
+    run_ids = options.pop("run_ids")
+    checkpoint_seconds, extend = options.pop("checkpoint_seconds"), options.pop("extend")
+    learning = options.pop("learning", None)
+    learning_options = {k: options.pop(k) for k in ("inheritance", "learn_on", "learning_pop")
+                        if k in options}
+    for name in ("precision", "arch"):                   # enum choices to their names
+        if name in options:
+            options[name] = getattr(options[name], "value", options[name])
+    try:
+        if run_ids is not None:
+            tokens = [t.strip() for t in run_ids.split(",")]
+            if not all(t.isdigit() for t in tokens):
+                raise ValueError(f"--run-ids must be comma-separated run indices, got {run_ids!r}")
+            run_ids = tuple(int(t) for t in tokens)
+        if learning is not None:
+            from evo.coopt.learning import Learning
+            options["learning"] = Learning.parse(
+                learning, inheritance=learning_options["inheritance"],
+                learn_on=tuple(t.strip() for t in learning_options["learn_on"].split(",") if t.strip()),
+                pop_size=learning_options["learning_pop"])
+        config = CooptConfig(algorithm=algorithm, n_runs=options.pop("runs"), run_ids=run_ids,
+                             pop_size=options.pop("pop"), **options)
+    except user_errors() as err:
+        fail(str(err))
+    with long_run():
+        run_coopt(config, out, executor=executor, address=address,
+                  checkpoint_seconds=checkpoint_seconds, extend=extend)
+
+
+def _co_optimizer_command(algorithm: str, summary: str) -> None:
+    """Registers `coopt ALGORITHM` for one of the three co-optimizers (the same options)."""
+    def command(runs: Optional[int] = _runs_option(algorithm), run_ids: Optional[str] = _RUN_IDS,
+                generations: Optional[int] = _generations_option(algorithm),
+                pop: Optional[int] = _pop_option(algorithm),
+                grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                precision: Precision = precision_option(), arch: Arch = arch_option(),
+                executor: str = _EXECUTOR,
+                address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
+                checkpoint_seconds: float = _CHECKPOINT_SECONDS,
+                random_injection: int = _INJECTION, extend: bool = _EXTEND,
+                learning: Optional[str] = _LEARNING, inheritance: str = _INHERITANCE,
+                learn_on: str = _LEARN_ON, learning_pop: int = _LEARNING_POP,
+                budget_episodes: Optional[int] = _BUDGET):
+        options = dict(locals())
+        del options["algorithm"]  # the closure's variable, not an option
+        _coopt(algorithm, options)
+    command.__doc__ = summary
+    app.command(algorithm)(command)
+
+
+for _algorithm, _summary in [
+        ("afpo", "Age-fitness Pareto optimisation of bodies and brains (the authors' "
+                 "co-optimization rule)."),
+        ("mip", "Morphological innovation protection: AFPO in which a body mutant starts at age 0."),
+        ("map-elites", "MAP-Elites over (actuator voxels, passive voxels): 28 cells on 3x3.")]:
+    _co_optimizer_command(_algorithm, _summary)
+
+
+@app.command("morph-only")
+def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directory (cli.py sweep)"),
+                     updated: bool = typer.Option(False, help="use its updated fitness values"),
+                     runs: Optional[int] = _runs_option("morph-only"), run_ids: Optional[str] = _RUN_IDS,
+                     generations: Optional[int] = _generations_option("morph-only"),
+                     pop: Optional[int] = _pop_option("morph-only"),
+                     grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                     checkpoint_every: int = _CHECKPOINT,
+                     checkpoint_seconds: float = _CHECKPOINT_SECONDS,
+                     random_injection: int = _INJECTION, extend: bool = _EXTEND):
+    """AFPO over bodies alone, fitness read from a landscape (no simulation: seconds)."""
+    _coopt("morph-only", {**locals(), "executor": "local", "address": None})
+
+
+@app.command("control-only")
+def coopt_control_only(morphology: Optional[int] = typer.Option(None, min=0, help="id of the fixed body"),
+                       landscape: Optional[Path] = typer.Option(None, help="instead of --morphology: "
+                                                                "the body ranked --rank in this landscape"),
+                       rank: int = typer.Option(1, min=1, help="rank in --landscape (1: its best body; "
+                                                "an updated landscape ranks by T)"),
+                       runs: Optional[int] = _runs_option("control-only"), run_ids: Optional[str] = _RUN_IDS,
+                       generations: Optional[int] = _generations_option("control-only"),
+                       pop: Optional[int] = _pop_option("control-only"),
+                       grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                       precision: Precision = precision_option(), arch: Arch = arch_option(),
+                       executor: str = _EXECUTOR, address: Optional[str] = _ADDRESS,
+                       checkpoint_every: int = _CHECKPOINT,
+                       checkpoint_seconds: float = _CHECKPOINT_SECONDS,
+                       random_injection: int = _INJECTION, extend: bool = _EXTEND):
+    """AFPO of controllers for one fixed body (brain mutations only).
+
+    The body: --morphology ID, or --landscape DIR --rank R (as the study runs control-only on
+    the five best bodies of its updated landscape).
+    """
+    options = dict(locals())
+    landscape, rank = options.pop("landscape"), options.pop("rank")
+    if (morphology is None) == (landscape is None):
+        fail("give --morphology ID or --landscape DIR (with --rank), not both or neither")
+    if landscape is not None:
+        from evo.landscape.records import best_morphologies, read_manifest
+        try:
+            by = "updated_fitness" if (read_manifest(landscape) or {}).get("updated") else "best_fitness"
+            best = best_morphologies(landscape, rank, by=by)
+        except user_errors() as err:
+            fail(str(err))
+        if len(best) < rank:
+            fail(f"{landscape} holds {len(best)} bodies; there is no rank {rank}")
+        options["morphology"] = int(best["morphology_id"].iloc[rank - 1])
+        note(f"control-only on morphology {options['morphology']}, rank {rank} of {landscape} by {by}")
+    _coopt("control-only", options)

@@ -1,0 +1,1 @@
+"""The morphology-fitness landscape: the sweep, its records and shards, checks, the paper's files."""
