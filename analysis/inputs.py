@@ -30,6 +30,7 @@ def _dtypes(schema: dict, names=None) -> dict:
 
 
 POOL_COLUMNS = _dtypes(rec.POOL_COLUMNS)
+LEARNING_COLUMNS = _dtypes(rec.LEARNING_COLUMNS)  # kept when present: runs with --learning
 CHAMPION_COLUMNS = _dtypes(rec.CHAMPION_COLUMNS, ("run", "uid", "body_id", "fitness"))
 BODY_BEST_COLUMNS = _dtypes(rec.BODY_BEST_COLUMNS)
 
@@ -97,7 +98,7 @@ def check_pool(pool: pd.DataFrame, what: str = "pool table") -> pd.DataFrame:
     Raises:
         RecordsError: on a missing column, an unknown algorithm or mutation, or a repeated slot.
     """
-    pool = _checked(pool, POOL_COLUMNS, what)
+    pool = _checked(pool, {**POOL_COLUMNS, **{c: d for c, d in LEARNING_COLUMNS.items() if c in pool}}, what)
     for column, known in (("algorithm", ALGORITHMS), ("mutation", MUTATIONS)):
         bad = set(pool[column].unique()) - set(known)
         if bad:
@@ -165,6 +166,11 @@ class CooptRecords:
     def grids(self) -> set[str]:
         return {str(s.manifest.get("config", {}).get("grid")) for s in self.sources
                 if s.manifest.get("config", {}).get("grid") is not None}
+
+    @property
+    def learns(self) -> bool:
+        """Whether the runs of any source learn (``coopt --learning``)."""
+        return any((s.manifest.get("config") or {}).get("learning") for s in self.sources)
 
     def of(self, *algorithms: str) -> list[Source]:
         return [s for s in self.sources if s.algorithm in algorithms]

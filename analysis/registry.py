@@ -30,6 +30,8 @@ class Analysis:
         needs_records: whether it reads co-optimization records (``--runs``); one that does
             not describes the landscape as swept.
         run: (inputs, out_dir) -> Result, writing its figures.
+        needs_learning: it compares runs with lifetime learning (``coopt --learning``) with
+            runs without; ``analyze all`` leaves it out when no records learn.
     """
 
     name: str
@@ -37,6 +39,7 @@ class Analysis:
     help: str
     needs_records: bool
     run: Callable[["Inputs", Path], Result]
+    needs_learning: bool = False
 
 
 def _function(name: str) -> Callable:
@@ -96,6 +99,10 @@ ANALYSES: dict[str, Analysis] = {a.name: a for a in [
     Analysis("coop-vs-control", "Co-optimization against control-only optimization",
              "The top-5 bodies: co-optimized best against control-only runs; lineages.",
              True, _on_records("coopt_stats.coop_vs_control")),
+    Analysis("learning", "Co-optimization with lifetime learning against without",
+             "Per arm (with and without --learning): episodes, body-mutant selection accuracy, "
+             "fitness change of body mutants before and after learning against T, champions.",
+             True, _on_records("learning.learning"), needs_learning=True),
     Analysis("robustness", "Stored fitness against re-evaluation under round-off perturbations",
              "Champions and T's best bodies re-evaluated under 1e-12 weight perturbations: "
              "robust values, upward bias of the stored ones, ties within the noise.",

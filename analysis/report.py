@@ -90,6 +90,8 @@ def run_all(inputs: Inputs, out_dir) -> tuple[list[Result], dict[str, str], Path
                 and not (name == "landscape-update" and inputs.landscape.is_updated):
             skipped[name] = "no --runs given"
             continue
+        if spec.needs_learning and not inputs.records.learns:
+            continue  # an extension: the reports of runs without learning stay as they were
         try:
             results.append(run_one(name, inputs, out_dir))
         except ValueError as err:  # an input this analysis needs is missing or unusable

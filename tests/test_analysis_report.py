@@ -61,7 +61,8 @@ def study(tmp_path_factory, drawn):
 
 def test_all_writes_every_analysis(study):
     root, _, _, results, skipped, path = study
-    assert skipped == {} and [r.name for r in results] == list(registry.ANALYSES)
+    # the learning analysis applies to records with --learning only (tests/test_analysis_learning.py)
+    assert skipped == {} and [r.name for r in results] == [a for a in registry.ANALYSES if a != "learning"]
     for r in results:
         numbers = json.loads((root / "out" / f"{r.name}.json").read_text())
         assert set(ISSUE_KEYS[r.name]) <= set(numbers), r.name
@@ -356,7 +357,7 @@ def test_every_figure_is_checked_and_written_as_drawn(study, drawn):
         assert (width, height) == (round(fig.get_figwidth() * 110), round(fig.get_figheight() * 110)), p.name
 
 
-@pytest.mark.parametrize("name", list(registry.ANALYSES))
+@pytest.mark.parametrize("name", [a for a in registry.ANALYSES if a != "learning"])
 def test_figures_draw_the_numbers_of_the_json(study, drawn, name):
     root, _, _, results, _, _ = study
     result, = [r for r in results if r.name == name]
