@@ -136,8 +136,9 @@ def plot_body_mutants(numbers: dict, path) -> Path:
         ax.scatter(body["T"], body["after"], s=5, color=color, alpha=0.5, edgecolors="none",
                    label=f"{'after learning' if entry['learning'] else 'observed'} "
                          f"(Spearman {_value(entry['spearman_with_T_after'])})")
-        lo, hi = np.nanmin(body["T"]), np.nanmax(body["T"])
-        ax.plot([lo, hi], [lo, hi], color="k", lw=0.6)
+        if len(body):
+            lo, hi = np.nanmin(body["T"]), np.nanmax(body["T"])
+            ax.plot([lo, hi], [lo, hi], color="k", lw=0.6)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("T of the body")
         ax.legend(fontsize=7, loc="upper left", markerscale=3)

@@ -48,13 +48,16 @@ _INJECTION = typer.Option(1, min=0, help="random individuals added each generati
 _EXTEND = typer.Option(False, help="run the runs stored in --out on to a larger --generations "
                                    "(records as if run that long from the start)")
 _LEARNING = typer.Option(None, metavar="METHOD:K", help="lifetime learning before selection: "
-                         "es:K trains each learner's controller on its body by K inner PGPE "
-                         "generations (docs/learning.md)")
+                         "each learner's controller trained on its body by es:K (K inner PGPE "
+                         "generations), afpo:K (K generations of the paper's trainer, starting "
+                         "from mutants of the controller) or grad:K (K Adam steps through the "
+                         "differentiable simulator) (docs/learning.md)")
 _INHERITANCE = typer.Option("lamarckian", help="lamarckian (the learned controller is inherited) "
                             "or baldwinian (only the learned fitness counts)")
 _LEARN_ON = typer.Option("body,random", help="who learns, by how they were made: body, brain, "
                          "random (random includes the initial population)")
-_LEARNING_POP = typer.Option(10, help="samples per inner generation of the learning search (even)")
+_LEARNING_POP = typer.Option(10, help="es: samples per inner generation (even); afpo: population")
+_LEARNING_LR = typer.Option(0.01, help="grad: Adam's learning rate")
 _BUDGET = typer.Option(None, min=1, help="stop each run before the generation that would take its "
                        "episodes (learning included) past this; --generations then only caps it")
 
@@ -69,8 +72,8 @@ def _coopt(algorithm: str, options: dict) -> None:
     run_ids = options.pop("run_ids")
     checkpoint_seconds, extend = options.pop("checkpoint_seconds"), options.pop("extend")
     learning = options.pop("learning", None)
-    learning_options = {k: options.pop(k) for k in ("inheritance", "learn_on", "learning_pop")
-                        if k in options}
+    learning_options = {k: options.pop(k) for k in ("inheritance", "learn_on", "learning_pop",
+                                                     "learning_lr") if k in options}
     for name in ("precision", "arch"):                   # enum choices to their names
         if name in options:
             options[name] = getattr(options[name], "value", options[name])
@@ -85,7 +88,7 @@ def _coopt(algorithm: str, options: dict) -> None:
             options["learning"] = Learning.parse(
                 learning, inheritance=learning_options["inheritance"],
                 learn_on=tuple(t.strip() for t in learning_options["learn_on"].split(",") if t.strip()),
-                pop_size=learning_options["learning_pop"])
+                pop_size=learning_options["learning_pop"], lr=learning_options["learning_lr"])
         config = CooptConfig(algorithm=algorithm, n_runs=options.pop("runs"), run_ids=run_ids,
                              pop_size=options.pop("pop"), **options)
     except user_errors() as err:
@@ -108,6 +111,7 @@ def _co_optimizer_command(algorithm: str, summary: str) -> None:
                 random_injection: int = _INJECTION, extend: bool = _EXTEND,
                 learning: Optional[str] = _LEARNING, inheritance: str = _INHERITANCE,
                 learn_on: str = _LEARN_ON, learning_pop: int = _LEARNING_POP,
+                learning_lr: float = _LEARNING_LR,
                 budget_episodes: Optional[int] = _BUDGET):
         options = dict(locals())
         del options["algorithm"]  # the closure's variable, not an option

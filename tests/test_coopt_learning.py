@@ -21,7 +21,8 @@ from evo.coopt.driver import run_coopt
 from evo.coopt.learning import Learning, LearningConfigError, learn
 from evo.mlp import init_weights
 from evo.population import MUTATIONS
-from evo.trainers.es import ESConfig, PGPE
+from evo.trainers.afpo import AFPOConfig
+from evo.trainers.es import ESConfig
 from test_sweep import toy_evaluate
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
@@ -63,16 +64,19 @@ def tables(out):
     return {p.name: pq.read_table(p) for p in sorted(Path(out).glob("*.parquet"))}
 
 
-def test_a_k_step_inner_loop_is_k_generations_of_the_stand_alone_trainer():
+@pytest.mark.parametrize("method, trainer_config, per_learner", [
+    ("es", ESConfig(pop_size=6, generations=3), 6 + 2 * 7),
+    ("afpo", AFPOConfig(pop_size=6, generations=3), 6 + 2 * 7)])
+def test_a_k_step_inner_loop_is_k_generations_of_the_stand_alone_trainer(method, trainer_config, per_learner):
     rng = np.random.default_rng(1)
     ids = enumerate_viable(GRID)[[3, 50, 50, 90]]
     weights = init_weights(rng, len(ids), GRID)
     own = batch_evaluate(ids, weights)[0]
     keys = np.array([[0, 4], [0, 9], [1, 9], [2, 30]])
-    learning = Learning("es", 3, pop_size=6)
+    learning = Learning(method, 3, pop_size=6)
     learned = learn(learning, GRID, 7, keys, ids, weights, own, batch_evaluate)
 
-    trainer = PGPE(GRID, ESConfig(pop_size=6, generations=3))
+    trainer = trainer_config.make(GRID)
     state = trainer.init(ids, 7, centers=weights, keys=keys)
     for _ in range(3):
         cands, state = trainer.ask(state)
@@ -85,15 +89,26 @@ def test_a_k_step_inner_loop_is_k_generations_of_the_stand_alone_trainer():
     np.testing.assert_array_equal(learned.fitness, np.where(improved, best, own))
     np.testing.assert_array_equal(learned.weights, np.where(improved[:, None], best_weights, weights))
     assert (learned.fitness >= own).all()                       # learning never lowers fitness
-    assert learned.episodes.tolist() == [6 + 2 * 7] * 4 == [learning.episodes_per_learner] * 4
+    assert learned.episodes.tolist() == [per_learner] * 4 == [learning.episodes_per_learner] * 4
     # each learner depends on nothing else in the batch: alone it learns the same
     for m in range(len(ids)):
         alone = learn(learning, GRID, 7, keys[m:m + 1], ids[m:m + 1], weights[m:m + 1], own[m:m + 1],
                       batch_evaluate)
-        assert alone.fitness[0] == learned.fitness[0 + m]
+        assert alone.fitness[0] == learned.fitness[m]
         np.testing.assert_array_equal(alone.weights[0], learned.weights[m])
-    # two learners on one body with other keys search differently
+    # two learners on one body, with other keys, search differently
     assert not np.array_equal(learned.weights[1], learned.weights[2]) or best[1] <= own[1]
+
+
+def test_the_sweeps_trainers_start_as_they_did_without_centers():
+    ids = enumerate_viable(GRID)[[3, 50]]
+    for config in (ESConfig(pop_size=4, generations=2), AFPOConfig(pop_size=4, generations=2)):
+        trainer = config.make(GRID)
+        plain, _ = trainer.ask(trainer.init(ids, 5))
+        keyed, _ = trainer.ask(trainer.init(ids, 5, keys=ids[:, None]))   # morphology_rng(seed, id) is keyed_rng(seed, id)
+        np.testing.assert_array_equal(plain.weights, keyed.weights)
+        state = trainer.init(ids, 5)
+        assert "start" not in state.to_arrays()                        # sweep checkpoints unchanged
 
 
 def _survivors(out) -> tuple[np.ndarray, np.ndarray]:
@@ -209,7 +224,7 @@ def test_resume_after_sigkill_gives_identical_records(tmp_path):
 def test_learning_options_are_checked():
     with pytest.raises(LearningConfigError, match="METHOD:K"):
         Learning.parse("es")
-    with pytest.raises(LearningConfigError, match="must be one of es"):
+    with pytest.raises(LearningConfigError, match="must be one of es, afpo, grad"):
         Learning.parse("sgd:3")
     with pytest.raises(LearningConfigError, match="K >= 1"):
         Learning.parse("es:0")
@@ -225,3 +240,24 @@ def test_learning_options_are_checked():
     assert Learning.parse("es:4", learn_on=("random", "body", "body")).learn_on == ("body", "random")
     assert set(np.asarray(MUTATIONS)[Learning("es", 1).learns(np.arange(len(MUTATIONS)))]) == {
         "initial", "random", "body"}
+
+
+@pytest.mark.slow  # two minutes of CPU: the differentiable simulator over full episodes
+def test_a_k_step_gradient_learning_is_k_adam_steps_then_one_evaluation():
+    from evo.coopt.fitness import SimulatorFitness
+    from evo.trainers.gradient import GradConfig, train_gradient
+
+    rng = np.random.default_rng(2)
+    ids = enumerate_viable(GRID)[[10, 60]]
+    weights = init_weights(rng, len(ids), GRID)
+    evaluate = SimulatorFitness(GRID)
+    own = evaluate(ids, weights)[0]
+    learning = Learning("grad", 2, lr=0.05)
+    learned = learn(learning, GRID, 3, np.zeros((2, 2), np.int64), ids, weights, own, evaluate)
+    trained = train_gradient(bodies_from_ids(ids, GRID), ids, seed=3,
+                             config=GradConfig(iterations=2, lr=0.05), init_params=weights)
+    found = evaluate(ids, trained.best_params)[0]       # the evaluator's value, not the training's
+    better = found > own
+    np.testing.assert_array_equal(learned.fitness, np.where(better, found, own))
+    np.testing.assert_array_equal(learned.weights, np.where(better[:, None], trained.best_params, weights))
+    assert learned.episodes.tolist() == [3, 3] and learned.env_steps == int(trained.env_steps.sum()) + 2 * 500

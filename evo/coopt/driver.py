@@ -20,7 +20,6 @@ workers change them. Only this process writes.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 import time
 from pathlib import Path
@@ -31,11 +30,11 @@ import pyarrow as pa
 
 from evo import rundir, store
 from evo.coopt import records as rec
-from evo.coopt.algorithms import (LANDSCAPE, LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError,
-                        CooptState, body_choices, make_optimizer)
+from evo.coopt.algorithms import (LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError, CooptState,
+                                  body_choices, make_optimizer)
+from evo.coopt.fitness import LandscapeFitness, evaluate_in_shards, fitness_source
 from evo.coopt.learning import learn
-from evo.evaluators import (Evaluator, answers, check_evaluator_version, episodes_per_second,
-                            evaluator_name, evaluator_version, resolve_evaluator)
+from evo.evaluators import Evaluator, check_evaluator_version, episodes_per_second
 from evo.executors import make_executor
 from evo.optimizer import Candidates
 from evo.population import MUTATIONS
@@ -43,134 +42,11 @@ from evo.progress import default_log, format_duration
 from evo.rng import PACKED_LEN
 from evo.rundir import Cost, seconds_at
 from evo.store import locking
-from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
 EXECUTORS = ("local", "ray")
 
-__all__ = ["CooptCost", "CooptSummary", "LandscapeFitness", "SimulatorFitness", "calibrate",
-           "estimate_cost", "fitness_source", "run_coopt"]
-
-
-# --- where fitness comes from -------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class SimulatorFitness:
-    """Fitness from closed-loop episodes: the evaluator runs body ids with controllers.
-
-    Attributes:
-        grid: the body grid.
-        evaluate: the evaluator (``evo.evaluators``; None: voxtaichi.evaluate_mlp, looked up
-            where the call runs, so a Ray worker imports it itself).
-        precision, arch: passed to the evaluator.
-    """
-
-    grid: str
-    evaluate: Evaluator | None = None
-    precision: str = "f64"
-    arch: str = "cpu"
-    simulates = True
-
-    def __call__(self, body_ids: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(fitness float64 (n,), env_steps int64 (n,)); row i answers body_ids[i], weights[i]."""
-        bodies = bodies_from_ids(body_ids, self.grid)
-        out = resolve_evaluator(self.evaluate)(bodies, weights, precision=self.precision,
-                                               arch=self.arch)
-        return answers(out, len(body_ids))
-
-    def name(self) -> str:
-        return evaluator_name(self.evaluate)
-
-    def version(self) -> int | None:
-        return evaluator_version(self.evaluate)
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class LandscapeFitness:
-    """Fitness looked up in a landscape (morph-only): no simulation.
-
-    Attributes:
-        ids: int64 (n,) sorted morphology ids.
-        fitness: float64 (n,), the fitness of each.
-        source: description for the manifest (directory, column, digest).
-    """
-
-    ids: np.ndarray
-    fitness: np.ndarray
-    source: dict
-    simulates = False
-
-    @classmethod
-    def load(cls, directory, grid: str, updated: bool = False) -> "LandscapeFitness":
-        """Reads a landscape directory (``evo.landscape.records``) covering every viable body of ``grid``.
-
-        Raises:
-            LandscapeFileError: if the directory is not a readable landscape.
-            CooptConfigError: if it is of another grid, lacks bodies or updated values.
-        """
-        from evo.landscape import records
-
-        column = records.UPDATED if updated else "best_fitness"
-        available = records.load_landscape(directory, columns=["morphology_id", "grid"])
-        if len(available) and set(available["grid"]) != {grid}:
-            raise CooptConfigError(f"{directory}: a landscape of grid(s) "
-                                   f"{sorted(set(available['grid']))}, not {grid}")
-        try:
-            frame = records.load_landscape(directory, columns=["morphology_id", column])
-        except records.LandscapeFileError as e:
-            if updated:
-                raise CooptConfigError(f"{directory}: no updated fitness values (--updated needs "
-                                       f"a landscape with an {records.UPDATED} column)") from None
-            raise e
-        ids = frame["morphology_id"].to_numpy(np.int64)
-        fitness = frame[column].to_numpy(np.float64)
-        missing = np.setdiff1d(enumerate_viable(grid), ids)
-        if len(missing):
-            raise CooptConfigError(
-                f"{directory}: the landscape lacks {len(missing):,} viable {grid} bodies (e.g. "
-                f"{missing[:5].tolist()}); morph-only can reach every body, so it needs a sweep "
-                "of all of them")
-        digest = hashlib.sha256(ids.tobytes() + fitness.tobytes()).hexdigest()
-        return cls(ids, fitness, {"path": str(Path(directory).resolve()), "column": column,
-                                  "n_bodies": int(len(ids)), "sha256": digest})
-
-    def __call__(self, body_ids: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(fitness float64 (n,), zeros int64 (n,)) of the bodies; weights are ignored."""
-        index = np.searchsorted(self.ids, body_ids)
-        index = np.minimum(index, len(self.ids) - 1)
-        if not np.array_equal(self.ids[index], body_ids):
-            raise ValueError(f"bodies not in the landscape: {body_ids[self.ids[index] != body_ids][:5]}")
-        return self.fitness[index], np.zeros(len(body_ids), np.int64)
-
-    def name(self) -> str:
-        return f"landscape:{self.source['column']}"
-
-    def version(self) -> None:
-        """No evaluator runs: the landscape's data (its sha256) pins the values."""
-        return None
-
-
-def fitness_source(config: CooptConfig, evaluate: Evaluator | None = None):
-    """The fitness of ``config``: a landscape lookup (morph-only) or the simulator."""
-    if config.spec.fitness == LANDSCAPE:
-        return LandscapeFitness.load(config.landscape, config.grid, config.updated)
-    return SimulatorFitness(config.grid, evaluate, config.precision, config.arch)
-
-
-def _evaluate_shard(source, body_ids: np.ndarray, weights: np.ndarray):
-    return source(body_ids, weights)
-
-
-def _evaluate(runner, source, n_shards: int, body_ids: np.ndarray, weights: np.ndarray):
-    """Evaluates a batch in ``n_shards`` contiguous shards; results in input order."""
-    if not source.simulates or n_shards <= 1:
-        return source(body_ids, weights)
-    bounds = np.linspace(0, len(body_ids), min(n_shards, len(body_ids)) + 1).astype(int)
-    tasks = [(source, body_ids[a:b], weights[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
-    parts: list = [None] * len(tasks)
-    for index, result in runner.map_unordered(_evaluate_shard, tasks):
-        parts[index] = result
-    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+__all__ = ["CooptCost", "CooptSummary", "calibrate", "estimate_cost", "run_coopt"]
 
 
 # --- cost ---------------------------------------------------------------------------------------
@@ -466,7 +342,7 @@ def _learn(config: CooptConfig, optimizer, states: list[CooptState], asks, fitne
     body_id = np.concatenate([p.body_id for p in individuals])
     weights = np.concatenate([p.weights for p in individuals])
     learned = learn(learning, config.grid, config.seed, np.stack([run, uid], 1)[learns],
-                    body_id[learns], weights[learns], fitness[learns], evaluate)
+                    body_id[learns], weights[learns], fitness[learns], evaluate, config.precision)
     after = fitness.copy()
     after[learns] = learned.fitness
     spent = np.ones(len(fitness), np.int64)
@@ -695,7 +571,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                 def evaluate_batch(body_ids, weights):
                     nonlocal evaluate_seconds, episodes, env_steps
                     t0 = time.perf_counter()
-                    fitness, steps = _evaluate(runner, source, n_shards, body_ids, weights)
+                    fitness, steps = evaluate_in_shards(runner, source, n_shards, body_ids, weights)
                     evaluate_seconds += time.perf_counter() - t0
                     episodes += len(fitness)
                     env_steps += int(steps.sum())

@@ -3,33 +3,42 @@ body for a few inner generations before selection judges it.
 
 The paper explains co-optimization's failure by new bodies being judged with controllers never
 adapted to them; learning is the remedy the field proposes. ``Learning`` says which method
-trains (``es``: PGPE, ``evo.trainers.es``, the sweep's ``--trainer pgpe``), for how many inner
-generations K, which individuals learn (by how they were made: body mutants and random
+trains (``es``: PGPE, ``evo.trainers.es``, the sweep's ``--trainer pgpe``; ``afpo``: the paper's
+controller trainer, ``evo.trainers.afpo``, its initial population mutants of the controller;
+``grad``: Adam through the differentiable simulator, ``evo.trainers.gradient``), for how many
+inner generations or steps K, which individuals learn (by how they were made: body mutants and random
 newcomers by default) and what is inherited:
 
 * ``lamarckian``: the learned controller replaces the genome's, and its fitness counts;
 * ``baldwinian``: only the learned fitness counts; the genome keeps the unlearned controller.
 
-``learn`` trains every learner of a generation, across all runs, as one set of searches, so
-each inner generation is one batched evaluation, like the outer loop's. A learner's search
-starts at its controller and draws from its own stream ``keyed_rng(seed, run, uid)``, so its
-result depends on nothing else in the batch. Its fitness after learning is the best of its
-own evaluation and every controller the search evaluated (learning never lowers it), as the
-landscape's values are the best a trainer found. Episodes are the currency: a learner costs
-``episodes_per_learner`` beyond its own evaluation.
+``learn`` trains every learner of a generation, across all runs, as one batch, so each inner
+generation (or gradient step) is one batched simulation, like the outer loop's. A learner's
+search starts at its controller; an ES search draws from its own stream ``keyed_rng(seed, run,
+uid)``, so its result depends on nothing else in the batch. Its fitness after learning is the
+best of its own evaluation and every controller the search evaluated (learning never lowers
+it), as the landscape's values are the best a trainer found; the gradient's best controller is
+evaluated once more by the evaluator, so that every fitness selection sees comes from the same
+forward simulation. Episodes are the currency: a learner costs ``episodes_per_learner`` beyond
+its own evaluation (a gradient step's episode also runs backwards, at about three times the
+CPU time of a forward one, and runs in the driver's process, not on Ray workers).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from evo.population import MUTATIONS
+from evo.trainers.afpo import AFPOConfig
 from evo.trainers.es import ESConfig
 
-METHODS = ("es",)
+if TYPE_CHECKING:
+    from evo.trainers.gradient import GradConfig
+
+METHODS = ("es", "afpo", "grad")
 INHERITANCE = ("lamarckian", "baldwinian")
 LEARN_ON = ("body", "brain", "random")
 DEFAULT_LEARN_ON = ("body", "random")
@@ -51,7 +60,9 @@ class Learning:
         inheritance: ``lamarckian`` or ``baldwinian``.
         learn_on: who learns, by mutation: ``body`` and ``brain`` mutants, ``random``
             newcomers (the initial population's individuals included).
-        pop_size: the inner search's samples per generation (even).
+        pop_size: the ES search's samples per generation (even), or AFPO's population
+            (unused by ``grad``).
+        lr: the gradient's Adam learning rate (unused by ``es``).
     """
 
     method: str
@@ -59,6 +70,7 @@ class Learning:
     inheritance: str = "lamarckian"
     learn_on: tuple[str, ...] = DEFAULT_LEARN_ON
     pop_size: int = DEFAULT_POP
+    lr: float = 0.01
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -76,8 +88,10 @@ class Learning:
             raise LearningConfigError(f"--learn-on takes one or more of {', '.join(LEARN_ON)}, "
                                       f"got {','.join(self.learn_on) or 'nothing'}")
         object.__setattr__(self, "learn_on", learn_on)
-        if self.pop_size < 2 or self.pop_size % 2:
-            raise LearningConfigError(f"--learning-pop must be even and >= 2, got {self.pop_size}")
+        if self.pop_size < 2 or (self.method == "es" and self.pop_size % 2):
+            raise LearningConfigError(f"--learning-pop must be >= 2 (and even for es), got {self.pop_size}")
+        if not self.lr > 0:
+            raise LearningConfigError(f"--learning-lr must be > 0, got {self.lr}")
 
     @classmethod
     def parse(cls, text: str, **options) -> "Learning":
@@ -90,13 +104,26 @@ class Learning:
         return cls(method.strip(), k, **options)
 
     @property
-    def trainer(self) -> ESConfig:
-        """The inner search's settings (``ESConfig``'s defaults but population and length)."""
+    def trainer(self) -> ESConfig | AFPOConfig:
+        """The ES or AFPO trainer's settings (their defaults but population and length)."""
+        if self.method == "afpo":
+            return AFPOConfig(pop_size=self.pop_size, generations=self.steps)
         return ESConfig(pop_size=self.pop_size, generations=self.steps)
+
+    def gradient(self, precision: str) -> "GradConfig":
+        """The gradient's settings (``GradConfig``'s defaults, the paper's 500-step episode,
+        but K Adam steps and the learning rate)."""
+        from evo.trainers.gradient import GradConfig
+
+        return GradConfig(iterations=self.steps, lr=self.lr, precision=precision)
 
     @property
     def episodes_per_learner(self) -> int:
-        """Episodes one learner's search costs beyond its own evaluation."""
+        """Episodes one learner's training costs beyond its own evaluation: ES, its samples
+        and centres; AFPO, its populations; the gradient, K training episodes and one
+        evaluation of the best."""
+        if self.method == "grad":
+            return self.steps + 1
         return self.trainer.episodes_per_morphology
 
     def learns(self, mutation: np.ndarray) -> np.ndarray:
@@ -107,8 +134,9 @@ class Learning:
 
     def to_dict(self) -> dict:
         """The manifest's ``learning`` entry."""
+        settings = {"lr": float(self.lr)} if self.method == "grad" else {"pop_size": int(self.pop_size)}
         return {"method": self.method, "steps": int(self.steps), "inheritance": self.inheritance,
-                "learn_on": list(self.learn_on), "pop_size": int(self.pop_size)}
+                "learn_on": list(self.learn_on), **settings}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,8 +161,10 @@ Evaluate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: np.ndarray,
-          weights: np.ndarray, fitness: np.ndarray, evaluate: Evaluate) -> Learned:
-    """Trains every learner's controller on its body for ``learning.steps`` inner generations.
+          weights: np.ndarray, fitness: np.ndarray, evaluate: Evaluate,
+          precision: str = "f64") -> Learned:
+    """Trains every learner's controller on its body for ``learning.steps`` inner generations
+    (ES) or Adam steps (grad).
 
     Args:
         learning: the settings.
@@ -146,6 +176,7 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
         fitness: float64 (n,) their own evaluation (the search's unevaluated first centre).
         evaluate: (body_ids (N,), weights (N, W)) -> (fitness (N,), env_steps (N,)); row i
             answers row i alone.
+        precision: the gradient's simulator precision.
 
     Returns:
         The Learned results.
@@ -153,6 +184,8 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
     n = len(body_ids)
     if n == 0:
         return Learned(np.zeros(0), np.zeros((0, weights.shape[1])), np.zeros(0, np.int64), 0)
+    if learning.method == "grad":
+        return _learn_by_gradient(learning, grid, seed, body_ids, weights, fitness, evaluate, precision)
     trainer = learning.trainer.make(grid)
     state = trainer.init(body_ids, seed, centers=weights, keys=np.asarray(keys, np.int64))
     env_steps = 0
@@ -164,9 +197,30 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
         env_steps += int(np.asarray(steps).sum())
         state, _ = trainer.tell(state, candidates, np.asarray(f).reshape(shape))
     searched, searched_weights = trainer.best(state)
+    return _better_of(learning, fitness, weights, searched, searched_weights, env_steps)
+
+
+def _learn_by_gradient(learning: Learning, grid: str, seed: int, body_ids, weights, fitness,
+                       evaluate: Evaluate, precision: str) -> Learned:
+    """K Adam steps through the differentiable simulator from each learner's controller
+    (``evo.trainers.gradient.train_gradient``), then the best one evaluated by ``evaluate``."""
+    from evo.trainers.gradient import train_gradient
+    from voxtaichi.morphology import bodies_from_ids
+
+    result = train_gradient(bodies_from_ids(body_ids, grid), body_ids, seed=seed,
+                            config=learning.gradient(precision), init_params=weights)
+    evaluated, steps = evaluate(body_ids, result.best_params)
+    env_steps = int(result.env_steps.sum()) + int(np.asarray(steps).sum())
+    return _better_of(learning, fitness, weights, np.asarray(evaluated, np.float64),
+                      result.best_params, env_steps)
+
+
+def _better_of(learning: Learning, fitness, weights, searched, searched_weights, env_steps) -> Learned:
+    """Each learner's own controller or the training's, whichever has the higher fitness (NaN
+    ranks lowest)."""
     own = np.where(np.isnan(fitness), -np.inf, fitness)
-    better = searched > own
+    better = np.where(np.isnan(searched), -np.inf, searched) > own
     out_fitness = np.where(better, searched, fitness)
     out_weights = np.where(better[:, None], searched_weights, weights)
-    episodes = np.full(n, learning.episodes_per_learner, np.int64)
+    episodes = np.full(len(fitness), learning.episodes_per_learner, np.int64)
     return Learned(out_fitness, out_weights, episodes, env_steps)

@@ -138,12 +138,16 @@ class AFPOState(TrainerState):
         fitness: float64 (M, P), fitness[m, p] of weights[m, p].
         age: int64 (M, P).
         init_bound: float64 (M, W), each body's init bounds (0 outside its own network).
+        start: float64 (M, W), controllers the initial population mutates (lifetime learning,
+            ``evo.coopt.learning``), or None for uniformly random initial populations (the
+            sweep; None is not saved, so its checkpoints are as they always were).
     """
 
     weights: np.ndarray
     fitness: np.ndarray
     age: np.ndarray
     init_bound: np.ndarray
+    start: np.ndarray | None = None
 
 
 def morphology_rng(seed: int, morphology_id: int) -> np.random.Generator:
@@ -176,7 +180,7 @@ class AFPO(Optimizer):
         self.n_threads = max(1, n_threads or min(os.cpu_count() or 1, 16))
         self.dims = mlp.mlp_dims(self.grid, config.hidden_dim)
 
-    def init(self, morphology_ids, seed: int, bodies=None) -> AFPOState:
+    def init(self, morphology_ids, seed: int, bodies=None, centers=None, keys=None) -> AFPOState:
         """Starts one run per morphology.
 
         Args:
@@ -184,13 +188,19 @@ class AFPO(Optimizer):
             seed: run seed.
             bodies: int (M, R, C), the bodies (default: decoded from the ids), which size
                 each controller's own network.
+            centers: float64 (M, W), controllers to start from (lifetime learning): the
+                initial population is pop_size Gaussian mutants of each (sigma on the body's
+                own weights) instead of uniformly random controllers.
+            keys: int (M, k), each run's stream ``keyed_rng(seed, *keys[m])`` instead of
+                ``morphology_rng(seed, morphology_ids[m])``.
 
         Returns:
             A state whose first ask gives the initial population.
         """
         ids = np.asarray(morphology_ids, np.int64).reshape(-1)
-        rng_state = np.array([pack_rng(morphology_rng(seed, i)) for i in ids],
-                             np.uint64).reshape(len(ids), 6)
+        streams = ([morphology_rng(seed, i) for i in ids] if keys is None else
+                   [keyed_rng(seed, *k) for k in np.asarray(keys)])
+        rng_state = np.array([pack_rng(r) for r in streams], np.uint64).reshape(len(ids), 6)
         bodies = bodies_from_ids(ids, self.grid) if bodies is None else np.asarray(bodies)
         bound = np.array([mlp.body_init_bounds(b, self.config.hidden_dim) for b in bodies])
         n_params = self.dims.n_params
@@ -199,7 +209,9 @@ class AFPO(Optimizer):
                          fitness=read_only(np.zeros((len(ids), 0))),
                          age=read_only(np.zeros((len(ids), 0), np.int64)),
                          init_bound=read_only(bound.reshape(len(ids), n_params)),
-                         rng_state=read_only(rng_state))
+                         rng_state=read_only(rng_state),
+                         start=None if centers is None else read_only(
+                             np.array(centers, np.float64).reshape(len(ids), n_params)))
 
     def _map_rows(self, fn, m_count: int) -> None:
         n_threads = min(self.n_threads, m_count)
@@ -227,7 +239,13 @@ class AFPO(Optimizer):
                 rng.standard_normal(out=offspring)
                 offspring *= np.where(bound > 0, cfg.sigma, 0.0)  # the body's own weights only
                 offspring += state.weights[m]
-            weights[m, n_off:] = rng.uniform(-bound, bound, size=(n_new, n_params))
+            if n_off == 0 and state.start is not None:  # an initial population around a controller
+                mutants = weights[m]
+                rng.standard_normal(out=mutants)
+                mutants *= np.where(bound > 0, cfg.sigma, 0.0)
+                mutants += state.start[m]
+            else:
+                weights[m, n_off:] = rng.uniform(-bound, bound, size=(n_new, n_params))
             rng_state[m] = pack_rng(rng)
 
         self._map_rows(draw, m_count)
