@@ -261,3 +261,11 @@ def test_a_k_step_gradient_learning_is_k_adam_steps_then_one_evaluation():
     np.testing.assert_array_equal(learned.fitness, np.where(better, found, own))
     np.testing.assert_array_equal(learned.weights, np.where(better[:, None], trained.best_params, weights))
     assert learned.episodes.tolist() == [3, 3] and learned.env_steps == int(trained.env_steps.sum()) + 2 * 500
+
+
+def test_run_ids_give_the_runs_of_the_whole_invocation(tmp_path):
+    run(config(budget_episodes=200, generations=30), tmp_path / "all")
+    run(config(budget_episodes=200, generations=30, n_runs=None, run_ids=(0, 2)), tmp_path / "some")
+    whole, some = rec.load_pool(tmp_path / "all"), rec.load_pool(tmp_path / "some")
+    whole = whole[whole["run"].isin([0, 2])].reset_index(drop=True)
+    assert set(some["run"]) == {0, 2} and whole.equals(some)
