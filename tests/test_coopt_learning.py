@@ -160,7 +160,7 @@ def test_episodes_are_accounted_and_the_budget_stops_each_run(tmp_path):
     assert per_run.tolist() == manifest["run_episodes"]
     assert summary.episodes == counting.episodes == per_run.sum()
     assert (per_run <= budget).all() and (per_run > budget - 60).all()   # a generation costs < 60 here
-    assert max(manifest["run_generations"]) == manifest["generations_run"] < 50
+    assert max(manifest["run_generations"]) == manifest["generations_run"] == summary.n_generations_run < 50
     learner = pool["episodes"] > 1
     assert (pool.loc[learner, "episodes"] == 1 + config().learning.episodes_per_learner).all()
     assert pool.loc[learner, "mutation"].isin(["initial", "random", "body"]).all()

@@ -555,7 +555,11 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
 
         runner = make_executor(executor, address=address, num_cpus=num_cpus, log=log, **ray_options)
         total = config.generations
-        bar = rundir.progress_bar(total, first, "gen", config.algorithm, progress)
+        if config.budget_episodes is None:
+            bar = rundir.progress_bar(total, first, "gen", config.algorithm, progress)
+        else:  # runs end by their budget: count episodes, so that the ETA means something
+            bar = rundir.progress_bar(len(states) * config.budget_episodes,
+                                      int(spending.episodes.sum()), "ep", config.algorithm, progress)
         tables: list[pa.Table] = []
         chunk_lo = first
         generation = first
@@ -608,8 +612,9 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                         _save_checkpoint(out_dir, states, generation, spending)
                         tables, chunk_lo = [], generation
                         last_checkpoint = time.perf_counter()
-                    bar.set_postfix(best=rundir.best_text(best), refresh=False)
-                    bar.update(1)
+                    bar.set_postfix(best=rundir.best_text(best), refresh=False,
+                                    **({} if config.budget_episodes is None else {"gen": generation}))
+                    bar.update(1 if config.budget_episodes is None else int(spent.sum()))
                 if tables:  # every run stopped at its budget before the last generation
                     _write_pool_chunk(out_dir, tables, chunk_lo, generation, manifest)
                     _save_checkpoint(out_dir, states, generation, spending)
@@ -624,8 +629,11 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         finally:
             bar.close()
         seconds = time.perf_counter() - start
-        log(f"coopt done: {len(states)} runs, generations {first}..{config.generations - 1} in "
+        budget = ("" if config.budget_episodes is None else
+                  f", each run to its budget of {config.budget_episodes:,} episodes (spent "
+                  f"{int(spending.episodes.min()):,}..{int(spending.episodes.max()):,})")
+        log(f"coopt done: {len(states)} runs, generations {first}..{generation - 1}{budget} in "
             f"{format_duration(seconds)} ({format_duration(evaluate_seconds)} evaluating); best "
             f"fitness {np.nanmax(best):.4f}; records in {out_dir}")
-        return CooptSummary(out_dir, len(states), first, total - first, cost, seconds,
+        return CooptSummary(out_dir, len(states), first, generation - first, cost, seconds,
                             evaluate_seconds, episodes, env_steps, best.copy())
