@@ -17,12 +17,14 @@ from evo.store import locking
 ROOT = Path(__file__).resolve().parent.parent
 TESTS_DIR = ROOT / "tests"
 
+# long enough (23 bodies x 40 generations of 20 ms) that a loaded machine cannot finish it
+# before the second writer has started
 SWEEP = textwrap.dedent(f"""
     import sys
     sys.path[:0] = [{str(ROOT)!r}, {str(TESTS_DIR)!r}]
     from test_sweep import slow_toy_evaluate, toy_config
     from evo.landscape.sweep import run_sweep
-    run_sweep(toy_config(batch_size=2, chunk_size=2, generations=6), sys.argv[1],
+    run_sweep(toy_config(batch_size=2, chunk_size=2, generations=40), sys.argv[1],
               evaluate=slow_toy_evaluate, progress=False, episodes_per_s=1000.0)
 """)
 
