@@ -169,3 +169,25 @@ def test_restoring_needs_every_saved_array(optimizer):
             init().restored({k: v for k, v in arrays.items() if k != name})
     with pytest.raises(ValueError, match="shape"):
         init().restored({**arrays, "rng_state": arrays["rng_state"][..., None]})
+
+
+def test_inherit_revises_the_pending_ask_and_the_tell_must_answer_the_revision(optimizer):
+    opt, init = optimizer
+    state, _ = step(opt, init())
+    cands, asked = opt.ask(state)
+    with pytest.raises(AskTellError, match="must answer the latest ask"):
+        opt.inherit(state, cands, cands.weights)                   # nothing pending there
+    with pytest.raises(AskTellError, match="controllers of shape"):
+        opt.inherit(asked, cands, cands.weights[:-1])
+    learned = cands.weights + 0.5 * (cands.weights.shape[-1] > 0)
+    revised, asked = opt.inherit(asked, cands, learned)
+    np.testing.assert_array_equal(revised.weights, learned)
+    np.testing.assert_array_equal(revised.body_id, cands.body_id)
+    assert revised.ask_id == cands.ask_id and asked.pending is revised
+    if revised.individuals is not None:
+        np.testing.assert_array_equal(revised.individuals.weights, learned)
+    if cands.weights.size:
+        with pytest.raises(AskTellError, match="must answer the latest ask"):
+            opt.tell(asked, cands, fitness_of(cands))              # the unrevised ask is stale
+    told, _ = opt.tell(asked, revised, fitness_of(revised))
+    assert told.generation == state.generation + 1
