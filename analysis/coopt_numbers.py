@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import graph as mgraph
-from analysis.coopt_queries import champion_groups, per_run_matrix, replay_pool, true_fitness
+from analysis.coopt_queries import body_offspring, champion_groups, per_run_matrix, replay_pool, true_fitness
 from analysis.inputs import CooptRecords, newborn
 from analysis.landscape import COOPTIMIZERS, Landscape, Update, top_positions
 from analysis.landscape_stats import NEAR_OPTIMAL, threshold
@@ -91,12 +91,7 @@ def fitness_change_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
     out = {"window": window, "algorithms": {}}
     per_algorithm: dict[str, list] = {}
     for source, pool in records.pools(*COOPTIMIZERS):
-        parents = pool.drop_duplicates(["run", "uid"])[["run", "uid", "fitness", "body_id"]]
-        parents.columns = ["run", "parent_uid", "parent_fitness", "parent_body"]
-        kids = pool[(pool["mutation"] == "body") & (pool["generation"] >= 1) & newborn(pool)]
-        kids = kids.merge(parents, on=["run", "parent_uid"], how="left", validate="many_to_one")
-        if kids["parent_body"].isna().any():
-            raise ValueError(f"{source.name}: body-mutation offspring whose parent is not in the pool table")
+        kids = body_offspring(pool, source.name)
         kids = kids.assign(observed=kids["fitness"] - kids["parent_fitness"],
                            true=true_fitness(landscape, T, kids["body_id"]) - true_fitness(landscape, T, kids["parent_body"].astype(np.int64)))
         kids.loc[~np.isfinite(kids["observed"]), "observed"] = np.nan

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from analysis.inputs import CooptRecords
+from analysis.inputs import CooptRecords, newborn
 from analysis.landscape import COOPTIMIZERS, Landscape
 from evo.coopt.records import lineage
 from evo.selection import coopt_select, map_elites_select, selected_mask
@@ -22,6 +22,22 @@ def champion_groups(champions: pd.DataFrame, algorithms) -> dict[str, pd.DataFra
     champions = champions.sort_values(["source", "run"], kind="stable")
     return {a: champions[champions["algorithm"] == a] for a in algorithms
             if (champions["algorithm"] == a).any()}
+
+
+def body_offspring(pool: pd.DataFrame, what: str) -> pd.DataFrame:
+    """Each generation's new body-mutation offspring (generation >= 1, their first row), with
+    their parent's ``parent_fitness`` and ``parent_body``.
+
+    Raises:
+        ValueError: naming ``what`` if a parent is not in the pool table.
+    """
+    parents = pool.drop_duplicates(["run", "uid"])[["run", "uid", "fitness", "body_id"]]
+    parents.columns = ["run", "parent_uid", "parent_fitness", "parent_body"]
+    kids = pool[(pool["mutation"] == "body") & (pool["generation"] >= 1) & newborn(pool)]
+    kids = kids.merge(parents, on=["run", "parent_uid"], how="left", validate="many_to_one")
+    if kids["parent_body"].isna().any():
+        raise ValueError(f"{what}: body-mutation offspring whose parent is not in the pool table")
+    return kids
 
 
 def per_run_matrix(frame: pd.DataFrame, value: str, runs: list, n_generations: int) -> np.ndarray:

@@ -19,7 +19,7 @@ from scipy import stats
 
 from analysis import figures
 from analysis.coopt_numbers import counterfactual_numbers, fitness_change_numbers, fitness_summary, near_optimal
-from analysis.coopt_queries import true_fitness
+from analysis.coopt_queries import body_offspring, true_fitness
 from analysis.inputs import CooptRecords, newborn
 from analysis.landscape import COOPTIMIZERS, Landscape
 from analysis.result import Result
@@ -44,18 +44,21 @@ def arms(records: CooptRecords) -> dict[str, CooptRecords]:
     for source in records.sources:
         if source.algorithm in COOPTIMIZERS:
             grouped.setdefault(arm_name(source.manifest), []).append(source)
-    order = sorted(grouped, key=lambda a: (COOPTIMIZERS.index(a.split(" ")[0]), " + " in a))
-    return {a: CooptRecords(grouped[a]) for a in order}
+
+    def place(sources) -> tuple[int, bool]:
+        return (COOPTIMIZERS.index(sources[0].algorithm),
+                bool((sources[0].manifest.get("config") or {}).get("learning")))
+    return {a: CooptRecords(s) for a, s in sorted(grouped.items(), key=lambda item: place(item[1]))}
 
 
-def _body_mutants(landscape: Landscape, T: np.ndarray, pool: pd.DataFrame) -> pd.DataFrame:
+def _body_mutants(landscape: Landscape, T: np.ndarray, pool: pd.DataFrame, what: str) -> pd.DataFrame:
     """Newborn body mutants: T of the body, fitness before learning (the fitness itself when the
-    row did not learn) and after, and the episodes the row cost."""
-    kids = pool[(pool["mutation"] == "body") & (pool["generation"] >= 1) & newborn(pool)]
+    row did not learn), after, and the parent's fitness."""
+    kids = body_offspring(pool, what)
     before = kids["fitness_before_learning"] if "fitness_before_learning" in kids else kids["fitness"]
     before = before.where(before.notna(), kids["fitness"])
     return pd.DataFrame({"T": true_fitness(landscape, T, kids["body_id"]), "before": before.to_numpy(),
-                         "after": kids["fitness"].to_numpy()})
+                         "after": kids["fitness"].to_numpy(), "parent": kids["parent_fitness"].to_numpy()})
 
 
 def _episodes_per_run(pool: pd.DataFrame) -> pd.Series:
@@ -82,24 +85,18 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
     for name, sub in arms(records).items():
         algorithm = sub.sources[0].algorithm
         learning = (sub.sources[0].manifest.get("config") or {}).get("learning")
-        mutants, episodes, before_change = [], [], []
-        for _, pool in sub.pools():
-            mutants.append(_body_mutants(landscape, T, pool))
+        mutants, episodes = [], []
+        for source, pool in sub.pools():
+            mutants.append(_body_mutants(landscape, T, pool, source.name))
             episodes.append(_episodes_per_run(pool))
-            parents = pool.drop_duplicates(["run", "uid"]).set_index(["run", "uid"])["fitness"]
-            kids = pool[(pool["mutation"] == "body") & (pool["generation"] >= 1) & newborn(pool)]
-            if "fitness_before_learning" in kids:
-                parent = parents.reindex(pd.MultiIndex.from_arrays([kids["run"], kids["parent_uid"]])).to_numpy()
-                before = kids["fitness_before_learning"].fillna(kids["fitness"]).to_numpy()
-                before_change.append(before - parent)
         body = pd.concat(mutants, ignore_index=True)
         spent = pd.concat(episodes).to_numpy(np.int64)
         cf = counterfactual_numbers(landscape, T, sub)["algorithms"][algorithm]
         fc = fitness_change_numbers(landscape, T, sub, n_resamples=200)["algorithms"][algorithm]
         champions = sub.champions()
         champion_T = true_fitness(landscape, T, champions["body_id"])
-        change_before = np.concatenate(before_change) if before_change else np.zeros(0)
-        change_before = change_before[np.isfinite(change_before)]
+        change_before = (body["before"] - body["parent"]).to_numpy()
+        change_before = change_before[np.isfinite(change_before)] if learning else np.zeros(0)
         out["arms"][name] = {
             "algorithm": algorithm, "learning": learning, "n_runs": int(len(spent)),
             "episodes_per_run": {"mean": float(spent.mean()), "min": int(spent.min()), "max": int(spent.max())},

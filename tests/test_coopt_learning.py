@@ -89,7 +89,9 @@ def test_a_k_step_inner_loop_is_k_generations_of_the_stand_alone_trainer(method,
     np.testing.assert_array_equal(learned.fitness, np.where(improved, best, own))
     np.testing.assert_array_equal(learned.weights, np.where(improved[:, None], best_weights, weights))
     assert (learned.fitness >= own).all()                       # learning never lowers fitness
-    assert learned.episodes.tolist() == [per_learner] * 4 == [learning.episodes_per_learner] * 4
+    assert learning.episodes_per_learner == per_learner
+    assert learning.episodes(np.array([MUTATIONS.index(m) for m in ("body", "brain", "random", "initial")])
+                             ).tolist() == [1 + per_learner, 1, 1 + per_learner, 1 + per_learner]
     # each learner depends on nothing else in the batch: alone it learns the same
     for m in range(len(ids)):
         alone = learn(learning, GRID, 7, keys[m:m + 1], ids[m:m + 1], weights[m:m + 1], own[m:m + 1],
@@ -260,7 +262,7 @@ def test_a_k_step_gradient_learning_is_k_adam_steps_then_one_evaluation():
     better = found > own
     np.testing.assert_array_equal(learned.fitness, np.where(better, found, own))
     np.testing.assert_array_equal(learned.weights, np.where(better[:, None], trained.best_params, weights))
-    assert learned.episodes.tolist() == [3, 3] and learned.env_steps == int(trained.env_steps.sum()) + 2 * 500
+    assert learning.episodes_per_learner == 3 and learned.env_steps == int(trained.env_steps.sum())
 
 
 def test_run_ids_give_the_runs_of_the_whole_invocation(tmp_path):

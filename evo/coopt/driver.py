@@ -118,8 +118,8 @@ def _manifest(config: CooptConfig, source, out_dir=None) -> dict:
     manifest = {"kind": rec.KIND, "algorithm": config.algorithm, "config": config.to_dict(),
                 "runs": list(config.runs), "evaluator": source.name(),
                 "evaluator_version": source.version(),
-                "n_params": config.n_params, "n_cells": config.n_cells,
-                "pool_columns": list(rec.pool_columns({"config": config.to_dict()})), "complete": False}
+                "n_params": config.n_params, "n_cells": config.n_cells}
+    manifest.update(pool_columns=list(rec.pool_columns(manifest)), complete=False)
     if isinstance(source, LandscapeFitness):
         # relative to the records, so that a committed study names no machine's paths
         path = source.source["path"] if out_dir is None else os.path.relpath(
@@ -313,10 +313,8 @@ def _asks(config: CooptConfig, optimizer, states: list[CooptState], spending: _S
         if not spending.active[i]:
             continue
         cands, asked = optimizer.ask(s)
-        cost = len(cands)
-        if config.learning is not None:
-            cost += int(config.learning.learns(cands.individuals.mutation).sum()
-                        ) * config.learning.episodes_per_learner
+        cost = len(cands) if config.learning is None else int(
+            config.learning.episodes(cands.individuals.mutation).sum())
         if config.budget_episodes is not None and spending.episodes[i] + cost > config.budget_episodes:
             spending.active[i] = False
             continue
@@ -326,17 +324,19 @@ def _asks(config: CooptConfig, optimizer, states: list[CooptState], spending: _S
 
 
 def _learn(config: CooptConfig, optimizer, states: list[CooptState], asks, fitness: np.ndarray,
-           evaluate) -> tuple[np.ndarray, np.ndarray, list]:
+           evaluate) -> tuple[np.ndarray, np.ndarray, list, int]:
     """Lifetime learning of a generation's learners, all runs in one set of searches
     (``evo.coopt.learning.learn``).
 
     Returns:
         (fitness after learning (n,), episodes per candidate (n,): 1 + the learning's, the
-        asks: with Lamarckian inheritance revised to the learned controllers).
+        asks: with Lamarckian inheritance revised to the learned controllers, env steps
+        simulated outside ``evaluate``).
     """
     learning = config.learning
     individuals = [c.individuals for _, c in asks]
-    learns = np.concatenate([learning.learns(p.mutation) for p in individuals])
+    mutation = np.concatenate([p.mutation for p in individuals])
+    learns = learning.learns(mutation)
     run = np.concatenate([np.full(len(p), states[i].run) for (i, _), p in zip(asks, individuals)])
     uid = np.concatenate([p.uid for p in individuals])
     body_id = np.concatenate([p.body_id for p in individuals])
@@ -345,8 +345,6 @@ def _learn(config: CooptConfig, optimizer, states: list[CooptState], asks, fitne
                     body_id[learns], weights[learns], fitness[learns], evaluate, config.precision)
     after = fitness.copy()
     after[learns] = learned.fitness
-    spent = np.ones(len(fitness), np.int64)
-    spent[learns] += learned.episodes
     if learning.inheritance == "lamarckian":
         weights[learns] = learned.weights
         revised, lo = [], 0
@@ -355,7 +353,7 @@ def _learn(config: CooptConfig, optimizer, states: list[CooptState], asks, fitne
             revised.append((i, cands))
             lo += len(cands)
         asks = revised
-    return after, spent, asks
+    return after, learning.episodes(mutation), asks, learned.env_steps
 
 
 # --- the run ------------------------------------------------------------------------------------
@@ -372,7 +370,7 @@ class CooptSummary:
         cost: the cost estimate of that work (None if there was nothing to do).
         seconds: wall time of the generation loop.
         evaluate_seconds: of which in the evaluator (the rest: asks, tells, records).
-        episodes: evaluations run.
+        episodes: episodes run (learning's included).
         env_steps: env steps run.
         best_fitness: float64 (n_runs,) each run's champion fitness at the end of the call.
     """
@@ -563,7 +561,8 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         tables: list[pa.Table] = []
         chunk_lo = first
         generation = first
-        episodes = env_steps = 0
+        env_steps = 0
+        spent_before = int(spending.episodes.sum())
         evaluate_seconds = 0.0
         best = np.array([np.nan] * len(states)) if first == 0 else np.array(
             [optimizer.champion(s).fitness[0] for s in states])
@@ -573,11 +572,10 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                 n_shards = 1 if not source.simulates else (workers or runner.n_slots())
 
                 def evaluate_batch(body_ids, weights):
-                    nonlocal evaluate_seconds, episodes, env_steps
+                    nonlocal evaluate_seconds, env_steps
                     t0 = time.perf_counter()
                     fitness, steps = evaluate_in_shards(runner, source, n_shards, body_ids, weights)
                     evaluate_seconds += time.perf_counter() - t0
-                    episodes += len(fitness)
                     env_steps += int(steps.sum())
                     return fitness, steps
 
@@ -590,8 +588,9 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
                     before = fitness = evaluate_batch(body_ids, weights)[0]
                     spent = np.ones(len(fitness), np.int64)
                     if config.learning is not None:
-                        fitness, spent, asks = _learn(config, optimizer, states, asks, fitness,
-                                                      evaluate_batch)
+                        fitness, spent, asks, elsewhere = _learn(config, optimizer, states, asks,
+                                                                 fitness, evaluate_batch)
+                        env_steps += elsewhere
                     metrics, lo = [], 0
                     for i, cands in asks:
                         rows = slice(lo, lo + len(cands))
@@ -636,4 +635,5 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
             f"{format_duration(seconds)} ({format_duration(evaluate_seconds)} evaluating); best "
             f"fitness {np.nanmax(best):.4f}; records in {out_dir}")
         return CooptSummary(out_dir, len(states), first, generation - first, cost, seconds,
-                            evaluate_seconds, episodes, env_steps, best.copy())
+                            evaluate_seconds, int(spending.episodes.sum()) - spent_before,
+                            env_steps, best.copy())

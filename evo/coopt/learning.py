@@ -132,6 +132,11 @@ class Learning:
         codes = [MUTATIONS.index(m) for m in names]
         return np.isin(np.asarray(mutation), codes)
 
+    def episodes(self, mutation: np.ndarray) -> np.ndarray:
+        """int64 (n,): what each new individual costs, by mutation code: its own evaluation,
+        plus ``episodes_per_learner`` if it learns."""
+        return 1 + self.learns(mutation) * np.int64(self.episodes_per_learner)
+
     def to_dict(self) -> dict:
         """The manifest's ``learning`` entry."""
         settings = {"lr": float(self.lr)} if self.method == "grad" else {"pop_size": int(self.pop_size)}
@@ -141,19 +146,19 @@ class Learning:
 
 @dataclasses.dataclass(frozen=True)
 class Learned:
-    """What learning gave a generation's learners (n of them, in the order given).
+    """What learning gave a generation's learners (n of them, in the order given); each cost
+    ``Learning.episodes_per_learner`` episodes.
 
     Attributes:
         fitness: float64 (n,), after learning: the best of the learner's own evaluation and
             its search's (NaN only if every one failed).
         weights: float64 (n, W), the controller of that fitness.
-        episodes: int64 (n,), the search's episodes (the learner's own evaluation not included).
-        env_steps: int64, the env steps they simulated.
+        env_steps: int64, the env steps simulated outside ``evaluate`` (the gradient's training
+            episodes; 0 for ES and AFPO, whose every episode goes through it).
     """
 
     fitness: np.ndarray
     weights: np.ndarray
-    episodes: np.ndarray
     env_steps: int
 
 
@@ -183,21 +188,18 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
     """
     n = len(body_ids)
     if n == 0:
-        return Learned(np.zeros(0), np.zeros((0, weights.shape[1])), np.zeros(0, np.int64), 0)
+        return Learned(np.zeros(0), np.zeros((0, weights.shape[1])), 0)
     if learning.method == "grad":
         return _learn_by_gradient(learning, grid, seed, body_ids, weights, fitness, evaluate, precision)
     trainer = learning.trainer.make(grid)
     state = trainer.init(body_ids, seed, centers=weights, keys=np.asarray(keys, np.int64))
-    env_steps = 0
     while not trainer.done(state):
         candidates, state = trainer.ask(state)
-        shape = candidates.shape
-        f, steps = evaluate(candidates.body_id.reshape(-1),
-                            candidates.weights.reshape(-1, candidates.weights.shape[-1]))
-        env_steps += int(np.asarray(steps).sum())
-        state, _ = trainer.tell(state, candidates, np.asarray(f).reshape(shape))
+        f, _ = evaluate(candidates.body_id.reshape(-1),
+                        candidates.weights.reshape(-1, candidates.weights.shape[-1]))
+        state, _ = trainer.tell(state, candidates, np.asarray(f).reshape(candidates.shape))
     searched, searched_weights = trainer.best(state)
-    return _better_of(learning, fitness, weights, searched, searched_weights, env_steps)
+    return _better_of(fitness, weights, searched, searched_weights, 0)
 
 
 def _learn_by_gradient(learning: Learning, grid: str, seed: int, body_ids, weights, fitness,
@@ -209,18 +211,16 @@ def _learn_by_gradient(learning: Learning, grid: str, seed: int, body_ids, weigh
 
     result = train_gradient(bodies_from_ids(body_ids, grid), body_ids, seed=seed,
                             config=learning.gradient(precision), init_params=weights)
-    evaluated, steps = evaluate(body_ids, result.best_params)
-    env_steps = int(result.env_steps.sum()) + int(np.asarray(steps).sum())
-    return _better_of(learning, fitness, weights, np.asarray(evaluated, np.float64),
-                      result.best_params, env_steps)
+    evaluated, _ = evaluate(body_ids, result.best_params)
+    return _better_of(fitness, weights, np.asarray(evaluated, np.float64), result.best_params,
+                      int(result.env_steps.sum()))
 
 
-def _better_of(learning: Learning, fitness, weights, searched, searched_weights, env_steps) -> Learned:
+def _better_of(fitness, weights, searched, searched_weights, env_steps: int) -> Learned:
     """Each learner's own controller or the training's, whichever has the higher fitness (NaN
     ranks lowest)."""
     own = np.where(np.isnan(fitness), -np.inf, fitness)
     better = np.where(np.isnan(searched), -np.inf, searched) > own
     out_fitness = np.where(better, searched, fitness)
     out_weights = np.where(better[:, None], searched_weights, weights)
-    episodes = np.full(len(fitness), learning.episodes_per_learner, np.int64)
-    return Learned(out_fitness, out_weights, episodes, env_steps)
+    return Learned(out_fitness, out_weights, env_steps)
