@@ -1,10 +1,12 @@
 """The golden closed-loop episodes: a fixed set of bodies and controllers whose fitness is
-committed (tests/data/golden_closed_loop.json) and must come out to the bit on every machine.
+committed (tests/data/golden_closed_loop.json) and must come out to the bit on every machine;
+and a short co-optimization with PGPE learning (evotorch, in torch), whose rows are committed
+from the learning pilot (tests/data/golden_es_learning.json).
 
 Run as a script it evaluates them and prints JSON (`python tests/golden.py`), so a test can run
-the same evaluation in a fresh process, e.g. with NumPy's optional CPU features switched off.
-`python tests/golden.py --write` rewrites the committed values (only when the evaluator's
-version changes).
+the same evaluation in a fresh process, e.g. with NumPy's and torch's optional CPU features
+switched off. `python tests/golden.py --write` rewrites the committed closed-loop values (only
+when the evaluator's version changes).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 GOLDEN = Path(__file__).parent / "data" / "golden_closed_loop.json"
+GOLDEN_LEARNING = Path(__file__).parent / "data" / "golden_es_learning.json"
 GRIDS = ("2x2", "2x3", "3x3")
 PER_GRID = 16                 # 48 closed-loop f64 episodes in all
 SCALES = (1.0, 4.0, 16.0)     # controller weights times the init bound: still, twitching, wild
@@ -42,21 +45,47 @@ def dispatched_features() -> list[str]:
     return [f for f in umath.__cpu_dispatch__ if umath.__cpu_features__.get(f)]
 
 
+def hexes(values) -> list[str]:
+    """Floats as exact hex strings ('nan' for NaN)."""
+    return [float(v).hex() for v in np.asarray(values, np.float64).ravel()]
+
+
+def es_learning() -> dict:
+    """Run 0 of the learning pilot's es:3 arm (`studies/learning-pilot/afpo-es-3`: AFPO on
+    2x2, Lamarckian PGPE learning, 3 inner generations of 10 samples, seed 0) up to 1,100
+    episodes, i.e. generations 0 and 1: each pool row's fitness before and after learning, as
+    hex. The inner loop runs evotorch's PGPE in torch, whose kernels torch picks per CPU."""
+    import tempfile
+
+    from evo.coopt.algorithms import CooptConfig
+    from evo.coopt.driver import run_coopt
+    from evo.coopt.learning import Learning
+    from evo.coopt.records import load_pool
+
+    config = CooptConfig("afpo", grid="2x2", run_ids=(0,), generations=2000, seed=0,
+                         checkpoint_every=10, budget_episodes=1100,
+                         learning=Learning("es", 3, pop_size=10))
+    with tempfile.TemporaryDirectory() as out:
+        run_coopt(config, out, progress=False, calibrate_first=False, log=lambda _: None)
+        pool = load_pool(out)
+    return {"generations": sorted(set(pool["generation"].tolist())),
+            "fitness": hexes(pool["fitness"]),
+            "fitness_before_learning": hexes(pool["fitness_before_learning"])}
+
+
 def evaluate_all() -> dict:
     """Every portable evaluation path on the golden inputs, as exact hex floats.
 
     ``closed_f64``: evaluate_mlp per grid (the committed golden values); ``closed_f32``: the
     3x3 batch in f32; ``open_loop``: the default gait on the 3x3 bodies; ``gym``: 20 env steps
-    of a WalkerVectorEnv on two 3x3 bodies, actions from the portable controller.
+    of a WalkerVectorEnv on two 3x3 bodies, actions from the portable controller;
+    ``es_learning``: `es_learning()`.
     """
     import voxtaichi
     from voxtaichi.gaits import travelling_wave
     from voxtaichi.gym import WalkerVectorEnv
     from voxtaichi.mlp import mlp_forward
     from voxtaichi.physics.constants import ACTION_LOW
-
-    def hexes(values):
-        return [float(v).hex() for v in np.asarray(values, np.float64).ravel()]
 
     out = {"closed_f64": {}}
     for grid in GRIDS:
@@ -74,7 +103,11 @@ def evaluate_all() -> dict:
         obs, reward, *_ = env.step(actions[:, :env.single_action_space.shape[0]])
         total += reward
     out["gym"] = hexes(np.concatenate([total, obs.ravel()]))
+    out["es_learning"] = es_learning()
     out["numpy_features"] = dispatched_features()
+    from evo.trainers.gradient import torch_capability
+
+    out["torch_capability"] = torch_capability()
     return out
 
 

@@ -15,14 +15,17 @@ import pytest
 
 from analysis.coopt_queries import replay_pool
 from evo import store
+from evo.coopt import driver
 from evo.coopt import records as rec
 from evo.coopt.algorithms import CooptConfig, CooptConfigError
 from evo.coopt.driver import run_coopt
+from evo.coopt.fitness import fitness_source
 from evo.coopt.learning import Learning, LearningConfigError, learn
 from evo.mlp import init_weights
 from evo.population import MUTATIONS
 from evo.trainers.afpo import AFPOConfig
 from evo.trainers.es import ESConfig
+from evo.trainers.gradient import torch_capability
 from test_sweep import toy_evaluate
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
@@ -271,3 +274,18 @@ def test_run_ids_give_the_runs_of_the_whole_invocation(tmp_path):
     whole, some = rec.load_pool(tmp_path / "all"), rec.load_pool(tmp_path / "some")
     whole = whole[whole["run"].isin([0, 2])].reset_index(drop=True)
     assert set(some["run"]) == {0, 2} and whole.equals(some)
+
+
+def test_gradient_learning_is_resumed_only_on_the_same_torch_kernels(tmp_path):
+    """Gradient learning rounds per CPU kernel set, so its manifest names torch's and a resume
+    on another set is refused in one line (ES learning, which does not, names none)."""
+    grad = CooptConfig("afpo", grid=GRID, n_runs=1, generations=2, pop_size=4,
+                       learning=Learning("grad", 1))
+    manifest = driver._manifest(grad, fitness_source(grad, toy_evaluate), tmp_path)
+    assert manifest["torch_capability"] == torch_capability()
+    assert "torch_capability" not in driver._manifest(config(), fitness_source(config(), toy_evaluate))
+    store.write_manifest(tmp_path, {**manifest, "torch_capability": "ANOTHER"},
+                         format=rec.FORMAT, version=rec.FORMAT_VERSION)
+    with pytest.raises(CooptConfigError, match=f"torch's ANOTHER CPU kernels and this machine's are "
+                                               f"{torch_capability()}"):
+        run(grad, tmp_path)

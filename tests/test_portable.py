@@ -1,5 +1,6 @@
 """Evaluation gives the same bits on every CPU: the portable kernels, golden closed-loop values,
-and the same evaluation in a process whose NumPy may not use its optional CPU features."""
+a golden co-optimization with PGPE learning, and the same evaluations in a process whose NumPy
+and torch may not use their optional CPU features."""
 
 import json
 import math
@@ -14,7 +15,8 @@ import pytest
 from voxtaichi import portable
 from voxtaichi.mlp import MLPBatch, mlp_dims, mlp_forward
 
-from golden import GOLDEN, GRIDS, dispatched_features, evaluate_all
+from evo.trainers.gradient import torch_capability
+from golden import GOLDEN, GOLDEN_LEARNING, GRIDS, dispatched_features, evaluate_all
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -88,18 +90,29 @@ def test_golden_closed_loop_fitness_bit_for_bit(here):
         assert here["closed_f64"][grid] == committed[grid], grid
 
 
-def test_evaluation_does_not_depend_on_numpy_cpu_features(here):
-    """The same evaluations (closed loop f64 and f32, open loop, a gym episode) in a process
-    whose NumPy may use only its baseline kernels: bit for bit. On an AVX-512 machine this
-    stands in for one without (the controller's np.exp differed there)."""
+def test_es_learning_reproduces_the_committed_pilot_bit_for_bit(here):
+    """Generations 0-1 of a co-optimization with PGPE learning (evotorch's PGPE in torch, the
+    portable evaluator) against the rows the learning pilot stored on another CPU type."""
+    committed = json.loads(GOLDEN_LEARNING.read_text())
+    committed.pop("source")
+    assert here["es_learning"] == committed
+
+
+def test_evaluation_does_not_depend_on_optional_cpu_features(here):
+    """The same evaluations (closed loop f64 and f32, open loop, a gym episode, PGPE learning)
+    in a process whose NumPy may use only its baseline kernels and torch only its default
+    ones (ATEN_CPU_CAPABILITY=default): bit for bit. On an AVX-512 or AVX2 machine this stands
+    in for one without (the controller's np.exp differed there; so does torch's forward pass of
+    the MLP in gradient training, which is therefore not among these)."""
     off = os.environ.get("NPY_DISABLE_CPU_FEATURES", "").split()   # already off in this process
     features = dispatched_features()
-    if not features:
-        pytest.skip("NumPy dispatches to no optional CPU feature on this machine")
-    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(dict.fromkeys(off + features)))
+    if not features and torch_capability() == "DEFAULT":
+        pytest.skip("neither NumPy nor torch dispatches to an optional CPU feature on this machine")
+    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(dict.fromkeys(off + features)),
+               ATEN_CPU_CAPABILITY="default")
     proc = subprocess.run([sys.executable, str(ROOT / "tests" / "golden.py")], env=env,
                           capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     there = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert there.pop("numpy_features") == []
-    assert {k: v for k, v in here.items() if k != "numpy_features"} == there
+    assert there.pop("numpy_features") == [] and there.pop("torch_capability") == "DEFAULT"
+    assert {k: v for k, v in here.items() if k not in ("numpy_features", "torch_capability")} == there

@@ -42,6 +42,7 @@ from evo.progress import default_log, format_duration
 from evo.rng import PACKED_LEN
 from evo.rundir import Cost, seconds_at
 from evo.store import locking
+from evo.trainers.gradient import torch_capability
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
 EXECUTORS = ("local", "ray")
@@ -120,12 +121,25 @@ def _manifest(config: CooptConfig, source, out_dir=None) -> dict:
                 "evaluator_version": source.version(),
                 "n_params": config.n_params, "n_cells": config.n_cells}
     manifest.update(pool_columns=list(rec.pool_columns(manifest)), complete=False)
+    if config.learning is not None and config.learning.method == "grad":
+        manifest["torch_capability"] = torch_capability()
     if isinstance(source, LandscapeFitness):
         # relative to the records, so that a committed study names no machine's paths
         path = source.source["path"] if out_dir is None else os.path.relpath(
             source.source["path"], Path(out_dir).resolve())
         manifest["landscape"] = {**source.source, "path": path}
     return manifest
+
+
+def _check_torch_kernels(stored: dict, wanted: dict, out_dir: Path) -> None:
+    """Refuses, in one line, to resume gradient learning on another set of torch's CPU kernels:
+    they round differently, so the records would mix two machines' results."""
+    kernels, here = stored.get("torch_capability"), wanted.get("torch_capability")
+    if kernels is not None and kernels != here:
+        raise CooptConfigError(
+            f"{out_dir}: its gradient learning ran on torch's {kernels} CPU kernels and this "
+            f"machine's are {here}, which round differently (docs/landscape.md): finish these "
+            f"runs on a machine with {kernels} kernels, or rerun into a new directory")
 
 
 def _differences(stored: dict, wanted: dict) -> list[str]:
@@ -520,6 +534,7 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
             manifest["extended_from"] = stored["extended_from"]
         if stored.get("evaluator") == manifest["evaluator"] and source.simulates:
             check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
+        _check_torch_kernels(stored, manifest, out_dir)
         diff = _differences(stored, manifest)
         hint = (" (or --extend, to run the stored runs on to the requested generations)"
                 if [d.split(":")[0] for d in diff] == ["generations"] else "")

@@ -91,6 +91,14 @@ class GradResult:
                 for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
 
 
+def torch_capability() -> str:
+    """The CPU kernels torch dispatches to here ('DEFAULT', 'AVX2', 'AVX512', ...). Gradient
+    training rounds differently on each (docs/landscape.md), so its records name them."""
+    import torch
+
+    return torch.backends.cpu.get_cpu_capability()
+
+
 def mlp_policy(weights, dims: mlp.MLPDims, actuator_cells: np.ndarray):
     """A batched torch policy: robot i runs the MLP with flat weights[i] (the `evo.mlp`
     module, vmapped), and its per-cell outputs are gathered into actuator order."""
