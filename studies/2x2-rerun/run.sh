@@ -6,6 +6,6 @@ set -eu
 cd "$(dirname "$0")/../.."
 export STUDY_DIR=studies/2x2-rerun
 source studies/jobs.sh
-# studies/2x2/run.sh's jobs: its landscape in batches of 8 bodies, each stored when it finishes
-# (checkpoints are not committed, so a session keeps only finished batches)
+# studies/2x2/run.sh's jobs: its landscape in batches of 8 bodies, each stored when it finishes;
+# at a session's end the jobs are stopped with Ctrl-C and committed with their checkpoints
 exec studies/2x2/run.sh
