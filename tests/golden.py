@@ -82,6 +82,7 @@ def evaluate_all() -> dict:
     ``es_learning``: `es_learning()`.
     """
     import voxtaichi
+    from evo.trainers.gradient import torch_capability
     from voxtaichi.gaits import travelling_wave
     from voxtaichi.gym import WalkerVectorEnv
     from voxtaichi.mlp import mlp_forward
@@ -105,8 +106,6 @@ def evaluate_all() -> dict:
     out["gym"] = hexes(np.concatenate([total, obs.ravel()]))
     out["es_learning"] = es_learning()
     out["numpy_features"] = dispatched_features()
-    from evo.trainers.gradient import torch_capability
-
     out["torch_capability"] = torch_capability()
     return out
 
