@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import typer
 
-from commands import analyze, coopt, grad, landscape, simulator, sweep
+from commands import analyze, coopt, grad, landscape, simulator, status, sweep
 from commands.common import TYPER
 
 app = typer.Typer(add_completion=False, **TYPER,
@@ -17,7 +17,7 @@ app = typer.Typer(add_completion=False, **TYPER,
 
 # `--help` lists the top-level commands in this order, then the groups in theirs.
 for command in (simulator.simulate, simulator.bench, simulator.screen, sweep.sweep,
-                simulator.render, simulator.draw):
+                simulator.render, simulator.draw, status.status):
     app.command()(command)
 app.add_typer(simulator.space_app, name="space")
 app.add_typer(landscape.app, name="landscape")

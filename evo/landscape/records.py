@@ -37,6 +37,7 @@ FORMAT = "voxtaichi-landscape"
 FORMAT_VERSION = 1
 MANIFEST = store.MANIFEST
 CHUNK_PREFIX = "part"
+_BATCH_CHECKPOINT = re.compile(r"^checkpoint-(\d{9})-(\d{9})\.npz$")
 TRAJECTORY = "fitness_per_generation"
 WEIGHTS = "best_weights"
 UPDATED = "updated_fitness"
@@ -110,6 +111,21 @@ def landscape_table(*, morphology_ids, grid: str, n_active, n_passive, best_fitn
 def chunk_name(lo: int, hi: int) -> str:
     """File name of the chunk holding selection positions lo..hi-1."""
     return store.range_chunk_name(CHUNK_PREFIX, lo, hi)
+
+
+def batch_checkpoint_name(lo: int, hi: int) -> str:
+    """File name of the trainer checkpoint of the running batch at positions lo..hi-1."""
+    return f"checkpoint-{int(lo):09d}-{int(hi):09d}.npz"
+
+
+def batch_checkpoints(directory) -> list[tuple[int, int, Path]]:
+    """The running batches' trainer checkpoints of a sweep directory as (lo, hi, path), by name."""
+    found = []
+    for path in sorted(Path(directory).iterdir()):
+        match = _BATCH_CHECKPOINT.match(path.name)
+        if match:
+            found.append((int(match[1]), int(match[2]), path))
+    return found
 
 
 def chunk_files(directory) -> list[tuple[int, int, Path]]:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import re
 import time
 from pathlib import Path
 from typing import Callable
@@ -47,7 +46,6 @@ __all__ = ["SweepConfig", "SweepConfigError", "SweepCost", "SweepSummary", "cali
 
 LAYOUT_FIELDS = ("batch_size", "chunk_size")  # config fields that never change results
 CHECKPOINT_SECONDS = 300.0  # default work between a batch's trainer checkpoints
-_CHECKPOINT = re.compile(r"^checkpoint-(\d{9})-(\d{9})\.npz$")
 TRAINERS = ("afpo-paper", "pgpe")
 
 
@@ -420,8 +418,8 @@ def _why_unusable(arrays: dict, ids: np.ndarray, missing: np.ndarray, digest: np
 
 
 def _checkpoint_name(positions: np.ndarray) -> str:
-    """``checkpoint-<lo>-<hi>.npz`` of the batch whose positions span lo..hi-1."""
-    return f"checkpoint-{int(positions[0]):09d}-{int(positions[-1]) + 1:09d}.npz"
+    """The checkpoint file name of the batch whose positions span lo..hi-1."""
+    return records.batch_checkpoint_name(positions[0], positions[-1] + 1)
 
 
 def _resumable(out_dir: Path, ids: np.ndarray, missing_positions: np.ndarray, digest: np.ndarray,
@@ -435,11 +433,7 @@ def _resumable(out_dir: Path, ids: np.ndarray, missing_positions: np.ndarray, di
     missing = np.zeros(len(ids), bool)
     missing[missing_positions] = True
     found = []
-    for path in sorted(out_dir.iterdir()):
-        match = _CHECKPOINT.match(path.name)
-        if not match:
-            continue
-        lo, hi = int(match[1]), int(match[2])
+    for lo, hi, path in records.batch_checkpoints(out_dir):
         if hi <= len(ids) and not missing[lo:hi].any():
             store.remove_file(path)
             continue

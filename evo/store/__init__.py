@@ -410,8 +410,9 @@ def save_arrays(path, arrays: Mapping[str, np.ndarray]) -> None:
 
 
 def load_arrays(path, error: type[RecordFileError] = RecordFileError,
-                hint: str = "") -> dict[str, np.ndarray]:
-    """Loads a ``save_arrays`` file; never unpickles. Zip CRCs catch flipped bits.
+                hint: str = "", names=None) -> dict[str, np.ndarray]:
+    """Loads a ``save_arrays`` file (only the arrays ``names``, if given); never unpickles.
+    Zip CRCs catch flipped bits.
 
     Raises:
         error: if the file is missing, not an ``.npz`` archive, or holds object arrays.
@@ -421,7 +422,7 @@ def load_arrays(path, error: type[RecordFileError] = RecordFileError,
             zipped = f.read(4) == b"PK\x03\x04"
         if zipped:  # np.load would take anything else for a pickle
             with np.load(path, allow_pickle=False) as data:
-                return {name: data[name] for name in data.files}
+                return {name: data[name] for name in (data.files if names is None else names)}
     except FileNotFoundError:
         _fail(error, path, "no such file", hint)
     except (*READ_ERRORS, KeyError, zipfile.BadZipFile, NotImplementedError) as e:

@@ -29,18 +29,20 @@ class DirectoryLockedError(RuntimeError):
     """Another process is writing the directory."""
 
 
-def _holder(directory: Path) -> dict | None:
+def holder(directory) -> dict | None:
+    """The lock record of ``directory`` (pid, host, job, started), or None without a readable one.
+    It outlives a killed run, so it names the writer only while the lock is held."""
     try:
-        return json.loads((directory / HOLDER).read_text())
+        return json.loads((Path(directory) / HOLDER).read_text())
     except (OSError, ValueError):
         return None
 
 
-def _describe(holder: dict | None) -> str:
-    if not holder:
+def _describe(record: dict | None) -> str:
+    if not record:
         return "another process"
-    return (f"pid {holder.get('pid')} on host {holder.get('host')!r} "
-            f"(a {holder.get('job', 'run')} started {holder.get('started')})")
+    return (f"pid {record.get('pid')} on host {record.get('host')!r} "
+            f"(a {record.get('job', 'run')} started {record.get('started')})")
 
 
 @contextlib.contextmanager
@@ -62,11 +64,11 @@ def hold_directory(directory, job: str, log: Callable[[str], None] | None = None
         lock.acquire(timeout=0)
     except filelock.Timeout:
         raise DirectoryLockedError(
-            f"{directory} is being written by {_describe(_holder(directory))}; wait for it to "
+            f"{directory} is being written by {_describe(holder(directory))}; wait for it to "
             "finish or use another --out. To share one job among machines, run it once with "
             "--executor ray (its driver alone writes).") from None
     try:
-        stale = _holder(directory)
+        stale = holder(directory)
         if stale and log is not None:
             log(f"taking over {directory} from {_describe(stale)}, which stopped without releasing it")
         record = {"pid": os.getpid(), "host": socket.gethostname(), "job": job,

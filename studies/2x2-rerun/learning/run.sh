@@ -37,14 +37,7 @@ for piece in $PIECES; do
     wait_all
 done
 
-complete() {   # a co-optimizer's directory whose runs all finished
-    "$PY" -c "import json, sys; sys.exit(not json.load(open('$1/manifest.json'))['complete'])" 2>/dev/null
-}
-landscape_complete() {   # every body of the sweep stored
-    "$PY" -c "import sys; from evo.landscape import records as r
-m = r.read_manifest('$1'); sys.exit(len(r.load_landscape('$1', columns=['morphology_id'])) != m['n_morphologies'])" 2>/dev/null
-}
-if landscape_complete $BASE/landscape && complete $BASE/coopt-afpo && complete $BASE/coopt-mip; then
+if "$PY" cli.py status --require-complete $BASE/landscape $BASE/coopt-afpo $BASE/coopt-mip > /dev/null 2>&1; then
     RUNS=$(for d in $BASE/coopt-afpo $BASE/coopt-mip $S/*-runs-*; do echo "--runs $d"; done)
     job $S analysis analyze learning --landscape $BASE/landscape $RUNS --out $S/analysis
 else
