@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
-# The 2x2 trainer comparisons (docs/landscape.md): the same space and episode budget as the
-# paper's trainer in studies/2x2/landscape, trained by PGPE and by the project's previous trainer
-# (version 1, run from its own commit in a temporary worktree). Resumable: rerun after any stop.
+# The 2x2 trainer comparisons (docs/landscape.md, README.md here): the paper's trainer on every
+# 2x2 body (landscape/, as the 2x2 study's), the same space and episode budget trained by PGPE
+# and by the project's previous trainer (version 1, run from its own commit in a temporary
+# worktree), and the paper's trainer with another seed on the top bodies. Resumable: rerun after
+# any stop. STUDY_DIR: another folder (e.g. a fresh one, to recompute everything).
 set -eu
 cd "$(dirname "$0")/../.."
 source studies/jobs.sh
-S=studies/2x2
+S=${STUDY_DIR:-studies/2x2-trainers}
+job $S landscape sweep --grid 2x2 --seed 0 --generations 300 --pop 20 --batch-size 8 \
+    --chunk-size 8 --save-controllers --out $S/landscape &
 job $S landscape-pgpe sweep --grid 2x2 --seed 0 --trainer pgpe --generations 300 --pop 20 \
     --batch-size 8 --chunk-size 8 --out $S/landscape-pgpe &
 OLD=/tmp/voxtaichi-trainer-v1
@@ -15,7 +19,7 @@ ROOT=$PWD
  job $ROOT/$S landscape-v1 sweep --grid 2x2 --seed 0 --generations 300 --pop 20 --batch-size 8 \
      --chunk-size 8 --out $ROOT/$S/landscape-v1) &
 wait_all  # side by side: one sweep process keeps about one core busy
-# The comparisons (figures and JSON in studies/2x2/trainers/).
+# The comparisons (figures and JSON in $S/trainers/).
 job $S compare-pgpe analyze compare --a $S/landscape --b $S/landscape-pgpe \
     --labels "paper AFPO,PGPE" --name pgpe-vs-afpo --out $S/trainers
 job $S compare-v1 analyze compare --a $S/landscape-v1 --b $S/landscape \
