@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable
 
 from analysis.figures import label
+from analysis.robustness import top_ties_text
 from analysis.stats import p_text, probability_text
 
 CO_OPTIMIZERS = ("afpo", "map-elites", "mip")
@@ -132,9 +133,7 @@ def _robust_bias(n: dict) -> str:
     g = n["groups"]
     bias = " / ".join(f"{g[a]['mean_upward_bias']:+.2f}" if a in g else "n/a" for a in CO_OPTIMIZERS)
     control = f"; control-only {g['control-only']['mean_upward_bias']:+.2f}" if "control-only" in g else ""
-    ties = [f"#{b['rank']}-#{b['rank'] + 1}" for b in n["top_bodies"] if b.get("ties_next_within_noise")]
-    return (f"{bias}{control}; T's top 5: " + (f"{', '.join(ties)} tie within the noise" if ties
-                                                else "no ties within the noise"))
+    return f"{bias}{control}; T's top 5: {top_ties_text(n)}"
 
 
 # (finding, the paper's 3x3 value, analysis file, how a study's value reads from it)

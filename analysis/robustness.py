@@ -100,6 +100,15 @@ def _top_controllers(landscape: Landscape, T: np.ndarray, champions: pd.DataFram
     return out
 
 
+def mark_ties(bodies: list[dict]) -> list[dict]:
+    """Flag each body whose perturbation range overlaps that of the body ranked next. A rank
+    without a stored controller (its T came from a co-optimizer's individual that is no run
+    champion) breaks the chain: bodies on either side of it are not adjacent."""
+    for a, b in zip(bodies, bodies[1:]):
+        a["ties_next_within_noise"] = b["rank"] == a["rank"] + 1 and _overlap(a, b)
+    return bodies
+
+
 def _overlap(a: dict, b: dict) -> bool:
     """Whether two individuals' perturbation ranges overlap: their order is within the noise."""
     return bool(a["low"] <= b["high"] and b["low"] <= a["high"])
@@ -138,12 +147,12 @@ def robustness_numbers(landscape: Landscape, T: np.ndarray, run_dirs, n: int = N
                          "n_walking_robust": int((robust > NONFUNCTIONAL_BELOW).sum()),
                          "n_near_optimal_stored": int((stored >= thr).sum()),
                          "n_near_optimal_robust": int((robust >= thr).sum())}
-    bodies = [{k: v for k, v in t.items() if k != "weights"} | _spread(v)
-              for t, v in zip(top, values[len(champions):])]
-    for a, b in zip(bodies, bodies[1:]):
-        a["ties_next_within_noise"] = _overlap(a, b)
+    bodies = mark_ties([{k: v for k, v in t.items() if k != "weights"} | _spread(v)
+                        for t, v in zip(top, values[len(champions):])])
+    unmeasured = [t["rank"] for t in _top_controllers(landscape, T, champions) if t["weights"] is None]
     return {"perturbation": {"relative": scale, "n": n, "seed": 0}, "walking_above": NONFUNCTIONAL_BELOW,
             "near_optimal_threshold": thr, "groups": groups, "top_bodies": bodies,
+            "top_ranks_without_controller": unmeasured,
             "coop_vs_control": _coop_vs_control(individuals), "individuals": individuals}
 
 
@@ -198,9 +207,20 @@ def robustness(landscape: Landscape, T: np.ndarray, run_dirs, out_dir) -> Result
     bias = "; ".join(f"{figures.label(g)} {e['mean_upward_bias']:+.2f} (walking {e['n_walking_stored']} -> "
                      f"{e['n_walking_robust']} of {e['n']}, near-optimal {e['n_near_optimal_stored']} -> "
                      f"{e['n_near_optimal_robust']})" for g, e in numbers["groups"].items())
-    ties = [f"#{b['rank']} and #{b['rank'] + 1}" for b in numbers["top_bodies"] if b.get("ties_next_within_noise")]
     summary = (f"Stored run-champion fitness minus its median under {numbers['perturbation']['n']} "
                f"perturbations of {numbers['perturbation']['relative']:g} (the upward bias of a maximum "
                f"over chaotic draws), stored -> robust counts: {bias}. Of T's top {TOP_BODIES} bodies, "
-               + (f"{', '.join(ties)} tie within the noise." if ties else "no adjacent pair ties within the noise."))
+               f"{top_ties_text(numbers, ' and ')}.")
     return Result("robustness", numbers, [path], summary)
+
+
+def top_ties_text(numbers: dict, joiner: str = "-") -> str:
+    """Which adjacent pairs of T's top bodies tie within the noise, and which ranks could not be
+    re-evaluated (numbers: robustness_numbers's)."""
+    ties = [f"#{b['rank']}{joiner}#{b['rank'] + 1}" for b in numbers["top_bodies"] if b.get("ties_next_within_noise")]
+    text = f"{', '.join(ties)} tie within the noise" if ties else "no adjacent pair ties within the noise"
+    missing = numbers.get("top_ranks_without_controller", [])
+    if missing:
+        text += (f" ({', '.join(f'#{r}' for r in missing)}: no stored controller, as their T comes from a "
+                 f"co-optimizer's individual that is no run champion)")
+    return text

@@ -43,3 +43,15 @@ def test_numbers_on_a_study(tmp_path):
         assert entry["n"] == len(rows)
         assert entry["mean_upward_bias"] == pytest.approx(np.mean([i["stored"] - i["median"] for i in rows]))
         assert all(i["low"] <= i["median"] <= i["high"] for i in rows)
+
+
+def _body(rank, low, high):
+    return {"rank": rank, "low": low, "high": high}
+
+
+def test_ties_are_flagged_only_between_adjacent_ranks():
+    bodies = robustness.mark_ties([_body(1, -2.0, -1.0), _body(2, -1.5, -1.2), _body(5, -1.4, -1.3)])
+    assert bodies[0]["ties_next_within_noise"]            # ranks 1 and 2 overlap
+    assert not bodies[1]["ties_next_within_noise"]        # ranks 2 and 5 overlap, but 3 and 4 lie between
+    text = robustness.top_ties_text({"top_bodies": bodies, "top_ranks_without_controller": [3, 4]})
+    assert text.startswith("#1-#2 tie within the noise") and "#3, #4: no stored controller" in text
