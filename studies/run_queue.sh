@@ -6,4 +6,4 @@
 # checkpoints (checkpoint*.npz, 0.5-2.7 MB a job; evaluator version 2 continues them to the
 # same bits on any x86-64 CPU); the landscape removes a batch's checkpoint once it is stored.
 cd "$(dirname "$0")/.."
-studies/2x2/run.sh && studies/2x2-trainers/run.sh
+studies/2x2/run.sh && studies/2x2/learning/run.sh && studies/2x2-trainers/run.sh
