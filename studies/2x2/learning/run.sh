@@ -9,13 +9,13 @@
 # after any stop; finished pieces return at once. Last, once the study's landscape and plain
 # runs are complete, `analyze learning` on all arms (analysis/). LEARNING_DIR, BASE, BUDGET and
 # RUNS_PER_PIECE override the folders and budgets (a smoke run elsewhere at a tiny budget).
-# Its jobs run at nice 19 (NICE), so that beside the re-run they take only its idle time.
+# Its jobs run at nice 19 (NICE), so that beside other work (the tests) they take only idle time.
 set -eu
 HERE=$(cd "$(dirname "$0")" && pwd)
 cd "$HERE/../../.."
 S=${LEARNING_DIR:-${HERE#$PWD/}}   # this folder, from the repository root
 BASE=${BASE:-$(dirname "$S")}      # the study: its landscape and its plain co-optimizer runs
-NICE=${NICE:-19}          # behind the re-run's jobs (nice 10), whose baseline it needs
+NICE=${NICE:-19}          # behind anything else on the machine
 source studies/jobs.sh
 BUDGET=${BUDGET:-20999}
 RUNS_PER_PIECE=${RUNS_PER_PIECE:-5}
