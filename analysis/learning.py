@@ -102,6 +102,7 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
             "episodes_per_run": {"mean": float(spent.mean()), "min": int(spent.min()), "max": int(spent.max())},
             "counterfactual_accuracy": cf["mean_accuracy"],
             "counterfactual_accuracy_body": cf["mean_accuracy_body"],
+            "replay_check": cf["replay_check"],
             "fitness_change_observed": fc["mean_observed"], "fitness_change_true": fc["mean_true"],
             "fitness_change_before_learning": float(change_before.mean()) if len(change_before) else None,
             "n_body_mutants": int(len(body)),
@@ -161,7 +162,11 @@ def learning(landscape: Landscape, T: np.ndarray, records: CooptRecords, out_dir
         f"{_value(e['counterfactual_accuracy_body'])}, fitness change {_value(e['fitness_change_observed'])} "
         f"observed vs {_value(e['fitness_change_true'])} in T, {e['champions']['n_reaching_near_optimal_by_true_fitness']} "
         f"of {e['n_runs']} champions near-optimal in T" for name, e in numbers["arms"].items())
-    summary = f"Co-optimization with and without lifetime learning, per arm: {parts}."
+    checks = [e["replay_check"] for e in numbers["arms"].values()]
+    replayed = (f" Selection replayed from the pool tables with the recorded fitness: "
+                f"{sum(c['reproduced'] for c in checks):,} of {sum(c['generations'] for c in checks):,} "
+                f"generations checked reproduce the records.")
+    summary = f"Co-optimization with and without lifetime learning, per arm: {parts}.{replayed}"
     shown = numbers.pop("shown_mutants")
     numbers["n_shown_mutants"] = {k: int(len(v)) for k, v in shown.items()}
     return Result("learning", numbers, [path], summary)

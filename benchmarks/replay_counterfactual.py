@@ -11,7 +11,13 @@ Usage::
     python -m benchmarks.replay_counterfactual --study studies/2x2 \\
         --counterfactual runs/analysis/counterfactual.json
 
-Exits 1 if any per-generation value or mean differs by more than 1e-12 (NaN/null must match).
+or, for chosen records (a learning arm's folders, say), against no JSON::
+
+    python -m benchmarks.replay_counterfactual --landscape studies/2x2/landscape \
+        --runs studies/2x2/learning/afpo-lamarckian-runs-0-4
+
+Exits 1 if any per-generation value or mean differs by more than 1e-12 (NaN/null must match),
+or if a generation replayed with the recorded fitness does not reproduce its recorded fates.
 """
 
 from __future__ import annotations
@@ -217,23 +223,34 @@ def worst_difference(mine: dict, theirs: dict) -> float:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--study", type=Path, required=True)
-    parser.add_argument("--counterfactual", type=Path, required=True, help="counterfactual.json to check")
+    parser.add_argument("--study", type=Path, help="a study folder: its analysis/report.json names the inputs")
+    parser.add_argument("--runs", type=Path, action="append", help="run folders instead of the study's (repeat)")
     parser.add_argument("--landscape", type=Path, help="override the landscape of report.json")
+    parser.add_argument("--counterfactual", type=Path, help="counterfactual.json to check")
+    parser.add_argument("--check-generations", type=int, default=200,
+                        help="generations 1..N of each run replayed with the recorded fitness")
     args = parser.parse_args(argv)
-    landscape, runs = study_inputs(args.study)
-    t = landscape_t(args.landscape or landscape, runs)
+    if args.study is None and not (args.runs and args.landscape):
+        parser.error("give --study, or --runs with --landscape")
+    landscape, runs = study_inputs(args.study) if args.study else (None, [])
+    landscape, runs = args.landscape or landscape, args.runs or runs
+    t = landscape_t(landscape, runs)
     pools: dict[str, list] = {}
     for d in runs:
         if algorithm_of(d) in ALGORITHMS:
             pools.setdefault(algorithm_of(d), []).append(read_pool(d))
-    mine = replay(pools, t)
-    theirs = json.loads(args.counterfactual.read_text())["algorithms"]
-    print(f"T from {args.landscape or landscape} and {len(runs)} --runs; checking {args.counterfactual}")
+    mine = replay(pools, t, args.check_generations)
+    theirs = json.loads(args.counterfactual.read_text())["algorithms"] if args.counterfactual else {}
+    print(f"T from {landscape} and {len(runs)} --runs; checking {args.counterfactual or 'the records only'}")
     print_means(mine, theirs)
-    worst = worst_difference(mine, theirs)
-    print("AGREE" if worst <= TOLERANCE else f"DISAGREE (largest difference {worst:.3g})")
-    return 0 if worst <= TOLERANCE else 1
+    worst = worst_difference(mine, theirs) if args.counterfactual else 0.0
+    failed = {a: e["replay_check"] for a, e in mine.items()
+              if e["replay_check"]["reproduced"] != e["replay_check"]["generations"]}
+    if failed:
+        print(f"records do not replay: {failed}")
+    print("AGREE" if worst <= TOLERANCE and not failed else
+          f"DISAGREE (largest difference {worst:.3g}, {len(failed)} algorithm(s) not replaying)")
+    return 0 if worst <= TOLERANCE and not failed else 1
 
 
 if __name__ == "__main__":

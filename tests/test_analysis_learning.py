@@ -61,6 +61,9 @@ def test_arms_and_their_episodes(arms, tmp_path):
         assert entry["spearman_with_T_after"] == pytest.approx(expected, abs=1e-12)
         assert entry["champions"]["n_runs"] == RUNS
         assert 0 <= entry["counterfactual_accuracy_body"] <= 1
+        # every generation 1..GENERATIONS-1 of every run is replayed, and reproduces the records
+        generations = pool.groupby("run")["generation"].max().sum()
+        assert entry["replay_check"] == {"generations": generations, "reproduced": generations}
     learned = numbers["arms"]["afpo + es:2 lamarckian"]
     assert learned["fitness_change_before_learning"] <= learned["fitness_change_observed"]
     # the figure: one panel per arm, grey points before learning only where the arm learns
@@ -70,6 +73,8 @@ def test_arms_and_their_episodes(arms, tmp_path):
         sizes = [len(c.get_offsets()) for c in ax.collections]
         assert sizes == [numbers["n_shown_mutants"][name]] * (1 if name == "afpo" else 2)
     assert result.figures == [tmp_path / "learning-body-mutants.png"]
+    checked = sum(e["replay_check"]["generations"] for e in numbers["arms"].values())
+    assert f"{checked:,} of {checked:,} generations checked reproduce the records" in result.summary
 
 
 def test_all_runs_it_only_with_learning_records(arms, tmp_path):

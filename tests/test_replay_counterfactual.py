@@ -5,11 +5,14 @@ import math
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
 
 from analysis import coopt_numbers as cn, landscape as ls
 from analysis.inputs import CooptRecords
 from benchmarks import replay_counterfactual as rc
-from fake_coopt import body_best_of, champions_of, fake_run
+from fake_coopt import body_best_of, champions_of, fake_run, write_fake_landscape, write_fake_records
 from voxtaichi.morphology import enumerate_viable, neighbours_of
 
 IDS = enumerate_viable("2x2")
@@ -101,3 +104,21 @@ def test_max_difference_reads_json_nulls():
     assert rc.max_difference([1.0, math.nan], [1.0, 0.5]) == math.inf
     assert rc.max_difference([1.0], [1.0, 2.0]) == math.inf
     assert rc.max_difference(math.nan, None) == 0.0
+
+
+def test_chosen_records_replay_and_a_flipped_fate_is_caught(tmp_path, capsys):
+    land_dir = write_fake_landscape(tmp_path / "landscape")
+    land = pq.read_table(next(land_dir.glob("part-*.parquet"))).to_pandas()
+    runs = write_fake_records(tmp_path / "afpo", "afpo", land.morphology_id.to_numpy(),
+                              land.best_fitness.to_numpy(), "2x2", generations=6, runs=2)
+    assert rc.main(["--landscape", str(land_dir), "--runs", str(runs)]) == 0
+    assert "AGREE" in capsys.readouterr().out
+    chunk = sorted(runs.glob("pool-*.parquet"))[-1]
+    pool = pq.read_table(chunk).to_pandas()
+    row = pool.index[pool.generation == pool.generation.max()][0]
+    pool.loc[row, "selected"] = not pool.loc[row, "selected"]
+    pq.write_table(pa.Table.from_pandas(pool, preserve_index=False), chunk)
+    assert rc.main(["--landscape", str(land_dir), "--runs", str(runs)]) == 1
+    assert "records do not replay" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        rc.main(["--runs", str(runs)])
