@@ -16,3 +16,8 @@ for K in 1 3; do
     job $S es-$K coopt afpo $G --generations 2000 --budget-episodes $BUDGET \
         --learning es:$K --learning-pop 10 --out $S/afpo-es-$K
 done
+# The gradient variant at the same cost: grad:3 (3 Adam steps through the differentiable
+# simulator) costs 5 episodes a learner, against es:3's 33. Its records hold only on the torch
+# kernels that wrote them, so a resume on another kind of CPU is refused (docs/learning.md).
+job $S grad-3 coopt afpo $G --generations 2000 --budget-episodes $BUDGET \
+    --learning grad:3 --out $S/afpo-grad-3
