@@ -118,7 +118,7 @@ def fitness_change_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
 
 
 def counterfactual_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords,
-                           check_generations: int = 200) -> dict:
+                           check_generations: int = 200, per_run: bool = False) -> dict:
     """Selection accuracy: the share of each generation's new offspring (body and brain
     mutants, not the random ones) whose recorded fate equals its fate when the pool is
     replayed under the algorithm's own rule with every fitness replaced by T(body).
@@ -128,7 +128,9 @@ def counterfactual_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
         runs): ``accuracy``, ``accuracy_body`` (body mutants only), ``recall`` (of the offspring
         the replay keeps, the share actually kept), their overall means ``mean_accuracy``,
         ``mean_accuracy_body``, ``mean_recall``, ``n_runs``, and ``replay_check``
-        (generations replayed with the recorded fitness, and how many reproduce the records).
+        (generations replayed with the recorded fitness, and how many reproduce the records);
+        with ``per_run``, also ``run_accuracy``, ``run_accuracy_body`` and ``run_recall``: each
+        run's mean over its generations (the units a test between arms compares).
     """
     out = {"algorithms": {}, "offspring": "made in that generation by a body or brain mutation "
                                           "(survivors of earlier generations and random "
@@ -156,6 +158,8 @@ def counterfactual_numbers(landscape: Landscape, T: np.ndarray, records: CooptRe
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # generations without offspring
                 curve = np.nanmean(matrix, axis=0)
+                if per_run:
+                    entry[f"run_{key}"] = np.nanmean(matrix, axis=1)
             entry[key] = curve
             entry[f"mean_{key}"] = float(np.nanmean(curve)) if np.isfinite(curve).any() else None
         checked = sum(p[3][0] for p in items)

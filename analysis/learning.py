@@ -23,6 +23,7 @@ from analysis.coopt_queries import body_offspring, true_fitness
 from analysis.inputs import CooptRecords, newborn
 from analysis.landscape import COOPTIMIZERS, Landscape
 from analysis.result import Result
+from analysis.stats import mann_whitney_pairs, p_text
 
 SHOWN_MUTANTS = 4_000  # body mutants drawn per arm (a sample, fixed by seed: the figure only)
 
@@ -91,7 +92,7 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
             episodes.append(_episodes_per_run(pool))
         body = pd.concat(mutants, ignore_index=True)
         spent = pd.concat(episodes).to_numpy(np.int64)
-        cf = counterfactual_numbers(landscape, T, sub)["algorithms"][algorithm]
+        cf = counterfactual_numbers(landscape, T, sub, per_run=True)["algorithms"][algorithm]
         fc = fitness_change_numbers(landscape, T, sub, n_resamples=200)["algorithms"][algorithm]
         champions = sub.champions()
         champion_T = true_fitness(landscape, T, champions["body_id"])
@@ -102,6 +103,7 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
             "episodes_per_run": {"mean": float(spent.mean()), "min": int(spent.min()), "max": int(spent.max())},
             "counterfactual_accuracy": cf["mean_accuracy"],
             "counterfactual_accuracy_body": cf["mean_accuracy_body"],
+            "run_counterfactual_accuracy_body": cf["run_accuracy_body"],
             "replay_check": cf["replay_check"],
             "fitness_change_observed": fc["mean_observed"], "fitness_change_true": fc["mean_true"],
             "fitness_change_before_learning": float(change_before.mean()) if len(change_before) else None,
@@ -115,7 +117,21 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
         }
         shown = np.random.default_rng(0).permutation(len(body))[:SHOWN_MUTANTS]
         out["shown_mutants"][name] = body.iloc[np.sort(shown)]
+    for name, entry in out["arms"].items():
+        plain = out["arms"].get(entry["algorithm"])
+        if entry["learning"] and plain:
+            entry["vs_plain"] = _against_plain(entry["algorithm"], plain, name, entry)
     return out
+
+
+def _against_plain(plain_name: str, plain: dict, name: str, entry: dict) -> dict:
+    """Mann-Whitney U of a learning arm against its algorithm without learning, run by run:
+    body-mutant selection accuracy, and the T of the champions' bodies."""
+    def test(key):
+        row, = mann_whitney_pairs({plain_name: key(plain), name: key(entry)})
+        return row
+    return {"counterfactual_accuracy_body": test(lambda e: e["run_counterfactual_accuracy_body"]),
+            "champion_true_fitness": test(lambda e: e["champions"]["champion_true_fitness"])}
 
 
 def plot_body_mutants(numbers: dict, path) -> Path:
@@ -151,6 +167,15 @@ def _value(v) -> str:
     return "n/a" if v is None else f"{v:.2f}"
 
 
+def _against_plain_text(entry: dict) -> str:
+    tests = entry.get("vs_plain")
+    if not tests:
+        return ""
+    accuracy, champions = tests["counterfactual_accuracy_body"], tests["champion_true_fitness"]
+    return (f" (against {entry['algorithm']} without learning, Mann-Whitney over runs: accuracy "
+            f"{p_text(accuracy['p_value'])}, champions' T {p_text(champions['p_value'])})")
+
+
 def learning(landscape: Landscape, T: np.ndarray, records: CooptRecords, out_dir) -> Result:
     """The ``analyze learning`` Result."""
     if not records.learns:
@@ -161,7 +186,8 @@ def learning(landscape: Landscape, T: np.ndarray, records: CooptRecords, out_dir
         f"{name}: {e['episodes_per_run']['mean']:,.0f} episodes a run, body-mutant selection accuracy "
         f"{_value(e['counterfactual_accuracy_body'])}, fitness change {_value(e['fitness_change_observed'])} "
         f"observed vs {_value(e['fitness_change_true'])} in T, {e['champions']['n_reaching_near_optimal_by_true_fitness']} "
-        f"of {e['n_runs']} champions near-optimal in T" for name, e in numbers["arms"].items())
+        f"of {e['n_runs']} champions near-optimal in T{_against_plain_text(e)}"
+        for name, e in numbers["arms"].items())
     checks = [e["replay_check"] for e in numbers["arms"].values()]
     replayed = (f" Selection replayed from the pool tables with the recorded fitness: "
                 f"{sum(c['reproduced'] for c in checks):,} of {sum(c['generations'] for c in checks):,} "

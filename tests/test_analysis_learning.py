@@ -77,6 +77,25 @@ def test_arms_and_their_episodes(arms, tmp_path):
     assert f"{checked:,} of {checked:,} generations checked reproduce the records" in result.summary
 
 
+def test_learning_arms_are_tested_against_their_plain_arm_run_by_run(arms, tmp_path):
+    _, land, dirs, _ = arms
+    report.analyze("learning", land, dirs, tmp_path)
+    numbers = json.loads((tmp_path / "learning.json").read_text())
+    plain = numbers["arms"]["afpo"]
+    assert "vs_plain" not in plain
+    for name in ("afpo + es:2 lamarckian", "afpo + es:2 baldwinian"):
+        entry = numbers["arms"][name]
+        for key, values in (("counterfactual_accuracy_body", lambda e: e["run_counterfactual_accuracy_body"]),
+                            ("champion_true_fitness", lambda e: e["champions"]["champion_true_fitness"])):
+            x, y = np.asarray(values(plain), float), np.asarray(values(entry), float)
+            assert len(x) == len(y) == RUNS
+            test = entry["vs_plain"][key]
+            assert (test["a"], test["b"], test["n_a"], test["n_b"]) == ("afpo", name, RUNS, RUNS)
+            if len(np.unique(np.r_[x, y])) == 2 * RUNS:          # no ties: scipy's exact test applies
+                assert test["p_value"] == pytest.approx(stats.mannwhitneyu(x, y, method="exact").pvalue)
+        assert all(0 <= a <= 1 for a in entry["run_counterfactual_accuracy_body"])
+
+
 def test_all_runs_it_only_with_learning_records(arms, tmp_path):
     _, land, dirs, _ = arms
     results, skipped, _ = report.analyze("all", land, dirs, tmp_path / "with", cache_dir=tmp_path / "cache")
