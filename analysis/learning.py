@@ -104,6 +104,7 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
             "counterfactual_accuracy": cf["mean_accuracy"],
             "counterfactual_accuracy_body": cf["mean_accuracy_body"],
             "run_counterfactual_accuracy_body": cf["run_accuracy_body"],
+            "counterfactual_accuracy_body_by_generation": cf["accuracy_body"],
             "replay_check": cf["replay_check"],
             "fitness_change_observed": fc["mean_observed"], "fitness_change_true": fc["mean_true"],
             "fitness_change_before_learning": float(change_before.mean()) if len(change_before) else None,
@@ -126,12 +127,17 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
 
 def _against_plain(plain_name: str, plain: dict, name: str, entry: dict) -> dict:
     """Mann-Whitney U of a learning arm against its algorithm without learning, run by run:
-    body-mutant selection accuracy, and the T of the champions' bodies."""
+    body-mutant selection accuracy, and the T of the champions' bodies. Beside them, the plain
+    arm's accuracy over only the generations the learning arm reached: equal episodes give a
+    learning run far fewer generations, and accuracy drifts as a run goes on."""
     def test(key):
         row, = mann_whitney_pairs({plain_name: key(plain), name: key(entry)})
         return row
+    reached = len(entry["counterfactual_accuracy_body_by_generation"])
+    early = np.asarray(plain["counterfactual_accuracy_body_by_generation"][:reached], dtype=float)
     return {"counterfactual_accuracy_body": test(lambda e: e["run_counterfactual_accuracy_body"]),
-            "champion_true_fitness": test(lambda e: e["champions"]["champion_true_fitness"])}
+            "champion_true_fitness": test(lambda e: e["champions"]["champion_true_fitness"]),
+            "plain_accuracy_body_same_generations": float(np.nanmean(early)) if np.isfinite(early).any() else None}
 
 
 def plot_body_mutants(numbers: dict, path) -> Path:
@@ -173,7 +179,8 @@ def _against_plain_text(entry: dict) -> str:
         return ""
     accuracy, champions = tests["counterfactual_accuracy_body"], tests["champion_true_fitness"]
     return (f" (against {entry['algorithm']} without learning, Mann-Whitney over runs: accuracy "
-            f"{p_text(accuracy['p_value'])}, champions' T {p_text(champions['p_value'])})")
+            f"{p_text(accuracy['p_value'])}, champions' T {p_text(champions['p_value'])}; its accuracy over "
+            f"the same generations {_value(tests['plain_accuracy_body_same_generations'])})")
 
 
 def learning(landscape: Landscape, T: np.ndarray, records: CooptRecords, out_dir) -> Result:

@@ -94,6 +94,11 @@ def test_learning_arms_are_tested_against_their_plain_arm_run_by_run(arms, tmp_p
             if len(np.unique(np.r_[x, y])) == 2 * RUNS:          # no ties: scipy's exact test applies
                 assert test["p_value"] == pytest.approx(stats.mannwhitneyu(x, y, method="exact").pvalue)
         assert all(0 <= a <= 1 for a in entry["run_counterfactual_accuracy_body"])
+        # the plain arm over only the generations the learning arm reached
+        reached = len(entry["counterfactual_accuracy_body_by_generation"])
+        assert reached < len(plain["counterfactual_accuracy_body_by_generation"])
+        early = [a for a in plain["counterfactual_accuracy_body_by_generation"][:reached] if a is not None]
+        assert entry["vs_plain"]["plain_accuracy_body_same_generations"] == pytest.approx(np.mean(early))
 
 
 def test_all_runs_it_only_with_learning_records(arms, tmp_path):
