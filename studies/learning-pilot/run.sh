@@ -19,5 +19,10 @@ done
 # The gradient variant at the same cost: grad:3 (3 Adam steps through the differentiable
 # simulator) costs 5 episodes a learner, against es:3's 33. Its records hold only on the torch
 # kernels that wrote them, so a resume on another kind of CPU is refused (docs/learning.md).
-job $S grad-3 coopt afpo $G --generations 2000 --budget-episodes $BUDGET \
-    --learning grad:3 --out $S/afpo-grad-3
+# Its training runs in one process on about one core, so the 4 runs go as 2 jobs of 2 side by
+# side (--run-ids gives the same runs as one invocation).
+for ids in 0,1 2,3; do
+    job $S grad-3-runs-${ids/,/-} coopt afpo ${G/--runs 4 /} --generations 2000 --budget-episodes $BUDGET \
+        --learning grad:3 --run-ids $ids --out $S/afpo-grad-3-runs-${ids/,/-} &
+done
+wait_all
