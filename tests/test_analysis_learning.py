@@ -1,5 +1,6 @@
 """analysis.learning: learning arms against plain ones, their episodes, and what the figure draws."""
 
+import itertools
 import json
 
 import numpy as np
@@ -77,6 +78,15 @@ def test_arms_and_their_episodes(arms, tmp_path):
     assert f"{checked:,} of {checked:,} generations checked reproduce the records" in result.summary
 
 
+def _permutation_p(x, y) -> float:
+    """Two-sided p of x's midrank sum over every split of the pooled values, listed one by one
+    (the runs' values tie, so scipy's exact test, which assumes no ties, does not apply)."""
+    ranks = stats.rankdata(np.r_[x, y])
+    sums = np.array([ranks[list(split)].sum() for split in itertools.combinations(range(len(ranks)), len(x))])
+    observed = ranks[:len(x)].sum()
+    return min(1.0, 2 * min(np.mean(sums <= observed + 1e-9), np.mean(sums >= observed - 1e-9)))
+
+
 def test_learning_arms_are_tested_against_their_plain_arm_run_by_run(arms, tmp_path):
     _, land, dirs, _ = arms
     report.analyze("learning", land, dirs, tmp_path)
@@ -91,8 +101,8 @@ def test_learning_arms_are_tested_against_their_plain_arm_run_by_run(arms, tmp_p
             assert len(x) == len(y) == RUNS
             test = entry["vs_plain"][key]
             assert (test["a"], test["b"], test["n_a"], test["n_b"]) == ("afpo", name, RUNS, RUNS)
-            if len(np.unique(np.r_[x, y])) == 2 * RUNS:          # no ties: scipy's exact test applies
-                assert test["p_value"] == pytest.approx(stats.mannwhitneyu(x, y, method="exact").pvalue)
+            assert test["method"] == "exact"
+            assert test["p_value"] == pytest.approx(_permutation_p(x, y))
         assert all(0 <= a <= 1 for a in entry["run_counterfactual_accuracy_body"])
         # the plain arm over only the generations the learning arm reached
         reached = len(entry["counterfactual_accuracy_body_by_generation"])
