@@ -121,17 +121,17 @@ def learning_numbers(landscape: Landscape, T: np.ndarray, records: CooptRecords)
     for name, entry in out["arms"].items():
         plain = out["arms"].get(entry["algorithm"])
         if entry["learning"] and plain:
-            entry["vs_plain"] = _against_plain(entry["algorithm"], plain, name, entry)
+            entry["vs_plain"] = _against_plain(plain, name, entry)
     return out
 
 
-def _against_plain(plain_name: str, plain: dict, name: str, entry: dict) -> dict:
+def _against_plain(plain: dict, name: str, entry: dict) -> dict:
     """Mann-Whitney U of a learning arm against its algorithm without learning, run by run:
     body-mutant selection accuracy, and the T of the champions' bodies. Beside them, the plain
     arm's accuracy over only the generations the learning arm reached: equal episodes give a
     learning run far fewer generations, and accuracy drifts as a run goes on."""
     def test(key):
-        row, = mann_whitney_pairs({plain_name: key(plain), name: key(entry)})
+        row, = mann_whitney_pairs({entry["algorithm"]: key(plain), name: key(entry)})
         return row
     reached = len(entry["counterfactual_accuracy_body_by_generation"])
     early = np.asarray(plain["counterfactual_accuracy_body_by_generation"][:reached], dtype=float)
