@@ -75,3 +75,30 @@ def test_a_caller_owned_cache_gives_the_default_results():
     out = voxtaichi.evaluate_mlp(bodies, weights, max_env_steps=50, cache=own)
     ref = voxtaichi.evaluate_mlp(bodies, weights, max_env_steps=50)
     np.testing.assert_array_equal(out["fitness"], ref["fitness"])
+
+
+def test_arrays_collected_after_a_reinit_leave_the_new_programs_arrays_intact():
+    """Taichi's ndarray finaliser deletes through the current program: an array of an earlier
+    program, collected late, could free a new array at its address (`runtime.ndarray`)."""
+    import gc
+
+    import taichi as ti
+
+    from voxtaichi import runtime
+
+    shape = (8, 9, 15)
+    gc.disable()                  # collect the stale arrays exactly when the new ones exist
+    try:
+        for precision, other in [("f64", "f32"), ("f32", "f64")] * 3:
+            runtime.ensure("cpu", precision)
+            stale = [runtime.ndarray(ti.i32, shape) for _ in range(50)]
+            runtime.ensure("cpu", other)
+            live = [runtime.ndarray(ti.i32, shape) for _ in range(50)]
+            del stale
+            gc.collect()
+            for i, array in enumerate(live):
+                array.from_numpy(np.full(shape, i, np.int32))
+            assert [int(a.to_numpy()[0, 0, 0]) for a in live] == list(range(50))
+    finally:
+        gc.enable()
+        runtime.ensure("cpu", "f64")

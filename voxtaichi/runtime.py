@@ -16,6 +16,7 @@ all, about two env steps of a 3x3 robot, so SPIR-V archs run one env step per ke
 from __future__ import annotations
 
 import os
+import weakref
 
 PRECISION_NAMES = ("f64", "f32")
 ARCH_NAMES = ("cpu", "cuda", "vulkan", "metal", "gpu")
@@ -25,6 +26,7 @@ THREADS_ENV = "VOXTAICHI_THREADS"  # Taichi CPU threads of this process (unset o
 
 _current: tuple[str, str, bool] | None = None
 generation = 0
+_live_ndarrays: weakref.WeakSet = weakref.WeakSet()  # this program's ndarrays still referenced
 
 
 class PrecisionUnsupportedError(ValueError):
@@ -85,6 +87,27 @@ def real_type(precision: str):
     return ti.f64 if precision == "f64" else ti.f32
 
 
+def ndarray(dtype, shape):
+    """A Taichi ndarray of the current program (every simulator array is one of these).
+
+    Taichi's ndarray finaliser deletes through whichever program is current when it runs, so
+    an ndarray collected after a re-initialisation can free a newer program's ndarray that
+    reuses its address. `ensure` therefore detaches the ndarrays still referenced when it
+    re-initialises (their memory goes with their program), and their finalisers do nothing.
+    """
+    import taichi as ti
+
+    out = ti.ndarray(dtype, shape)
+    _live_ndarrays.add(out)
+    return out
+
+
+def _detach_ndarrays():
+    for array in list(_live_ndarrays):
+        array.arr = None          # Taichi's finaliser then deletes nothing
+    _live_ndarrays.clear()
+
+
 def ensure(arch: str = "cpu", precision: str = "f64", debug: bool = False) -> int:
     """Initialise Taichi for (arch, precision) unless it already is; returns the generation.
 
@@ -104,6 +127,7 @@ def ensure(arch: str = "cpu", precision: str = "f64", debug: bool = False) -> in
                       fast_math=False, debug=debug, log_level=ti.WARN)
         if threads and arch == "cpu":
             kwargs["cpu_max_num_threads"] = threads
+        _detach_ndarrays()
         ti.init(**kwargs)
         generation += 1           # earlier simulators' fields are gone, whatever follows
         actual = ti.lang.impl.current_cfg().arch

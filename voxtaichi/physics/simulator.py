@@ -66,19 +66,19 @@ class Simulator:
         self.env_steps_per_kernel = runtime.env_steps_per_kernel(arch)
         i32 = ti.i32
         # static description
-        self.counts = ti.ndarray(i32, (n, 4))              # points, springs, surface, rigid
-        self.spring_i = ti.ndarray(i32, (n, n_spr, 4))     # a, b, actuator 0, actuator 1
-        self.spring_f = ti.ndarray(real, (n, n_spr, 2))    # rest length, stiffness
-        self.voxel_i = ti.ndarray(i32, (n, n_vox, VOXEL_INTS))
-        self.rigid = ti.ndarray(i32, (n, 4 * n_vox))
-        self.initial = ti.ndarray(real, (n, n_pts, 2))
+        self.counts = runtime.ndarray(i32, (n, 4))              # points, springs, surface, rigid
+        self.spring_i = runtime.ndarray(i32, (n, n_spr, 4))     # a, b, actuator 0, actuator 1
+        self.spring_f = runtime.ndarray(real, (n, n_spr, 2))    # rest length, stiffness
+        self.voxel_i = runtime.ndarray(i32, (n, n_vox, VOXEL_INTS))
+        self.rigid = runtime.ndarray(i32, (n, 4 * n_vox))
+        self.initial = runtime.ndarray(real, (n, n_pts, 2))
         # dynamic state
-        self.state = ti.ndarray(real, (n, 4, n_pts, 2))    # x, v, x_prev, v_true
-        self.spring_state = ti.ndarray(real, (n, n_spr, 2))  # rest length, goal length
-        self.stored_state = ti.ndarray(real, (n, 2, n_pts, 2))  # reported x, v
-        self.status = ti.ndarray(i32, (n, 2))              # status, env steps completed
-        self.action = ti.ndarray(real, (n, max_steps_per_call, max_actions))
-        self.history = ti.ndarray(real, (n, max_steps_per_call, n_pts, 2))
+        self.state = runtime.ndarray(real, (n, 4, n_pts, 2))    # x, v, x_prev, v_true
+        self.spring_state = runtime.ndarray(real, (n, n_spr, 2))  # rest length, goal length
+        self.stored_state = runtime.ndarray(real, (n, 2, n_pts, 2))  # reported x, v
+        self.status = runtime.ndarray(i32, (n, 2))              # status, env steps completed
+        self.action = runtime.ndarray(real, (n, max_steps_per_call, max_actions))
+        self.history = runtime.ndarray(real, (n, max_steps_per_call, n_pts, 2))
         self.terrain = None
         self.set_terrain(terrain)
 
@@ -261,7 +261,7 @@ def _ndarray_of(values: np.ndarray):
     """A Taichi ndarray holding `values` (int32 or the simulator's float type)."""
     dtype = {np.dtype(np.int32): ti.i32, np.dtype(np.float32): ti.f32,
              np.dtype(np.float64): ti.f64}[values.dtype]
-    out = ti.ndarray(dtype, values.shape)
+    out = runtime.ndarray(dtype, values.shape)
     out.from_numpy(values)
     return out
 
