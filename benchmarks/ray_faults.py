@@ -1,7 +1,7 @@
 """A real multi-node Ray cluster on this machine, with nodes killed mid-run: records identical.
 
-A head (``ray start --head --num-cpus 0``) and two worker nodes (``ray start --address ...
---num-cpus 1``: separate raylets, each with its own workers) run a sweep and a co-optimization
+A head without CPUs and two worker nodes of one CPU each (separate raylets, each with its own
+workers, all on 127.0.0.1: ``benchmarks.loopback_cluster``) run a sweep and a co-optimization
 through ``cli.py ... --executor ray --address``. Each is run four ways, and every way must
 write the records of the local run:
 
@@ -22,7 +22,6 @@ import argparse
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -32,87 +31,13 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from benchmarks.loopback_cluster import LoopbackCluster
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = ["sweep", "--grid", "2x2", "--generations", "3", "--pop", "4", "--limit", "24",
          "--batch-size", "3", "--chunk-size", "3", "--seed", "1"]
 COOPT = ["coopt", "afpo", "--grid", "2x2", "--runs", "4", "--generations", "8",
          "--checkpoint-every", "1", "--seed", "1"]
-
-
-class Cluster:
-    """Ray nodes started with ``ray start`` in a temporary session directory of their own."""
-
-    def __init__(self):
-        self.port = _free_port()
-        self.workers_started = 0
-        # a short session directory: Ray's socket paths must fit in 107 characters
-        self.ray_dir = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
-        self.env = {**os.environ, "RAY_TMPDIR": str(self.ray_dir), "PYTHONPATH": str(ROOT),
-                    "RAY_USAGE_STATS_ENABLED": "0"}
-
-    @property
-    def address(self) -> str:
-        return f"127.0.0.1:{self.port}"
-
-    def _ray(self, *args: str) -> None:
-        done = subprocess.run([sys.executable, "-m", "ray.scripts.scripts", *args], env=self.env,
-                              capture_output=True, text=True, timeout=180)
-        if done.returncode:
-            raise RuntimeError(f"ray {' '.join(args[:2])} failed:\n{(done.stderr or done.stdout)[-2000:]}")
-
-    def start(self, workers: int = 2) -> None:
-        self._ray("start", "--head", "--num-cpus", "0", "--port", str(self.port),
-                  "--node-ip-address", "127.0.0.1", "--include-dashboard=false")
-        for _ in range(workers):
-            self.add_worker()
-
-    def add_worker(self) -> None:
-        # each worker node on an address of its own (127.0.0.2, ...: all loopback), so that the
-        # driver, connecting from 127.0.0.1, attaches to the head's raylet, never to a victim's
-        self.workers_started += 1
-        self._ray("start", "--address", self.address, "--num-cpus", "1",
-                  "--node-ip-address", f"127.0.0.{1 + self.workers_started}")
-
-    def raylets(self) -> list[int]:
-        """PIDs of the worker nodes' raylets (the head's has no CPU; it is left alone)."""
-        out = subprocess.run(["pgrep", "-f", "raylet/raylet"], capture_output=True, text=True).stdout
-        pids = []
-        for pid in map(int, out.split()):
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if str(self.ray_dir) in cmd and "node:__internal_head__" not in cmd:
-                pids.append(pid)
-        return pids
-
-    def kill_worker_node(self) -> int:
-        """SIGKILLs one worker node: its raylet and every process under it."""
-        raylet = self.raylets()[0]
-        victims = _descendants(raylet) + [raylet]
-        for pid in victims:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        return raylet
-
-    def stop(self) -> None:
-        subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "stop", "--force"],
-                       env=self.env, capture_output=True, timeout=120)
-        shutil.rmtree(self.ray_dir, ignore_errors=True)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("", 0))
-        return s.getsockname()[1]
-
-
-def _descendants(pid: int) -> list[int]:
-    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
-    children = [int(p) for p in out.split()]
-    return [d for c in children for d in [c, *_descendants(c)]]
 
 
 def _records(directory: Path) -> dict[str, object]:
@@ -168,7 +93,7 @@ def run(keep: Path | None = None, outcomes: list | None = None) -> int:
         local = root / f"{name}-local"
         seconds, _ = _cli(args, local)
         print(f"  local executor: {seconds:7.1f} s", flush=True)
-        cluster = Cluster()
+        cluster = LoopbackCluster()
         try:
             cluster.start(workers=2)
             runs = {}

@@ -69,6 +69,15 @@ def checkpoint_seconds_option():
                         "loses at most that much (0: no time-based checkpoints)")
 
 
+RAY_NOTE = ("a Ray instance started here listens and connects on 127.0.0.1 only; see "
+            "docs/cluster.md before exposing a cluster")
+
+
+def address_option():
+    return typer.Option(None, help="address of a running Ray cluster (HEAD:PORT); one on loopback "
+                        "is joined on loopback only")
+
+
 def ids_from_file(path: Optional[Path], grid: str):
     """Morphology ids from a text or .npy file (None: no file)."""
     from evo.landscape.id_lists import read_ids

@@ -8,8 +8,9 @@ from typing import Optional
 
 import typer
 
-from commands.common import (Arch, Precision, arch_option, checkpoint_seconds_option, fail,
-                             ids_from_file, long_run, note, precision_option, user_errors)
+from commands.common import (RAY_NOTE, Arch, Precision, address_option, arch_option,
+                             checkpoint_seconds_option, fail, ids_from_file, long_run,
+                             note, precision_option, user_errors)
 
 Executor = enum.Enum("Executor", {name: name for name in ("local", "ray")}, type=str)
 
@@ -34,8 +35,9 @@ def sweep(grid: str = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3"
                                          "(each batch is stored as soon as it finishes)"),
           checkpoint_seconds: float = checkpoint_seconds_option(),
           precision: Precision = precision_option(), arch: Arch = arch_option(),
-          executor: Executor = typer.Option(Executor.local.value, help="where batches run"),
-          address: Optional[str] = typer.Option(None, help="address of a running Ray cluster"),
+          executor: Executor = typer.Option(Executor.local.value, help="where batches run: "
+                                            f"local, or ray ({RAY_NOTE})"),
+          address: Optional[str] = address_option(),
           save_controllers: bool = typer.Option(False, help="store each best controller (for "
                                                 "`render --landscape`)")):
     """Train a controller for every selected morphology (the paper's AFPO by default).

@@ -13,7 +13,12 @@ import sys
 from typing import Any, Callable, Iterator, Sequence
 
 from evo.progress import default_log
+from evo.ray_loopback import LOOPBACK_HEAD, LOOPBACK_IP, is_loopback_address, loopback_only
 from voxtaichi import runtime
+
+
+class RayAddressError(ValueError):
+    """No Ray cluster to join at the address given (or none on loopback at a loopback address)."""
 
 
 class LocalExecutor:
@@ -57,8 +62,10 @@ class RayExecutor:
     """Runs tasks as Ray tasks on a local Ray instance or an existing cluster.
 
     Args:
-        address: cluster address (e.g. "ray://host:10001" or "auto"); None starts a local
-            instance with ``num_cpus`` CPUs whose workers see this process's import path.
+        address: cluster address (e.g. "HEAD:6379", "ray://host:10001" or "auto"); None starts
+            a local instance with ``num_cpus`` CPUs whose workers see this process's import
+            path. The local instance, and a driver joining a cluster at a loopback address,
+            run on 127.0.0.1 only (``evo.ray_loopback``).
         num_cpus: CPUs of the local instance (default: all).
         cpus_per_task: CPUs each task reserves.
         gpus_per_task: GPUs each task reserves (e.g. 1 with arch="cuda").
@@ -92,10 +99,27 @@ class RayExecutor:
             env_vars.setdefault(runtime.THREADS_ENV, str(max(1, round(self.cpus_per_task))))
             if self.address is None:
                 env_vars.setdefault("PYTHONPATH", _driver_pythonpath())
-                ray.init(num_cpus=self.num_cpus, include_dashboard=False, runtime_env=runtime_env,
-                         log_to_driver=True)
+                with loopback_only():
+                    ray.init(num_cpus=self.num_cpus, include_dashboard=False,
+                             runtime_env=runtime_env, log_to_driver=True,
+                             _node_ip_address=LOOPBACK_IP)
+            elif is_loopback_address(self.address):
+                with loopback_only():  # a cluster on this machine: joined on loopback too
+                    try:
+                        ray.init(address=self.address, runtime_env=runtime_env,
+                                 _node_ip_address=LOOPBACK_IP)
+                    except (ConnectionError, RuntimeError) as err:
+                        raise RayAddressError(
+                            f"no Ray node on loopback at {self.address} ({type(err).__name__}): a "
+                            "head on this machine must run on 127.0.0.1, started with "
+                            f"`{LOOPBACK_HEAD}` (docs/cluster.md); to join a cluster of other "
+                            "machines, give its head's network address") from None
             else:
-                ray.init(address=self.address, runtime_env=runtime_env)
+                try:
+                    ray.init(address=self.address, runtime_env=runtime_env)
+                except ConnectionError as err:
+                    raise RayAddressError(f"cannot reach a Ray cluster at {self.address}: "
+                                          f"{str(err).splitlines()[0]}") from None
             self._started = True
         return ray
 
