@@ -19,7 +19,6 @@ prints each run's wall time and what was lost and redone; exits 1 if any records
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import signal
 import subprocess

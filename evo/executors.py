@@ -99,8 +99,8 @@ class RayExecutor:
             env_vars.setdefault(runtime.THREADS_ENV, str(max(1, round(self.cpus_per_task))))
             if self.address is None:
                 env_vars.setdefault("PYTHONPATH", _driver_pythonpath())
-                with loopback_only():
-                    ray.init(num_cpus=self.num_cpus, include_dashboard=False,
+                with loopback_only():  # "local": a new instance, never one found on the machine
+                    ray.init(address="local", num_cpus=self.num_cpus, include_dashboard=False,
                              runtime_env=runtime_env, log_to_driver=True,
                              _node_ip_address=LOOPBACK_IP)
             elif is_loopback_address(self.address):

@@ -67,6 +67,11 @@ def ray_dir():
 
 def test_a_sweep_on_the_local_ray_executor_listens_and_talks_on_loopback_only(tmp_path, ray_dir):
     env = {**os.environ, "RAY_TMPDIR": str(ray_dir), "RAY_USAGE_STATS_ENABLED": "0"}
+    env.pop("RAY_ADDRESS", None)
+    # the address `ray start` leaves for later drivers, of a cluster long gone (or of another
+    # one on the network): the local executor starts its own instance all the same
+    (ray_dir / "ray").mkdir()
+    (ray_dir / "ray" / "ray_current_cluster").write_text("192.0.2.1:6379")
     sockets, _ = _watch([*SWEEP, "--out", str(tmp_path / "landscape")], env)
     _assert_ray_on_loopback(sockets)
     assert len(list((tmp_path / "landscape").glob("part-*.parquet"))) == 2
