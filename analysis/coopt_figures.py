@@ -42,7 +42,7 @@ def plot_champion_local_maxima(numbers: dict, path) -> Path:
         s = numbers["algorithms"][algorithm]
         offset = (k - (len(algos) - 1) / 2) * 0.12
         ax.scatter(s["champion_fitness"], np.asarray(s["uphill_steps_to_local_max"]) + offset, s=24, alpha=0.55,
-                   color=figures.COLORS[algorithm],
+                   color=figures.color(algorithm),
                    label=f"{figures.label(algorithm)}: {s['n_local_maxima']} of {s['n_runs']} at a local maximum")
     ax.axvline(numbers["near_optimal_threshold"], color="k", ls=(0, (5, 4)), lw=1, label="near-optimal threshold")
     ax.set_xlabel("run champion's " + figures.FITNESS)
@@ -61,7 +61,7 @@ def plot_fitness_change(numbers: dict, path) -> Path:
     fig, ax = plt.subplots(figsize=(8, 4.6))
     for algorithm, entry in numbers["algorithms"].items():
         x = np.arange(1, entry["n_generations"] + 1)
-        color = figures.COLORS[algorithm]
+        color = figures.color(algorithm)
         for value, ls, suffix in (("observed", "-", " (observed)"), ("true", "--", "* (in T)")):
             curve = entry[value]
             ax.plot(x, curve["mean"], color=color, ls=ls, label=figures.label(algorithm) + suffix)
@@ -89,7 +89,7 @@ def plot_counterfactual(numbers: dict, path, window: int | None = None) -> Path:
             curve = np.asarray(entry[key], float)
             x = np.arange(1, len(curve) + 1)
             mean = entry[f"mean_{key}"]
-            ax.plot(x, moving_average(curve, window), color=figures.COLORS[algorithm],
+            ax.plot(x, moving_average(curve, window), color=figures.color(algorithm),
                     label=f"{figures.label(algorithm)} (mean {mean:.2f})" if mean is not None else figures.label(algorithm))
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("generation")
@@ -111,7 +111,7 @@ def plot_coop_vs_control(numbers: dict, grid: str, path) -> Path:
     rng = np.random.default_rng(0)
     for i, b in enumerate(bodies):
         c = np.asarray(b["control_only_fitness"], float)
-        ax.scatter(i + rng.normal(0, 0.05, len(c)), c, s=26, color=figures.COLORS["control-only"], zorder=3,
+        ax.scatter(i + rng.normal(0, 0.05, len(c)), c, s=26, color=figures.color("control-only"), zorder=3,
                    label="control-only run champion" if i == 0 else None)
         if b["coop_best"] is not None:
             ax.scatter([i], [b["coop_best"]], marker="*", s=220, color="k", zorder=4,
@@ -150,10 +150,10 @@ def plot_lineages(found: dict, numbers: dict, grid: str, path, max_bodies: int =
     for (ax, ax_bodies), b in zip(axes, rows):
         item = found[b["body_id"]]
         for k, ctrl in enumerate(item["control"]):
-            ax.plot(ctrl["generation"], ctrl["fitness"], color=figures.COLORS["control-only"], alpha=0.8, lw=1,
+            ax.plot(ctrl["generation"], ctrl["fitness"], color=figures.color("control-only"), alpha=0.8, lw=1,
                     label="control-only run champions' lineages" if k == 0 else None)
         line = item["coop"]
-        color = figures.COLORS[item["coop_algorithm"]]
+        color = figures.color(item["coop_algorithm"])
         ax.plot(line["generation"], line["fitness"], color=color, lw=1.6,
                 label=f"best co-optimized lineage ({figures.label(item['coop_algorithm'])})")
         for mutations, marker, mcolor, text in ((("body",), "x", "#1A85FF", "body-mutation ancestor"),

@@ -11,7 +11,8 @@ import pandas as pd
 from analysis.inputs import CooptRecords, newborn
 from analysis.landscape import COOPTIMIZERS, Landscape
 from evo.coopt.records import lineage
-from evo.selection import coopt_select, map_elites_select, selected_mask
+from evo.coopt.algorithms import algorithm_spec
+from evo.selection import selected_mask
 
 
 def true_fitness(landscape: Landscape, T: np.ndarray, body_ids) -> np.ndarray:
@@ -50,18 +51,18 @@ def per_run_matrix(frame: pd.DataFrame, value: str, runs: list, n_generations: i
 
 
 def _replay(algorithm: str, fitness, age, cell, n_keep: int, n_elites: int, n_cells: int) -> np.ndarray:
-    if algorithm == "map-elites":
-        return selected_mask(map_elites_select(cell, fitness, n_cells, n_elites), len(fitness))
-    return selected_mask(coopt_select(fitness, age, n_keep), len(fitness))
+    survivors = algorithm_spec(algorithm).optimizer.select(
+        fitness, age, cell, n_keep=n_keep, n_incumbents=n_elites, n_cells=n_cells)
+    return selected_mask(survivors, len(fitness))
 
 
 def replay_pool(algorithm: str, pool: pd.DataFrame, fitness: np.ndarray, check_generations: int = 0):
     """Replays every selection of a pool table (generations >= 1) with other fitness values.
 
     Args:
-        algorithm: afpo, mip (``coopt_select``, keeping as many as were kept) or map-elites
-            (``map_elites_select``; the incumbents are the members kept in generation g-1 and
-            must be the pool's first rows).
+        algorithm: its spec's optimizer's selection rule replays it (afpo, mip: as many kept
+            as were kept; an archive's, map-elites: the incumbents are the members kept in
+            generation g-1 and must be the pool's first rows).
         pool: a checked pool table (``analysis.inputs.check_pool``), sorted by run,
             generation, slot.
         fitness: float64 (len(pool),) the fitness to select on.
@@ -83,6 +84,7 @@ def replay_pool(algorithm: str, pool: pd.DataFrame, fitness: np.ndarray, check_g
     recorded_f = pool["fitness"].to_numpy(np.float64)
     selected = pool["selected"].to_numpy(bool)
     fitness = np.asarray(fitness, np.float64)
+    archive = algorithm_spec(algorithm).archive
     n_cells = int(cell.max()) + 1 if len(cell) else 0
     replayed = selected.copy()
     starts = np.flatnonzero(np.r_[True, (run[1:] != run[:-1]) | (gen[1:] != gen[:-1])])
@@ -96,7 +98,7 @@ def replay_pool(algorithm: str, pool: pd.DataFrame, fitness: np.ndarray, check_g
         if g < 1:
             continue
         n_elites = 0
-        if algorithm == "map-elites":
+        if archive:
             if kept_before is None:
                 raise ValueError(f"run {r}: generation {g - 1} is missing, so generation {g}'s elites are unknown")
             n_elites = len(kept_before)

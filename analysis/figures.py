@@ -8,12 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from analysis.stats import significance_stars
+from evo.coopt.algorithms import ALGORITHMS
 
-LABELS = {"afpo": "AFPO", "map-elites": "MAP-Elites", "mip": "MIP", "morph-only": "morphology-only",
-          "control-only": "control-only"}
-# Okabe-Ito colours (as the authors' plots), one per algorithm in every figure.
-COLORS = {"afpo": "#0072B2", "map-elites": "#009E73", "mip": "#D55E00", "morph-only": "#CC79A7",
-          "control-only": "#E69F00"}
+# one name and one colour per algorithm in every figure, from its spec
+LABELS = {name: spec.label for name, spec in ALGORITHMS.items()}
+COLORS = {name: spec.color for name, spec in ALGORITHMS.items()}
 FITNESS = "fitness (reward; -5 = does not move)"
 
 
@@ -27,6 +26,11 @@ def pyplot():
 
 def label(algorithm: str) -> str:
     return LABELS.get(algorithm, algorithm)
+
+
+def color(algorithm: str) -> str:
+    """An algorithm's colour (grey for a name no spec has, e.g. a learning arm's)."""
+    return COLORS.get(algorithm, "0.4")
 
 
 def save(fig, path) -> Path:

@@ -15,8 +15,7 @@ from typing import Callable
 from analysis.figures import label
 from analysis.robustness import top_ties_text
 from analysis.stats import p_text, probability_text
-
-CO_OPTIMIZERS = ("afpo", "map-elites", "mip")
+from evo.coopt.algorithms import CO_OPTIMIZERS
 
 
 def _mann_whitney(numbers: dict, a: str, b: str) -> str:

@@ -16,11 +16,12 @@ import pandas as pd
 import pyarrow as pa
 
 from evo.coopt import records as rec
+from evo.coopt.algorithms import PRESENTATION_ORDER
 from evo.population import MUTATIONS
 from evo.store import RecordFileError
 
-# the algorithms in the order the analyses present them (the records name them: evo.coopt.algorithms)
-ALGORITHMS = ("afpo", "map-elites", "mip", "morph-only", "control-only")
+# the algorithms in the order the analyses present them (the records name them)
+ALGORITHMS = PRESENTATION_ORDER
 
 
 def _dtypes(schema: dict, names=None) -> dict:

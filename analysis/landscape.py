@@ -16,9 +16,10 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
+from evo.coopt.algorithms import CO_OPTIMIZERS
 from evo.landscape import records
 
-COOPTIMIZERS = ("afpo", "map-elites", "mip")
+COOPTIMIZERS = CO_OPTIMIZERS
 """Algorithms whose observed fitness updates the landscape (not the two treatments)."""
 
 UPDATE_COLUMNS = ("update_algorithm", "update_run", "update_source")

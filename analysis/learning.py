@@ -149,7 +149,7 @@ def plot_body_mutants(numbers: dict, path) -> Path:
                              sharex=True, sharey=True)
     for ax, name in zip(axes[0], names):
         body, entry = numbers["shown_mutants"][name], numbers["arms"][name]
-        color = figures.COLORS[entry["algorithm"]]
+        color = figures.color(entry["algorithm"])
         if entry["learning"]:
             ax.scatter(body["T"], body["before"], s=5, color="0.6", alpha=0.5, edgecolors="none",
                        label=f"before learning (Spearman {_value(entry['spearman_with_T_before'])})")

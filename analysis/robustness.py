@@ -184,7 +184,7 @@ def plot_robustness(numbers: dict, path) -> Path:
     for ax, group in zip(axes[0], groups):
         rows = sorted((i for i in numbers["individuals"] if i["group"] == group), key=lambda i: -i["stored"])
         x = np.arange(len(rows))
-        color = figures.COLORS[group]
+        color = figures.color(group)
         ax.vlines(x, [i["low"] for i in rows], [i["high"] for i in rows], color=color, alpha=0.5, lw=2,
                   label=f"{numbers['perturbation']['n']} perturbations (range)")
         ax.scatter(x, [i["median"] for i in rows], color=color, s=14, zorder=3, label="median (robust)")

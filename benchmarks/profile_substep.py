@@ -10,9 +10,7 @@ Run: `python -m benchmarks.profile_substep`.
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
 os.environ.setdefault("VOXTAICHI_THREADS", "1")
 os.environ.setdefault("TI_OFFLINE_CACHE", "0")   # the phase kernels differ only by a closure value

@@ -8,8 +8,10 @@ from typing import Optional
 
 import typer
 
-from commands.common import (Arch, Precision, arch_option, checkpoint_seconds_option, fail,
-                             long_run, note, precision_option, user_errors)
+from commands.common import (RAY_NOTE, Arch, Precision, address_option, arch_option,
+                             checkpoint_seconds_option, fail, long_run,
+                             note, precision_option, user_errors)
+from evo.coopt.algorithms import ALGORITHMS  # names and defaults (no Taichi, no torch)
 
 app = typer.Typer(no_args_is_help=True, help="Brain-body co-optimization (AFPO, MIP, "
                   "MAP-Elites) and the morphology-only and control-only treatments; every "
@@ -17,7 +19,6 @@ app = typer.Typer(no_args_is_help=True, help="Brain-body co-optimization (AFPO, 
 
 
 def _spec(algorithm: str):
-    from evo.coopt.algorithms import ALGORITHMS
     return ALGORITHMS[algorithm]
 
 
@@ -40,8 +41,9 @@ _RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --ru
 _GRID = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3")
 _SEED = typer.Option(0, help="run r draws from the seed sequence (seed, r)")
 _OUT = typer.Option(None, help="records directory (default runs/coopt-ALGORITHM)")
-_EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over workers)")
-_ADDRESS = typer.Option(None, help="address of a running Ray cluster")
+_EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over "
+                         f"workers; {RAY_NOTE})")
+_ADDRESS = address_option()
 _CHECKPOINT = typer.Option(100, min=1, help="generations between stored chunks and checkpoints")
 _CHECKPOINT_SECONDS = checkpoint_seconds_option()
 _INJECTION = typer.Option(1, min=0, help="random individuals added each generation")
@@ -120,12 +122,9 @@ def _co_optimizer_command(algorithm: str, summary: str) -> None:
     app.command(algorithm)(command)
 
 
-for _algorithm, _summary in [
-        ("afpo", "Age-fitness Pareto optimisation of bodies and brains (the authors' "
-                 "co-optimization rule)."),
-        ("mip", "Morphological innovation protection: AFPO in which a body mutant starts at age 0."),
-        ("map-elites", "MAP-Elites over (actuator voxels, passive voxels): 28 cells on 3x3.")]:
-    _co_optimizer_command(_algorithm, _summary)
+for _algorithm, _spec_of in ALGORITHMS.items():
+    if _spec_of.co_optimizes:
+        _co_optimizer_command(_algorithm, _spec_of.summary)
 
 
 @app.command("morph-only")

@@ -99,17 +99,17 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
     Prints robot-env-steps/s (wall and per CPU second) of random 3x3 bodies for every batch
     size and precision, and the per-core ratio to EvoGym.
     """
-    from benchmarks import bench_sim          # the repository root (cli.py's folder) is on sys.path
+    from voxtaichi import throughput
     try:
         sizes_, precisions_ = _int_list(sizes, "--sizes"), tuple(precisions.split(","))
-        bench_sim.check(sizes_, precisions_, control_steps, arch.value)
+        throughput.check(sizes_, precisions_, control_steps, arch.value)
     except ValueError as err:
         fail(str(err))
     if threads:
         os.environ[THREADS_ENV] = str(threads)
-    rows = bench_sim.run(sizes_, precisions_, control_steps, arch=arch.value,
+    rows = throughput.run(sizes_, precisions_, control_steps, arch=arch.value,
                          log=lambda line: (note if "warming up" in line else typer.echo)(line))
-    bench_sim.print_evogym_ratio(rows, log=typer.echo)
+    throughput.print_evogym_ratio(rows, log=typer.echo)
 
 
 def screen(grid: str = typer.Option("3x3"),

@@ -14,7 +14,7 @@ import functools
 
 import numpy as np
 
-from voxtaichi.mlp import HIDDEN_DIM, MLPDims, mlp_dims  # noqa: F401  (the controller's sizes)
+from voxtaichi.mlp import HIDDEN_DIM, MLPDims, mlp_dims
 from voxtaichi.morphology import ACTUATORS, grid_shape
 from voxtaichi.physics.constants import ACTION_LOW
 

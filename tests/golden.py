@@ -82,7 +82,7 @@ def evaluate_all() -> dict:
     ``es_learning``: `es_learning()`.
     """
     import voxtaichi
-    from evo.trainers.gradient import torch_capability
+    from voxtaichi.portable import torch_capability
     from voxtaichi.gaits import travelling_wave
     from voxtaichi.gym import WalkerVectorEnv
     from voxtaichi.mlp import mlp_forward

@@ -13,6 +13,7 @@ from evo.coopt.algorithms import (ALGORITHMS, LANDSCAPE, MIP, SIMULATED, AgeFitn
 from evo.optimizer import AskTellError, Candidates
 from evo.population import BODY, BRAIN, INITIAL, MUTATIONS, RANDOM, Population
 from evo.selection import map_elites_cell
+from voxtaichi.mlp import mlp_dims
 from voxtaichi.morphology import (bodies_from_ids, count_materials, enumerate_viable, is_viable,
                                   neighbours)
 
@@ -132,7 +133,7 @@ def test_random_individuals_are_viable_with_fresh_controllers():
                              first_uid=5, mutation=RANDOM)
     assert is_viable(bodies_from_ids(new.body_id, "2x2")).all()
     assert len(np.unique(new.body_id)) > 90                      # uniform over 112 bodies
-    bound = mlp.init_bounds(mlp.mlp_dims("2x2"))
+    bound = mlp.init_bounds(mlp_dims("2x2"))
     assert np.all(np.abs(new.weights) <= bound) and np.all(new.parent_uid == -1)
     assert np.all(new.age == 0) and np.all(new.mutation == RANDOM)
 

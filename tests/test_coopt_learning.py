@@ -25,7 +25,7 @@ from evo.mlp import init_weights
 from evo.population import MUTATIONS
 from evo.trainers.afpo import AFPOConfig
 from evo.trainers.es import ESConfig
-from evo.trainers.gradient import torch_capability
+from voxtaichi.portable import torch_capability
 from test_sweep import toy_evaluate
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
@@ -229,7 +229,7 @@ def test_resume_after_sigkill_gives_identical_records(tmp_path):
 def test_learning_options_are_checked():
     with pytest.raises(LearningConfigError, match="METHOD:K"):
         Learning.parse("es")
-    with pytest.raises(LearningConfigError, match="must be one of es, afpo, grad"):
+    with pytest.raises(LearningConfigError, match="must be one of afpo, es, grad"):
         Learning.parse("sgd:3")
     with pytest.raises(LearningConfigError, match="K >= 1"):
         Learning.parse("es:0")

@@ -5,25 +5,25 @@ import pytest
 import torch
 
 from evo import mlp
-from voxtaichi.mlp import mlp_forward
+from voxtaichi.mlp import mlp_dims, mlp_forward
 from voxtaichi.physics.constants import ACTION_LOW
 
 
 @pytest.mark.parametrize("grid, sizes", [("3x3", (34, 32, 9, 1417)), ((2, 2), (20, 32, 4, 804)),
                                          ("2x3", (26, 32, 6, 1062)), ("1x1", (10, 32, 1, 385))])
 def test_mlp_dims(grid, sizes):
-    d = mlp.mlp_dims(grid)
+    d = mlp_dims(grid)
     assert (d.obs_dim, d.hidden_dim, d.action_dim, d.n_params) == sizes
     assert sum(int(np.prod(s)) for s in d.shapes) == d.n_params
 
 
 def test_bad_grid_raises():
     with pytest.raises(ValueError):
-        mlp.mlp_dims("4x4")
+        mlp_dims("4x4")
 
 
 def test_layout_matches_nn_linear_parameter_order():
-    d = mlp.mlp_dims("3x3")
+    d = mlp_dims("3x3")
     ref = torch.nn.Sequential(torch.nn.Linear(34, 32), torch.nn.ReLU(), torch.nn.Linear(32, 9)).double()
     flat = torch.nn.utils.parameters_to_vector(ref.parameters()).detach().numpy()
     w1, b1, w2, b2 = d.split(flat[None])
@@ -37,7 +37,7 @@ def test_layout_matches_nn_linear_parameter_order():
 
 
 def test_init_matches_nn_linear_bounds_and_is_row_major():
-    d = mlp.mlp_dims("3x3")
+    d = mlp_dims("3x3")
     w = mlp.init_weights(np.random.default_rng(0), 400, "3x3")
     assert w.shape == (400, 1417) and w.dtype == np.float64
     w1, b1, w2, b2 = d.split(w)
@@ -55,7 +55,7 @@ def test_init_matches_nn_linear_bounds_and_is_row_major():
 @pytest.mark.parametrize("grid", ["3x3", "2x3", "1x2"])
 def test_numpy_forward_agrees_with_torch(grid):
     rng = np.random.default_rng(1)
-    d = mlp.mlp_dims(grid)
+    d = mlp_dims(grid)
     w = mlp.init_weights(rng, 5, grid) * 3.0
     obs = rng.normal(size=(5, d.obs_dim))
     actions = ACTION_LOW + mlp_forward(w, obs, grid)
@@ -94,7 +94,7 @@ def _own_network(weights, body):
 
     n_in = 2 + 2 * compile_body(body).n_points
     actuators = np.flatnonzero(np.isin(body.reshape(-1), (3, 4)))
-    w1, b1, w2, b2 = mlp.mlp_dims("3x3").split(weights[None])
+    w1, b1, w2, b2 = mlp_dims("3x3").split(weights[None])
     net = torch.nn.Sequential(torch.nn.Linear(n_in, 32), torch.nn.ReLU(),
                               torch.nn.Linear(32, len(actuators))).double()
     with torch.no_grad():

@@ -13,8 +13,9 @@ from evo.trainers.gradient import (GradConfig, clip_per_body, compare, exploding
                           open_loop_policy)
 from voxtaichi import autograd
 from voxtaichi.bodies import compile_bodies
+from voxtaichi.mlp import mlp_dims
 from voxtaichi.physics.cache import thread_cache
-from voxtaichi.tasks import walker
+from voxtaichi.tasks import arrays, walker
 
 WALKER = [[3, 3, 3], [3, 0, 3], [3, 0, 3]]
 MIXED = [[1, 3, 4], [2, 4, 1], [3, 0, 3]]          # rigid and soft voxels: both clamps at work
@@ -122,8 +123,8 @@ def test_torch_observation_and_com_equal_numpy():
     pos, vel = rng.normal(size=(2, 3, 16, 2))
     obs = walker.observation(torch.from_numpy(pos), torch.from_numpy(vel), n_points, 34)
     np.testing.assert_array_equal(obs.numpy(), walker.observation(pos, vel, n_points, 34))
-    np.testing.assert_array_equal(walker.center_of_mass(torch.from_numpy(pos), n_points).numpy(),
-                                  walker.center_of_mass(pos, n_points))
+    np.testing.assert_array_equal(arrays.center_of_mass(torch.from_numpy(pos), n_points).numpy(),
+                                  arrays.center_of_mass(pos, n_points))
 
 
 def test_open_loop_episode_equals_rollout_including_instability(sim):
@@ -141,7 +142,7 @@ def test_open_loop_episode_equals_rollout_including_instability(sim):
 @pytest.fixture(scope="module")
 def closed_loop(sim):
     """The paper's controllers on every body for 4 control steps: torch fitness, gradients."""
-    dims = mlp.mlp_dims((3, 3))
+    dims = mlp_dims((3, 3))
     weights = mlp.init_weights(np.random.default_rng(4), len(BODIES), (3, 3))
     cells = sim.bodies.actuator_cells[:, :sim.n_actions]
 

@@ -2,7 +2,6 @@
 re-initialises Taichi, so they live apart from tests/test_grad.py."""
 
 import numpy as np
-import pytest
 
 from voxtaichi import runtime
 from voxtaichi.bodies import compile_bodies

@@ -6,7 +6,7 @@ from scipy.stats import spearmanr
 
 import voxtaichi
 from voxtaichi.bodies import compile_body
-from voxtaichi.tasks.walker import reported
+from voxtaichi.tasks.arrays import reported
 
 from conftest import DATA
 

@@ -15,7 +15,7 @@ import pytest
 from voxtaichi import portable
 from voxtaichi.mlp import MLPBatch, mlp_dims, mlp_forward
 
-from evo.trainers.gradient import torch_capability
+from voxtaichi.portable import torch_capability
 from golden import GOLDEN, GOLDEN_LEARNING, GRIDS, dispatched_features, evaluate_all
 
 ROOT = Path(__file__).resolve().parents[1]

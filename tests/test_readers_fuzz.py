@@ -41,7 +41,6 @@ import pyarrow.parquet as pq
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from evo import store
 from evo.coopt import driver as coopt_driver, records as rec
 from evo.coopt.algorithms import CooptConfig, make_optimizer
 from evo.landscape import paper_files, records

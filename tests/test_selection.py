@@ -1,7 +1,6 @@
 """Selection rules on hand-made pools, and against a literal object-by-object transcription."""
 
 import math
-import random
 
 import numpy as np
 import pytest

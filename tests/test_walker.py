@@ -6,7 +6,7 @@ import torch
 
 import voxtaichi
 from conftest import DATA
-from voxtaichi.tasks import walker
+from voxtaichi.tasks import Episodes, arrays, walker
 
 UNSTABLE = np.load(DATA / "oracle_unstable.npz")   # self-collides: unstable at env step 34
 
@@ -44,15 +44,15 @@ def test_episodes_on_numpy_and_torch_agree_bit_for_bit():
     steps = start + np.cumsum(rng.normal(0, 0.05, (6, 3, 16, 2)), axis=0)
     completed = np.ones((6, 3), bool)
     completed[3, 1] = False                       # robot 1 unstable at step 3
-    a, b = walker.Episodes(start, n_points), walker.Episodes(torch.from_numpy(start), n_points)
+    a, b = Episodes(walker.WALKER, start, n_points), Episodes(walker.WALKER, torch.from_numpy(start), n_points)
     for k in range(6):
         ra, live_a, end_a = a.step(steps[k], completed[k])
         rb, live_b, end_b = b.step(torch.from_numpy(steps[k]), completed[k])
         np.testing.assert_array_equal(ra, rb.numpy())
         assert live_a.tolist() == live_b.tolist() and end_a.tolist() == end_b.tolist()
         if k % 2:
-            a.end_control_step(live_a)
-            b.end_control_step(live_b)
+            a.end_control_step(live_a, walker.CONTROL_PENALTY)
+            b.end_control_step(live_b, walker.CONTROL_PENALTY)
     np.testing.assert_array_equal(a.fitness, b.fitness.numpy())
     assert a.live.tolist() == [True, False, True] and a.env_steps.tolist() == [6, 4, 6]
     obs = walker.observation(torch.from_numpy(start), torch.from_numpy(steps[0]), n_points, 34)
@@ -62,4 +62,4 @@ def test_episodes_on_numpy_and_torch_agree_bit_for_bit():
 
 def test_namespace_refuses_other_arrays():
     with pytest.raises(TypeError, match="NumPy array or a torch tensor"):
-        walker.namespace([[0.0, 0.0]])
+        arrays.namespace([[0.0, 0.0]])

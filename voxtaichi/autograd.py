@@ -1,4 +1,4 @@
-"""PyTorch bridge to the differentiable simulator: Walker-v0 episodes whose fitness backpropagates.
+"""PyTorch bridge to the differentiable simulator: a task's episodes whose fitness backpropagates.
 
 `ControlStep` is a `torch.autograd.Function` for one control step of a `DiffSimulator`:
 (state, action) -> (positions after each env step, end state). Its forward runs the fast

@@ -13,6 +13,8 @@ Everything here is built from IEEE-754 operations that are correctly rounded by 
 and that NumPy never fuses or reorders: elementwise `+ - * /`, `rint`, `ldexp`, comparisons.
 Their results are therefore bit-identical on any IEEE-754 machine and any NumPy build
 (x86-64 with or without AVX-512, ARM), whatever kernels NumPy dispatches.
+
+What is not portable says which kernels it ran on: ``torch_capability``.
 """
 
 from __future__ import annotations
@@ -71,3 +73,11 @@ def batched_matvec(matrices_t: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     for j in range(1, matrices_t.shape[0]):
         total += matrices_t[j] * vectors[:, j, None]     # in place: one temporary per term
     return total
+
+
+def torch_capability() -> str:
+    """The CPU kernels torch dispatches to here ('DEFAULT', 'AVX2', 'AVX512', ...). Gradient
+    training rounds differently on each (docs/landscape.md), so its records name them."""
+    import torch
+
+    return torch.backends.cpu.get_cpu_capability()

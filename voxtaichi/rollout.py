@@ -137,10 +137,10 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
 
     Returns:
         dict: positions [N, T+1, P, 2] (P = points of the full grid, 16 for 3x3; EvoGym point
-        order, NaN for absent points and after
-        termination), rewards [N, T] (the task's, without the per-control-step penalty; NaN
-        after termination), done_at int [N] (-1 if none), fitness [N] (rewards minus 0.05 per
-        control step executed), env_steps int [N].
+        order, NaN for absent points and after termination), rewards [N, T] (the task's,
+        without the per-control-step penalty; NaN after termination), done_at int [N] (-1 if
+        none), fitness [N] (rewards minus Walker-v0's control penalty, 0.05, per control step
+        executed), env_steps int [N].
     """
     arr = _bodies_array(bodies)
     actions = np.asarray(actions, dtype=np.float64)
@@ -179,8 +179,9 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
             grid must be the MLP's input width (34 for 3x3, as Walker-v0's).
 
     Returns:
-        dict: fitness [N], env_steps int [N], com [N, 101, 2] (COM after each control step,
-        NaN after termination).
+        dict: fitness [N], env_steps int [N], com [N, n_ctrl + 1, 2] (COM at the start and after
+        each of the n_ctrl = max_env_steps / action_repeat control steps, 101 for Walker-v0's
+        defaults; NaN after termination).
 
     Raises:
         ValueError: weights of the wrong shape, or a task whose observation width is not the

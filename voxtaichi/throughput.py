@@ -6,7 +6,7 @@ size and precision, the Taichi CPU threads used, the first call's time (compilat
 Taichi's offline cache) and the process's peak memory; then the per-core ratio to EvoGym's
 recorded 540-720 env steps/s on one core (`benchmarks/bench_evogym.py` measures EvoGym itself
 where it installs). Compile time is excluded from the throughput (a one-control-step warm-up
-run compiles first). Run: `python -m benchmarks.bench_sim [--threads 1]` or `python cli.py bench`.
+run compiles first). Run: `python cli.py bench` or `python -m benchmarks.bench_sim [--threads 1]`.
 """
 
 from __future__ import annotations

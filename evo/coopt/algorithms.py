@@ -53,6 +53,7 @@ from evo.population import (BODY, BRAIN, INITIAL, NO_CELL, NO_PARENT, RANDOM, Po
 from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import (coopt_select, map_elites_cell, map_elites_select,
                            n_map_elites_cells, selected_mask)
+from voxtaichi.mlp import mlp_dims
 from voxtaichi.morphology import (bodies_from_ids, count_materials, enumerate_viable, is_viable,
                                   neighbours)
 from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES  # plain names: Taichi is not started
@@ -209,7 +210,7 @@ class CooptConfig:
     @property
     def n_params(self) -> int:
         """Controller length (0 for morph-only)."""
-        return mlp.mlp_dims(self.grid).n_params if self.evolves_brain else 0
+        return mlp_dims(self.grid).n_params if self.evolves_brain else 0
 
     @property
     def n_cells(self) -> int:
@@ -368,9 +369,9 @@ class CoOptimizer(Optimizer):
     after this selection), ``n_incumbents`` (leading pool members that were parents or
     elites) and ``best_fitness`` (the champion's).
 
-    Subclasses define ``_pool_selection(pool, n_incumbents)`` (the survivors, in the order of
-    the next population, and the selected mask) and may set cells (``_with_cells``) and
-    ``body_age_zero``.
+    Subclasses define ``select`` (the selection rule, on arrays, which the analyses also use to
+    replay a recorded selection with other fitness values) and may set cells (``_with_cells``)
+    and ``body_age_zero``.
 
     Args:
         config: the invocation's configuration (its algorithm's spec names the subclass).
@@ -378,6 +379,7 @@ class CoOptimizer(Optimizer):
 
     body_age_zero = False  # body mutants start at age 0 (MIP)
     archive = False  # the population is an archive of cells (MAP-Elites)
+    n_cells = 0  # its cells
 
     def __init__(self, config: CooptConfig):
         self.config = config
@@ -439,6 +441,21 @@ class CoOptimizer(Optimizer):
 
     def _pool_selection(self, pool: Population, n_incumbents: int
                         ) -> tuple[np.ndarray, np.ndarray]:
+        """The survivors (pool indices, in the next population's order) and the selected mask."""
+        survivors = self.select(pool.fitness, pool.age, pool.cell, n_keep=self.config.pop_size,
+                                n_incumbents=n_incumbents, n_cells=self.n_cells)
+        return survivors, selected_mask(survivors, len(pool))
+
+    @staticmethod
+    def select(fitness, age, cell, *, n_keep: int, n_incumbents: int, n_cells: int) -> np.ndarray:
+        """The pool members kept (indices, in the next population's order).
+
+        Args:
+            fitness, age, cell: the pool's, in pool order (incumbents first).
+            n_keep: survivors of a population of fixed size.
+            n_incumbents: leading pool members that were parents or elites.
+            n_cells: archive cells (an archive's rule).
+        """
         raise NotImplementedError
 
 
@@ -449,9 +466,9 @@ class AgeFitnessPareto(CoOptimizer):
     ``coopt_select(fitness, age, pop_size)`` of the pool, kept in that order.
     """
 
-    def _pool_selection(self, pool, n_incumbents):
-        survivors = coopt_select(pool.fitness, pool.age, self.config.pop_size)
-        return survivors, selected_mask(survivors, len(pool))
+    @staticmethod
+    def select(fitness, age, cell, *, n_keep, n_incumbents, n_cells):
+        return coopt_select(fitness, age, n_keep)
 
 
 class MIP(AgeFitnessPareto):
@@ -482,9 +499,10 @@ class MapElites(CoOptimizer):
     def _with_cells(self, individuals):
         return individuals.replace(cell=self.cells(individuals.body_id))
 
-    def _pool_selection(self, pool, n_incumbents):
-        occupant = map_elites_select(pool.cell, pool.fitness, self.n_cells, n_incumbents)
-        return occupant[occupant >= 0], selected_mask(occupant, len(pool))
+    @staticmethod
+    def select(fitness, age, cell, *, n_keep, n_incumbents, n_cells):
+        occupant = map_elites_select(cell, fitness, n_cells, n_incumbents)
+        return occupant[occupant >= 0]
 
 
 # --- the algorithms -----------------------------------------------------------------------------
@@ -503,6 +521,9 @@ class AlgorithmSpec:
         p_body: the body-mutation probability it fixes (1: body mutants only, 0: brain
             mutants only), or None (free, default ``P_BODY``).
         fixed_body: evolves controllers for one given body (needs ``--morphology``).
+        label: its name in figures and sentences.
+        summary: one line on what it is (its command's help).
+        color: its colour in every figure (Okabe-Ito, as the authors' plots).
     """
 
     name: str
@@ -513,6 +534,15 @@ class AlgorithmSpec:
     fitness: str = SIMULATED
     p_body: float | None = None
     fixed_body: bool = False
+    label: str = ""
+    color: str = "0.4"
+    summary: str = ""
+
+    @property
+    def co_optimizes(self) -> bool:
+        """Whether it evolves bodies and brains together (not one of the two treatments): its
+        observed fitness updates the landscape, and the analyses compare it with the treatments."""
+        return self.fitness == SIMULATED and not self.fixed_body and self.p_body is None
 
     @property
     def evolves_brain(self) -> bool:
@@ -527,13 +557,33 @@ class AlgorithmSpec:
 
 
 ALGORITHMS = {s.name: s for s in [
-    AlgorithmSpec("afpo", AgeFitnessPareto, 20, 10_000, 100),
-    AlgorithmSpec("mip", MIP, 20, 10_000, 100),
-    AlgorithmSpec("map-elites", MapElites, 20, 10_000, 100),
-    AlgorithmSpec("morph-only", AgeFitnessPareto, 10, 1_000, 100, fitness=LANDSCAPE, p_body=1.0),
-    AlgorithmSpec("control-only", AgeFitnessPareto, 10, 10_000, 10, p_body=0.0, fixed_body=True),
+    AlgorithmSpec("afpo", AgeFitnessPareto, 20, 10_000, 100, label="AFPO", color="#0072B2",
+                  summary="Age-fitness Pareto optimisation of bodies and brains (the authors' "
+                          "co-optimization rule)."),
+    AlgorithmSpec("mip", MIP, 20, 10_000, 100, label="MIP", color="#D55E00",
+                  summary="Morphological innovation protection: AFPO in which a body mutant "
+                          "starts at age 0."),
+    AlgorithmSpec("map-elites", MapElites, 20, 10_000, 100, label="MAP-Elites", color="#009E73",
+                  summary="MAP-Elites over (actuator voxels, passive voxels): 28 cells on 3x3."),
+    AlgorithmSpec("morph-only", AgeFitnessPareto, 10, 1_000, 100, fitness=LANDSCAPE, p_body=1.0,
+                  label="morphology-only", color="#CC79A7"),
+    AlgorithmSpec("control-only", AgeFitnessPareto, 10, 10_000, 10, p_body=0.0, fixed_body=True,
+                  label="control-only", color="#E69F00"),
 ]}
 """Every co-optimization algorithm by name, in the paper's order."""
+
+PRESENTATION_ORDER = ("afpo", "map-elites", "mip", "morph-only", "control-only")
+"""The order in which the analyses, tables and figures present the algorithms."""
+assert set(PRESENTATION_ORDER) == set(ALGORITHMS)
+
+
+def presented(which=lambda spec: True) -> tuple[str, ...]:
+    """The algorithms whose spec satisfies ``which``, in the analyses' order."""
+    return tuple(name for name in PRESENTATION_ORDER if which(ALGORITHMS[name]))
+
+
+CO_OPTIMIZERS = presented(lambda spec: spec.co_optimizes)
+"""The co-optimizers proper (afpo, map-elites, mip), in the analyses' order."""
 
 
 def algorithm_spec(name: str) -> AlgorithmSpec:

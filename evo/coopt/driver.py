@@ -42,7 +42,7 @@ from evo.progress import default_log, format_duration
 from evo.rng import PACKED_LEN
 from evo.rundir import Cost, seconds_at
 from evo.store import locking
-from evo.trainers.gradient import torch_capability
+from voxtaichi.portable import torch_capability
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
 EXECUTORS = ("local", "ray")
@@ -121,7 +121,7 @@ def _manifest(config: CooptConfig, source, out_dir=None) -> dict:
                 "evaluator_version": source.version(),
                 "n_params": config.n_params, "n_cells": config.n_cells}
     manifest.update(pool_columns=list(rec.pool_columns(manifest)), complete=False)
-    if config.learning is not None and config.learning.method == "grad":
+    if config.learning is not None and config.learning.spec.gradient:
         manifest["torch_capability"] = torch_capability()
     if isinstance(source, LandscapeFitness):
         # relative to the records, so that a committed study names no machine's paths

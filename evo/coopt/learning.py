@@ -32,13 +32,14 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from evo.population import MUTATIONS
+from evo.trainers import LEARNING_METHODS, TrainerSpec
 from evo.trainers.afpo import AFPOConfig
 from evo.trainers.es import ESConfig
 
 if TYPE_CHECKING:
     from evo.trainers.gradient import GradConfig
 
-METHODS = ("es", "afpo", "grad")
+METHODS = tuple(LEARNING_METHODS)
 INHERITANCE = ("lamarckian", "baldwinian")
 LEARN_ON = ("body", "brain", "random")
 DEFAULT_LEARN_ON = ("body", "random")
@@ -88,7 +89,7 @@ class Learning:
             raise LearningConfigError(f"--learn-on takes one or more of {', '.join(LEARN_ON)}, "
                                       f"got {','.join(self.learn_on) or 'nothing'}")
         object.__setattr__(self, "learn_on", learn_on)
-        if self.pop_size < 2 or (self.method == "es" and self.pop_size % 2):
+        if self.pop_size < 2 or (self.spec.even_pop and self.pop_size % 2):
             raise LearningConfigError(f"--learning-pop must be >= 2 (and even for es), got {self.pop_size}")
         if not self.lr > 0:
             raise LearningConfigError(f"--learning-lr must be > 0, got {self.lr}")
@@ -104,11 +105,14 @@ class Learning:
         return cls(method.strip(), k, **options)
 
     @property
+    def spec(self) -> TrainerSpec:
+        """The trainer that learns."""
+        return LEARNING_METHODS[self.method]
+
+    @property
     def trainer(self) -> ESConfig | AFPOConfig:
         """The ES or AFPO trainer's settings (their defaults but population and length)."""
-        if self.method == "afpo":
-            return AFPOConfig(pop_size=self.pop_size, generations=self.steps)
-        return ESConfig(pop_size=self.pop_size, generations=self.steps)
+        return self.spec.configure(self.pop_size, self.steps)
 
     def gradient(self, precision: str) -> "GradConfig":
         """The gradient's settings (``GradConfig``'s defaults, the paper's 500-step episode,
@@ -122,7 +126,7 @@ class Learning:
         """Episodes one learner's training costs beyond its own evaluation: ES, its samples
         and centres; AFPO, its populations; the gradient, K training episodes and one
         evaluation of the best."""
-        if self.method == "grad":
+        if self.spec.gradient:
             return self.steps + 1
         return self.trainer.episodes_per_morphology
 
@@ -139,7 +143,7 @@ class Learning:
 
     def to_dict(self) -> dict:
         """The manifest's ``learning`` entry."""
-        settings = {"lr": float(self.lr)} if self.method == "grad" else {"pop_size": int(self.pop_size)}
+        settings = {"lr": float(self.lr)} if self.spec.gradient else {"pop_size": int(self.pop_size)}
         return {"method": self.method, "steps": int(self.steps), "inheritance": self.inheritance,
                 "learn_on": list(self.learn_on), **settings}
 
@@ -189,7 +193,7 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
     n = len(body_ids)
     if n == 0:
         return Learned(np.zeros(0), np.zeros((0, weights.shape[1])), 0)
-    if learning.method == "grad":
+    if learning.spec.gradient:
         return _learn_by_gradient(learning, grid, seed, body_ids, weights, fitness, evaluate, precision)
     trainer = learning.trainer.make(grid)
     state = trainer.init(body_ids, seed, centers=weights, keys=np.asarray(keys, np.int64))

@@ -31,10 +31,10 @@ from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_sec
 from evo.executors import make_executor
 from evo.landscape import records
 from evo.landscape.id_lists import check_viable
-from evo.landscape.records import load_landscape  # re-exported: the sweep's reader
 from evo.mlp import grid_name, init_weights
 from evo.progress import default_log, format_duration
 from evo.rundir import Cost, seconds_at
+from evo.trainers import SWEEP_TRAINERS
 from evo.trainers.afpo import AFPOConfig, train_controllers
 from evo.trainers.es import ESConfig
 from voxtaichi.morphology import bodies_from_ids, count_materials, enumerate_viable
@@ -42,11 +42,10 @@ from voxtaichi.physics.constants import SUBSTEPS
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
 __all__ = ["SweepConfig", "SweepConfigError", "SweepCost", "SweepSummary", "calibrate",
-           "estimate_cost", "load_landscape", "run_sweep", "select_ids", "train_batch"]
+           "estimate_cost", "run_sweep", "select_ids", "train_batch"]
 
 LAYOUT_FIELDS = ("batch_size", "chunk_size")  # config fields that never change results
 CHECKPOINT_SECONDS = 300.0  # default work between a batch's trainer checkpoints
-TRAINERS = ("afpo-paper", "pgpe")
 
 
 class SweepConfigError(ValueError):
@@ -115,18 +114,15 @@ class SweepConfig:
             if not (count >= 1 and 0 <= index < count):
                 raise ValueError(f"--shard I/N needs 0 <= I < N, got {index}/{count}")
             object.__setattr__(self, "shard", (index, count))
-        if self.trainer not in TRAINERS:
-            raise ValueError(f"unknown trainer {self.trainer!r}; choose one of {', '.join(TRAINERS)}")
+        if self.trainer not in SWEEP_TRAINERS:
+            raise ValueError(f"unknown trainer {self.trainer!r}; choose one of {', '.join(SWEEP_TRAINERS)}")
         _ = self.trainer_config  # validates the trainer's fields
 
     @property
     def trainer_config(self) -> AFPOConfig | ESConfig:
         """The controller trainer's settings for this sweep."""
-        if self.trainer == "pgpe":
-            return ESConfig(pop_size=self.pop_size, generations=self.generations,
-                            stdev_init=self.sigma)
-        return AFPOConfig(pop_size=self.pop_size, generations=self.generations, sigma=self.sigma,
-                          n_newcomers=self.n_newcomers)
+        return SWEEP_TRAINERS[self.trainer].configure(self.pop_size, self.generations,
+                                                       sigma=self.sigma, n_newcomers=self.n_newcomers)
 
     def to_dict(self) -> dict:
         """JSON-ready fields (ids as a list)."""

@@ -45,6 +45,7 @@ from evo.optimizer import Candidates, Optimizer, OptimizerState
 from evo.population import read_only
 from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import sweep_domination_counts, sweep_order, sweep_select
+from voxtaichi.mlp import HIDDEN_DIM, mlp_dims
 from voxtaichi.morphology import bodies_from_ids
 
 TRAINER_NAME = "afpo-paper"
@@ -69,7 +70,7 @@ class AFPOConfig:
     generations: int = 300
     sigma: float = 0.1
     n_newcomers: int = 1
-    hidden_dim: int = mlp.HIDDEN_DIM
+    hidden_dim: int = HIDDEN_DIM
 
     def __post_init__(self):
         if self.pop_size < 1 or self.generations < 1 or self.n_newcomers < 0:
@@ -178,7 +179,7 @@ class AFPO(Optimizer):
         self.grid = mlp.grid_shape(grid)
         self.config = config
         self.n_threads = max(1, n_threads or min(os.cpu_count() or 1, 16))
-        self.dims = mlp.mlp_dims(self.grid, config.hidden_dim)
+        self.dims = mlp_dims(self.grid, config.hidden_dim)
 
     def init(self, morphology_ids, seed: int, bodies=None, centers=None, keys=None) -> AFPOState:
         """Starts one run per morphology.

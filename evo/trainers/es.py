@@ -26,6 +26,7 @@ from evo.optimizer import Candidates, Optimizer
 from evo.population import read_only
 from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.trainers.afpo import TrainerState, morphology_rng
+from voxtaichi.mlp import HIDDEN_DIM, mlp_dims
 from voxtaichi.morphology import bodies_from_ids
 
 TRAINER_NAME = "pgpe"
@@ -55,7 +56,7 @@ class ESConfig:
     max_speed: float = 0.15
     stdev_lr: float = 0.1
     stdev_max_change: float = 0.2
-    hidden_dim: int = mlp.HIDDEN_DIM
+    hidden_dim: int = HIDDEN_DIM
 
     def __post_init__(self):
         if self.pop_size < 2 or self.pop_size % 2 or self.generations < 1:
@@ -150,7 +151,7 @@ class PGPE(Optimizer):
     def __init__(self, grid, config: ESConfig = ESConfig()):
         self.grid = mlp.grid_shape(grid)
         self.config = config
-        self.dims = mlp.mlp_dims(self.grid, config.hidden_dim)
+        self.dims = mlp_dims(self.grid, config.hidden_dim)
 
     def init(self, morphology_ids, seed: int, bodies=None, centers=None, keys=None) -> ESState:
         """Starts one search per body, centred on an nn.Linear-initialised controller.

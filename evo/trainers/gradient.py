@@ -18,10 +18,11 @@ import numpy as np
 
 from evo import mlp
 from evo.trainers.afpo import AFPOConfig, morphology_rng, train_controllers
+from voxtaichi.mlp import HIDDEN_DIM, MLPDims, mlp_dims
 from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 from voxtaichi.tasks import walker
+from voxtaichi.tasks.walker import ACTION_REPEAT
 
-ACTION_REPEAT = walker.ACTION_REPEAT
 EXPLODING_NORM = 1e6    # gradient norms beyond this mean chaotic dynamics (docs/gradients.md,
                         # "Why: exploding gradients"): the clipped step is little better than noise
 
@@ -49,7 +50,7 @@ class GradConfig:
     clip_norm: float = 1.0
     open_loop: bool = False
     truncate: int = 0
-    hidden_dim: int = mlp.HIDDEN_DIM
+    hidden_dim: int = HIDDEN_DIM
     init_scale: float = 1.0
     precision: str = "f64"
 
@@ -91,15 +92,7 @@ class GradResult:
                 for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
 
 
-def torch_capability() -> str:
-    """The CPU kernels torch dispatches to here ('DEFAULT', 'AVX2', 'AVX512', ...). Gradient
-    training rounds differently on each (docs/landscape.md), so its records name them."""
-    import torch
-
-    return torch.backends.cpu.get_cpu_capability()
-
-
-def mlp_policy(weights, dims: mlp.MLPDims, actuator_cells: np.ndarray):
+def mlp_policy(weights, dims: MLPDims, actuator_cells: np.ndarray):
     """A batched torch policy: robot i runs the MLP with flat weights[i] (the `evo.mlp`
     module, vmapped), and its per-cell outputs are gathered into actuator order."""
     import torch
@@ -252,7 +245,7 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
         raise ValueError(f"need bodies (M, R, C) and M morphology ids, got {bodies.shape} and {len(ids)}")
     sim = _diff_simulator(bodies, config.precision)
     n_ctrl = config.horizon // ACTION_REPEAT
-    dims = mlp.mlp_dims(bodies.shape[1:], config.hidden_dim)
+    dims = mlp_dims(bodies.shape[1:], config.hidden_dim)
     n_params = n_ctrl * sim.n_actions if config.open_loop else dims.n_params
     rngs = [morphology_rng(seed, i) for i in ids]
     if init_params is None:

@@ -87,6 +87,12 @@ def rigid_chain(bodies: Bodies, n_robots: int, n_points: int, n_steps: int):
     return src, last
 
 
+def contact_capacity(max_points: int) -> int:
+    """Contacts one robot may record in a substep: four per point, the ratio of the 64 that 3x3
+    bodies (16 points) always had, and never fewer than 64."""
+    return max(64, 4 * max_points)
+
+
 @ti.data_oriented
 class DiffSimulator:
     """Differentiable EvoGym physics for a padded batch of robots on one terrain, one segment
@@ -102,14 +108,18 @@ class DiffSimulator:
             for `Simulator`.
         precision: "f64" or "f32"; arch: Taichi arch name.
         env_steps: env steps per segment.
-        max_contacts: most contacts one robot may have in one substep (more raise an error).
+        max_contacts: most contacts one robot may have in one substep (more raise an error;
+            default ``contact_capacity(max_points)``).
         terrain: the world's fixed voxels (default: Walker-v0's flat ground); `set_terrain`
             changes it.
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
                  precision: str = "f64", arch: str = "cpu", *, env_steps: int,
-                 max_actions: int = 9, max_contacts: int = 64, terrain: Terrain = FLAT):
+                 max_actions: int | None = None, max_contacts: int | None = None,
+                 terrain: Terrain = FLAT):
+        max_actions = max_voxels if max_actions is None else max_actions
+        max_contacts = contact_capacity(max_points) if max_contacts is None else max_contacts
         self.fast = Simulator(n_robots, max_points, max_springs, max_voxels, precision=precision,
                               arch=arch, max_steps_per_call=env_steps, max_actions=max_actions,
                               terrain=terrain)

@@ -41,7 +41,7 @@ class Simulator:
         arch: Taichi arch name: "cpu" (default), "cuda", "vulkan", "metal".
         max_steps_per_call: most env steps one `step` call may run and record (in one kernel
             launch, or on SPIR-V archs one launch per env step: `runtime.env_steps_per_kernel`).
-        max_actions: most actuators per robot.
+        max_actions: most actuators per robot (default: every voxel one).
         block_dim: robots per block of the kernel's parallel loop on GPUs (default 64); Taichi's
             CPU runtime ignores it (see `cpu_spread`).
         terrain: the world's fixed voxels (default: Walker-v0's flat ground); `set_terrain`
@@ -50,7 +50,9 @@ class Simulator:
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
                  precision: str = "f64", arch: str = "cpu", max_steps_per_call: int = 1,
-                 max_actions: int = 9, block_dim: int | None = None, terrain: Terrain = FLAT):
+                 max_actions: int | None = None, block_dim: int | None = None,
+                 terrain: Terrain = FLAT):
+        max_actions = max_voxels if max_actions is None else max_actions
         if max_actions > max_voxels:
             raise ValueError(f"max_actions ({max_actions}) exceeds max_voxels ({max_voxels})")
         self.generation = runtime.ensure(arch, precision)

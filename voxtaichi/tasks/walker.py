@@ -22,8 +22,7 @@ import numpy as np
 from voxtaichi.bodies import grid_capacity
 from voxtaichi.physics.constants import VOXEL_SIZE
 from voxtaichi.tasks import base
-from voxtaichi.tasks.arrays import (  # noqa: F401  (re-exported)
-    _NUMPY, center_of_mass, namespace, reported, row_mean)
+from voxtaichi.tasks.arrays import _NUMPY, center_of_mass, namespace, reported, row_mean
 from voxtaichi.tasks.base import StepOutcome
 from voxtaichi.terrain import FLAT, Terrain
 
@@ -120,17 +119,6 @@ class Walker:
 
 
 WALKER = Walker()
-
-
-class Episodes(base.Episodes):
-    """Walker-v0 episodes: `voxtaichi.tasks.Episodes` of `WALKER` (same arguments, less the
-    task), with the paper's control penalty as default."""
-
-    def __init__(self, positions, n_points: np.ndarray):
-        super().__init__(WALKER, positions, n_points)
-
-    def end_control_step(self, in_control: np.ndarray, penalty: float = CONTROL_PENALTY):
-        super().end_control_step(in_control, penalty)
 
 
 # ---------------------------------------------------------------------- summaries
