@@ -33,8 +33,8 @@ from gymnasium.vector.utils import batch_space
 
 from voxtaichi.morphology import parse_body, validate_body
 from voxtaichi.physics import constants as c
-from voxtaichi.tasks import Task, walker
-from voxtaichi.tasks.arrays import center_of_mass, reported
+from voxtaichi.tasks import Episodes, Task, walker
+from voxtaichi.tasks.arrays import reported
 from voxtaichi.tasks.walker import WALKER
 
 ENV_ID = "voxtaichi/Walker-v0"
@@ -55,9 +55,9 @@ def as_body(body) -> np.ndarray:
 class _TaskBatch:
     """Episodes of a task for a batch of robots in one Simulator (shared by both envs).
 
-    Holds the simulator (on the task's terrain), each robot's centre of mass, the task's carry
-    and the initial state; `step` returns the task's reward and termination exactly as
-    `voxtaichi.rollout.run_episodes` computes them.
+    Holds the simulator (on the task's terrain), its initial state and the episodes' tally
+    (`voxtaichi.tasks.Episodes`, as `voxtaichi.rollout.run_episodes` keeps it), so `step`
+    returns the task's reward and termination exactly as the evaluators compute them.
     """
 
     def __init__(self, bodies: list[np.ndarray], precision: str, arch: str, task: Task):
@@ -76,16 +76,14 @@ class _TaskBatch:
         self.max_actuators = int(self.n_actuators.max())
         self.obs_dim = task.observation_dim(dims[0])   # the grid's padding: 34 for 3x3
         self._initial = self.sim.get_state()
-        self.com = center_of_mass(self.sim.stored()[0], self.n_points)
-        self._initial_com = self.com.copy()
-        self.carry = task.start(self._initial_com.copy())
+        self._start = self.sim.stored()[0].copy()
+        self.episodes = Episodes(task, self._start.copy(), self.n_points)
 
     def reset(self, mask: np.ndarray | None = None):
         """Restore every robot (mask None) or those where `mask` is true to the start."""
-        start = self.task.start(self._initial_com.copy())
         if mask is None:
             self.sim.reset()
-            self.com, self.carry = self._initial_com.copy(), start
+            self.episodes = Episodes(self.task, self._start.copy(), self.n_points)
             return
         mask = np.asarray(mask, dtype=bool)
         if not mask.any():
@@ -94,9 +92,7 @@ class _TaskBatch:
         for name, value in state.items():
             value[:len(mask)][mask] = self._initial[name][:len(mask)][mask]
         self.sim.set_state(state)
-        self.com[mask] = self._initial_com[mask]
-        if self.carry is not None:
-            self.carry[mask] = start[mask]
+        self.episodes.restart(mask, self._start)
 
     def observe(self, obs_dim: int | None = None) -> np.ndarray:
         """The task's observations float64 [N, obs_dim] (default width: the grid's padding)."""
@@ -119,10 +115,8 @@ class _TaskBatch:
         self.sim.set_actions(actions)
         after = self.sim.step(1)[:, 0]
         unstable = self.sim.status_and_time()[0] == UNSTABLE
-        com_after = center_of_mass(after, self.n_points)
-        outcome = self.task.step(self.com, com_after, unstable, self.carry)
-        self.com, self.carry = com_after, outcome.carry
-        return outcome.reward, outcome.terminated, dict(unstable=unstable, **outcome.info)
+        reward, _, terminated = self.episodes.step(after, ~unstable)
+        return reward, terminated, dict(unstable=unstable, **self.episodes.info)
 
 
 def _check_actions(actions, shape: tuple[int, ...]) -> np.ndarray:

@@ -80,6 +80,7 @@ class Episodes:
         fitness: float64 [N] rewards so far minus the control penalties.
         live: bool [N] (NumPy) robots whose episode has not terminated.
         env_steps: int64 [N] (NumPy) env steps each robot has taken.
+        info: the task's step info of the last step (its ``StepOutcome.info``).
     """
 
     def __init__(self, task: Task, positions, n_points: np.ndarray):
@@ -92,6 +93,21 @@ class Episodes:
         self.fitness = self.ops.zeros(len(self.n_points), positions, np.float64)
         self.live = np.ones(len(self.n_points), dtype=bool)
         self.env_steps = np.zeros(len(self.n_points), dtype=np.int64)
+        self.info: dict = {}
+
+    def restart(self, mask: np.ndarray, positions: np.ndarray) -> None:
+        """Start the robots where ``mask`` is true over from ``positions`` float [N, P, 2] (their
+        rows), as a new tally of them would (NumPy arrays: the Gymnasium envs' resets)."""
+        mask = np.asarray(mask, dtype=bool)
+        fresh = Episodes(self.task, positions, self.n_points)
+        self.positions = np.where(mask[:, None, None], fresh.positions, self.positions)
+        self.com = np.where(mask[:, None], fresh.com, self.com)
+        if self.carry is not None:
+            self.carry = np.where(mask.reshape((-1,) + (1,) * (self.carry.ndim - 1)),
+                                  fresh.carry, self.carry)
+        self.fitness = np.where(mask, 0.0, self.fitness)
+        self.live |= mask
+        self.env_steps[mask] = 0
 
     def step(self, new_positions, completed: np.ndarray):
         """Tally one env step of every live robot.
@@ -112,7 +128,7 @@ class Episodes:
                               new_positions, self.positions)
         com_after = center_of_mass(positions, self.n_points)
         outcome = self.task.step(self.com, com_after, ~completed, self.carry)
-        reward = outcome.reward
+        reward, self.info = outcome.reward, outcome.info
         live = ops.asarray(alive, reward)
         self.fitness = ops.where(live, self.fitness + reward, self.fitness)
         self.positions = ops.where(live[:, None, None], positions, self.positions)
