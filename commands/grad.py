@@ -104,7 +104,8 @@ def grad_compare(morphology: list[int] = typer.Option(..., metavar="ID", help="m
 
     from evo.trainers.afpo import AFPOConfig
     from analysis.grad_summary import plot_compare
-    from evo.trainers.gradient import compare, save_compare
+    from evo import store
+    from evo.grad_compare import compare
     from voxtaichi.morphology import bodies_from_ids
 
     def log(kind, m):
@@ -127,7 +128,9 @@ def grad_compare(morphology: list[int] = typer.Option(..., metavar="ID", help="m
         typer.echo(f"id {row['morphology_id']}: AFPO {row['afpo_best']:.4f}, gradient {row['grad_best']:.4f} "
                    f"(re-evaluated {row['grad_best_reevaluated']:.4f}; {row['afpo']['env_steps'][-1]:,} / "
                    f"{row['grad']['env_steps'][-1]:,} env steps)")
-    path = save_compare(report, out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "compare.json"
+    store.write_json_atomic(path, report)
     plot_compare(report, out / "compare.png")
     typer.echo(f"wrote {path} and {out / 'compare.png'}")
 

@@ -8,9 +8,10 @@ import torch
 import voxtaichi
 from conftest import DATA
 from evo import mlp
+from evo.grad_compare import compare
 from evo.trainers.afpo import AFPOConfig
-from evo.trainers.gradient import (GradConfig, clip_per_body, compare, exploding, mlp_policy,
-                          open_loop_policy)
+from evo.trainers.gradient import (GradConfig, clip_per_body, exploding, mlp_policy,
+                                   open_loop_policy)
 from voxtaichi import autograd
 from voxtaichi.bodies import compile_bodies
 from voxtaichi.mlp import mlp_dims

@@ -1,11 +1,9 @@
-"""Gradient-based controller training through the differentiable simulator, and its comparison
-with the paper's evolutionary trainer (AFPO) at an equal number of simulated env steps.
+"""Gradient-based controller training through the differentiable simulator.
 
 `train_gradient` trains one controller per body (the paper's MLP, or an open-loop action
 sequence) with Adam on the episode's fitness, backpropagated through the physics
-(`voxtaichi.autograd`). `compare` runs it and `evo.trainers.afpo.train_controllers` on the same bodies,
-counts the env steps each simulates and returns both best-so-far fitness curves
-(`analysis.grad_summary.plot_compare` draws them).
+(`voxtaichi.autograd`: a gradient trainer's evaluator is the differentiable episode, so it
+holds its simulator as the evaluators do). Its comparison with AFPO is `evo.grad_compare`.
 """
 
 from __future__ import annotations
@@ -17,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from evo import mlp
-from evo.trainers.afpo import AFPOConfig, morphology_rng, train_controllers
+from evo.trainers.afpo import morphology_rng
 from voxtaichi.mlp import HIDDEN_DIM, MLPDims, mlp_dims
 from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 from voxtaichi.tasks import walker
@@ -286,90 +284,3 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
     return GradResult(morphology_ids=ids, fitness=fitness[:n_done], env_steps=env_steps[:n_done],
                       grad_norm=grad_norm[:n_done], best_fitness=best_fitness, best_params=best_params,
                       seconds=time.perf_counter() - start)
-
-
-def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig = AFPOConfig(pop_size=8, generations=5),
-            grad: GradConfig = GradConfig(), max_iterations: int | None = None,
-            callback: Callable[[str, dict], None] | None = None) -> dict:
-    """Gradient training against AFPO on the same bodies with the same simulated env steps.
-
-    Both optimise the fitness of episodes of `grad.horizon` env steps (500: the paper's).
-    AFPO runs first (the paper's trainer, `evo.trainers.afpo.train_controllers` with
-    `voxtaichi.evaluate_mlp`); every episode's env steps are counted per body. Gradient training
-    then runs until every body has simulated at least as many env steps (`grad.iterations` is
-    ignored), or for `max_iterations` (default: 4 x AFPO's episodes; episodes that end early,
-    unstable, make a body's budget take more iterations); each body's curve is cut at its AFPO
-    budget. Both
-    curves are best-so-far fitness against cumulative env steps. The best gradient controller
-    of each body is re-evaluated with `voxtaichi.evaluate_mlp` (MLP) or
-    `voxtaichi.rollout_open_loop` (open loop), the evaluators AFPO's fitness comes from.
-
-    Returns:
-        A JSON-serialisable dict: config (grad.iterations: the gradient iterations run; and the
-        cap, max_iterations), per body (morphology_id, body, afpo and grad curves
-        as {env_steps, best_fitness}, final best fitness of both, the re-evaluated gradient
-        fitness, seconds of both).
-    """
-    import voxtaichi
-
-    bodies = np.asarray(bodies)
-    ids = np.asarray(morphology_ids, np.int64).reshape(-1)
-    n_bodies = len(ids)
-    afpo_steps, afpo_best = [], []
-
-    def counting(batch, weights, **kw):
-        out = voxtaichi.evaluate_mlp(batch, weights, max_env_steps=grad.horizon, **kw)
-        afpo_steps.append(np.asarray(out["env_steps"]).reshape(n_bodies, -1).sum(axis=1))
-        return out
-
-    def afpo_log(metrics):
-        afpo_best.append(metrics["best_fitness"])
-        if callback is not None:
-            callback("afpo", metrics)
-
-    start = time.perf_counter()
-    train_controllers(bodies, ids, counting, seed=seed, config=afpo, precision=grad.precision, callback=afpo_log)
-    afpo_seconds = time.perf_counter() - start
-    afpo_steps = np.cumsum(afpo_steps, axis=0)          # (generations, M)
-    afpo_best = np.stack(afpo_best)
-    budget = afpo_steps[-1]
-    cap = max_iterations or 4 * afpo.episodes_per_morphology
-    result = train_gradient(bodies, ids, seed=seed, config=dataclasses.replace(grad, iterations=cap),
-                            env_step_budget=budget,
-                            callback=None if callback is None else (lambda m: callback("grad", m)))
-    grad_steps = np.cumsum(result.env_steps, axis=0)
-    grad_best = np.maximum.accumulate(result.fitness, axis=0)
-    if grad.open_loop:
-        recheck = voxtaichi.rollout_open_loop(bodies, open_loop_cell_actions(bodies, result.best_params, grad.horizon),
-                                              max_env_steps=grad.horizon, precision=grad.precision)["fitness"]
-    else:
-        recheck = voxtaichi.evaluate_mlp(bodies, result.best_params, precision=grad.precision,
-                                         max_env_steps=grad.horizon)["fitness"]
-    rows = []
-    for m in range(n_bodies):
-        keep = grad_steps[:, m] <= budget[m]
-        keep[0] = True
-        rows.append(dict(
-            morphology_id=int(ids[m]), body=bodies[m].tolist(),
-            afpo=dict(env_steps=afpo_steps[:, m].tolist(), best_fitness=afpo_best[:, m].tolist()),
-            grad=dict(env_steps=grad_steps[keep, m].tolist(), best_fitness=grad_best[keep, m].tolist(),
-                      fitness=result.fitness[keep, m].tolist(), grad_norm=result.grad_norm[keep, m].tolist()),
-            afpo_best=float(afpo_best[-1, m]), grad_best=float(grad_best[keep, m][-1]),
-            grad_best_reevaluated=float(recheck[m])))
-    ran = dataclasses.replace(grad, iterations=len(result.fitness))      # the iterations run
-    return dict(config=dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(ran),
-                            max_iterations=cap),
-                afpo_seconds=afpo_seconds, grad_seconds=result.seconds, bodies=rows)
-
-
-def save_compare(report: dict, out_dir):
-    """Write `compare.json` into out_dir; returns its path (`analysis.grad_summary.plot_compare`
-    draws it)."""
-    import json
-    from pathlib import Path
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "compare.json"
-    path.write_text(json.dumps(report, indent=1))
-    return path
