@@ -78,121 +78,158 @@ class CompiledBody:
         return self.voxel_sides[self.voxel_rigid].reshape(-1).astype(np.int32)
 
 
-def compile_body(body, min_actuators: int = 3) -> CompiledBody:
-    """Build EvoGym's points and springs for `body` placed in Walker-v0 at cell (1, 1).
+ROBOT_START = (c.ROBOT_CELL_X, c.ROBOT_CELL_Y)  # Walker-v0's: the robot's bottom-left cell
+
+
+@dataclass(frozen=True)
+class _Topology:
+    """A grid's points and springs before placement: EvoGym's creation order, points as lattice
+    corners (column, row counted from the top), springs as [a, b, rest length, stiffness]."""
+
+    grid: np.ndarray
+    lattice: list            # (col, row) of each point
+    springs: list            # [a, b, rest, k], side springs then the two diagonals per voxel
+    corner: dict             # (r, col) -> [tl, tr, br, bl] point indices
+    side: dict               # (r, col) -> [top, right, bottom, left] spring indices
+    cells: list              # (r, col) of each voxel, row-major
+    surface: np.ndarray      # bool [V, 4]
+
+
+def compile_body(body, min_actuators: int = 3, start: tuple[int, int] = ROBOT_START) -> CompiledBody:
+    """Build EvoGym's points and springs for `body` with its bottom-left cell at `start`.
 
     Args:
         body: int [R, C] material grid (row 0 on top).
         min_actuators: viability threshold passed to validation.
+        start: the world cell (x, y) of the body's bottom-left voxel (Walker-v0's (1, 1) by
+            default; a task's start cell).
 
     Raises:
         InvalidBodyError: the body breaks a viability rule.
     """
     grid = validate_body(body, min_actuators=min_actuators)
+    topology = _share_corners_and_sides(grid)
+    _add_materials(topology)
+    _orient_surface(topology)
+    springs = np.array(topology.springs, dtype=object)
+    cells = topology.cells
+    actuators = [v for v, cell in enumerate(cells) if grid[cell] in (H_ACT, V_ACT)]
+    return CompiledBody(
+        body=grid,
+        positions=_place(topology, start),
+        spring_ends=springs[:, :2].astype(np.int32),
+        rest_lengths=springs[:, 2].astype(np.float64),
+        stiffness=springs[:, 3].astype(np.float64),
+        voxel_corners=np.array([topology.corner[cell] for cell in cells], dtype=np.int32),
+        voxel_sides=np.array([topology.side[cell] for cell in cells], dtype=np.int32),
+        voxel_surface=topology.surface,
+        voxel_cells=np.array(cells, dtype=np.int32).reshape(-1, 2),
+        voxel_rigid=np.array([grid[cell] == RIGID for cell in cells], dtype=bool),
+        actuator_voxels=np.array(actuators, dtype=np.int32),
+        spring_actuators=_actuated_springs(topology, actuators),
+    )
+
+
+def _share_corners_and_sides(grid: np.ndarray) -> _Topology:
+    """Points and side springs in EvoGym's order: voxels row-major, each sharing the corners
+    and sides of the connected neighbours above and to its left (diagonal neighbours share a
+    corner only through a connected orthogonal one)."""
     n_rows, n_cols = grid.shape
     filled = grid != 0
-    cs = c.VOXEL_SIZE
-    x0, y0 = c.ROBOT_CELL_X * cs, c.ROBOT_CELL_Y * cs
-    y_top = y0 + n_rows * cs
 
     def linked(r, col, dr, dc):
         rr, cc = r + dr, col + dc
         return 0 <= rr < n_rows and 0 <= cc < n_cols and filled[r, col] and filled[rr, cc]
 
-    points: list[tuple[float, float]] = []
-    springs: list[list] = []          # [a, b, rest, k]
-    corner = {}                       # (r, col) -> [tl, tr, br, bl]
-    side = {}                         # (r, col) -> [top, right, bottom, left]
+    lattice, springs, corner, side = [], [], {}, {}
 
     def new_point(r, col):
-        points.append((x0 + col * cs, y_top - r * cs))
-        return len(points) - 1
+        lattice.append((col, r))
+        return len(lattice) - 1
 
     def new_spring(a, b):
-        springs.append([a, b, abs(cs), c.K_RIGID_SIDE])
+        springs.append([a, b, abs(c.VOXEL_SIZE), c.K_RIGID_SIDE])
         return len(springs) - 1
 
-    for r in range(n_rows):
-        for col in range(n_cols):
-            if not filled[r, col]:
-                continue
-            up, left = linked(r, col, -1, 0), linked(r, col, 0, -1)
-            right = linked(r, col, 0, 1)
-            # a diagonal cell shares a corner only through a connected orthogonal neighbour
-            up_left = (up and linked(r - 1, col, 0, -1)) or (left and linked(r, col - 1, -1, 0))
-            up_right = (up and linked(r - 1, col, 0, 1)) or (right and linked(r, col + 1, -1, 0))
-            tl = tr = None
-            if up:
-                tl, tr = corner[r - 1, col][BL], corner[r - 1, col][BR]
-            if left:
-                tl = corner[r, col - 1][TR]
-            if up_left:
-                tl = corner[r - 1, col - 1][BR]
-            if up_right:
-                tr = corner[r - 1, col + 1][BL]
-            tl = new_point(r, col) if tl is None else tl
-            tr = new_point(r, col + 1) if tr is None else tr
-            bl = corner[r, col - 1][BR] if left else new_point(r + 1, col)
-            br = new_point(r + 1, col + 1)
-            corner[r, col] = [tl, tr, br, bl]
-            top = side[r - 1, col][BOTTOM] if up else new_spring(tl, tr)
-            bottom = new_spring(bl, br)
-            lft = side[r, col - 1][RIGHT] if left else new_spring(tl, bl)
-            rgt = new_spring(tr, br)
-            side[r, col] = [top, rgt, bottom, lft]
-
-    diag = math.sqrt(cs * cs + cs * cs)
-    for r in range(n_rows):
-        for col in range(n_cols):
-            if not filled[r, col]:
-                continue
-            material = grid[r, col]
-            if material == RIGID:
-                k_diag = c.K_RIGID_DIAG
-            else:
-                k_side = c.K_SOFT_SIDE if material == SOFT else c.K_ACT_SIDE
-                k_diag = c.K_SOFT_DIAG if material == SOFT else c.K_ACT_DIAG
-                for s in side[r, col]:
-                    springs[s][3] = k_side
-            tl, tr, br, bl = corner[r, col]
-            springs.append([tr, bl, diag, k_diag])
-            springs.append([tl, br, diag, k_diag])
-
     cells = [(r, col) for r in range(n_rows) for col in range(n_cols) if filled[r, col]]
+    for r, col in cells:
+        up, left = linked(r, col, -1, 0), linked(r, col, 0, -1)
+        right = linked(r, col, 0, 1)
+        up_left = (up and linked(r - 1, col, 0, -1)) or (left and linked(r, col - 1, -1, 0))
+        up_right = (up and linked(r - 1, col, 0, 1)) or (right and linked(r, col + 1, -1, 0))
+        tl = tr = None
+        if up:
+            tl, tr = corner[r - 1, col][BL], corner[r - 1, col][BR]
+        if left:
+            tl = corner[r, col - 1][TR]
+        if up_left:
+            tl = corner[r - 1, col - 1][BR]
+        if up_right:
+            tr = corner[r - 1, col + 1][BL]
+        tl = new_point(r, col) if tl is None else tl
+        tr = new_point(r, col + 1) if tr is None else tr
+        bl = corner[r, col - 1][BR] if left else new_point(r + 1, col)
+        br = new_point(r + 1, col + 1)
+        corner[r, col] = [tl, tr, br, bl]
+        top = side[r - 1, col][BOTTOM] if up else new_spring(tl, tr)
+        bottom = new_spring(bl, br)
+        lft = side[r, col - 1][RIGHT] if left else new_spring(tl, bl)
+        rgt = new_spring(tr, br)
+        side[r, col] = [top, rgt, bottom, lft]
     surface = np.array([[not linked(r, col, -1, 0), not linked(r, col, 0, 1),
                          not linked(r, col, 1, 0), not linked(r, col, 0, -1)]
                         for r, col in cells], dtype=bool).reshape(-1, 4)
-    for v, cell in enumerate(cells):
-        # outward orientation: surface bottom sides run BR->BL, surface left sides BL->TL
+    return _Topology(grid, lattice, springs, corner, side, cells, surface)
+
+
+def _add_materials(topology: _Topology) -> None:
+    """Each voxel's material: its sides' stiffness (rigid keeps the default) and its two
+    diagonal springs, voxel by voxel (EvoGym's order)."""
+    cs = c.VOXEL_SIZE
+    diag = math.sqrt(cs * cs + cs * cs)
+    for cell in topology.cells:
+        material = topology.grid[cell]
+        if material == RIGID:
+            k_diag = c.K_RIGID_DIAG
+        else:
+            k_side = c.K_SOFT_SIDE if material == SOFT else c.K_ACT_SIDE
+            k_diag = c.K_SOFT_DIAG if material == SOFT else c.K_ACT_DIAG
+            for s in topology.side[cell]:
+                topology.springs[s][3] = k_side
+        tl, tr, br, bl = topology.corner[cell]
+        topology.springs.append([tr, bl, diag, k_diag])
+        topology.springs.append([tl, br, diag, k_diag])
+
+
+def _orient_surface(topology: _Topology) -> None:
+    """Outward orientation: surface bottom sides run BR->BL, surface left sides BL->TL."""
+    for v, cell in enumerate(topology.cells):
         for s_idx in (BOTTOM, LEFT):
-            if surface[v, s_idx]:
-                s = side[cell][s_idx]
-                springs[s][0], springs[s][1] = springs[s][1], springs[s][0]
+            if topology.surface[v, s_idx]:
+                spring = topology.springs[topology.side[cell][s_idx]]
+                spring[0], spring[1] = spring[1], spring[0]
 
-    actuators = [v for v, (r, col) in enumerate(cells) if grid[r, col] in (H_ACT, V_ACT)]
-    spring_actuators = np.full((len(springs), 2), -1, dtype=np.int32)
+
+def _actuated_springs(topology: _Topology, actuators: list) -> np.ndarray:
+    """int32 [S, 2]: the actuators driving each spring (a horizontal actuator its top and
+    bottom sides, a vertical one its left and right), -1 for none."""
+    out = np.full((len(topology.springs), 2), -1, dtype=np.int32)
     for a_idx, v in enumerate(actuators):
-        sides = side[cells[v]]
-        driven = (sides[TOP], sides[BOTTOM]) if grid[cells[v]] == H_ACT else (sides[LEFT], sides[RIGHT])
+        cell = topology.cells[v]
+        sides = topology.side[cell]
+        driven = (sides[TOP], sides[BOTTOM]) if topology.grid[cell] == H_ACT else (sides[LEFT], sides[RIGHT])
         for s in driven:
-            slot = 0 if spring_actuators[s, 0] < 0 else 1
-            spring_actuators[s, slot] = a_idx
+            out[s, 0 if out[s, 0] < 0 else 1] = a_idx
+    return out
 
-    springs_arr = np.array(springs, dtype=object)
-    return CompiledBody(
-        body=grid,
-        positions=np.array(points, dtype=np.float64),
-        spring_ends=springs_arr[:, :2].astype(np.int32),
-        rest_lengths=springs_arr[:, 2].astype(np.float64),
-        stiffness=springs_arr[:, 3].astype(np.float64),
-        voxel_corners=np.array([corner[cell] for cell in cells], dtype=np.int32),
-        voxel_sides=np.array([side[cell] for cell in cells], dtype=np.int32),
-        voxel_surface=surface,
-        voxel_cells=np.array(cells, dtype=np.int32).reshape(-1, 2),
-        voxel_rigid=np.array([grid[cell] == RIGID for cell in cells], dtype=bool),
-        actuator_voxels=np.array(actuators, dtype=np.int32),
-        spring_actuators=spring_actuators,
-    )
+
+def _place(topology: _Topology, start: tuple[int, int]) -> np.ndarray:
+    """float64 [P, 2] world positions: the lattice translated so that the bottom-left cell is
+    at `start` (EvoGym's expressions, so that the positions match its bit for bit)."""
+    cs = c.VOXEL_SIZE
+    x0, y0 = start[0] * cs, start[1] * cs
+    y_top = y0 + topology.grid.shape[0] * cs
+    return np.array([(x0 + col * cs, y_top - r * cs) for col, r in topology.lattice], dtype=np.float64)
 
 
 @dataclass(frozen=True)
