@@ -1,12 +1,13 @@
 """evo.trainers.afpo: the ask/tell contract, the paper's generation count, age and selection timing, batch invariance."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
-from evo import selection
-from evo.mlp import body_init_bounds
+from evo.mlp import HIDDEN_DIM, body_init_bounds
 from evo.optimizer import AskTellError
 from evo.rng import unpack_rng
 from evo.trainers.afpo import AFPO, AFPOConfig, train_controllers
@@ -89,7 +90,23 @@ def test_offspring_mutate_only_the_bodys_own_network_and_newcomers_use_its_fan_i
     cands, state = opt.ask(state)
     bounds = np.array([body_init_bounds(b) for b in bodies_from_ids(ids, "3x3")])
     used = bounds > 0
-    assert np.all(np.abs(cands.weights) <= bounds[:, None])
+    # nn.Linear's init on the body's own network (evo.mlp.body_init_bounds): W1 and b1
+    # U(-1/sqrt(fan_in), 1/sqrt(fan_in)) with fan_in = 2 + 2 * points, W2 and b2
+    # U(-1/sqrt(hidden), 1/sqrt(hidden)) on the actuators' outputs, every other weight 0.
+    # 93: 3 voxels in a row, 8 points, 3 actuators; 1462953: 16 points, 7 actuators.
+    for m, (points, actuators) in enumerate([(8, 3), (16, 7)]):
+        fan_in = 2 + 2 * points
+        layers = {1 / math.sqrt(fan_in): HIDDEN_DIM * (fan_in + 1),         # W1 and b1
+                  1 / math.sqrt(HIDDEN_DIM): actuators * (HIDDEN_DIM + 1)}  # W2 and b2
+        values, counts = np.unique(bounds[m][used[m]], return_counts=True)
+        np.testing.assert_allclose(values, sorted(layers), rtol=1e-12)
+        assert [layers[k] for k in sorted(layers)] == counts.tolist()
+        for bound in values:                                  # 20 draws of each layer's weights
+            w = cands.weights[m][:, bounds[m] == bound].reshape(-1)
+            assert -bound <= w.min() < -0.97 * bound and 0.97 * bound < w.max() <= bound
+            assert abs(w.mean()) < 4 * bound / math.sqrt(3 * len(w))           # 4 standard errors
+            assert abs(w.std() / (bound / math.sqrt(3)) - 1) < 0.05          # U(-b, b): std b/sqrt(3)
+            assert stats.kstest(w, stats.uniform(-bound, 2 * bound).cdf).pvalue > 1e-3
     assert np.all(cands.weights[~np.broadcast_to(used[:, None], cands.weights.shape)] == 0)
     state, _ = opt.tell(state, cands, np.arange(40.0).reshape(2, 20))
     cands, state = opt.ask(state)
@@ -125,19 +142,34 @@ def test_initial_population_is_sorted_not_aged_and_ages_grow_after_selection():
 
 
 def test_overflowing_level_is_filled_from_the_morphologys_own_stream():
-    opt = AFPO(GRID, AFPOConfig(pop_size=4, generations=2))
-    state = opt.init(IDS[:2], seed=0)
+    """Population 2, fitness chosen so that generation 3 has three undominated members.
+
+    Generation 0: [3, 2]. 1: the offspring score -100, the newcomer 5: all have age 0, so the
+    two fittest survive, [5, 3], aged to 1. 2: offspring -100, newcomer 0.5 (age 0): 5 and the
+    newcomer are undominated and fill the population, [5, 0.5] with ages [2, 1]. 3: offspring
+    -100, newcomer 0.25 (age 0): 5 (age 2), 0.5 (age 1) and 0.25 (age 0) dominate each other
+    nowhere, a level of 3 for 2 places. Its first member by fitness, 5, survives; one draw
+    r ~ U[0, 1) from the morphology's stream picks member 1 (0.5) when r < log 2 / log 3,
+    else member 2 (0.25)."""
+    opt = AFPO(GRID, AFPOConfig(pop_size=2, generations=4))
+    state = opt.init(IDS, seed=0)
+    n = len(IDS)
+    for fitness, survivors, ages in [([3.0, 2.0], [3.0, 2.0], [0, 0]),
+                                     ([-100.0, -100.0, 5.0], [5.0, 3.0], [1, 1]),
+                                     ([-100.0, -100.0, 0.5], [5.0, 0.5], [2, 1])]:
+        cands, state = opt.ask(state)
+        state, _ = opt.tell(state, cands, np.tile(fitness, (n, 1)))
+        np.testing.assert_array_equal(state.fitness, np.tile(survivors, (n, 1)))
+        np.testing.assert_array_equal(state.age, np.tile(ages, (n, 1)))
     cands, state = opt.ask(state)
-    state, _ = opt.tell(state, cands, np.zeros((2, 4)) + [[0.0], [1.0]])
-    cands, state = opt.ask(state)
-    fitness = np.random.default_rng(1).normal(size=(2, 5))
-    before = state
-    state, _ = opt.tell(state, cands, fitness)
-    for m in range(2):  # replay: the same pool and the same stream give the same survivors
-        pool_f = np.concatenate([before.fitness[m], fitness[m]])
-        pool_a = np.concatenate([before.age[m], before.age[m], [0]])
-        keep = selection.sweep_select(pool_f, pool_a, 4, unpack_rng(before.rng_state[m]))
-        np.testing.assert_array_equal(state.fitness[m], pool_f[keep])
+    draws = [unpack_rng(state.rng_state[m]).random() for m in range(n)]   # each body's next draw
+    state, _ = opt.tell(state, cands, np.tile([-100.0, -100.0, 0.25], (n, 1)))
+    second = [0.5 if r < math.log(2) / math.log(3) else 0.25 for r in draws]
+    np.testing.assert_array_equal(state.fitness, np.column_stack([np.full(n, 5.0), second]))
+    ages = [2 if f == 0.5 else 1 for f in second]
+    np.testing.assert_array_equal(state.age, np.column_stack([np.full(n, 3), ages]))
+    assert len(set(second)) == 2        # the bodies' own streams drew differently
+    assert opt.done(state)
 
 
 def test_nan_fitness_is_never_selected_or_best():

@@ -205,21 +205,95 @@ def test_action_repeat_and_penalty_wrappers():
         PaddedObservation(base, obs_dim=10)
 
 
-def test_render_rgb_array():
-    env = gymnasium.make(voxtaichi.gym.ENV_ID, body=REFERENCE, render_mode="rgb_array")
-    env.reset()
-    first = env.render()
-    assert first.shape == (240, 480, 3) and first.dtype == np.uint8
-    for _ in range(10):
-        env.step(env.action_space.low)
-    assert not np.array_equal(env.render(), first)
+# Walker-v0 frames (voxtaichi/render.py, FrameConfig defaults): 480 x 240 pixels, 24 per voxel
+# (0.1 units), the ground's top (y = 0.1) 48 pixels above the bottom, the camera's x at the
+# robot's centre of mass. EvoGym's colours: rigid and the ground's fixed voxels 0.15 grey, soft
+# 0.75 grey, horizontal actuators orange, vertical ones teal-blue (at rest length).
+MATERIAL_RGB = {1: (38, 38, 38), 2: (191, 191, 191), 3: (253, 140, 58), 4: (105, 173, 213)}
+BACKGROUND_RGB, SURFACE_EDGE_RGB = (244, 245, 247), (0, 63, 92)
+GROUND_TOP_ROW = 240 - 48
+
+
+def _voxel_centre_pixels(body, rest, now):
+    """{(r, c): (row, col)}: the frame pixel of each voxel's centre, the mean of its 4 corner
+    points now; a point's lattice corner is its place in the resting body (0.1 apart)."""
+    lattice = np.rint((rest - [rest[:, 0].min(), rest[:, 1].max()]) / 0.1 * [1, -1]).astype(int)
+    camera_x = now[:, 0].mean()
+    pixels = {}
+    for (r, c), material in np.ndenumerate(body):
+        if material:
+            corners = [k for k, (i, j) in enumerate(lattice) if c <= i <= c + 1 and r <= j <= r + 1]
+            assert len(corners) == 4
+            x, y = now[corners].mean(axis=0)
+            pixels[r, c] = (int(GROUND_TOP_ROW - (y - 0.1) * 240), int(240 + (x - camera_x) * 240))
+    return pixels
+
+
+def test_render_draws_the_robot_at_its_voxels_in_its_colours_on_the_ground():
+    other = "1,2,4/3,0,3/3,0,3"                   # rigid, soft, vertical actuator on top
+    frames = {}
+    for text in (REFERENCE, other):
+        env = gymnasium.make(voxtaichi.gym.ENV_ID, body=text, render_mode="rgb_array")
+        env.reset()
+        frame, body, rest = env.render(), env.unwrapped.body, env.unwrapped.positions()
+        assert frame.shape == (240, 480, 3) and frame.dtype == np.uint8
+        centres = _voxel_centre_pixels(body, rest, rest)
+        # at rest on the ground, voxel (r, c) of the 3 x 3 body is centred 12 + 24 c pixels right
+        # of the body's left edge (x 0.1 to 0.4, centre of mass x 0.25: 36 pixels left of the
+        # middle) and 12 + 24 (2 - r) above the ground
+        assert centres == {(r, c): (GROUND_TOP_ROW - 12 - 24 * (2 - r), 240 - 36 + 12 + 24 * c)
+                           for (r, c), m in np.ndenumerate(body) if m}
+        for (r, c), (row, col) in centres.items():
+            assert tuple(frame[row, col]) == MATERIAL_RGB[body[r, c]], (text, r, c)
+        for row, col in [(156, 240), (180, 240)]:  # the empty cells (1, 1) and (2, 1)
+            assert tuple(frame[row, col]) == BACKGROUND_RGB
+        # the ground: fixed voxels for x in [0, 10] (x = 0 is 60 pixels left of the middle),
+        # 24 pixels high under its surface edge; nothing left of x = 0
+        ground = frame[GROUND_TOP_ROW + 2:GROUND_TOP_ROW + 23]
+        assert (ground[:, 182:] == MATERIAL_RGB[1]).all()
+        assert not (ground[:, :178] == MATERIAL_RGB[1]).all(axis=-1).any()
+        assert (frame[GROUND_TOP_ROW, 300:] == SURFACE_EDGE_RGB).all()
+        # no robot colour away from the robot (above the ground, right of it)
+        sky = frame[40:GROUND_TOP_ROW - 2, 300:].reshape(-1, 3)
+        for rgb in (MATERIAL_RGB[3], MATERIAL_RGB[4], MATERIAL_RGB[2]):
+            assert not (sky == rgb).all(axis=1).any()
+        # contracted (the lowest action): horizontal actuators drawn darker than at rest, still orange
+        for _ in range(10):
+            env.step(env.action_space.low)
+        moved = env.render()
+        for (r, c), (row, col) in _voxel_centre_pixels(body, rest, env.unwrapped.positions()).items():
+            if body[r, c] == 3:
+                rgb = moved[row, col].astype(int)
+                assert np.all(rgb <= MATERIAL_RGB[3]), (text, r, c, rgb)
+                assert rgb.sum() < sum(MATERIAL_RGB[3]) - 30, (text, r, c, rgb)
+                assert rgb[0] > rgb[1] > rgb[2]
+        frames[text] = frame
+        env.close()
+    # the two bodies differ at the top row's voxels only (and the rest of the frame is equal
+    # below the overlay text: the same place, the same ground)
+    differ = (frames[REFERENCE] != frames[other]).any(axis=-1)
+    differ[:40] = False
+    rows, cols = np.nonzero(differ)
+    assert rows.min() >= GROUND_TOP_ROW - 72 - 1 and rows.max() <= GROUND_TOP_ROW - 48 + 1
+    assert cols.min() >= 204 - 1 and cols.max() <= 276 + 1
+    assert differ[132, 216] and differ[132, 240] and differ[132, 264]
+
+
+def test_render_modes_and_the_vector_envs_frames():
     plain = gymnasium.make(voxtaichi.gym.ENV_ID, body=REFERENCE)
     plain.reset()
     assert plain.render() is None
-    venv = WalkerVectorEnv(body=REFERENCE, num_envs=2, render_mode="rgb_array")
+    other = "1,2,4/3,0,3/3,0,3"
+    venv = WalkerVectorEnv([REFERENCE, other], render_mode="rgb_array")
     venv.reset()
     frames = venv.render()
-    assert len(frames) == 2 and frames[0].shape == (240, 480, 3)
+    assert len(frames) == 2
+    for text, frame in zip((REFERENCE, other), frames):  # each robot's frame is its own env's
+        env = gymnasium.make(voxtaichi.gym.ENV_ID, body=text, render_mode="rgb_array")
+        env.reset()
+        np.testing.assert_array_equal(frame[40:], env.render()[40:])   # below the overlay text
+        env.close()
+    assert not np.array_equal(frames[0][40:], frames[1][40:])
 
 
 def test_bad_inputs_raise():

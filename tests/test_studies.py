@@ -1,23 +1,85 @@
-"""The committed reproduction studies (studies/GRID/) rerun: `analyze all` on their committed
-records gives exactly the committed analysis numbers (docs/reproduction.md quotes them)."""
+"""Every committed analysis under studies/ rerun: the commands of the study's scripts, on the
+committed records, write exactly the committed JSON numbers (docs/reproduction.md,
+docs/landscape.md, docs/learning.md and the studies' READMEs quote them), and no committed JSON
+file is left that those commands no longer write. Figures are not compared."""
 
 import json
 import math
+import shlex
+import sys
 from pathlib import Path
 
 import pytest
-
-from analysis import report
+from typer.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
-ANALYSED = sorted(p.parents[1] for p in (ROOT / "studies").glob("*/analysis/report.json"))
+sys.path.insert(0, str(ROOT))  # cli.py, the command line the scripts run, is no installed module
+import cli  # noqa: E402
+
+STUDIES = ROOT / "studies"
+NOT_NUMBERS = {"manifest.json", "lock.json"}  # a record directory's manifest; a run's lock
 
 
-def inputs(study: Path) -> tuple[Path, list[Path]]:
-    """The landscape and the co-optimization records the committed analysis was computed from,
-    in its order (``report.json`` names them relative to the repository root)."""
-    named = json.loads((study / "analysis" / "report.json").read_text())["inputs"]
-    return ROOT / named["landscape"], [ROOT / d for d in named["runs"]]
+def committed_analyses() -> dict[str, set[str]]:
+    """The JSON files under studies/ that are analysis outputs, by folder (relative to
+    studies/): every JSON file but those of record directories (landscapes and co-optimization
+    runs, which hold a manifest.json) and run locks."""
+    folders: dict[str, set[str]] = {}
+    for path in STUDIES.rglob("*.json"):
+        if path.name in NOT_NUMBERS or (path.parent / "manifest.json").exists():
+            continue
+        folders.setdefault(path.parent.relative_to(STUDIES).as_posix(), set()).add(path.name)
+    return folders
+
+
+def _glob(pattern: str) -> str:
+    """A shell glob of the scripts, expanded in the shell's (sorted) order, from the root."""
+    return " ".join(p.relative_to(ROOT).as_posix() for p in sorted(ROOT.glob(pattern)))
+
+
+def _runs(dirs: str) -> str:
+    return " ".join(f"--runs {d}" for d in dirs.split())
+
+
+def _study_analysis(grid: str) -> list[str]:
+    """studies/study.sh step 5 for studies/GRID: `analyze all` on the landscape, the
+    co-optimizers' records and the control-only runs of the 5 best bodies of T, in that order
+    (the bodies as `landscape best` lists them, from the committed updated landscape)."""
+    s = f"studies/{grid}"
+    best = CliRunner().invoke(cli.app, shlex.split(
+        f"landscape best --dir {s}/landscape-updated --n 5 --ids-only"))
+    assert best.exit_code == 0, best.output
+    bodies = " ".join(f"{s}/control-only-{b}" for b in best.stdout.split())
+    return [f"analyze all --landscape {s}/landscape {_runs(_glob(f'{s}/coopt-*') + ' ' + bodies)}"]
+
+
+# Each committed analysis folder (relative to studies/) and the commands that wrote it, copied
+# from where the study says (each is given --out last, the folder re-derived into); a callable:
+# commands needing a look at the records first.
+S, T, P = "studies/2x2", "studies/2x2-trainers", "studies/learning-pilot"
+DERIVATIONS = {
+    # studies/study.sh step 5, as studies/2x2/run.sh runs it (report.json, naming the inputs, too)
+    **{p.parent.relative_to(STUDIES).as_posix(): lambda grid=p.parent.parent.name: _study_analysis(grid)
+       for p in sorted(STUDIES.glob("*/analysis/report.json"))},
+    # studies/2x2/learning/run.sh, its last step
+    "2x2/learning/analysis": lambda: [
+        f"analyze learning --landscape {S}/landscape "
+        f"{_runs(f'{S}/coopt-afpo {S}/coopt-mip ' + _glob(f'{S}/learning/*-runs-*'))}"],
+    # studies/learning-pilot/README.md
+    "learning-pilot/analysis-learning": [
+        f"analyze learning --landscape {S}/landscape --runs {P}/afpo --runs {P}/afpo-es-1 "
+        f"--runs {P}/afpo-es-3 --runs {P}/afpo-grad-3-runs-0-1 --runs {P}/afpo-grad-3-runs-2-3"],
+    # docs/reproduction.md (the 2x3 probe)
+    "2x3/probe-analysis": ["analyze ranking --landscape studies/2x3/landscape-probe-20gen"],
+    # studies/2x2-trainers/run.sh
+    "2x2-trainers/trainers": [
+        f'analyze compare --a {T}/landscape --b {T}/landscape-pgpe --labels "paper AFPO,PGPE" '
+        f'--name pgpe-vs-afpo',
+        f'analyze compare --a {T}/landscape-v1 --b {T}/landscape --labels "trainer v1,paper AFPO (v2)" '
+        f'--name afpo-v2-vs-v1',
+        f'analyze compare --a {T}/landscape --b {T}/landscape-seed1-top --common '
+        f'--labels "paper AFPO seed 0,paper AFPO seed 1" --name afpo-seed1-vs-seed0-top'],
+}
 
 
 # Analysis numbers may differ in the last bits between CPUs: scipy's BCa bootstrap sums with
@@ -52,14 +114,29 @@ def test_number_comparison_is_tight():
         assert_same_numbers({"a": 3}, {"a": 3.0000001})
 
 
-@pytest.mark.skipif(not ANALYSED, reason="no analysed study is committed")
-@pytest.mark.parametrize("study", ANALYSED, ids=[p.name for p in ANALYSED])
-def test_analyze_all_reproduces_the_committed_numbers(study, tmp_path):
-    landscape, runs = inputs(study)
-    results, skipped, _ = report.analyze("all", landscape, runs, tmp_path,
-                                         cache_dir=tmp_path / "cache")
-    assert not skipped, skipped
-    for result in results:
-        name = f"{result.name}.json"
-        committed = json.loads((study / "analysis" / name).read_text())
-        assert_same_numbers(json.loads((tmp_path / name).read_text()), committed, name)
+def test_every_committed_analysis_has_its_derivation():
+    """A committed analysis folder without its commands here is never rerun: fail instead."""
+    assert set(committed_analyses()) == set(DERIVATIONS)
+
+
+def _derive(folder: str, out: Path) -> None:
+    commands = DERIVATIONS[folder]
+    for command in commands() if callable(commands) else commands:
+        args = shlex.split(command) + ["--out", str(out)]
+        result = CliRunner().invoke(cli.app, args)
+        assert result.exit_code == 0, (command, result.output, result.exception)
+
+
+@pytest.mark.parametrize("folder", sorted(DERIVATIONS))
+def test_the_studys_commands_reproduce_every_committed_number(folder, tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)                  # the scripts' relative paths, as report.json names them
+    monkeypatch.setenv("VOXTAICHI_CACHE", str(tmp_path / "cache"))   # the morphology graphs
+    out = tmp_path / "out"
+    _derive(folder, out)
+    committed = STUDIES / folder
+    written = {p.name for p in out.glob("*.json")}
+    # a committed file the commands no longer write (or a new one never committed) fails here
+    assert committed_analyses()[folder] == written
+    for name in sorted(written):
+        assert_same_numbers(json.loads((out / name).read_text()),
+                            json.loads((committed / name).read_text()), f"{folder}/{name}")
