@@ -6,10 +6,12 @@ the commands live in commands/, one module per command group.
 
 from __future__ import annotations
 
+import sys
+
 import typer
 
 from commands import analyze, coopt, grad, landscape, simulator, status, sweep
-from commands.common import TYPER
+from commands.common import TYPER, click_errors
 
 app = typer.Typer(add_completion=False, **TYPER,
                   help="EvoGym-faithful soft-robot simulation, the landscape sweep and gradient "
@@ -25,5 +27,29 @@ app.add_typer(grad.app, name="grad")
 app.add_typer(analyze.app, name="analyze")
 app.add_typer(coopt.app, name="coopt")
 
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs the app and returns its exit code; a usage error (an unknown command or option, a
+    value out of range or of the wrong type) is one line, as every other bad input."""
+    command = typer.main.get_command(app)
+    try:
+        return command.main(args=argv, prog_name="cli.py", standalone_mode=False) or 0
+    except click_errors.NoArgsIsHelpError as err:   # a group without its command: its help
+        err.show()
+        return err.exit_code
+    except click_errors.UsageError as err:
+        where = f"{err.ctx.command_path}: " if err.ctx is not None else ""
+        hint = f" ({err.ctx.command_path} --help)" if err.ctx is not None else ""
+        typer.secho(f"error: {where}{err.format_message()}{hint}", fg=typer.colors.RED, err=True)
+        return err.exit_code
+    except click_errors.ClickException as err:
+        err.show()
+        return err.exit_code
+    except typer.Abort:
+        typer.echo("Aborted!", err=True)
+        return 1
+
+
 if __name__ == "__main__":
-    app()
+    sys.exit(main())

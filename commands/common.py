@@ -15,6 +15,11 @@ import typer
 from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES
 
 # Plain help: paragraphs re-wrapped to the terminal, no type placeholders such as <bool>.
+try:  # the click that typer runs on: its own copy since typer 0.2x, click itself before
+    from typer._click import exceptions as click_errors
+except ImportError:  # pragma: no cover - older typer
+    from click import exceptions as click_errors
+
 TYPER = dict(no_args_is_help=True, rich_markup_mode=None)
 
 Precision = enum.Enum("Precision", {name: name for name in PRECISION_NAMES}, type=str)
@@ -71,6 +76,11 @@ def checkpoint_seconds_option():
 
 RAY_NOTE = ("a Ray instance started here listens and connects on 127.0.0.1 only; see "
             "docs/cluster.md before exposing a cluster")
+
+
+def grid_option():
+    return typer.Option("3x3", help="body grid RxC, R and C from 1 to 3 with at least 3 cells (the "
+                        "paper's 3x3; 2x2 or 2x3 for runs of minutes to hours)")
 
 
 def address_option():

@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from commands.common import (RAY_NOTE, Arch, Precision, address_option, arch_option,
-                             checkpoint_seconds_option, fail, long_run,
+                             checkpoint_seconds_option, fail, grid_option, long_run,
                              note, precision_option, user_errors)
 from evo.coopt.algorithms import ALGORITHMS  # names and defaults (no Taichi, no torch)
 
@@ -38,7 +38,7 @@ def _pop_option(algorithm: str):
 
 
 _RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --runs")
-_GRID = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3")
+_GRID = grid_option()
 _SEED = typer.Option(0, help="run r draws from the seed sequence (seed, r)")
 _OUT = typer.Option(None, help="records directory (default runs/coopt-ALGORITHM)")
 _EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over "

@@ -248,12 +248,19 @@ def draw(body: Optional[list[str]] = typer.Option(None, metavar="BODY", help="a 
             grids.append(parse_body(text, min_actuators=0))
             names.append(str(morphology_id(grids[-1])))
         if ids:
+            import numpy as np
+
+            from evo.landscape.id_lists import check_viable
+
             shape = parse_grid(grid)
-            for token in ids.split(","):
-                if not token.strip().isdigit():
-                    raise ValueError(f"invalid morphology id {token.strip()!r} in --ids")
+            tokens = [token.strip() for token in ids.split(",")]
+            bad = next((token for token in tokens if not token.isdigit()), None)
+            if bad is not None:
+                raise ValueError(f"invalid morphology id {bad!r} in --ids")
+            check_viable(np.array([int(t) for t in tokens], np.int64), f"{shape[0]}x{shape[1]}")
+            for token in tokens:
                 grids.append(body_from_id(int(token), shape))
-                names.append(token.strip())
+                names.append(token)
         if landscape is not None:
             from evo.landscape.records import best_morphologies
             best = best_morphologies(landscape, top)

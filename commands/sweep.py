@@ -9,13 +9,13 @@ from typing import Optional
 import typer
 
 from commands.common import (RAY_NOTE, Arch, Precision, address_option, arch_option,
-                             checkpoint_seconds_option, fail, ids_from_file, long_run,
-                             note, precision_option, user_errors)
+                             checkpoint_seconds_option, fail, grid_option, ids_from_file,
+                             long_run, note, precision_option, user_errors)
 
 Executor = enum.Enum("Executor", {name: name for name in ("local", "ray")}, type=str)
 
 
-def sweep(grid: str = typer.Option("3x3", help="body grid: 2x2, 2x3, 3x2 or 3x3"),
+def sweep(grid: str = grid_option(),
           trainer: str = typer.Option("afpo-paper", help="controller trainer: afpo-paper (the "
                                       "paper's AFPO) or pgpe (evotorch's PGPE, same budget)"),
           generations: int = typer.Option(300, min=1, help="trainer generations per morphology, "

@@ -36,6 +36,20 @@ def parse_grid(text: str) -> tuple[int, int]:
     return grid
 
 
+def design_grid(grid, min_actuators: int = 3) -> tuple[int, int]:
+    """A grid that bodies are searched on: `grid_shape`, and at least one viable body (as many
+    cells as the actuators viability needs).
+
+    Raises:
+        ValueError: if the grid is malformed, out of range or holds no viable body.
+    """
+    n_rows, n_cols = grid_shape(grid)
+    if n_rows * n_cols < min_actuators:
+        raise ValueError(f"grid {n_rows}x{n_cols} holds no viable body: a body needs at least "
+                         f"{min_actuators} actuator voxels, so at least {min_actuators} cells")
+    return n_rows, n_cols
+
+
 def grid_shape(grid) -> tuple[int, int]:
     """Normalises a grid given as "RxC" text or an (R, C) pair to (R, C), so every API accepts both.
 

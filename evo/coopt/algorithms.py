@@ -54,7 +54,7 @@ from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import (coopt_select, map_elites_cell, map_elites_select,
                            n_map_elites_cells, selected_mask)
 from voxtaichi.mlp import mlp_dims
-from voxtaichi.morphology import (bodies_from_ids, count_materials, enumerate_viable, is_viable,
+from voxtaichi.morphology import (bodies_from_ids, design_grid, count_materials, enumerate_viable, is_viable,
                                   neighbours)
 from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES  # plain names: Taichi is not started
 
@@ -122,7 +122,7 @@ class CooptConfig:
         put = functools.partial(object.__setattr__, self)
         spec = algorithm_spec(self.algorithm)
         try:
-            put("grid", mlp.grid_name(self.grid))
+            put("grid", mlp.grid_name(design_grid(self.grid)))
         except ValueError as e:
             _fail(f"--grid: {e}")
         put("pop_size", spec.pop_size if self.pop_size is None else int(self.pop_size))

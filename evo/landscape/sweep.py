@@ -37,7 +37,7 @@ from evo.rundir import Cost, seconds_at
 from evo.trainers import SWEEP_TRAINERS
 from evo.trainers.afpo import AFPOConfig, train_controllers
 from evo.trainers.es import ESConfig
-from voxtaichi.morphology import bodies_from_ids, count_materials, enumerate_viable
+from voxtaichi.morphology import bodies_from_ids, count_materials, design_grid, enumerate_viable
 from voxtaichi.physics.constants import SUBSTEPS
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
@@ -99,7 +99,7 @@ class SweepConfig:
     shard: tuple[int, int] | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "grid", grid_name(self.grid))
+        object.__setattr__(self, "grid", grid_name(design_grid(self.grid)))
         if self.ids is not None:
             unique = np.unique(np.asarray(self.ids, np.int64))
             object.__setattr__(self, "ids", tuple(int(i) for i in unique))
