@@ -29,8 +29,9 @@ def _analyze_command(name: str, help_text: str):
             fail(str(err))
         if name == "all":
             results, skipped, report = result
-            for r in results:
-                typer.echo(f"{r.name}: {', '.join(p.name for p in r.figures)}")
+            for r in results:                   # each finding's sentence, as the report has it
+                typer.echo(f"{r.name}: {r.summary}")
+                typer.echo(f"  ({out / (r.name + '.json')}; {', '.join(p.name for p in r.figures)})")
             for n, reason in skipped.items():
                 typer.echo(f"{n}: not run ({reason})")
             typer.echo(f"wrote {report}")

@@ -33,16 +33,17 @@ def grad_train(morphology: list[int] = typer.Option(..., metavar="ID", help="mor
                truncate: int = typer.Option(0, min=0, help="backprop window in control steps (0: all)"),
                seed: int = typer.Option(0), precision: Precision = precision_option(),
                init_gait: bool = typer.Option(False, help="open loop: start from each body's best travelling wave"),
-               out: Optional[Path] = typer.Option(None, help="write the training log (JSON) here")):
+               out: Path = typer.Option(Path("runs/grad-train.json"), help="the training log "
+                                        "(JSON: per iteration each body's fitness and gradient "
+                                        "norm, the best controllers)")):
     """Train controllers by gradient ascent through the physics.
 
     Adam on each body's episode fitness, backpropagated through the physics; prints the
     fitness of every iteration.
     """
-    import json
-
     import numpy as np
 
+    from evo import store
     from evo.trainers.gradient import EXPLODING_NORM, exploding, gait_start, train_gradient
     from voxtaichi.morphology import bodies_from_ids
 
@@ -73,9 +74,9 @@ def grad_train(morphology: list[int] = typer.Option(..., metavar="ID", help="mor
     except user_errors() as err:
         fail(str(err))
     typer.echo(f"best fitness {_numbers(result.best_fitness)}")
-    if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result.to_dict()))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    store.write_json_atomic(out, result.to_dict())
+    typer.echo(f"wrote {out}")
 
 
 @app.command("compare")

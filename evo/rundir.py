@@ -117,6 +117,6 @@ def best_text(values) -> str:
     return f"{np.nanmax(values):.4f}" if np.isfinite(values).any() else "nan"
 
 
-def say_stopped(log: Callable[[str], None], job: str, kept: str) -> None:
-    """The one line a stopped run leaves: what it kept and how to go on."""
-    log(f"{job} stopped: {kept}; rerun the same command to resume from there (identical records)")
+def say_stopped(log: Callable[[str], None], job: str, kept: str, resumes: str = "from there") -> None:
+    """The one line a stopped run leaves: what it kept and where the same command resumes."""
+    log(f"{job} stopped: {kept}; rerun the same command to resume {resumes} (identical records)")

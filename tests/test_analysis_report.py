@@ -455,6 +455,18 @@ def test_cli_analyze(study, tmp_path):
     assert "updated" in update.stdout and (tmp_path / "u" / "manifest.json").exists()
 
 
+def test_cli_analyze_all_prints_each_findings_sentence(study, tmp_path):
+    root, land, _, _, _, _ = study
+    result = _cli("analyze", "all", "--landscape", str(land), "--out", str(tmp_path), cache=root / "cache")
+    assert result.returncode == 0, result.stderr
+    written = sorted(p.stem for p in tmp_path.glob("*.json") if p.stem != "report")
+    assert len(written) >= 3, written
+    for name in written:
+        (line,) = [line for line in result.stdout.splitlines() if line.startswith(f"{name}: ")]
+        sentence = line[len(name) + 2:]
+        assert len(sentence.split()) >= 6 and ".png" not in sentence, line
+
+
 def test_analysis_imports_without_taichi():
     code = ("import sys, analysis.report, analysis.coopt_stats, analysis.landscape_stats, analysis.inputs; "
             "assert 'taichi' not in sys.modules, 'analysis imported taichi'")

@@ -153,6 +153,8 @@ def test_ctrl_c_stops_a_run_and_says_how_to_resume(tmp_path, job):
         (last,) = _numbers(r"coopt afpo stopped: generations 0..{n} of every run stored", err)
         # (a stop between a chunk and its checkpoint leaves one more chunk, recomputed on resume)
         assert rec.stored_generations(out) in (last + 1, last + 2), err
+        (resume,) = _numbers(r"rerun the same command to resume from generation {n}", err)
+        assert resume == last + 1, err           # the checkpoint's generation, not the running one
 
 
 def test_help_is_plain_text_listing_the_allowed_values():

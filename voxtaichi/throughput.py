@@ -57,6 +57,7 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
     import voxtaichi
     from voxtaichi.morphology import bodies_from_ids, enumerate_viable
     from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
+    from voxtaichi.tasks.walker import ACTION_REPEAT
 
     rng = np.random.default_rng(seed)
     viable = enumerate_viable((3, 3))
@@ -75,14 +76,17 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
             out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch)
             seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
             steps = int(out["env_steps"].sum())
+            ended = int((out["done_at"] >= 0).sum())   # unstable, or past the goal, before the end
             threads = ti.lang.impl.current_cfg().cpu_max_num_threads if arch == "cpu" else None
             row = dict(precision=precision, n=n, seconds=seconds, cpu_seconds=cpu_seconds,
                        env_steps=steps, steps_per_s=steps / seconds,
                        steps_per_cpu_s=steps / cpu_seconds, threads=threads,
-                       first_call_s=first_call, peak_mb=peak_memory_mb())
+                       first_call_s=first_call, peak_mb=peak_memory_mb(), ended_early=ended)
             rows.append(row)
+            early = (f"; {ended} of {n} episodes ended early, so {steps:,} of "
+                     f"{n * n_control_steps * ACTION_REPEAT:,} env steps ran" if ended else "")
             log(f"{precision}  N={n:>5}  {row['steps_per_s']:>10,.0f} robot-env-steps/s, "
-                f"{row['steps_per_cpu_s']:>8,.0f} per CPU-s  ({steps:,} steps in {seconds:.2f} s, "
+                f"{row['steps_per_cpu_s']:>8,.0f} per CPU-s  ({steps:,} steps in {seconds:.2f} s{early}, "
                 f"threads={threads}, first call {first_call:.1f} s, "
                 f"peak RSS {row['peak_mb']:,.0f} MB)")
     return rows

@@ -637,8 +637,11 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         except KeyboardInterrupt:
             kept = (f"generations 0..{chunk_lo - 1} of every run stored in {out_dir} with a "
                     "checkpoint" if chunk_lo else f"no generation stored yet in {out_dir}")
+            lost = ("" if generation == chunk_lo else
+                    f", its generations {chunk_lo}..{generation - 1} since then are not")
             rundir.say_stopped(log, f"coopt {config.algorithm}",
-                               f"{kept}; generation {generation} was running")
+                               f"{kept}{lost}; generation {generation} was running",
+                               resumes=f"from generation {chunk_lo}")
             raise
         finally:
             bar.close()
