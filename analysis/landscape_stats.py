@@ -10,11 +10,11 @@ import numpy as np
 from analysis import figures, graph as mgraph
 from analysis.landscape import Landscape
 from analysis.result import Result
-from analysis.stats import (MIN_FUNCTIONAL_BODIES, MIN_GROUP_BODIES, MIN_SPEARMAN_BODIES, spearman_to_last,
+from analysis.stats import (MIN_FUNCTIONAL_BODIES, MIN_GROUP_BODIES, MIN_SPEARMAN_BODIES, WALKS_FROM, spearman_to_last,
                             top_fraction_rows)
 
 TOP_FRACTIONS = (1.0, 0.5, 0.05, 0.01)
-NONFUNCTIONAL_BELOW = -4.4  # the paper: fitness below -4.4 is a body that does not locomote
+NONFUNCTIONAL_BELOW = WALKS_FROM  # the paper: fitness below -4.4 is a body that does not locomote
 NEAR_OPTIMAL = 0.7          # min + 0.7 (max - min): the paper's near-optimality threshold
 NEAR_OPTIMAL_LOCAL_MAX = 0.85  # "top 15%" of the fitness range, for local maxima
 

@@ -32,6 +32,8 @@ class Analysis:
         run: (inputs, out_dir) -> Result, writing its figures.
         needs_learning: it compares runs with lifetime learning (``coopt --learning``) with
             runs without; ``analyze all`` leaves it out when no records learn.
+        reads_t: its finding rests on T ranking bodies; on a T that cannot
+            (``analysis.stats.t_support``) it says so in its JSON and its sentence.
     """
 
     name: str
@@ -40,6 +42,7 @@ class Analysis:
     needs_records: bool
     run: Callable[["Inputs", Path], Result]
     needs_learning: bool = False
+    reads_t: bool = False
 
 
 def _function(name: str) -> Callable:
@@ -86,27 +89,27 @@ ANALYSES: dict[str, Analysis] = {a.name: a for a in [
              True, _landscape_update),
     Analysis("champions", "Run champions: near-optimality and local maxima",
              "Run champions against the near-optimal threshold; are they local maxima?",
-             True, _on_records("coopt_stats.champions", "cache_dir")),
+             True, _on_records("coopt_stats.champions", "cache_dir"), reads_t=True),
     Analysis("fitness-change", "Fitness change by body mutation",
              "Mean fitness change of body-mutation offspring, observed and in the landscape.",
-             True, _on_records("coopt_stats.fitness_change")),
+             True, _on_records("coopt_stats.fitness_change"), reads_t=True),
     Analysis("counterfactual", "Counterfactual selection accuracy",
              "Selection accuracy: recorded fates against selection replayed on the landscape.",
-             True, _on_records("coopt_stats.counterfactual")),
+             True, _on_records("coopt_stats.counterfactual"), reads_t=True),
     Analysis("morph-only", "Morphology-only evolution against co-optimization",
              "Morphology-only evolution's champions against the co-optimizers'.",
-             True, _on_records("coopt_stats.morph_only")),
+             True, _on_records("coopt_stats.morph_only"), reads_t=True),
     Analysis("coop-vs-control", "Co-optimization against control-only optimization",
              "The top-5 bodies: co-optimized best against control-only runs; lineages.",
-             True, _on_records("coopt_stats.coop_vs_control")),
+             True, _on_records("coopt_stats.coop_vs_control"), reads_t=True),
     Analysis("learning", "Co-optimization with lifetime learning against without",
              "Per arm (with and without --learning): episodes, body-mutant selection accuracy, "
              "fitness change of body mutants before and after learning against T, champions.",
-             True, _on_records("learning.learning"), needs_learning=True),
+             True, _on_records("learning.learning"), needs_learning=True, reads_t=True),
     Analysis("robustness", "Stored fitness against re-evaluation under round-off perturbations",
              "Champions and T's best bodies re-evaluated under 1e-12 weight perturbations: "
              "robust values, upward bias of the stored ones, ties within the noise.",
-             True, _robustness),
+             True, _robustness, reads_t=True),
 ]}
 ALL_HELP = "Every analysis whose inputs are given, and report.html."
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from analysis.graph import default_cache_dir
 from analysis.inputs import CooptRecords, read_runs
 from analysis.landscape import Landscape, Update, load, true_fitness, write_updated_landscape
 from analysis.result import Result, jsonable
+from analysis.stats import t_support
 
 @dataclass
 class Inputs:
@@ -73,7 +75,12 @@ def run_one(name: str, inputs: Inputs, out_dir) -> Result:
     by the analysis)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    result = registry.analysis(name).run(inputs, out_dir)
+    spec = registry.analysis(name)
+    result = spec.run(inputs, out_dir)
+    unsupported = t_support(inputs.T) if spec.reads_t else None
+    if unsupported is not None:             # the one criterion, said by every analysis of T
+        result = dataclasses.replace(result, numbers={**result.numbers, "t_support": unsupported},
+                                     summary=f"{unsupported['statement']}: {result.summary}")
     result.write_json(out_dir)
     return result
 

@@ -21,6 +21,11 @@ MIN_SPEARMAN_BODIES = 10   # a Spearman curve: 2 bodies give only +-1; below 10 
 MIN_GROUP_BODIES = 10      # a group's quartiles rest on at least 2 or 3 bodies on each side
 MIN_FUNCTIONAL_BODIES = 2 * MIN_GROUP_BODIES  # "actuators do not decide fitness" compares at
 #                            least two groups of functional bodies
+WALKS_FROM = -4.4          # the paper: fitness below -4.4 is a body that does not locomote
+MIN_WALKING_BODIES = MIN_FUNCTIONAL_BODIES  # T ranks bodies only where enough of them walk: the
+#                            rest stand at about -5, their order a matter of round-off, so a
+#                            finding that reads T (selection against it, its champions, its
+#                            top bodies) states nothing on a T with fewer walkers (t_support)
 MIN_CONTROL_RUNS = 5       # a tail probability from a sample sd: at n = 5 the sd's 95% interval
 #                            spans a factor 4.8, at n = 4 already 6.6 and at n = 3 12 (the paper ran 10)
 EXACT_MAX_COST = 5e7       # exact Mann-Whitney while n_small^2 * n_total^2 stays below this
@@ -302,3 +307,20 @@ def predictive_exceed_probability(values, threshold: float) -> dict:
     scale = sd * math.sqrt(1 + 1 / n)
     out.update(p=float(stats.t.sf((threshold - mean) / scale, n - 1)), mean=mean, sd=sd, df=n - 1, scale=scale)
     return out
+
+
+def t_support(T) -> dict | None:
+    """None where T can support a finding; otherwise why not, as every analysis that reads T
+    reports it (in its JSON as ``t_support``, and first in its sentence).
+
+    T supports a finding when at least ``MIN_WALKING_BODIES`` bodies walk (T >= ``WALKS_FROM``).
+    """
+    values = np.asarray(T, np.float64)
+    n_walking = int((values >= WALKS_FROM).sum())
+    if n_walking >= MIN_WALKING_BODIES:
+        return None
+    return {"supported": False, "n_bodies": int(len(values)), "n_walking": n_walking,
+            "walks_from": WALKS_FROM, "min_walking_bodies": MIN_WALKING_BODIES,
+            "statement": f"T cannot support this finding: only {n_walking} of {len(values):,} bodies "
+                         f"walk (T >= {WALKS_FROM}; at least {MIN_WALKING_BODIES} are needed to rank "
+                         "them), so the numbers below rank round-off, not bodies"}

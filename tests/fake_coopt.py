@@ -203,28 +203,30 @@ def _write_landscape(out_dir, grid: str, ids, best, trajectories=None, seed: int
     return out_dir
 
 
-def write_fake_landscape(out_dir, grid: str = "2x2", generations: int = 12, seed: int = 0) -> Path:
+def write_fake_landscape(out_dir, grid: str = "2x2", generations: int = 12, seed: int = 0,
+                         spread: float = 6.0) -> Path:
     """A landscape directory over every viable body of ``grid`` with made-up fitness: a
-    body's value is a random walk over generations that ends at its best_fitness."""
+    body's value is a random walk over generations that ends at its best_fitness, in
+    [-5, -5 + spread) (a small spread: bodies that hardly move, as after a short sweep)."""
     from voxtaichi.morphology import enumerate_viable
 
     rng = np.random.default_rng(seed)
     ids = enumerate_viable(grid)
-    best = np.round(-5 + 6 * rng.beta(1.2, 4, len(ids)), 6)
+    best = np.round(-5 + spread * rng.beta(1.2, 4, len(ids)), 6)
     steps = rng.exponential(1, (len(ids), generations))
     traj = -5 + (best[:, None] + 5) * np.cumsum(steps, 1) / steps.sum(1, keepdims=True)
     return _write_landscape(out_dir, grid, ids, best, traj, seed)
 
 
 def write_fake_study(root, grid: str = "2x2", generations: int = 40, runs: int = 4, seed: int = 0,
-                     control_bodies: int = 2) -> tuple[Path, list[Path]]:
+                     control_bodies: int = 2, spread: float = 6.0) -> tuple[Path, list[Path]]:
     """A fake landscape and records of the three co-optimizers, morph-only on that landscape
     and control-only on its ``control_bodies`` best bodies, each of ``generations``
     generations (the initial one included): (landscape dir, record dirs)."""
     from evo.landscape import records as rec
 
     root = Path(root)
-    land = write_fake_landscape(root / "landscape", grid, seed=seed)
+    land = write_fake_landscape(root / "landscape", grid, seed=seed, spread=spread)
     frame = rec.load_landscape(land, columns=["morphology_id", "best_fitness"])
     ids, values = frame.morphology_id.to_numpy(), frame.best_fitness.to_numpy()
     dirs = [write_fake_records(root / a, a, ids, values, grid, generations, pop=6, runs=runs, seed=seed + k,

@@ -467,6 +467,28 @@ def test_cli_analyze_all_prints_each_findings_sentence(study, tmp_path):
         assert len(sentence.split()) >= 6 and ".png" not in sentence, line
 
 
+def test_analyses_of_t_say_when_t_cannot_support_their_finding(study, tmp_path):
+    from analysis.registry import ANALYSES
+    from analysis.stats import MIN_WALKING_BODIES, WALKS_FROM, t_support
+
+    assert t_support(np.r_[np.full(MIN_WALKING_BODIES, WALKS_FROM), np.full(50, -5.0)]) is None
+    short = t_support(np.r_[np.full(MIN_WALKING_BODIES - 1, WALKS_FROM), np.full(50, -5.0)])
+    assert short["n_walking"] == MIN_WALKING_BODIES - 1 and short["n_bodies"] == 69
+    # a landscape of bodies that hardly move (every T below -4.7), as after the quick-start sweep
+    land, dirs = write_fake_study(tmp_path / "noise", generations=8, runs=3, spread=0.3)
+    for name in ("counterfactual", "fitness-change", "morph-only"):
+        result = report.analyze(name, land, dirs, tmp_path / "out", cache_dir=tmp_path / "cache")
+        numbers = json.loads((tmp_path / "out" / f"{name}.json").read_text())
+        assert ANALYSES[name].reads_t and numbers["t_support"]["supported"] is False, name
+        assert numbers["t_support"]["n_walking"] == 0
+        assert result.summary.startswith("T cannot support this finding: only 0 of 112 bodies walk")
+    # the study's T (most bodies walk) supports them: nothing is added
+    root, land, dirs, _, _, _ = study
+    assert "t_support" not in json.loads((root / "out" / "counterfactual.json").read_text())
+    distribution = report.analyze("distribution", tmp_path / "noise" / "landscape", [], tmp_path / "d")
+    assert "t_support" not in distribution.numbers      # the landscape as swept: no T to rank
+
+
 def test_analysis_imports_without_taichi():
     code = ("import sys, analysis.report, analysis.coopt_stats, analysis.landscape_stats, analysis.inputs; "
             "assert 'taichi' not in sys.modules, 'analysis imported taichi'")
