@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from commands.common import TYPER, Precision, fail, note, precision_option, user_errors
+from voxtaichi import runtime
 from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
 app = typer.Typer(**TYPER, help="Gradient training through the differentiable simulator.")
@@ -68,8 +69,7 @@ def grad_train(morphology: list[int] = typer.Option(..., metavar="ID", help="mor
             start, gait_fitness = gait_start(bodies, horizon, precision.value)
             typer.echo(f"starting from the best travelling waves (full-episode fitness "
                        f"{_numbers(gait_fitness)})")
-        note("compiling the differentiable simulator's kernels and running the first iteration "
-             "(about 70 s on 2 cores the first time, seconds once cached) ...")
+        note(f"running the first iteration ({runtime.compile_note('differentiable')}) ...")
         result = train_gradient(bodies, morphology, seed=seed, config=config, init_params=start, callback=log)
     except user_errors() as err:
         fail(str(err))
@@ -117,8 +117,8 @@ def grad_compare(morphology: list[int] = typer.Option(..., metavar="ID", help="m
             typer.echo(f"{label} {step:4d}  {'best' if kind == 'afpo' else 'fitness'} "
                        f"{_numbers(best, '8.4f')}")
     try:
-        note("AFPO first, then gradient training (the first run compiles both simulators' "
-             "kernels, about 40 s) ...")
+        note(f"AFPO first, then gradient training ({runtime.compile_note()}; "
+             f"{runtime.compile_note('differentiable')}) ...")
         report = compare(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
                          afpo=AFPOConfig(pop_size=pop, generations=generations),
                          grad=_grad_config(0, lr, horizon, clip, open_loop, truncate, precision.value),

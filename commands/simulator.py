@@ -11,6 +11,7 @@ import typer
 
 from commands.common import (TYPER, Arch, Precision, arch_option, fail, ids_from_file, note,
                              precision_option, user_errors)
+from voxtaichi import runtime
 from voxtaichi.runtime import PRECISION_NAMES, THREADS_ENV
 from voxtaichi.tasks.walker import ACTION_REPEAT, CONTROL_PENALTY, MAX_ENV_STEPS
 
@@ -67,8 +68,7 @@ def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated 
     try:
         grid = parse_body(body)
         actions = travelling_wave(grid.shape, -(-steps // ACTION_REPEAT), period)
-        note("simulating (the first run compiles the simulator's kernels: about 30 s on 2 cores, "
-             "then cached on disk) ...")
+        note(f"simulating ({runtime.compile_note()}) ...")
         out = voxtaichi.rollout_open_loop(grid[None], actions[None], max_env_steps=steps,
                                           precision=precision.value, arch=arch.value)
     except user_errors() as err:
@@ -137,7 +137,7 @@ def screen(grid: str = typer.Option("3x3"),
         config = SweepConfig(grid=grid, seed=seed, ids=ids_from_file(ids, grid), sample=sample or None)
         chosen = select_ids(config)
         bodies = bodies_from_ids(chosen, config.grid)
-        note("screening (the first run compiles the simulator's kernels, about 20 s) ...")
+        note(f"screening ({runtime.compile_note()}) ...")
         result = screen_gaits(bodies, batch_size=batch_size, precision=precision.value,
                               arch=arch.value, progress=True)
     except user_errors() as err:

@@ -11,6 +11,7 @@ import typer
 from commands.common import (RAY_NOTE, Arch, Precision, address_option, arch_option,
                              checkpoint_seconds_option, fail, grid_option, ids_from_file,
                              long_run, note, precision_option, user_errors)
+from voxtaichi import runtime
 
 Executor = enum.Enum("Executor", {name: name for name in ("local", "ray")}, type=str)
 
@@ -62,8 +63,8 @@ def sweep(grid: str = grid_option(),
         records.check_output_dir(out)
     except user_errors() as err:
         fail(str(err))
-    note("sweep: checking what is stored, then timing one batch to estimate the cost (the "
-         "first run compiles the simulator's kernels, about 20 s) ...")
+    note(f"sweep: checking what is stored, then timing one batch to estimate the cost "
+         f"({runtime.compile_note()}) ...")
     with long_run():
         run_sweep(config, out, executor=executor.value, address=address,
                   checkpoint_seconds=checkpoint_seconds)

@@ -24,6 +24,22 @@ SPIRV_ARCHS = ("vulkan", "metal", "opengl", "gles")  # Taichi's SPIR-V code gene
 SPIRV_ENV_STEPS_PER_KERNEL = 1   # env steps per kernel launch there (llvmpipe's loop budget)
 THREADS_ENV = "VOXTAICHI_THREADS"  # Taichi CPU threads of this process (unset or 0: all cores)
 
+# The one estimate of what a first run waits for while Taichi compiles kernels (then cached on
+# disk in ~/.cache/taichi, so later runs load them in about a second). Measured on an empty
+# cache (TI_OFFLINE_CACHE_FILE_PATH pointing at a new folder) on a 2-core AMD EPYC with AVX-512,
+# 2026-12-24, with a second job on the machine: `simulate` 9.4 s in all (1.0 s cached), `grad
+# train --iterations 1 --horizon 10` 24.5 s (4.2 s cached); a newcomer's measure on another
+# such machine: 7.8 s. Machines of this project differ by up to 8x in speed.
+COMPILE_SECONDS = {"forward": "5 to 20 s", "differentiable": "15 to 60 s"}
+
+
+def compile_note(driver: str = "forward") -> str:
+    """What a command says before its first simulation: the kernels a first run compiles and
+    how long that takes (``COMPILE_SECONDS``)."""
+    what = {"forward": "simulator's", "differentiable": "differentiable simulator's"}[driver]
+    return (f"the first run compiles the {what} kernels: {COMPILE_SECONDS[driver]} on 2 cores, "
+            "then cached on disk")
+
 _current: tuple[str, str, bool] | None = None
 generation = 0
 _live_ndarrays: weakref.WeakSet = weakref.WeakSet()  # this program's ndarrays still referenced

@@ -55,6 +55,7 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
     import taichi as ti
 
     import voxtaichi
+    from voxtaichi import runtime
     from voxtaichi.morphology import bodies_from_ids, enumerate_viable
     from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
     from voxtaichi.tasks.walker import ACTION_REPEAT
@@ -67,8 +68,7 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
             bodies = bodies_from_ids(rng.choice(viable, n), (3, 3))
             actions = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, n_control_steps, 9))
             if n == sizes[0]:                   # once per precision: later sizes reuse its kernels
-                log(f"{precision}  warming up (the first run of a precision compiles the "
-                    "simulator's kernels, about 20 s; Taichi caches them on disk) ...")
+                log(f"{precision}  warming up (each precision: {runtime.compile_note()}) ...")
             start = time.perf_counter()
             voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch)
             first_call = time.perf_counter() - start
