@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import registry
+from analysis import figures, registry
 from analysis.graph import default_cache_dir
 from analysis.inputs import CooptRecords, read_runs
 from analysis.landscape import Landscape, Update, load, true_fitness, write_updated_landscape
@@ -147,6 +147,37 @@ def _flat_numbers(numbers: dict, prefix: str = "", depth: int = 0, max_list: int
     return rows
 
 
+_WORDS = {"n": "number of", "q25": "25th percentile", "q75": "75th percentile", "q2": "median",
+          "min": "minimum", "max": "maximum", "sd": "standard deviation", "p": "p-value",
+          "rho": "Spearman ρ", "T": "T", "id": "id", "ids": "ids", "by": "by", "s": "(s)"}
+_GROUPS = {"by_n_active": "{} actuators", "by_active_share": "actuator share {}",
+           "n_updated_by_algorithm": "bodies raised by {}"}
+
+
+def _label(key: str) -> str:
+    """A readable label for a dotted JSON key path (``by_n_active.3.q75`` -> "3 actuators ·
+    75th percentile"): words for the abbreviations, spaces for underscores, so that a narrow
+    column wraps between words, never inside one."""
+    parts, out = key.split("."), []
+    i = 0
+    while i < len(parts):
+        part = parts[i]
+        if part == "algorithms" and i + 1 < len(parts):     # the algorithm's label says it
+            i += 1
+            continue
+        value = parts[i + 1] if i + 1 < len(parts) else ""
+        if part in _GROUPS and (value.replace("/", "").isdigit() or value in figures.LABELS):
+            out.append(_GROUPS[part].format(figures.label(value)))
+            i += 2
+            continue
+        if part in figures.LABELS:                 # an algorithm's name: its label
+            out.append(figures.label(part))
+        else:
+            out.append(" ".join(_WORDS.get(w, w) for w in part.split("_")))
+        i += 1
+    return " · ".join(out)
+
+
 def _short(value) -> str:
     if value is None:
         return "n/a"
@@ -168,7 +199,7 @@ h1 { font-size: 1.5em; } h2 { font-size: 1.15em; margin-top: 2em; border-bottom:
 .figs { flex: 3 1 640px; } .figs img { max-width: 100%; display: block; margin-bottom: .8em; }
 .nums { flex: 1 1 320px; font-size: .8em; }   /* no scroll box: printed and screenshotted whole */
 .nums table { border-collapse: collapse; } .nums td { padding: 1px 6px; border-bottom: 1px solid #eee; }
-.nums td:first-child { color: #555; word-break: break-all; }
+.nums td:first-child { color: #555; overflow-wrap: normal; word-break: normal; hyphens: none; }
 p.what { background: #f4f5f7; padding: .6em .9em; border-left: 3px solid #56B4E9; }
 .skipped { color: #850e00; }
 @media print { .row { display: block; } }   /* flex rows do not break across printed pages */
@@ -188,7 +219,8 @@ def write_report(results: list[Result], skipped: dict[str, str], inputs: Inputs,
              " T, the landscape's fitness used by the co-optimization analyses, is the updated landscape; "
              "ranking, distribution and ruggedness describe the landscape as swept.</p>"]
     for result in results:
-        rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(v)}</td></tr>"
+        rows = "".join(f"<tr><td title='{html.escape(k)}'>{html.escape(_label(k))}</td>"
+                       f"<td>{html.escape(v)}</td></tr>"
                        for k, v in _flat_numbers(result.numbers))
         images = "".join(_image_tag(p) for p in result.figures)
         parts.append(f"<section id='{result.name}'><h2>{html.escape(registry.ANALYSES[result.name].title)}</h2>"

@@ -273,6 +273,11 @@ def draw(body: Optional[list[str]] = typer.Option(None, metavar="BODY", help="a 
             for mid, generation in trail:
                 grids.append(body_from_id(mid, shape))
                 names.append(f"{mid}\ngen {generation}")
+            first = trail[0][1]
+            note(f"run {run}'s champion descends through {len(trail)} bodies from " + (
+                 "the initial population" if first == 0 else
+                 f"a random newcomer of generation {first} (each generation adds random "
+                 "individuals, and a lineage starts at one that has no parent)"))
         if not grids:
             raise ValueError("nothing to draw: give --body, --ids, --landscape or --coopt")
         image = draw_bodies(grids, n_cols=cols, cell_px=cell_px,

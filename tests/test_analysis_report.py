@@ -1,6 +1,7 @@
 """`analyze all` end to end on a 2x2 study (fake records), the report in a real browser, the CLI."""
 
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -432,7 +433,18 @@ def test_report_prints_to_pdf_whole_in_headless_chromium(study, tmp_path):
         assert "".join(registry.ANALYSES[result.name].title.split()) in flat, result.name
         rows = report._flat_numbers(result.numbers)
         if rows:
-            assert "".join(rows[-1][0].split()) in flat, (result.name, rows[-1][0])
+            label = report._label(rows[-1][0])
+            assert "".join(label.split()) in flat, (result.name, label)
+
+
+def test_number_tables_show_readable_labels_that_wrap_between_words(study):
+    assert report._label("by_n_active.3.q75") == "3 actuators · 75th percentile"
+    assert report._label("algorithms.map-elites.mean_accuracy") == "MAP-Elites · mean accuracy"
+    assert report._label("n_updated_by_algorithm.mip") == "bodies raised by MIP"
+    page = (study[0] / "out" / "report.html").read_text()
+    cells = re.findall(r"<tr><td title='[^']*'>([^<]*)</td>", page)
+    assert cells and not any("_" in cell for cell in cells), [c for c in cells if "_" in c][:5]
+    assert "word-break: break-all" not in page
 
 
 def _cli(*args, cache):
