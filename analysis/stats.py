@@ -323,4 +323,4 @@ def t_support(T) -> dict | None:
             "walks_from": WALKS_FROM, "min_walking_bodies": MIN_WALKING_BODIES,
             "statement": f"T cannot support this finding: only {n_walking} of {len(values):,} bodies "
                          f"walk (T >= {WALKS_FROM}; at least {MIN_WALKING_BODIES} are needed to rank "
-                         "them), so the numbers below rank round-off, not bodies"}
+                         "them), so its numbers rank round-off, not bodies"}

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.readme_times import readme_blocks, readme_commands
+from benchmarks.readme_times import TIMES, duration_text, readme_blocks, readme_commands
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,6 +32,21 @@ def _shrunk(command: str) -> list[str]:
         if " ".join(args).startswith(prefix):
             args += extra
     return args
+
+
+def test_readme_times_are_the_measured_ones():
+    """The README's table of times is `benchmarks/readme_times.py --write`'s last measurement,
+    with its machine and date."""
+    import json
+
+    measured = json.loads(TIMES.read_text())
+    readme = (ROOT / "README.md").read_text()
+    table = re.findall(r"^\| `(python cli\.py [^`]+)` \| ([^|]+) \|$", readme, re.M)
+    assert len(table) >= 8, table
+    for command, stated in table:
+        assert command in readme_commands(), command          # a command the README runs
+        assert stated.strip() == duration_text(measured["seconds"][command]), command
+    assert measured["machine"] in readme and measured["date"] in readme
 
 
 def test_readme_lists_the_quick_start():
