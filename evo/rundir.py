@@ -4,14 +4,16 @@ A run (``evo.landscape.sweep.run_sweep``, ``evo.coopt.driver.run_coopt``) goes t
 refuse an output path that cannot hold its records, compare a stored manifest with the one it
 would write and refuse on any result-defining difference, print its cost with an estimate
 from a measured throughput, hold the directory for one writer while it works, show progress,
-and, when stopped, say in one line what is kept and how to go on. This module holds those
-steps; each run keeps only what is its own (what a manifest says, what a chunk holds).
+and, when stopped, say in one line what is kept and how to go on. ``LongRun`` is that sequence
+(open, prepare, step, finish); a job subclasses it with only what is its own (what its manifest
+says, what a step computes and stores), and the helpers below are its parts.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import time
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping
 
@@ -120,3 +122,75 @@ def best_text(values) -> str:
 def say_stopped(log: Callable[[str], None], job: str, kept: str, resumes: str = "from there") -> None:
     """The one line a stopped run leaves: what it kept and where the same command resumes."""
     log(f"{job} stopped: {kept}; rerun the same command to resume {resumes} (identical records)")
+
+
+class LongRun:
+    """A long job in its output directory, run by ``run``: every job's sequence, once.
+
+    ``run`` calls ``open`` (checks before anything is written; a result returned ends the run
+    there, e.g. "nothing to do"), then, holding the directory for one writer (``writing``),
+    ``prepare`` (the manifest, the resume point, the cost line; a result returned ends it
+    too), then iterates ``steps`` under the job's executor and a progress bar, and returns
+    ``finish(seconds)``. A stop (Ctrl-C) leaves the one line of ``say_stopped`` with what
+    ``stopped`` says is kept and where a rerun resumes.
+
+    Subclasses set ``out_dir``, ``job`` (its name in messages), ``log`` and ``show_progress``,
+    and define ``progress`` ((total, done, unit, description) of the bar) and ``executor``.
+    """
+
+    out_dir: Path
+    job: str
+    log: Callable[[str], None]
+    show_progress: bool = True
+
+    def open(self):
+        """Checks before the directory is held; a return value other than None is the run's
+        result (the directory is not touched)."""
+        return None
+
+    def prepare(self):
+        """Inside the held directory, before the first step; a return value other than None is
+        the run's result."""
+        return None
+
+    def progress(self) -> tuple[int, int, str, str]:
+        raise NotImplementedError
+
+    def executor(self):
+        raise NotImplementedError
+
+    def steps(self, runner, bar) -> Iterator[tuple[int, dict]]:
+        """Does the work, storing as it goes; yields (units done, the bar's postfix) after each
+        step."""
+        raise NotImplementedError
+
+    def stopped(self) -> tuple[str, str]:
+        """(what is kept, where a rerun resumes) when the run is stopped."""
+        raise NotImplementedError
+
+    def finish(self, seconds: float):
+        """The run's result, after its last step (its closing line logged)."""
+        raise NotImplementedError
+
+    def run(self):
+        result = self.open()
+        if result is not None:
+            return result
+        with writing(self.out_dir, self.job, self.log):
+            result = self.prepare()
+            if result is not None:
+                return result
+            runner = self.executor()
+            bar = progress_bar(*self.progress(), self.show_progress)
+            start = time.perf_counter()
+            try:
+                with runner:
+                    for advance, postfix in self.steps(runner, bar):
+                        bar.set_postfix(refresh=False, **postfix)
+                        bar.update(advance)
+            except KeyboardInterrupt:
+                say_stopped(self.log, self.job, *self.stopped())
+                raise
+            finally:
+                bar.close()
+            return self.finish(time.perf_counter() - start)

@@ -58,59 +58,79 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         each control step, NaN after termination), and with record_positions positions
         [N, T+1, P, 2] (NaN for absent points and after termination).
     """
-    n = bodies.size
     n_env = min(max_env_steps, n_control_steps * action_repeat)
     cache = thread_cache() if cache is None else cache
     sim = cache.simulator(bodies, precision, arch, max(STEPS_PER_CALL, action_repeat),
                           task.terrain)
     # closed loop: one control step per kernel call; open loop: as many as fit in one call
     per_call = 1 if observe else max(1, sim.max_steps_per_call // action_repeat)
-    n_points = bodies.n_points
     pos, vel = sim.stored()
-    episodes = Episodes(task, pos, n_points)
-    rewards = np.full((n, n_env), np.nan)
-    done_at = np.full(n, -1, dtype=np.int64)
-    com_log = np.full((n, n_control_steps + 1, 2), np.nan)
-    com_log[:, 0] = episodes.com
-    n_slots = pos.shape[1]
-    positions = None
-    if record_positions:
-        positions = np.full((n, n_env + 1, n_slots, 2), np.nan)
-        positions[:, 0] = reported(pos)
-    absent = np.arange(n_slots)[None, :] >= n_points[:, None]
+    episodes = Episodes(task, pos, bodies.n_points)
+    log = _EpisodeLog(bodies.n_points, n_env, n_control_steps, episodes.com,
+                      reported(pos) if record_positions else None)
     t = 0
     for k0 in range(0, n_control_steps, per_call):
         controls = range(k0, min(k0 + per_call, n_control_steps))
         steps = min(action_repeat * len(controls), n_env - t)
         if steps <= 0 or not episodes.live.any():
             break
-        obs = task.observation(pos, vel, n_points, obs_dim) if observe else None
+        obs = task.observation(pos, vel, bodies.n_points, obs_dim) if observe else None
         sim.set_actions(np.stack([policy(k, obs) for k in controls], axis=1))
         history = sim.step(steps, action_repeat)
         completed = sim.status_and_time()[1][:, None] > t + np.arange(steps)[None, :]
         live_at_call = episodes.live.copy()
-        for r in range(steps):
-            if r % action_repeat == 0:
-                in_control = episodes.live.copy()
-            reward, stepped, ended = episodes.step(history[:, r], completed[:, r])
-            rewards[stepped, t + r] = reward[stepped]
-            if record_positions:
-                positions[stepped, t + r + 1] = reported(history[stepped, r])
-            done_at[ended] = t + r + 1
-            if r % action_repeat == action_repeat - 1 or r == steps - 1:
-                episodes.end_control_step(in_control, control_penalty)
-                com_log[in_control, k0 + r // action_repeat + 1] = episodes.com[in_control]
+        _tally(episodes, log, history, completed, t, k0, action_repeat, control_penalty)
         t += steps
         if (live_at_call & ~episodes.live).any():
             sim.stop(~episodes.live)
         if observe:
             pos, vel = sim.stored()
-    out = dict(rewards=rewards, done_at=done_at, env_steps=episodes.env_steps,
-               fitness=episodes.fitness, com=com_log)
-    if record_positions:
-        positions[np.broadcast_to(absent[:, None, :], positions.shape[:3])] = np.nan
-        out["positions"] = positions
-    return out
+    return log.result(episodes)
+
+
+
+class _EpisodeLog:
+    """What `run_episodes` returns besides the tally: rewards and terminations per env step, the
+    centre of mass per control step and, if asked, the reported positions per env step."""
+
+    def __init__(self, n_points: np.ndarray, n_env: int, n_control_steps: int, com, positions):
+        n = len(n_points)
+        self.n_points = n_points
+        self.rewards = np.full((n, n_env), np.nan)
+        self.done_at = np.full(n, -1, dtype=np.int64)
+        self.com = np.full((n, n_control_steps + 1, 2), np.nan)
+        self.com[:, 0] = com
+        self.positions = None
+        if positions is not None:
+            self.positions = np.full((n, n_env + 1, positions.shape[1], 2), np.nan)
+            self.positions[:, 0] = positions
+
+    def result(self, episodes: Episodes) -> dict:
+        out = dict(rewards=self.rewards, done_at=self.done_at, env_steps=episodes.env_steps,
+                   fitness=episodes.fitness, com=self.com)
+        if self.positions is not None:
+            absent = np.arange(self.positions.shape[2])[None, :] >= self.n_points[:, None]
+            self.positions[np.broadcast_to(absent[:, None, :], self.positions.shape[:3])] = np.nan
+            out["positions"] = self.positions
+        return out
+
+
+def _tally(episodes: Episodes, log: _EpisodeLog, history: np.ndarray, completed: np.ndarray,
+           t: int, k0: int, action_repeat: int, control_penalty: float) -> None:
+    """Tallies one kernel call's env steps (history [N, steps, P, 2] from env step t, control
+    step k0 on): each step's reward and termination, and at the end of every control step its
+    penalty and the centre of mass."""
+    for r in range(history.shape[1]):
+        if r % action_repeat == 0:
+            in_control = episodes.live.copy()
+        reward, stepped, ended = episodes.step(history[:, r], completed[:, r])
+        log.rewards[stepped, t + r] = reward[stepped]
+        if log.positions is not None:
+            log.positions[stepped, t + r + 1] = reported(history[stepped, r])
+        log.done_at[ended] = t + r + 1
+        if r % action_repeat == action_repeat - 1 or r == history.shape[1] - 1:
+            episodes.end_control_step(in_control, control_penalty)
+            log.com[in_control, k0 + r // action_repeat + 1] = episodes.com[in_control]
 
 
 def _bodies_array(bodies) -> np.ndarray:

@@ -522,136 +522,164 @@ def run_coopt(config: CooptConfig, out_dir, *, executor="local", address: str | 
         RecordWriteError: if a file cannot be written (disk full, read-only); the chunks and
             the checkpoint written before stay, and a rerun continues from them.
     """
-    log = log or default_log
-    out_dir = Path(out_dir)
-    stored = _check_out_dir(out_dir)
-    source = fitness_source(config, evaluate)
-    manifest = _manifest(config, source, out_dir)
-    on_disk = stored
-    if stored is not None:
-        stored = _extension(stored, config.generations, out_dir) if extend else stored
-        if "extended_from" in stored:
-            manifest["extended_from"] = stored["extended_from"]
-        if stored.get("evaluator") == manifest["evaluator"] and source.simulates:
-            check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
-        _check_torch_kernels(stored, manifest, out_dir)
-        diff = _differences(stored, manifest)
-        hint = (" (or --extend, to run the stored runs on to the requested generations)"
-                if [d.split(":")[0] for d in diff] == ["generations"] else "")
-        rundir.refuse_differences(out_dir, "another co-optimization", diff, CooptConfigError, hint)
-        if stored.get("complete") and _intact(out_dir, stored, config):
-            log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
-                f"co-optimization are complete in {out_dir}")
-            return CooptSummary(out_dir, len(config.runs), config.generations, 0, None, 0.0,
-                                0.0, 0, 0, rec.load_champions(out_dir)["fitness"].to_numpy())
-    optimizer = make_optimizer(config)
-    if isinstance(executor, str) and executor not in EXECUTORS:
-        raise CooptConfigError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
-    if episodes_per_s is None and calibrate_first and source.simulates:
-        # before any file is written, so that e.g. an unavailable --arch leaves nothing behind
-        log(f"timing one generation's batch of the evaluator ({config.precision}, "
-            f"{config.arch}) for the estimate...")
-        episodes_per_s = calibrate(config, source)
-    with rundir.writing(out_dir, f"coopt {config.algorithm}", log):
-        if stored is None or stored is not on_disk:  # new, or lengthened by --extend
-            store.write_manifest(out_dir, manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
-        spending = _Spending.fresh(config)
-        loaded = _load_checkpoint(out_dir, optimizer, config.runs, spending)
+    return _CooptRun(config, Path(out_dir), executor, address, evaluate, progress, num_cpus,
+                     workers, episodes_per_s, calibrate_first, log or default_log,
+                     checkpoint_seconds, extend, ray_options).run()
+
+
+class _CooptRun(rundir.LongRun):
+    """``run_coopt`` as a ``LongRun``: every run steps one generation at a time, in one batch;
+    pool chunks and checkpoints are stored at the chunk edges."""
+
+    def __init__(self, config, out_dir, executor, address, evaluate, progress, num_cpus, workers,
+                 episodes_per_s, calibrate_first, log, checkpoint_seconds, extend, ray_options):
+        self.config, self.out_dir, self.evaluate, self.log = config, out_dir, evaluate, log
+        self.job, self.show_progress = f"coopt {config.algorithm}", progress
+        self.executor_name, self.workers = executor, workers
+        self.executor_args = dict(address=address, num_cpus=num_cpus, log=log, **ray_options)
+        self.episodes_per_s, self.calibrate_first = episodes_per_s, calibrate_first
+        self.checkpoint_seconds, self.extend = checkpoint_seconds, extend
+
+    def open(self):
+        config, out_dir, log = self.config, self.out_dir, self.log
+        stored = _check_out_dir(out_dir)
+        self.source = source = fitness_source(config, self.evaluate)
+        self.manifest = manifest = _manifest(config, source, out_dir)
+        on_disk = stored
+        if stored is not None:
+            stored = _extension(stored, config.generations, out_dir) if self.extend else stored
+            if "extended_from" in stored:
+                manifest["extended_from"] = stored["extended_from"]
+            if stored.get("evaluator") == manifest["evaluator"] and source.simulates:
+                check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
+            _check_torch_kernels(stored, manifest, out_dir)
+            diff = _differences(stored, manifest)
+            hint = (" (or --extend, to run the stored runs on to the requested generations)"
+                    if [d.split(":")[0] for d in diff] == ["generations"] else "")
+            rundir.refuse_differences(out_dir, "another co-optimization", diff, CooptConfigError, hint)
+            if stored.get("complete") and _intact(out_dir, stored, config):
+                log(f"nothing to do: all {len(config.runs)} runs of this {config.algorithm} "
+                    f"co-optimization are complete in {out_dir}")
+                return CooptSummary(out_dir, len(config.runs), config.generations, 0, None, 0.0,
+                                    0.0, 0, 0, rec.load_champions(out_dir)["fitness"].to_numpy())
+        self.write_manifest = stored is None or stored is not on_disk  # new, or lengthened by --extend
+        self.optimizer = make_optimizer(config)
+        if isinstance(self.executor_name, str) and self.executor_name not in EXECUTORS:
+            raise CooptConfigError(f"--executor must be one of {', '.join(EXECUTORS)}, "
+                                   f"got {self.executor_name!r}")
+        if self.episodes_per_s is None and self.calibrate_first and source.simulates:
+            # before any file is written, so that e.g. an unavailable --arch leaves nothing behind
+            log(f"timing one generation's batch of the evaluator ({config.precision}, "
+                f"{config.arch}) for the estimate...")
+            self.episodes_per_s = calibrate(config, source)
+
+    def prepare(self):
+        config, out_dir, optimizer = self.config, self.out_dir, self.optimizer
+        if self.write_manifest:
+            store.write_manifest(out_dir, self.manifest, format=rec.FORMAT, version=rec.FORMAT_VERSION)
+        self.spending = _Spending.fresh(config)
+        loaded = _load_checkpoint(out_dir, optimizer, config.runs, self.spending)
         states, first = loaded if loaded is not None else (None, 0)
         first = _resume_point(out_dir, states, first)
-        if states is None:
-            states = [optimizer.init(r) for r in config.runs]
-        edges = _ChunkEdges(config, [(lo, hi) for lo, hi, _ in rec.pool_chunks(out_dir)])
-        cost = estimate_cost(config, first, episodes_per_s)
+        self.states = states if states is not None else [optimizer.init(r) for r in config.runs]
+        self.first = self.generation = self.chunk_lo = first
+        self.edges = _ChunkEdges(config, [(lo, hi) for lo, hi, _ in rec.pool_chunks(out_dir)])
+        self.cost = estimate_cost(config, first, self.episodes_per_s)
         resumed = f", resuming at generation {first}" if first else ""
-        log(f"coopt {config.algorithm} {config.grid} into {out_dir}{resumed}: {cost.describe()}")
+        self.log(f"coopt {config.algorithm} {config.grid} into {out_dir}{resumed}: {self.cost.describe()}")
+        self.env_steps, self.evaluate_seconds = 0, 0.0
+        self.spent_before = int(self.spending.episodes.sum())
+        self.best = np.array([np.nan] * len(self.states)) if first == 0 else np.array(
+            [optimizer.champion(s).fitness[0] for s in self.states])
 
-        runner = make_executor(executor, address=address, num_cpus=num_cpus, log=log, **ray_options)
-        total = config.generations
+    def executor(self):
+        return make_executor(self.executor_name, **self.executor_args)
+
+    def progress(self):
+        config = self.config
         if config.budget_episodes is None:
-            bar = rundir.progress_bar(total, first, "gen", config.algorithm, progress)
-        else:  # runs end by their budget: count episodes, so that the ETA means something
-            bar = rundir.progress_bar(len(states) * config.budget_episodes,
-                                      int(spending.episodes.sum()), "ep", config.algorithm, progress)
+            return config.generations, self.first, "gen", config.algorithm
+        # runs end by their budget: count episodes, so that the ETA means something
+        return (len(self.states) * config.budget_episodes, int(self.spending.episodes.sum()), "ep",
+                config.algorithm)
+
+    def _evaluate_batch(self, runner, n_shards, body_ids, weights):
+        t0 = time.perf_counter()
+        fitness, steps = evaluate_in_shards(runner, self.source, n_shards, body_ids, weights)
+        self.evaluate_seconds += time.perf_counter() - t0
+        self.env_steps += int(steps.sum())
+        return fitness, steps
+
+    def _store(self, tables) -> None:
+        """A pool chunk of the generations since the last one, and a checkpoint after it."""
+        _write_pool_chunk(self.out_dir, tables, self.chunk_lo, self.generation, self.manifest)
+        _save_checkpoint(self.out_dir, self.states, self.generation, self.spending)
+        self.chunk_lo = self.generation
+
+    def steps(self, runner, bar):
+        config, optimizer, states, spending = self.config, self.optimizer, self.states, self.spending
+        n_shards = 1 if not self.source.simulates else (self.workers or runner.n_slots())
+
+        def evaluate_batch(body_ids, weights):
+            return self._evaluate_batch(runner, n_shards, body_ids, weights)
+
         tables: list[pa.Table] = []
-        chunk_lo = first
-        generation = first
-        env_steps = 0
-        spent_before = int(spending.episodes.sum())
-        evaluate_seconds = 0.0
-        best = np.array([np.nan] * len(states)) if first == 0 else np.array(
-            [optimizer.champion(s).fitness[0] for s in states])
-        start = last_checkpoint = time.perf_counter()
-        try:
-            with runner:
-                n_shards = 1 if not source.simulates else (workers or runner.n_slots())
+        last_checkpoint = time.perf_counter()
+        while self.generation < config.generations and spending.active.any():
+            asks = _asks(config, optimizer, states, spending)
+            if not asks:
+                break
+            body_ids = np.concatenate([c.individuals.body_id for _, c in asks])
+            weights = np.concatenate([c.individuals.weights for _, c in asks])
+            before = fitness = evaluate_batch(body_ids, weights)[0]
+            spent = np.ones(len(fitness), np.int64)
+            if config.learning is not None:
+                fitness, spent, asks, elsewhere = _learn(config, optimizer, states, asks,
+                                                         fitness, evaluate_batch)
+                self.env_steps += elsewhere
+            metrics, lo = [], 0
+            for i, cands in asks:
+                rows = slice(lo, lo + len(cands))
+                states[i], m = optimizer.tell(states[i], cands, fitness[rows])
+                if config.learning is not None:
+                    m["learned"] = (cands.individuals.uid, np.where(
+                        spent[rows] > 1, before[rows], np.nan), spent[rows])
+                spending.episodes[i] += int(spent[rows].sum())
+                lo += len(cands)
+                m["run"] = states[i].run
+                self.best[i] = m["best_fitness"]
+                metrics.append(m)
+            tables.append(_generation_table(config.algorithm, metrics))
+            self.generation += 1
+            overdue = 0 < self.checkpoint_seconds <= time.perf_counter() - last_checkpoint
+            if self.edges.due(self.generation, overdue):
+                self._store(tables)
+                tables = []
+                last_checkpoint = time.perf_counter()
+            yield (1 if config.budget_episodes is None else int(spent.sum()),
+                   {"best": rundir.best_text(self.best),
+                    **({} if config.budget_episodes is None else {"gen": self.generation})})
+        if tables:  # every run stopped at its budget before the last generation
+            self._store(tables)
+        _finish(self.out_dir, config, optimizer, states, self.manifest, self.generation, spending)
 
-                def evaluate_batch(body_ids, weights):
-                    nonlocal evaluate_seconds, env_steps
-                    t0 = time.perf_counter()
-                    fitness, steps = evaluate_in_shards(runner, source, n_shards, body_ids, weights)
-                    evaluate_seconds += time.perf_counter() - t0
-                    env_steps += int(steps.sum())
-                    return fitness, steps
+    def stopped(self):
+        chunk_lo, generation, out_dir = self.chunk_lo, self.generation, self.out_dir
+        kept = (f"generations 0..{chunk_lo - 1} of every run stored in {out_dir} with a "
+                "checkpoint" if chunk_lo else f"no generation stored yet in {out_dir}")
+        lost = ("" if generation == chunk_lo else
+                f", its generations {chunk_lo}..{generation - 1} since then are not")
+        return f"{kept}{lost}; generation {generation} was running", f"from generation {chunk_lo}"
 
-                while generation < total and spending.active.any():
-                    asks = _asks(config, optimizer, states, spending)
-                    if not asks:
-                        break
-                    body_ids = np.concatenate([c.individuals.body_id for _, c in asks])
-                    weights = np.concatenate([c.individuals.weights for _, c in asks])
-                    before = fitness = evaluate_batch(body_ids, weights)[0]
-                    spent = np.ones(len(fitness), np.int64)
-                    if config.learning is not None:
-                        fitness, spent, asks, elsewhere = _learn(config, optimizer, states, asks,
-                                                                 fitness, evaluate_batch)
-                        env_steps += elsewhere
-                    metrics, lo = [], 0
-                    for i, cands in asks:
-                        rows = slice(lo, lo + len(cands))
-                        states[i], m = optimizer.tell(states[i], cands, fitness[rows])
-                        if config.learning is not None:
-                            m["learned"] = (cands.individuals.uid, np.where(
-                                spent[rows] > 1, before[rows], np.nan), spent[rows])
-                        spending.episodes[i] += int(spent[rows].sum())
-                        lo += len(cands)
-                        m["run"] = states[i].run
-                        best[i] = m["best_fitness"]
-                        metrics.append(m)
-                    tables.append(_generation_table(config.algorithm, metrics))
-                    generation += 1
-                    overdue = 0 < checkpoint_seconds <= time.perf_counter() - last_checkpoint
-                    if edges.due(generation, overdue):
-                        _write_pool_chunk(out_dir, tables, chunk_lo, generation, manifest)
-                        _save_checkpoint(out_dir, states, generation, spending)
-                        tables, chunk_lo = [], generation
-                        last_checkpoint = time.perf_counter()
-                    bar.set_postfix(best=rundir.best_text(best), refresh=False,
-                                    **({} if config.budget_episodes is None else {"gen": generation}))
-                    bar.update(1 if config.budget_episodes is None else int(spent.sum()))
-                if tables:  # every run stopped at its budget before the last generation
-                    _write_pool_chunk(out_dir, tables, chunk_lo, generation, manifest)
-                    _save_checkpoint(out_dir, states, generation, spending)
-                    tables, chunk_lo = [], generation
-                _finish(out_dir, config, optimizer, states, manifest, generation, spending)
-        except KeyboardInterrupt:
-            kept = (f"generations 0..{chunk_lo - 1} of every run stored in {out_dir} with a "
-                    "checkpoint" if chunk_lo else f"no generation stored yet in {out_dir}")
-            lost = ("" if generation == chunk_lo else
-                    f", its generations {chunk_lo}..{generation - 1} since then are not")
-            rundir.say_stopped(log, f"coopt {config.algorithm}",
-                               f"{kept}{lost}; generation {generation} was running",
-                               resumes=f"from generation {chunk_lo}")
-            raise
-        finally:
-            bar.close()
-        seconds = time.perf_counter() - start
+    def finish(self, seconds):
+        config, spending = self.config, self.spending
         budget = ("" if config.budget_episodes is None else
                   f", each run to its budget of {config.budget_episodes:,} episodes (spent "
                   f"{int(spending.episodes.min()):,}..{int(spending.episodes.max()):,})")
-        log(f"coopt done: {len(states)} runs, generations {first}..{generation - 1}{budget} in "
-            f"{format_duration(seconds)} ({format_duration(evaluate_seconds)} evaluating); best "
-            f"fitness {np.nanmax(best):.4f}; records in {out_dir}")
-        return CooptSummary(out_dir, len(states), first, generation - first, cost, seconds,
-                            evaluate_seconds, int(spending.episodes.sum()) - spent_before,
-                            env_steps, best.copy())
+        self.log(f"coopt done: {len(self.states)} runs, generations {self.first}..{self.generation - 1}"
+                 f"{budget} in {format_duration(seconds)} ({format_duration(self.evaluate_seconds)} "
+                 f"evaluating); best fitness {np.nanmax(self.best):.4f}; records in {self.out_dir}")
+        return CooptSummary(self.out_dir, len(self.states), self.first, self.generation - self.first,
+                            self.cost, seconds, self.evaluate_seconds,
+                            int(spending.episodes.sum()) - self.spent_before, self.env_steps,
+                            self.best.copy())

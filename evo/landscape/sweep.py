@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -498,77 +497,98 @@ def run_sweep(config: SweepConfig, out_dir, executor="local", address: str | Non
         RecordWriteError: if a file cannot be written (disk full, read-only); what was
             stored before stays, and a rerun continues from it.
     """
-    log = log or default_log
-    out_dir = Path(out_dir)
-    ids = select_ids(config)
-    records.check_output_dir(out_dir)
-    with rundir.writing(out_dir, "sweep", log):
-        done = _prepare(out_dir, config, evaluate, ids)
-        n_done = sum(hi - lo for lo, hi in done)
-        positions = _missing(len(ids), done)
-        digest = _settings_digest(_manifest(config, evaluate, len(ids)))
-        resumed = _resumable(out_dir, ids, positions, digest, log)
-        if not len(positions):
+    return _SweepRun(config, Path(out_dir), executor, address, evaluate, progress, num_cpus,
+                     episodes_per_s, calibrate_first, log or default_log, checkpoint_seconds,
+                     ray_options).run()
+
+
+class _SweepRun(rundir.LongRun):
+    """``run_sweep`` as a ``LongRun``: batches of morphologies, each stored when it finishes."""
+
+    def __init__(self, config, out_dir, executor, address, evaluate, progress, num_cpus,
+                 episodes_per_s, calibrate_first, log, checkpoint_seconds, ray_options):
+        self.config, self.out_dir, self.evaluate, self.log = config, out_dir, evaluate, log
+        self.job, self.show_progress = "sweep", progress
+        self.executor_args = dict(executor=executor, address=address, num_cpus=num_cpus,
+                                  log=log, **ray_options)
+        self.episodes_per_s, self.calibrate_first = episodes_per_s, calibrate_first
+        self.checkpoint_seconds = checkpoint_seconds
+
+    def open(self):
+        self.ids = select_ids(self.config)
+        records.check_output_dir(self.out_dir)
+
+    def prepare(self):
+        config, out_dir, ids, log = self.config, self.out_dir, self.ids, self.log
+        done = _prepare(out_dir, config, self.evaluate, ids)
+        self.n_done = sum(hi - lo for lo, hi in done)
+        self.positions = _missing(len(ids), done)
+        self.digest = _settings_digest(_manifest(config, self.evaluate, len(ids)))
+        resumed = _resumable(out_dir, ids, self.positions, self.digest, log)
+        if not len(self.positions):
             log(f"nothing to do: all {len(ids):,} morphologies of this sweep are already in {out_dir}")
-            return SweepSummary(out_dir, len(ids), n_done, 0, 0, None, 0.0, None)
-        if episodes_per_s is None and calibrate_first:
-            episodes_per_s = calibrate(config, ids[positions], evaluate)
-        cost = estimate_cost(config, len(positions), episodes_per_s)
-        already = f" ({n_done:,} of {len(ids):,} already done)" if n_done else ""
-        log(f"sweep {config.grid} into {out_dir}{already}: {cost.describe()}")
+            return SweepSummary(out_dir, len(ids), self.n_done, 0, 0, None, 0.0, None)
+        episodes_per_s = self.episodes_per_s
+        if episodes_per_s is None and self.calibrate_first:
+            episodes_per_s = calibrate(config, ids[self.positions], self.evaluate)
+        self.cost = estimate_cost(config, len(self.positions), episodes_per_s)
+        already = f" ({self.n_done:,} of {len(ids):,} already done)" if self.n_done else ""
+        log(f"sweep {config.grid} into {out_dir}{already}: {self.cost.describe()}")
         if resumed:
             generations = sorted({int(a["state.generation"]) for _, a in resumed})
             log(f"continuing {sum(len(b) for b, _ in resumed):,} morphologies from "
                 f"{len(resumed)} checkpoint(s) at generation(s) {generations} of {config.generations}")
+        fresh = np.setdiff1d(self.positions, np.concatenate([b for b, _ in resumed] or [np.zeros(0, np.int64)]))
+        self.batches = [b for b, _ in resumed] + [fresh[i:i + config.batch_size]
+                                                  for i in range(0, len(fresh), config.batch_size)]
+        self.saved = [a for _, a in resumed] + [None] * (len(self.batches) - len(resumed))
+        self.best = _stored_best(out_dir, done)
+        self.written = self.n_episodes = 0
 
-        fresh = np.setdiff1d(positions, np.concatenate([b for b, _ in resumed] or [np.zeros(0, np.int64)]))
-        batches = [b for b, _ in resumed] + [fresh[i:i + config.batch_size]
-                                             for i in range(0, len(fresh), config.batch_size)]
-        saved = [a for _, a in resumed] + [None] * (len(batches) - len(resumed))
-        best = _stored_best(out_dir, done)
-        bar = rundir.progress_bar(len(ids), n_done, "morph", "sweep", progress)
+    def progress(self):
+        return len(self.ids), self.n_done, "morph", "sweep"
+
+    def executor(self):
+        return make_executor(**self.executor_args)
+
+    def steps(self, runner, bar):
+        config, out_dir, log = self.config, self.out_dir, self.log
 
         def on_generation(metrics):  # local executor only: shows progress inside a long batch
             running = metrics["best_fitness"]
-            running = max(best, float(np.nanmax(running))) if np.isfinite(running).any() else best
+            running = max(self.best, float(np.nanmax(running))) if np.isfinite(running).any() else self.best
             bar.set_postfix(best=f"{running:.4f}", gen=f"{metrics['generation'] + 1}/{config.generations}")
 
-        runner = make_executor(executor, address=address, num_cpus=num_cpus, log=log, **ray_options)
         local = getattr(runner, "name", None) == "local"
         shared_disk = local or getattr(runner, "address", None) is None
-        if checkpoint_seconds > 0 and not shared_disk:
+        if self.checkpoint_seconds > 0 and not shared_disk:
             log("trainer checkpoints are off on a Ray cluster (its workers may not see "
                 f"{out_dir}); each batch is stored when it finishes")
-        checkpoints = [BatchCheckpoint(out_dir / _checkpoint_name(b), b, digest, checkpoint_seconds)
-                       if checkpoint_seconds > 0 and shared_disk else None for b in batches]
-        tasks = [(ids[b], config, evaluate, on_generation if local else None, c, a)
-                 for b, c, a in zip(batches, checkpoints, saved)]
-        written = n_episodes = 0
-        start = time.perf_counter()
-        try:
-            with runner:
-                for index, (table, episodes, _) in runner.map_unordered(train_batch, tasks):
-                    n_episodes += episodes
-                    batch, offset = batches[index], 0
-                    for lo, hi in _file_ranges(batch, config.chunk_size):
-                        records.write_table_atomic(table.slice(offset, hi - lo),
-                                                   out_dir / records.chunk_name(lo, hi))
-                        offset += hi - lo
-                        written += 1
-                    store.remove_file(out_dir / _checkpoint_name(batch))
-                    fitness = table["best_fitness"].to_numpy()
-                    if np.isfinite(fitness).any():
-                        best = max(best, float(np.nanmax(fitness)))
-                    bar.set_postfix(best=rundir.best_text(best), refresh=False)
-                    bar.update(len(batch))
-        except KeyboardInterrupt:
-            rundir.say_stopped(log, "sweep", f"{len(records.chunk_files(out_dir))} finished chunk "
-                               f"file(s) kept in {out_dir}, with the running batches' checkpoints")
-            raise
-        finally:
-            bar.close()
-        seconds = time.perf_counter() - start
-        rate = n_episodes / seconds if seconds > 0 else None
-        log(f"sweep done: {len(positions):,} morphologies, {written} chunk files, {format_duration(seconds)}"
-            + (f", {rate:,.1f} episodes/s" if rate else ""))
-        return SweepSummary(out_dir, len(ids), n_done, len(positions), written, cost, seconds, rate)
+        checkpoints = [BatchCheckpoint(out_dir / _checkpoint_name(b), b, self.digest, self.checkpoint_seconds)
+                       if self.checkpoint_seconds > 0 and shared_disk else None for b in self.batches]
+        tasks = [(self.ids[b], config, self.evaluate, on_generation if local else None, c, a)
+                 for b, c, a in zip(self.batches, checkpoints, self.saved)]
+        for index, (table, episodes, _) in runner.map_unordered(train_batch, tasks):
+            self.n_episodes += episodes
+            batch, offset = self.batches[index], 0
+            for lo, hi in _file_ranges(batch, config.chunk_size):
+                records.write_table_atomic(table.slice(offset, hi - lo),
+                                           out_dir / records.chunk_name(lo, hi))
+                offset += hi - lo
+                self.written += 1
+            store.remove_file(out_dir / _checkpoint_name(batch))
+            fitness = table["best_fitness"].to_numpy()
+            if np.isfinite(fitness).any():
+                self.best = max(self.best, float(np.nanmax(fitness)))
+            yield len(batch), {"best": rundir.best_text(self.best)}
+
+    def stopped(self):
+        return (f"{len(records.chunk_files(self.out_dir))} finished chunk file(s) kept in "
+                f"{self.out_dir}, with the running batches' checkpoints", "from there")
+
+    def finish(self, seconds):
+        rate = self.n_episodes / seconds if seconds > 0 else None
+        self.log(f"sweep done: {len(self.positions):,} morphologies, {self.written} chunk files, "
+                 f"{format_duration(seconds)}" + (f", {rate:,.1f} episodes/s" if rate else ""))
+        return SweepSummary(self.out_dir, len(self.ids), self.n_done, len(self.positions),
+                            self.written, self.cost, seconds, rate)

@@ -21,8 +21,7 @@ import numpy as np
 
 from voxtaichi.bodies import grid_capacity
 from voxtaichi.physics.constants import VOXEL_SIZE
-from voxtaichi.tasks import base
-from voxtaichi.tasks.arrays import _NUMPY, center_of_mass, namespace, reported, row_mean
+from voxtaichi.tasks.arrays import _NUMPY, center_of_mass, namespace, row_mean
 from voxtaichi.tasks.base import StepOutcome
 from voxtaichi.terrain import FLAT, Terrain
 
