@@ -52,6 +52,35 @@ def _analyze_commands() -> None:
 _analyze_commands()
 
 
+@app.command("replay-check")
+def analyze_replay_check(study: Optional[Path] = typer.Option(None, help="a study folder: its "
+                                                               "analysis/report.json names the inputs"),
+                         runs: Optional[list[Path]] = typer.Option(None, metavar="DIR", help="run folders "
+                                                                   "instead of the study's (repeat)"),
+                         landscape: Optional[Path] = typer.Option(None, help="the landscape (instead "
+                                                                  "of the study's)"),
+                         counterfactual: Optional[Path] = typer.Option(None, help="a counterfactual.json "
+                                                                       "to check"),
+                         check_generations: int = typer.Option(200, min=0, help="generations 1..N of each "
+                                                               "run replayed with the recorded fitness")):
+    """Recompute the counterfactual independently (own selection rules, no shared code).
+
+    Replays every recorded selection of the co-optimizers' pool tables and compares the
+    accuracies with a counterfactual.json; exits 1 if they differ by more than 1e-12 or if a
+    generation replayed with the recorded fitness does not reproduce its recorded fates.
+    """
+    from analysis import independent_replay
+
+    if study is None and not (runs and landscape):
+        fail("give --study, or --runs with --landscape")
+    argv = [*(["--study", str(study)] if study else []),
+            *[a for r in runs or [] for a in ("--runs", str(r))],
+            *(["--landscape", str(landscape)] if landscape else []),
+            *(["--counterfactual", str(counterfactual)] if counterfactual else []),
+            "--check-generations", str(check_generations)]
+    raise typer.Exit(independent_replay.main(argv))
+
+
 @app.command("findings")
 def analyze_findings(study: list[str] = typer.Option(..., metavar="LABEL=DIR", help="LABEL=DIR: an `analyze all` output "
                                                       "directory (repeat, one per column)")):

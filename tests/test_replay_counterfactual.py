@@ -1,4 +1,4 @@
-"""benchmarks/replay_counterfactual.py (an independent counterfactual replay) against
+"""analysis/independent_replay.py (an independent counterfactual replay) against
 analysis.coopt_numbers.counterfactual_numbers on the same in-memory records."""
 
 import math
@@ -9,9 +9,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from analysis import coopt_numbers as cn, landscape as ls
+from analysis import coopt_numbers as cn, independent_replay as rc, landscape as ls
 from analysis.inputs import CooptRecords
-from benchmarks import replay_counterfactual as rc
 from fake_coopt import body_best_of, champions_of, fake_run, write_fake_landscape, write_fake_records
 from voxtaichi.morphology import enumerate_viable, neighbours_of
 
@@ -113,6 +112,9 @@ def test_chosen_records_replay_and_a_flipped_fate_is_caught(tmp_path, capsys):
                               land.best_fitness.to_numpy(), "2x2", generations=6, runs=2)
     assert rc.main(["--landscape", str(land_dir), "--runs", str(runs)]) == 0
     assert "AGREE" in capsys.readouterr().out
+    import cli                                   # the same check as `analyze replay-check`
+    assert cli.main(["analyze", "replay-check", "--landscape", str(land_dir), "--runs", str(runs)]) == 0
+    assert "AGREE" in capsys.readouterr().out
     chunk = sorted(runs.glob("pool-*.parquet"))[-1]
     pool = pq.read_table(chunk).to_pandas()
     row = pool.index[pool.generation == pool.generation.max()][0]
@@ -120,5 +122,20 @@ def test_chosen_records_replay_and_a_flipped_fate_is_caught(tmp_path, capsys):
     pq.write_table(pa.Table.from_pandas(pool, preserve_index=False), chunk)
     assert rc.main(["--landscape", str(land_dir), "--runs", str(runs)]) == 1
     assert "records do not replay" in capsys.readouterr().out
+    assert cli.main(["analyze", "replay-check", "--landscape", str(land_dir), "--runs", str(runs)]) == 1
     with pytest.raises(SystemExit):
         rc.main(["--runs", str(runs)])
+
+
+def test_the_independent_replay_imports_nothing_of_the_project():
+    """It checks the analysis only while it shares none of its code."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(rc.__file__).read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module and node.level == 0}
+    assert imported and not imported & {"analysis", "evo", "voxtaichi", "commands", "benchmarks"}, imported
+    assert not any(isinstance(node, ast.ImportFrom) and node.level for node in ast.walk(tree))

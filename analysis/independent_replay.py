@@ -2,18 +2,20 @@
 
 ``analysis.coopt_numbers.counterfactual_numbers`` replays every recorded selection with each
 member's fitness replaced by T(body) and scores the fates of each generation's new offspring.
-This script recomputes the same numbers from the pool tables alone, with its own plain-loop
-selection rules written from docs/coopt.md and docs/analysis.md (it imports nothing
-from ``analysis`` or ``evo``), and prints the largest difference from a counterfactual.json.
+This module recomputes the same numbers from the pool tables alone, with its own plain-loop
+selection rules written from docs/coopt.md and docs/analysis.md (it imports nothing from the
+project's packages, ``analysis`` included, so that it checks them rather than repeats them:
+``tests/test_replay_counterfactual.py`` holds it to that), and prints the largest difference
+from a counterfactual.json.
 
 Usage::
 
-    python -m benchmarks.replay_counterfactual --study studies/2x2 \\
+    python cli.py analyze replay-check --study studies/2x2 \\
         --counterfactual runs/analysis/counterfactual.json
 
 or, for chosen records (a learning arm's folders, say), against no JSON::
 
-    python -m benchmarks.replay_counterfactual --landscape studies/2x2/landscape \
+    python cli.py analyze replay-check --landscape studies/2x2/landscape \
         --runs studies/2x2/learning/afpo-lamarckian-runs-0-4
 
 Exits 1 if any per-generation value or mean differs by more than 1e-12 (NaN/null must match),
