@@ -62,8 +62,8 @@ class RayExecutor:
     """Runs tasks as Ray tasks on a local Ray instance or an existing cluster.
 
     Args:
-        address: cluster address (e.g. "HEAD:6379", "ray://host:10001" or "auto"); None starts
-            a local instance with ``num_cpus`` CPUs whose workers see this process's import
+        address: cluster address (e.g. "HEAD:6379", "ray://host:10001" or "auto"); None takes
+            ``RAY_ADDRESS`` if it is set (Ray's convention), else starts a local instance with ``num_cpus`` CPUs whose workers see this process's import
             path. The local instance, and a driver joining a cluster at a loopback address,
             run on 127.0.0.1 only (``evo.ray_loopback``).
         num_cpus: CPUs of the local instance (default: all).
@@ -82,7 +82,9 @@ class RayExecutor:
                  cpus_per_task: float = 1, gpus_per_task: float = 0,
                  runtime_env: dict | None = None, max_in_flight: int | None = None,
                  max_attempts: int = 3, log: Callable[[str], None] | None = None):
-        self.address, self.num_cpus = address, num_cpus
+        # Ray's convention: a driver without an address joins the cluster in RAY_ADDRESS
+        self.address = address or os.environ.get("RAY_ADDRESS") or None
+        self.num_cpus = num_cpus
         self.cpus_per_task, self.gpus_per_task = cpus_per_task, gpus_per_task
         self.runtime_env, self.max_in_flight = runtime_env, max_in_flight
         self.max_attempts, self.log = max_attempts, log or default_log

@@ -81,8 +81,10 @@ def test_a_multi_node_cluster_and_its_driver_stay_on_loopback(tmp_path):
     with LoopbackCluster() as cluster:
         cluster.start(workers=2)
         assert cluster.address.startswith("127.0.0.1:")
-        sockets, text = _watch([*SWEEP, "--address", cluster.address,
-                                "--out", str(tmp_path / "landscape")], cluster.env,
+        # the driver finds the cluster by Ray's RAY_ADDRESS (benchmarks/ray_faults.py gives
+        # --address): joined on loopback all the same
+        sockets, text = _watch([*SWEEP, "--out", str(tmp_path / "landscape")],
+                               {**cluster.env, "RAY_ADDRESS": cluster.address},
                                roots=[cluster.host.pid])
         _assert_ray_on_loopback(sockets)
         raylets = {s[2] for s in sockets if s[0] == "raylet" and s[1] == "LISTEN"}

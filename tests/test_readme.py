@@ -49,6 +49,17 @@ def test_readme_times_are_the_measured_ones():
     assert measured["machine"] in readme and measured["date"] in readme
 
 
+def test_docs_quote_the_measured_times_of_the_readme_commands():
+    """Where a doc states the time of a README command, it is the measured one (and says so)."""
+    import json
+
+    seconds = json.loads(TIMES.read_text())["seconds"]
+    morph_only = next(c for c in seconds if c.startswith("python cli.py coopt morph-only"))
+    text = " ".join((ROOT / "docs" / "coopt.md").read_text().split())
+    assert (f"took {duration_text(seconds[morph_only])} on a 2-core AMD EPYC with AVX-512 "
+            f"(2026-12-24, `docs/readme_times.json`)") in text
+
+
 def test_readme_lists_the_quick_start():
     commands = readme_commands()
     assert len(commands) >= 10
