@@ -1,0 +1,92 @@
+"""Derives ``voxtaichi/data/fixed_worlds.json`` from EvoGym 2.0.0's source: every task whose world
+file holds fixed voxels only (and whose robot is alone in it), its world and its robot's start cell.
+
+EvoGym's source comes from the package registry (``pip download --no-deps --no-binary :all:
+--ignore-requires-python evogym==2.0.0``; EvoGym is not installed, and nothing of it is
+imported). A task is a ``register(id=..., entry_point='evogym.envs.MODULE:CLASS')`` entry of
+``evogym/envs/__init__.py``; its class's constructor loads one world file
+(``EvoWorld.from_json(... 'NAME.json')``) and adds the robot at (x, y)
+(``add_from_array('robot', body, X, Y, ...)``). Tasks whose constructors add other objects
+(Catcher's package and pegs, Traverser's blocks) or whose world holds voxels that are not fixed
+are left out, with a line saying why.
+
+    python -m benchmarks.derive_worlds [--sdist evogym-2.0.0.tar.gz]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
+from voxtaichi.worlds import WorldFileError, read_evogym_world, world_entry
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "voxtaichi" / "data" / "fixed_worlds.json"
+VERSION = "2.0.0"
+
+
+def _sdist(folder: Path) -> Path:
+    subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps", "--no-binary", ":all:",
+                    "--ignore-requires-python", f"evogym=={VERSION}", "-d", str(folder), "-q"],
+                   check=True)
+    return next(folder.glob(f"evogym-{VERSION}.tar.gz"))
+
+
+def _class_source(module_text: str, name: str) -> str:
+    start = re.search(rf"^class {name}\b.*$", module_text, re.M).start()
+    following = re.search(r"^class \w+", module_text[start + 1:], re.M)
+    return module_text[start: start + 1 + following.start()] if following else module_text[start:]
+
+
+def tasks(envs: Path) -> list[tuple[str, str, str]]:
+    """(task id, module, class) of every registered task, in registration order."""
+    text = (envs / "__init__.py").read_text()
+    return re.findall(r"id\s*=\s*'([^']+)',\s*entry_point\s*=\s*'evogym\.envs\.(\w+):(\w+)'", text)
+
+
+def derive(envs: Path) -> tuple[dict, list[str]]:
+    """The catalogue and the lines saying which tasks were left out and why."""
+    out, skipped = {"source": f"EvoGym {VERSION}: evogym/envs/__init__.py, evogym/envs/*.py, "
+                              "evogym/envs/sim_files/*.json", "tasks": {}, "worlds": {}}, []
+    for task, module, cls in tasks(envs):
+        init = _class_source((envs / f"{module}.py").read_text(), cls).split("def step")[0]
+        worlds = re.findall(r"from_json\(os\.path\.join\(self\.DATA_PATH, '([^']+)\.json'\)\)", init)
+        robot = re.findall(r"add_from_array\(\s*'robot',\s*[\w.]+,\s*(\d+),\s*(\d+)", init)
+        if len(worlds) != 1 or len(robot) != 1 or "add_object" in init:
+            skipped.append(f"{task}: its world is more than one file or adds objects")
+            continue
+        try:
+            width, height, objects = read_evogym_world(envs / "sim_files" / f"{worlds[0]}.json")
+        except WorldFileError as err:
+            skipped.append(f"{task}: {err}")
+            continue
+        out["worlds"][worlds[0]] = world_entry(width, height, objects)
+        out["tasks"][task] = {"world": worlds[0], "start": [int(robot[0][0]), int(robot[0][1])]}
+    return out, skipped
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sdist", type=Path, help="EvoGym's source archive (default: downloaded)")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        sdist = args.sdist or _sdist(Path(tmp))
+        with tarfile.open(sdist) as archive:
+            archive.extractall(tmp, filter="data")
+        catalogue, skipped = derive(Path(tmp) / f"evogym-{VERSION}" / "evogym" / "envs")
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(catalogue, indent=1) + "\n")
+    print(f"wrote {OUT}: {len(catalogue['tasks'])} tasks, {len(catalogue['worlds'])} worlds")
+    for line in skipped:
+        print(f"left out {line}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

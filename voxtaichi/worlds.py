@@ -1,0 +1,117 @@
+"""EvoGym's worlds of fixed voxels as data: its world-file format read by a reader of our own,
+and the worlds and robot start cells of its 19 fixed-world tasks.
+
+An EvoGym world file (``evogym/envs/sim_files/*.json``) holds ``grid_width``, ``grid_height`` and
+named objects, each a list of flat cell ``indices`` (x + y * grid_width, y = 0 the bottom row),
+their voxel ``types`` (5: FIXED) and their ``neighbors`` (which voxels are connected). EvoGym
+places an object by its bounding box (its lowest x and y), and computes its voxels' corners from
+that box, so ``FixedObject`` keeps the same box: the corners then follow EvoGym's expressions.
+
+``fixed_worlds.json`` (package data, written by ``benchmarks/derive_worlds.py`` from EvoGym
+2.0.0's source) names, for every task whose world is fixed voxels and the robot alone, its
+world and the cell of the robot's bottom-left voxel; ``task_world(name)`` gives both.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from importlib import resources
+from pathlib import Path
+
+from voxtaichi.terrain import FixedObject, Terrain
+
+FIXED = 5  # EvoGym's voxel type of fixed (immovable) voxels
+EVOGYM_TYPE_NAMES = {0: "empty", 1: "rigid", 2: "soft", 3: "horizontal actuator",
+                     4: "vertical actuator", 5: "fixed"}
+
+
+class WorldFileError(ValueError):
+    """A world file that cannot be read as fixed voxels, naming the file and the problem."""
+
+
+def read_evogym_world(source) -> tuple[int, int, dict[str, FixedObject]]:
+    """An EvoGym world file (a path, or its parsed JSON) as (width, height, {name: FixedObject}).
+
+    Raises:
+        WorldFileError: on a malformed file, an object with voxels that are not fixed (boxes,
+            soft terrain: worlds with other bodies), cells outside the grid, or 4-adjacent
+            voxels of one object that are not connected (the terrain model connects them).
+    """
+    where = str(source) if not isinstance(source, dict) else "world"
+    try:
+        data = source if isinstance(source, dict) else json.loads(Path(source).read_text())
+        width, height, objects = int(data["grid_width"]), int(data["grid_height"]), data["objects"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise WorldFileError(f"{where}: not an EvoGym world file ({type(err).__name__}: {err})") from None
+    out = {}
+    for name, obj in objects.items():
+        out[name] = _fixed_object(where, name, obj, width, height)
+    if not out:
+        raise WorldFileError(f"{where}: the world has no objects")
+    return width, height, out
+
+
+def _fixed_object(where: str, name: str, obj: dict, width: int, height: int) -> FixedObject:
+    try:
+        indices = [int(i) for i in obj["indices"]]
+        types = [int(t) for t in obj["types"]]
+        neighbors = {int(k): {int(n) for n in v} for k, v in obj["neighbors"].items()}
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise WorldFileError(f"{where}: object {name!r} is malformed ({type(err).__name__})") from None
+    if not indices or len(indices) != len(types) or set(neighbors) != set(indices):
+        raise WorldFileError(f"{where}: object {name!r} has {len(indices)} indices, {len(types)} "
+                             f"types and {len(neighbors)} neighbour lists")
+    other = sorted({EVOGYM_TYPE_NAMES.get(t, str(t)) for t in types if t != FIXED})
+    if other:
+        raise WorldFileError(f"{where}: object {name!r} has {', '.join(other)} voxels; only worlds "
+                             "of fixed voxels are terrain (worlds with other bodies are not)")
+    if min(indices) < 0 or max(indices) >= width * height:
+        raise WorldFileError(f"{where}: object {name!r} has cells outside the {width} x {height} grid")
+    cells = {(i % width, i // width) for i in indices}
+    for i in indices:
+        x, y = i % width, i // width
+        for dx, dy in ((1, 0), (0, 1)):
+            j = (y + dy) * width + x + dx
+            if (x + dx, y + dy) in cells and (j not in neighbors[i] or i not in neighbors[j]):
+                raise WorldFileError(f"{where}: object {name!r}: voxels at ({x}, {y}) and "
+                                     f"({x + dx}, {y + dy}) touch but are not connected")
+    x0, y0 = min(x for x, _ in cells), min(y for _, y in cells)
+    x1, y1 = max(x for x, _ in cells), max(y for _, y in cells)
+    rows = tuple(tuple(int((x, y) in cells) for x in range(x0, x1 + 1)) for y in range(y1, y0 - 1, -1))
+    return FixedObject(x0, y0, rows)
+
+
+@functools.cache
+def _catalogue() -> dict:
+    return json.loads(resources.files("voxtaichi").joinpath("data/fixed_worlds.json").read_text())
+
+
+def fixed_world_tasks() -> tuple[str, ...]:
+    """EvoGym's tasks whose world is fixed voxels and the robot alone, in EvoGym's order."""
+    return tuple(_catalogue()["tasks"])
+
+
+def task_world(task: str) -> tuple[Terrain, tuple[int, int]]:
+    """The terrain of ``task``'s world and the cell (x, y) of the robot's bottom-left voxel.
+
+    Raises:
+        ValueError: for a task that is not one of ``fixed_world_tasks()`` (naming them).
+    """
+    catalogue = _catalogue()
+    if task not in catalogue["tasks"]:
+        raise ValueError(f"unknown fixed-world task {task!r}; choose one of "
+                         f"{', '.join(catalogue['tasks'])}")
+    entry = catalogue["tasks"][task]
+    world = catalogue["worlds"][entry["world"]]
+    objects = tuple(FixedObject(o["col"], o["row"], tuple(tuple(int(v) for v in row) for row in o["cells"]))
+                    for o in world["objects"].values())
+    return Terrain(objects), (int(entry["start"][0]), int(entry["start"][1]))
+
+
+def world_entry(width: int, height: int, objects: dict[str, FixedObject]) -> dict:
+    """A world as ``fixed_worlds.json`` stores it (cells as strings of 0/1, top row first)."""
+    return {"width": width, "height": height,
+            "objects": {name: {"col": o.col, "row": o.row,
+                               "cells": ["".join(map(str, row)) for row in o.cells]}
+                        for name, o in objects.items()}}
