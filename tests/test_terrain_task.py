@@ -30,6 +30,7 @@ class Jumper:
     starting one; an unstable step ends the episode without penalty. Walker's observation."""
 
     terrain: Terrain = FLAT
+    start_cell: tuple = (1, 1)
 
     def observation_dim(self, n_points):
         return walker.observation_dim(n_points)

@@ -298,8 +298,9 @@ def _pad(arrays, fill, dtype):
     return out
 
 
-def compile_bodies(bodies, min_actuators: int = 3) -> Bodies:
-    """Compile a sequence of bodies (or an int array [N, R, C]) into one padded batch.
+def compile_bodies(bodies, min_actuators: int = 3, start: tuple[int, int] = ROBOT_START) -> Bodies:
+    """Compile a sequence of bodies (or an int array [N, R, C]) into one padded batch, each
+    with its bottom-left voxel at world cell `start` (a task's `start_cell`).
 
     Raises:
         InvalidBodyError: naming the index of the first invalid body.
@@ -309,7 +310,7 @@ def compile_bodies(bodies, min_actuators: int = 3) -> Bodies:
     compiled = []
     for i, body in enumerate(bodies):
         try:
-            compiled.append(compile_body(body, min_actuators=min_actuators))
+            compiled.append(compile_body(body, min_actuators=min_actuators, start=start))
         except InvalidBodyError as err:
             raise InvalidBodyError(f"body {i}: {err}") from None
     if not compiled:

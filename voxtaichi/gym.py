@@ -65,7 +65,7 @@ class _TaskBatch:
         from voxtaichi.physics.simulator import Simulator
 
         self.task = task
-        self.compiled = compile_bodies(bodies)
+        self.compiled = compile_bodies(bodies, start=task.start_cell)
         self.grid = self.compiled.grid
         dims = grid_capacity(self.grid)
         self.sim = Simulator(len(bodies), *dims, precision=precision, arch=arch,

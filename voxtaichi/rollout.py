@@ -168,7 +168,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
     if actions.ndim != 3 or actions.shape[0] != arr.shape[0] or actions.shape[2] != n_cells:
         raise ValueError(f"actions must have shape [N={arr.shape[0]}, n_ctrl, {n_cells}], "
                          f"got {actions.shape}")
-    batch = compile_bodies(arr)
+    batch = compile_bodies(arr, start=task.start_cell)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
 
     def policy(k, _obs):
@@ -217,7 +217,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     if task.observation_dim(grid_capacity(grid)[0]) != dims.obs_dim:
         raise ValueError(f"the task observes {task.observation_dim(grid_capacity(grid)[0])} "
                          f"values per robot, the MLP takes {dims.obs_dim}")
-    batch = compile_bodies(arr)
+    batch = compile_bodies(arr, start=task.start_cell)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
     first_obs, first_actions = [], []
     controller = MLPBatch(weights, grid)

@@ -103,10 +103,17 @@ def task_world(task: str) -> tuple[Terrain, tuple[int, int]]:
         raise ValueError(f"unknown fixed-world task {task!r}; choose one of "
                          f"{', '.join(catalogue['tasks'])}")
     entry = catalogue["tasks"][task]
-    world = catalogue["worlds"][entry["world"]]
-    objects = tuple(FixedObject(o["col"], o["row"], tuple(tuple(int(v) for v in row) for row in o["cells"]))
-                    for o in world["objects"].values())
-    return Terrain(objects), (int(entry["start"][0]), int(entry["start"][1]))
+    return world_terrain(entry["world"]), (int(entry["start"][0]), int(entry["start"][1]))
+
+
+def world_terrain(world: str) -> Terrain:
+    """The terrain of one of the catalogue's worlds, by its EvoGym file name (e.g. "ShapeChange",
+    the world of the four shape tasks)."""
+    worlds = _catalogue()["worlds"]
+    if world not in worlds:
+        raise ValueError(f"unknown world {world!r}; choose one of {', '.join(worlds)}")
+    return Terrain(tuple(FixedObject(o["col"], o["row"], tuple(tuple(int(v) for v in row) for row in o["cells"]))
+                         for o in worlds[world]["objects"].values()))
 
 
 def world_entry(width: int, height: int, objects: dict[str, FixedObject]) -> dict:

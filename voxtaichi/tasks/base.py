@@ -39,9 +39,11 @@ class Task(Protocol):
 
     Attributes:
         terrain: the fixed voxels the robots move on (`voxtaichi.terrain.Terrain`).
+        start_cell: the world cell (x, y) of each robot's bottom-left voxel at the start.
     """
 
     terrain: Terrain
+    start_cell: tuple[int, int]
 
     def observation_dim(self, n_points: int) -> int:
         """Width of the observation of a robot with `n_points` points."""

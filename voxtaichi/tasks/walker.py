@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-from voxtaichi.bodies import grid_capacity
+from voxtaichi.bodies import ROBOT_START, grid_capacity
 from voxtaichi.physics.constants import VOXEL_SIZE
 from voxtaichi.tasks.arrays import _NUMPY, center_of_mass, namespace, row_mean
 from voxtaichi.tasks.base import StepOutcome
@@ -99,9 +99,11 @@ class Walker:
 
     Attributes:
         terrain: the world (default: Walker-v0's flat ground, the one EvoGym recordings test).
+        start_cell: the world cell (x, y) of the robot's bottom-left voxel (Walker-v0's (1, 1)).
     """
 
     terrain: Terrain = FLAT
+    start_cell: tuple[int, int] = ROBOT_START
 
     def observation_dim(self, n_points: int) -> int:
         return observation_dim(n_points)
