@@ -108,7 +108,7 @@ def test_ids_out_of_range():
     ([[3, 0, 3], [0, 3, 0]], r"not 4-connected \(3 separate groups\)"),
     ([[3, 3, 1], [2, 0, 1]], r"at least 3 actuator voxels \(codes 3 or 4\), has 2"),
     ([[0, 0], [0, 0]], r"empty"),
-    (np.zeros((4, 3), int), r"shape \[R, C\] with 1<=R,C<=3, got shape \(4, 3\)"),
+    (np.zeros((11, 3), int), r"shape \[R, C\] with 1<=R,C<=10, got shape \(11, 3\)"),
     ([3, 3, 3], r"got shape \(3,\)"),
     ([[3.0, 3.5, 3.0]], r"integral"),
     ([[True, True, True]], r"integers, got dtype bool"),

@@ -289,6 +289,16 @@ def grid_capacity(grid) -> tuple[int, int, int]:
             rows * cols)
 
 
+def batch_capacity(bodies: "Bodies") -> tuple[int, int, int]:
+    """(points, springs, voxels) a simulator needs for `bodies`: its grid's padding, or more where
+    a body has more points than a filled grid (EvoGym keeps two points where voxels touch only at
+    a corner: 4x4 and larger bodies can), so that one compiled simulator serves every batch of a
+    grid whose bodies fit its padding."""
+    points, springs, voxels = grid_capacity(bodies.grid)
+    return (max(points, bodies.max_points), max(springs, bodies.max_springs),
+            max(voxels, bodies.max_voxels))
+
+
 def _pad(arrays, fill, dtype):
     n = max(1, max(len(a) for a in arrays))
     tail = arrays[0].shape[1:]

@@ -61,13 +61,13 @@ class _TaskBatch:
     """
 
     def __init__(self, bodies: list[np.ndarray], precision: str, arch: str, task: Task):
-        from voxtaichi.bodies import compile_bodies, grid_capacity
+        from voxtaichi.bodies import batch_capacity, compile_bodies
         from voxtaichi.physics.simulator import Simulator
 
         self.task = task
         self.compiled = compile_bodies(bodies, start=task.start_cell)
         self.grid = self.compiled.grid
-        dims = grid_capacity(self.grid)
+        dims = batch_capacity(self.compiled)
         self.sim = Simulator(len(bodies), *dims, precision=precision, arch=arch,
                              max_steps_per_call=1, max_actions=dims[2], terrain=task.terrain)
         self.sim.load(self.compiled)

@@ -9,7 +9,8 @@ import numpy as np
 EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
 N_MATERIALS = 5
 ACTUATORS = (H_ACT, V_ACT)
-MAX_SIDE = 3  # 5**(3*3) ids still fit a lookup table; bigger grids would not.
+MAX_SIDE = 3  # design spaces (ids, viability tables): 5**(3*3) ids still fit a lookup table
+MAX_BODY_SIDE = 10  # bodies the simulator takes (EvoGym's design spaces are 5x5 and larger)
 
 # _ALT[d] = the four codes other than d, ascending: the one-voxel edits of a cell holding d.
 _ALT = np.array([[c for c in range(N_MATERIALS) if c != d] for d in range(N_MATERIALS)], np.int64)
@@ -91,9 +92,9 @@ def _as_codes(bodies, ndim: int) -> np.ndarray:
     """
     a = _asarray(bodies)
     shape_txt = "[R, C]" if ndim == 2 else "[N, R, C]"
-    if a.ndim != ndim or not all(1 <= s <= MAX_SIDE for s in a.shape[-2:]):
+    if a.ndim != ndim or not all(1 <= s <= MAX_BODY_SIDE for s in a.shape[-2:]):
         raise InvalidBodyError(f"invalid body: expected a {ndim}-D integer array of shape {shape_txt} "
-                               f"with 1<=R,C<={MAX_SIDE}, got shape {a.shape}")
+                               f"with 1<=R,C<={MAX_BODY_SIDE}, got shape {a.shape}")
     if a.dtype.kind == "f":
         if not np.all(np.isfinite(a) & (a == np.round(a))):
             raise InvalidBodyError("invalid body: float material codes must be integral")
@@ -186,9 +187,19 @@ def _weights(n_cells: int) -> np.ndarray:
     return N_MATERIALS ** np.arange(n_cells - 1, -1, -1, dtype=np.int64)
 
 
+MAX_ID_CELLS = 25  # 5**25 < 2**63: ids exist for bodies of up to 5x5 cells
+
+
 def morphology_ids(bodies) -> np.ndarray:
-    """Ids of bodies [N, R, C] (base-5 read row-major), as int64 [N]."""
+    """Ids of bodies [N, R, C] (base-5 read row-major), as int64 [N].
+
+    Raises:
+        InvalidBodyError: for bodies of more than ``MAX_ID_CELLS`` cells (their ids overflow).
+    """
     b = _as_codes(bodies, 3)
+    if b.shape[1] * b.shape[2] > MAX_ID_CELLS:
+        raise InvalidBodyError(f"morphology ids exist for bodies of at most {MAX_ID_CELLS} cells "
+                               f"(5x5), got {b.shape[1]}x{b.shape[2]}")
     return b.reshape(-1, b.shape[1] * b.shape[2]).astype(np.int64) @ _weights(b.shape[1] * b.shape[2])
 
 
@@ -242,10 +253,18 @@ def _connected_table(grid: tuple[int, int]) -> np.ndarray:
     return table
 
 
+_TABLE_CELLS = 12  # connectivity by table up to 2**12 occupancy masks, body by body beyond
+
+
 def _viable_codes(codes: np.ndarray, grid: tuple[int, int], min_actuators: int) -> np.ndarray:
-    """Viability of flattened bodies int8 [N, R*C]: connectivity table lookup plus actuator count."""
-    mask = (codes != EMPTY) @ (1 << np.arange(codes.shape[1], dtype=np.int64))
-    return _connected_table(grid)[mask] & ((codes >= H_ACT).sum(1) >= min_actuators)
+    """Viability of flattened bodies int8 [N, R*C]: connectivity (a table lookup on small grids,
+    a flood fill per body on larger ones) plus the actuator count."""
+    enough = (codes >= H_ACT).sum(1) >= min_actuators
+    if codes.shape[1] <= _TABLE_CELLS:
+        mask = (codes != EMPTY) @ (1 << np.arange(codes.shape[1], dtype=np.int64))
+        return _connected_table(grid)[mask] & enough
+    occupied = (codes != EMPTY).reshape(-1, *grid)
+    return enough & np.array([o.any() and _n_groups(o.copy()) == 1 for o in occupied], bool)
 
 
 def is_viable(bodies, min_actuators: int = 3) -> np.ndarray:

@@ -149,7 +149,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
     """Open-loop episodes of `task` (default Walker-v0).
 
     Args:
-        bodies: int [N, R, C] material grids (R, C <= 3).
+        bodies: int [N, R, C] material grids (R, C <= 10).
         actions: float [N, n_ctrl, R*C], row-major voxel order; entries of non-actuator voxels
             are ignored. Each row is held for `action_repeat` env steps.
         cache: where the simulator comes from (default: the calling thread's own cache).

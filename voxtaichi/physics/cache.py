@@ -18,7 +18,7 @@ from collections import OrderedDict
 import numpy as np
 
 from voxtaichi import runtime
-from voxtaichi.bodies import Bodies, grid_capacity
+from voxtaichi.bodies import Bodies, batch_capacity
 from voxtaichi.terrain import FLAT, Terrain
 
 MIN_CAPACITY = 8            # smallest forward batch (capacities are powers of two)
@@ -75,7 +75,7 @@ class SimulatorCache:
 
         self._claim()
         generation = runtime.ensure(arch, precision)
-        dims = grid_capacity(bodies.grid)
+        dims = batch_capacity(bodies)
         key = (_capacity(bodies.size, MIN_CAPACITY), dims, steps_per_call, precision, arch,
                generation)
         sim = self._forward.pop(key, None)
@@ -102,10 +102,11 @@ class SimulatorCache:
         self._claim()
         generation = runtime.ensure(arch, precision)
         grid = bodies.grid
-        key = (_capacity(bodies.size), grid, env_steps, precision, arch, generation)
+        key = (_capacity(bodies.size), grid, batch_capacity(bodies), env_steps, precision, arch,
+               generation)
         if key not in self._diff:
             self._diff.clear()
-            self._diff[key] = DiffSimulator(key[0], *grid_capacity(grid), precision=precision,
+            self._diff[key] = DiffSimulator(key[0], *key[2], precision=precision,
                                             arch=arch, env_steps=env_steps,
                                             max_actions=grid[0] * grid[1])
         sim = self._diff[key]
