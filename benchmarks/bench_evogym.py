@@ -1,11 +1,13 @@
 """EvoGym's own Walker-v0 speed against this simulator's, in one run (the ratio per core).
 
-EvoGym steps one robot per environment on one core. Its env steps/s are measured on random
-viable 3x3 bodies with random actions, full 500-step episodes; the same kind of episodes are
-then run here on one Taichi thread and timed in CPU seconds. Without an importable `evogym` (no
-wheel for this Python: evogym 2.0.0 requires Python < 3.11) the EvoGym side is skipped and the
-ratio uses the project's recorded 540-720 env steps/s.
-Run: `python benchmarks/bench_evogym.py [--bodies 4] [--robots 1024]`.
+EvoGym steps one robot per environment on one core. Its env steps/s are measured on bodies of
+its own `sample_robot` with random actions, 500 env steps each, in an interpreter where EvoGym
+is installed (`--evogym-python`, e.g. the one `../shared/reference/build_evogym.sh` builds:
+EvoGym is never imported by the project); the same size of bodies is then run here on one
+Taichi thread and timed in CPU seconds. Both report points per CPU second too (the work that
+grows with the body). Without `--evogym-python` the ratio uses the project's recorded 540-720
+env steps/s (3x3).
+Run: `python benchmarks/bench_evogym.py [--grid 5x5] [--evogym-python VENV/bin/python]`.
 """
 
 from __future__ import annotations
@@ -23,65 +25,97 @@ import numpy as np  # noqa: E402
 RECORDED_EVOGYM = (540.0, 720.0)      # env steps/s on one core, measured earlier on this machine
 
 
-def evogym_steps_per_s(n_bodies: int = 4, n_steps: int = 500, seed: int = 0) -> float | None:
-    """EvoGym Walker-v0 env steps per second (wall, one process), or None without evogym."""
-    try:
-        import evogym.envs  # noqa: F401  (registers Walker-v0)
-        import gymnasium as gym
-    except ImportError:
+_EVOGYM_SIDE = """
+import json, sys, time
+import numpy as np, gymnasium as gym
+import evogym.envs  # registers the tasks
+from evogym import sample_robot
+rows, cols, n_bodies, n_steps, seed = (int(a) for a in sys.argv[1:6])
+np.random.seed(seed)
+steps = points = 0
+seconds = 0.0
+for _ in range(n_bodies):
+    body, connections = sample_robot((rows, cols))
+    env = gym.make("Walker-v0", body=body, connections=connections)
+    env.reset(seed=seed)
+    n_points = env.unwrapped.object_pos_at_time(env.unwrapped.get_time(), "robot").shape[1]
+    start = time.process_time()
+    for _ in range(n_steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        steps += 1
+        points += n_points
+        if terminated or truncated:
+            env.reset()
+    seconds += time.process_time() - start
+    env.close()
+print(json.dumps({"steps_per_cpu_s": steps / seconds, "points_per_cpu_s": points / seconds}))
+"""
+
+
+def evogym_rates(grid=(3, 3), n_bodies: int = 4, n_steps: int = 500, seed: int = 0,
+                 python: str | None = None) -> dict | None:
+    """EvoGym Walker-v0 env steps and points per CPU second on one core, its bodies drawn by its
+    own `sample_robot`; run by `python` (an interpreter where EvoGym is installed, e.g. one that
+    `build_evogym.sh` made), or None where there is none. EvoGym is never imported here."""
+    import json
+    import subprocess
+
+    if python is None:
         return None
-    from voxtaichi.morphology import bodies_from_ids, enumerate_viable
-
-    rng = np.random.default_rng(seed)
-    steps, seconds = 0, 0.0
-    for body in bodies_from_ids(rng.choice(enumerate_viable((3, 3)), n_bodies), (3, 3)):
-        env = gym.make("Walker-v0", body=np.asarray(body), max_episode_steps=n_steps)
-        env.reset(seed=int(rng.integers(1 << 31)))
-        start = time.perf_counter()
-        for _ in range(n_steps):
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            steps += 1
-            if terminated or truncated:
-                env.reset()
-        seconds += time.perf_counter() - start
-        env.close()
-    return steps / seconds
+    done = subprocess.run([python, "-c", _EVOGYM_SIDE, *map(str, (*grid, n_bodies, n_steps, seed))],
+                          capture_output=True, text=True, cwd="/")
+    if done.returncode:
+        raise RuntimeError(f"the EvoGym side failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def ours_steps_per_cpu_s(n_robots: int = 1024, n_control_steps: int = 100, seed: int = 0) -> float:
-    """Robot-env-steps per CPU second of full open-loop episodes on one Taichi thread."""
+def ours_rates(grid=(3, 3), n_robots: int = 1024, n_control_steps: int = 100, seed: int = 0) -> dict:
+    """Robot-env-steps and points per CPU second of full open-loop episodes on one Taichi thread."""
     os.environ["VOXTAICHI_THREADS"] = "1"
     import voxtaichi
-    from voxtaichi.morphology import bodies_from_ids, enumerate_viable
+    from voxtaichi.bodies import compile_bodies
+    from voxtaichi.morphology import bodies_from_ids, enumerate_viable, sample_bodies
 
     rng = np.random.default_rng(seed)
-    bodies = bodies_from_ids(rng.choice(enumerate_viable((3, 3)), n_robots), (3, 3))
-    actions = rng.uniform(0.6, 1.6, (n_robots, n_control_steps, 9))
+    bodies = (bodies_from_ids(rng.choice(enumerate_viable((3, 3)), n_robots), (3, 3))
+              if tuple(grid) == (3, 3) else sample_bodies(grid, n_robots, rng))
+    actions = rng.uniform(0.6, 1.6, (n_robots, n_control_steps, grid[0] * grid[1]))
     voxtaichi.rollout_open_loop(bodies, actions[:, :1])               # compiles
     start = time.process_time()
     out = voxtaichi.rollout_open_loop(bodies, actions)
-    return int(out["env_steps"].sum()) / (time.process_time() - start)
+    seconds = time.process_time() - start
+    points = int((out["env_steps"] * compile_bodies(bodies).n_points).sum())
+    return {"steps_per_cpu_s": int(out["env_steps"].sum()) / seconds, "points_per_cpu_s": points / seconds}
 
 
 def main():
+    from voxtaichi.morphology import MAX_BODY_SIDE, parse_grid
+
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--bodies", type=int, default=4, help="EvoGym episodes (one body each)")
     parser.add_argument("--robots", type=int, default=1024)
+    parser.add_argument("--grid", default="3x3", help="body grid RxC (up to 10x10)")
+    parser.add_argument("--evogym-python", help="an interpreter with EvoGym installed "
+                        "(../shared/reference/build_evogym.sh VENV: VENV/bin/python)")
     args = parser.parse_args()
-    evogym = evogym_steps_per_s(args.bodies)
+    grid = parse_grid(args.grid, MAX_BODY_SIDE)
+    evogym = evogym_rates(grid, args.bodies, python=args.evogym_python)
     if evogym is None:
-        print("evogym: not importable here (no wheel for this Python); using the recorded "
-              f"{RECORDED_EVOGYM[0]:.0f}-{RECORDED_EVOGYM[1]:.0f} env steps/s on one core")
+        print("evogym: no --evogym-python given; using the recorded "
+              f"{RECORDED_EVOGYM[0]:.0f}-{RECORDED_EVOGYM[1]:.0f} env steps/s on one core (3x3)")
     else:
-        print(f"evogym: {evogym:,.0f} env steps/s on one core (measured now)")
-    ours = ours_steps_per_cpu_s(args.robots)
-    print(f"voxtaichi: {ours:,.0f} robot-env-steps per CPU second (one thread, N={args.robots}, "
-          f"f64); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        print(f"evogym {args.grid}: {evogym['steps_per_cpu_s']:,.0f} env steps per CPU-s, "
+              f"{evogym['points_per_cpu_s']:,.0f} points per CPU-s (one core, measured now)")
+    ours = ours_rates(grid, args.robots)
+    print(f"voxtaichi {args.grid}: {ours['steps_per_cpu_s']:,.0f} robot-env-steps per CPU-s, "
+          f"{ours['points_per_cpu_s']:,.0f} points per CPU-s (one thread, N={args.robots}, f64); "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     if evogym is None:
-        print(f"ratio per core: {ours / RECORDED_EVOGYM[1]:.0f}x-{ours / RECORDED_EVOGYM[0]:.0f}x "
-              "EvoGym (recorded figure)")
+        print(f"ratio per core: {ours['steps_per_cpu_s'] / RECORDED_EVOGYM[1]:.0f}x-"
+              f"{ours['steps_per_cpu_s'] / RECORDED_EVOGYM[0]:.0f}x EvoGym (recorded figure)")
     else:
-        print(f"ratio per core: {ours / evogym:.0f}x EvoGym (same run)")
+        print(f"ratio per core: {ours['steps_per_cpu_s'] / evogym['steps_per_cpu_s']:.1f}x EvoGym "
+              "(same run)")
 
 
 if __name__ == "__main__":

@@ -93,21 +93,25 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
                                          + ", ".join(PRECISION_NAMES)),
           control_steps: int = typer.Option(100, min=1, help="control steps per episode"),
           arch: Arch = arch_option(),
-          threads: int = typer.Option(0, min=0, help="Taichi CPU threads (0: all)")):
+          threads: int = typer.Option(0, min=0, help="Taichi CPU threads (0: all)"),
+          grid: str = typer.Option("3x3", help="body grid RxC up to 10x10 (beyond 3x3 the bodies "
+                                   "are drawn as EvoGym's sample_robot draws them)")):
     """Measure simulator throughput on full open-loop episodes.
 
-    Prints robot-env-steps/s (wall and per CPU second) of random 3x3 bodies for every batch
-    size and precision, and the per-core ratio to EvoGym.
+    Prints robot-env-steps/s (wall and per CPU second) and points simulated per CPU second of
+    random bodies for every batch size and precision, and the per-core ratio to EvoGym.
     """
     from voxtaichi import throughput
+    from voxtaichi.morphology import MAX_BODY_SIDE, parse_grid
     try:
         sizes_, precisions_ = _int_list(sizes, "--sizes"), tuple(precisions.split(","))
+        grid_ = parse_grid(grid, MAX_BODY_SIDE)
         throughput.check(sizes_, precisions_, control_steps, arch.value)
     except ValueError as err:
         fail(str(err))
     if threads:
         os.environ[THREADS_ENV] = str(threads)
-    rows = throughput.run(sizes_, precisions_, control_steps, arch=arch.value,
+    rows = throughput.run(sizes_, precisions_, control_steps, arch=arch.value, grid=grid_,
                          log=lambda line: (note if "warming up" in line else typer.echo)(line))
     throughput.print_evogym_ratio(rows, log=typer.echo)
 

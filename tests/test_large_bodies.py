@@ -71,3 +71,21 @@ def test_viability_and_ids_of_larger_bodies():
         morphology_id(ring)
     with pytest.raises(InvalidBodyError, match=r"1<=R,C<=10"):
         validate_body(np.full((11, 2), 3))
+
+
+def test_bodies_are_sampled_as_evogyms_sample_robot_draws_them():
+    from voxtaichi.morphology import EVOGYM_SAMPLE_ODDS, sample_bodies
+
+    a = sample_bodies((5, 5), 400, np.random.default_rng(3), min_actuators=1)
+    b = sample_bodies((5, 5), 400, np.random.default_rng(3), min_actuators=1)
+    assert a.shape == (400, 5, 5) and np.array_equal(a, b)                 # the generator alone
+    assert is_viable(a, min_actuators=1).all() and not np.array_equal(a[0], a[1])
+    share = np.bincount(a.reshape(-1), minlength=5) / a.size
+    # the four materials equally often, empty cells rarer than EvoGym's 3 in 7 draws (bodies
+    # with holes that split them are drawn again)
+    assert np.ptp(share[1:]) < 0.02 and 0.25 < share[0] < 3 / 7
+    assert EVOGYM_SAMPLE_ODDS == (0.6, 0.2, 0.2, 0.2, 0.2)
+    paper = sample_bodies((4, 4), 50, np.random.default_rng(1))
+    assert (np.isin(paper, (3, 4)).sum(axis=(1, 2)) >= 3).all()
+    with pytest.raises(ValueError, match="no viable 1x2 body"):
+        sample_bodies((1, 2), 1, np.random.default_rng(0))

@@ -21,19 +21,23 @@ class InvalidBodyError(ValueError):
     """A body breaks one of EvoGym's rules; the message names the rule."""
 
 
-def parse_grid(text: str) -> tuple[int, int]:
+def parse_grid(text: str, max_side: int = MAX_SIDE) -> tuple[int, int]:
     """Parses a CLI grid such as "3x3" or "2x3" (rows x cols).
 
+    Args:
+        max_side: the largest R and C (design spaces: ``MAX_SIDE``; bodies the simulator
+            takes: ``MAX_BODY_SIDE``).
+
     Raises:
-        ValueError: if the text is not "RxC" with 1 <= R, C <= 3.
+        ValueError: if the text is not "RxC" with 1 <= R, C <= max_side.
     """
     parts = str(text).strip().lower().split("x")
     try:
         grid = tuple(int(p) for p in parts)
     except ValueError:
         grid = ()
-    if len(grid) != 2 or not all(1 <= s <= MAX_SIDE for s in grid):
-        raise ValueError(f"invalid grid {text!r}: expected 'RxC' with 1<=R,C<={MAX_SIDE}, e.g. '3x3'")
+    if len(grid) != 2 or not all(1 <= s <= max_side for s in grid):
+        raise ValueError(f"invalid grid {text!r}: expected 'RxC' with 1<=R,C<={max_side}, e.g. '3x3'")
     return grid
 
 
@@ -350,3 +354,26 @@ def count_materials(bodies) -> dict[str, np.ndarray]:
     n_voxels = (b != EMPTY).sum((1, 2))
     return {"n_active": n_active.reshape(shape), "n_passive": (n_voxels - n_active).reshape(shape),
             "n_voxels": n_voxels.reshape(shape)}
+
+
+EVOGYM_SAMPLE_ODDS = (0.6, 0.2, 0.2, 0.2, 0.2)
+"""EvoGym's ``sample_robot``: relative odds of empty, rigid, soft, horizontal and vertical
+actuator for every cell, a body drawn again until it is viable."""
+
+
+def sample_bodies(grid, n: int, rng: np.random.Generator, min_actuators: int = 3,
+                  odds=EVOGYM_SAMPLE_ODDS) -> np.ndarray:
+    """``n`` random viable bodies int8 [n, R, C] of a grid of any size (up to ``MAX_BODY_SIDE``),
+    drawn as EvoGym's ``sample_robot`` draws them: each cell from ``odds``, the whole body
+    drawn again until it is viable (connected, with ``min_actuators`` actuators: 1 is EvoGym's
+    rule, 3 the paper's). Depends only on the generator's state.
+    """
+    rows, cols = (int(s) for s in grid)
+    if not (1 <= rows <= MAX_BODY_SIDE and 1 <= cols <= MAX_BODY_SIDE) or rows * cols < min_actuators:
+        raise ValueError(f"no viable {rows}x{cols} body with {min_actuators} actuators to sample")
+    p = np.asarray(odds, np.float64) / np.sum(odds)
+    out = []
+    while len(out) < n:
+        batch = rng.choice(N_MATERIALS, size=(max(8, 2 * (n - len(out))), rows, cols), p=p)
+        out += [b for b, ok in zip(batch, is_viable(batch, min_actuators)) if ok]
+    return np.stack(out[:n]).astype(np.int8)

@@ -19,6 +19,8 @@ from typing import Callable
 
 import numpy as np
 
+from voxtaichi.morphology import MAX_BODY_SIDE, parse_grid
+
 EVOGYM_STEPS_PER_S = (540.0, 720.0)    # EvoGym Walker-v0 on one core (benchmarks/bench_evogym.py)
 
 
@@ -45,8 +47,13 @@ def check(sizes, precisions, n_control_steps: int, arch: str) -> None:
 
 
 def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=100, seed=0,
-        arch="cpu", log: Callable[[str], None] = print) -> list[dict]:
+        arch="cpu", log: Callable[[str], None] = print, grid=(3, 3)) -> list[dict]:
     """Times one full open-loop episode per batch size and precision; `log` gets each line.
+
+    Bodies: random viable 3x3 ones (the paper's space), or on another grid drawn as EvoGym's
+    `sample_robot` draws them (`voxtaichi.morphology.sample_bodies`). Each row also counts
+    points simulated per CPU second (robot-env-steps x the robots' points), the work that
+    grows with the body.
 
     Raises:
         ValueError: as `check`, before anything runs.
@@ -56,17 +63,20 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
 
     import voxtaichi
     from voxtaichi import runtime
-    from voxtaichi.morphology import bodies_from_ids, enumerate_viable
+    from voxtaichi.bodies import compile_bodies
+    from voxtaichi.morphology import bodies_from_ids, enumerate_viable, sample_bodies
     from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
     from voxtaichi.tasks.walker import ACTION_REPEAT
 
     rng = np.random.default_rng(seed)
-    viable = enumerate_viable((3, 3))
+    grid = tuple(int(s) for s in grid)
+    viable = enumerate_viable((3, 3)) if grid == (3, 3) else None
     rows = []
     for precision in precisions:
         for n in sizes:
-            bodies = bodies_from_ids(rng.choice(viable, n), (3, 3))
-            actions = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, n_control_steps, 9))
+            bodies = (bodies_from_ids(rng.choice(viable, n), (3, 3)) if viable is not None
+                      else sample_bodies(grid, n, rng))
+            actions = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, n_control_steps, grid[0] * grid[1]))
             if n == sizes[0]:                   # once per precision: later sizes reuse its kernels
                 log(f"{precision}  warming up (each precision: {runtime.compile_note()}) ...")
             start = time.perf_counter()
@@ -76,9 +86,11 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
             out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch)
             seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
             steps = int(out["env_steps"].sum())
+            point_steps = int((out["env_steps"] * compile_bodies(bodies).n_points).sum())
             ended = int((out["done_at"] >= 0).sum())   # unstable, or past the goal, before the end
             threads = ti.lang.impl.current_cfg().cpu_max_num_threads if arch == "cpu" else None
-            row = dict(precision=precision, n=n, seconds=seconds, cpu_seconds=cpu_seconds,
+            row = dict(precision=precision, n=n, grid=f"{grid[0]}x{grid[1]}", seconds=seconds,
+                       cpu_seconds=cpu_seconds, points_per_cpu_s=point_steps / cpu_seconds,
                        env_steps=steps, steps_per_s=steps / seconds,
                        steps_per_cpu_s=steps / cpu_seconds, threads=threads,
                        first_call_s=first_call, peak_mb=peak_memory_mb(), ended_early=ended)
@@ -86,7 +98,8 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
             early = (f"; {ended} of {n} episodes ended early, so {steps:,} of "
                      f"{n * n_control_steps * ACTION_REPEAT:,} env steps ran" if ended else "")
             log(f"{precision}  N={n:>5}  {row['steps_per_s']:>10,.0f} robot-env-steps/s, "
-                f"{row['steps_per_cpu_s']:>8,.0f} per CPU-s  ({steps:,} steps in {seconds:.2f} s{early}, "
+                f"{row['steps_per_cpu_s']:>8,.0f} per CPU-s, {row['points_per_cpu_s']:,.0f} "
+                f"points per CPU-s  ({steps:,} steps in {seconds:.2f} s{early}, "
                 f"threads={threads}, first call {first_call:.1f} s, "
                 f"peak RSS {row['peak_mb']:,.0f} MB)")
     return rows
@@ -98,13 +111,15 @@ def main():
     parser.add_argument("--precisions", default="f64,f32")
     parser.add_argument("--control-steps", type=int, default=100)
     parser.add_argument("--arch", default="cpu")
+    parser.add_argument("--grid", default="3x3", help="body grid RxC (beyond 3x3: sampled as EvoGym does)")
     parser.add_argument("--threads", type=int, default=0, help="Taichi CPU threads (0: all)")
     args = parser.parse_args()
     if args.threads:
         os.environ["VOXTAICHI_THREADS"] = str(args.threads)
     print(f"CPU cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
     rows = run(tuple(int(s) for s in args.sizes.split(",")), tuple(args.precisions.split(",")),
-               args.control_steps, arch=args.arch, log=lambda line: print(line, flush=True))
+               args.control_steps, arch=args.arch, log=lambda line: print(line, flush=True),
+               grid=parse_grid(args.grid, MAX_BODY_SIDE))
     print_evogym_ratio(rows)
 
 
