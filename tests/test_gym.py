@@ -313,3 +313,20 @@ def test_bad_inputs_raise():
     venv.reset()
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.ones((3, 7)))
+
+
+def test_evogyms_connections_argument_full_connectivity_only():
+    from voxtaichi.morphology import full_connections
+
+    body = np.array([[3, 3, 3], [3, 0, 3], [3, 0, 3]])
+    full = full_connections(body)
+    assert full.tolist() == [[0, 0, 1, 2, 3, 5], [1, 3, 2, 5, 6, 8]]   # EvoGym's get_full_connectivity
+    env = gymnasium.make("voxtaichi/Walker-v0", body=body, connections=full[:, ::-1])   # any order
+    env.reset(seed=0)
+    assert env.unwrapped.n_points == 16
+    with pytest.raises(InvalidBodyError, match="leave adjacent voxels 0 and 1 unconnected"):
+        WalkerEnv(body, connections=full[:, 1:])
+    with pytest.raises(InvalidBodyError, match="join voxels 0 and 8, which are not adjacent"):
+        WalkerEnv(body, connections=np.concatenate([full, [[0], [8]]], axis=1))
+    with pytest.raises(InvalidBodyError, match=r"\(2, k\) array"):
+        WalkerEnv(body, connections=np.zeros((3, 2)))

@@ -89,3 +89,26 @@ def test_worlds_that_are_not_fixed_voxels_are_refused_in_one_line():
         read_evogym_world(outside)
     with pytest.raises(ValueError, match="unknown fixed-world task 'Carrier-v0'; choose one of Walker-v0"):
         task_world("Carrier-v0")
+
+
+def test_a_body_that_would_start_inside_the_terrain_is_refused():
+    import voxtaichi
+    from voxtaichi.gym import WalkerEnv
+    from voxtaichi.morphology import InvalidBodyError
+    from voxtaichi.tasks.walker import Walker
+    from voxtaichi.terrain import FixedObject
+
+    walker = np.array([[3, 3, 3], [3, 0, 3], [3, 0, 3]])
+    walled = Walker(terrain=FLAT.plus(FixedObject.box(3, 1, 1, 2)))     # a post at x = 3
+    with pytest.raises(InvalidBodyError, match=r"body 0 overlaps the task's terrain at its start: "
+                                               r"world cell \(3, 2\)"):
+        voxtaichi.rollout_open_loop(walker[None], np.ones((1, 1, 9)), task=walled)
+    with pytest.raises(InvalidBodyError, match="overlaps the task's terrain"):
+        WalkerEnv(walker, task=walled)
+    hollow = np.array([[3, 3, 3], [3, 0, 3], [3, 0, 0]])              # the post fits its gap
+    clear = Walker(terrain=FLAT.plus(FixedObject.box(3, 1, 1, 1)))
+    assert voxtaichi.rollout_open_loop(hollow[None], np.ones((1, 1, 9)), task=clear)["env_steps"][0] == 5
+    for task in fixed_world_tasks():                         # every EvoGym task's start is clear
+        terrain, start = task_world(task)
+        occupied = terrain.occupancy
+        assert not occupied[start[0]:start[0] + 5, start[1]:start[1] + 5].any(), task

@@ -289,6 +289,27 @@ def grid_capacity(grid) -> tuple[int, int, int]:
             rows * cols)
 
 
+def check_start_clear(bodies: "Bodies", terrain, start: tuple[int, int]) -> None:
+    """Refuses bodies that would start inside the terrain (the robot's voxels at ``start`` on
+    fixed voxels): EvoGym would push them out with huge contact forces, not simulate the task.
+
+    Raises:
+        InvalidBodyError: naming the first such body and world cell.
+    """
+    from voxtaichi.morphology import InvalidBodyError
+
+    occupied = terrain.occupancy
+    for i, cb in enumerate(bodies.compiled):
+        x = start[0] + cb.voxel_cells[:, 1]
+        y = start[1] + cb.body.shape[0] - 1 - cb.voxel_cells[:, 0]
+        inside = (x < occupied.shape[0]) & (y < occupied.shape[1])
+        hit = np.flatnonzero(inside)[occupied[x[inside], y[inside]]]
+        if len(hit):
+            raise InvalidBodyError(f"body {i} overlaps the task's terrain at its start: world cell "
+                                   f"({x[hit[0]]}, {y[hit[0]]}) holds a fixed voxel (start cell "
+                                   f"{tuple(start)})")
+
+
 def batch_capacity(bodies: "Bodies") -> tuple[int, int, int]:
     """(points, springs, voxels) a simulator needs for `bodies`: its grid's padding, or more where
     a body has more points than a filled grid (EvoGym keeps two points where voxels touch only at

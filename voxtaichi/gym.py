@@ -31,7 +31,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from voxtaichi.morphology import parse_body, validate_body
+from voxtaichi.morphology import check_connections, parse_body, validate_body
 from voxtaichi.physics import constants as c
 from voxtaichi.tasks import Episodes, Task, walker
 from voxtaichi.tasks.arrays import reported
@@ -61,11 +61,12 @@ class _TaskBatch:
     """
 
     def __init__(self, bodies: list[np.ndarray], precision: str, arch: str, task: Task):
-        from voxtaichi.bodies import batch_capacity, compile_bodies
+        from voxtaichi.bodies import batch_capacity, check_start_clear, compile_bodies
         from voxtaichi.physics.simulator import Simulator
 
         self.task = task
         self.compiled = compile_bodies(bodies, start=task.start_cell)
+        check_start_clear(self.compiled, task.terrain, task.start_cell)
         self.grid = self.compiled.grid
         dims = batch_capacity(self.compiled)
         self.sim = Simulator(len(bodies), *dims, precision=precision, arch=arch,
@@ -138,19 +139,22 @@ class WalkerEnv(gymnasium.Env):
         arch: Taichi arch ("cpu", "cuda", ...).
         frame_config: `voxtaichi.render.FrameConfig` of rendered frames.
         task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
+        connections: EvoGym's argument, a (2, k) array of connected voxel pairs; None, or one
+            that connects every 4-adjacent pair (EvoGym's default), is what is simulated.
 
     Raises:
-        InvalidBodyError: invalid body; ValueError: unknown render mode.
+        InvalidBodyError: invalid body or connections; ValueError: unknown render mode.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
     def __init__(self, body=None, render_mode: str | None = None, precision: str = "f64",
-                 arch: str = "cpu", frame_config=None, task: Task = WALKER):
+                 arch: str = "cpu", frame_config=None, task: Task = WALKER, connections=None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}, got {render_mode!r}")
         self.body = as_body(body)
+        check_connections(self.body, connections)     # EvoGym's argument: full connectivity only
         self.render_mode = render_mode
         self._frame_config = frame_config
         self._batch = _TaskBatch([self.body], precision, arch, task)

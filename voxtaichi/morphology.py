@@ -377,3 +377,39 @@ def sample_bodies(grid, n: int, rng: np.random.Generator, min_actuators: int = 3
         batch = rng.choice(N_MATERIALS, size=(max(8, 2 * (n - len(out))), rows, cols), p=p)
         out += [b for b, ok in zip(batch, is_viable(batch, min_actuators)) if ok]
     return np.stack(out[:n]).astype(np.int8)
+
+
+def full_connections(body) -> np.ndarray:
+    """EvoGym's ``connections`` of a body with every 4-adjacent pair of voxels connected:
+    int64 (2, k), voxels by their index in the row-major flattened body."""
+    b = np.asarray(body)
+    rows, cols = b.shape
+    pairs = [(r * cols + c, rr * cols + cc) for r in range(rows) for c in range(cols) if b[r, c]
+             for rr, cc in ((r, c + 1), (r + 1, c)) if rr < rows and cc < cols and b[rr, cc]]
+    return np.array(pairs, np.int64).reshape(-1, 2).T
+
+
+def check_connections(body, connections) -> None:
+    """Accepts EvoGym's ``connections`` argument where it connects every 4-adjacent pair of
+    voxels (EvoGym's default, and the only model this simulator has); None means that too.
+
+    Raises:
+        InvalidBodyError: for connections that leave adjacent voxels unconnected or join voxels
+            that are not adjacent, naming one such pair.
+    """
+    if connections is None:
+        return
+    given = np.asarray(connections)
+    if given.ndim != 2 or given.shape[0] != 2:
+        raise InvalidBodyError(f"connections must be a (2, k) array of voxel index pairs, got shape "
+                               f"{given.shape}")
+    full = {tuple(p) for p in np.sort(full_connections(body).T, axis=1).tolist()}
+    pairs = {tuple(p) for p in np.sort(given.T, axis=1).tolist()}
+    if full - pairs:
+        a, b = min(full - pairs)
+        raise InvalidBodyError(f"connections leave adjacent voxels {a} and {b} unconnected; only "
+                               "full connectivity of adjacent voxels is simulated")
+    if pairs - full:
+        a, b = min(pairs - full)
+        raise InvalidBodyError(f"connections join voxels {a} and {b}, which are not adjacent voxels "
+                               "of the body")

@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from voxtaichi.bodies import Bodies, compile_bodies, grid_capacity
+from voxtaichi.bodies import Bodies, check_start_clear, compile_bodies, grid_capacity
 from voxtaichi.mlp import MLPBatch, mlp_dims
 from voxtaichi.physics.cache import STEPS_PER_CALL, SimulatorCache, thread_cache
 from voxtaichi.physics.constants import ACTION_LOW
@@ -169,6 +169,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
         raise ValueError(f"actions must have shape [N={arr.shape[0]}, n_ctrl, {n_cells}], "
                          f"got {actions.shape}")
     batch = compile_bodies(arr, start=task.start_cell)
+    check_start_clear(batch, task.terrain, task.start_cell)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
 
     def policy(k, _obs):
@@ -218,6 +219,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
         raise ValueError(f"the task observes {task.observation_dim(grid_capacity(grid)[0])} "
                          f"values per robot, the MLP takes {dims.obs_dim}")
     batch = compile_bodies(arr, start=task.start_cell)
+    check_start_clear(batch, task.terrain, task.start_cell)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
     first_obs, first_actions = [], []
     controller = MLPBatch(weights, grid)

@@ -15,6 +15,7 @@ column), which EvoGym's box trees may not follow to the last bit.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -93,6 +94,15 @@ class Terrain:
         top = max(heights)
         return cls((FixedObject(col, 0, tuple(tuple(int(h >= top - r) for h in heights)
                                               for r in range(top))),))
+
+    @functools.cached_property
+    def occupancy(self) -> np.ndarray:
+        """bool [width, height] over world cells (x, y) from (0, 0): which hold a fixed voxel."""
+        cells = np.array([(o.col + k, o.row + len(o.cells) - 1 - r) for o in self.objects
+                          for r, row in enumerate(o.cells) for k, v in enumerate(row) if v])
+        grid = np.zeros(cells.max(axis=0) + 1, bool)
+        grid[cells[:, 0], cells[:, 1]] = True
+        return grid
 
     def plus(self, *objects: FixedObject) -> "Terrain":
         """This terrain with more fixed objects (unconnected to the others)."""
