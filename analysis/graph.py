@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from evo import store
+from voxtaichi import runtime
 from voxtaichi.morphology import enumerate_viable, grid_shape, neighbours
 
-CACHE_ENV = "VOXTAICHI_CACHE"
+CACHE_ENV = runtime.CACHE_ENV
 _CACHE_VERSION = 1
 
 
@@ -70,8 +71,8 @@ class MorphologyGraph:
 
 
 def default_cache_dir() -> Path:
-    """``$VOXTAICHI_CACHE``, else ``~/.cache/voxtaichi``."""
-    return Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "voxtaichi")
+    """``$VOXTAICHI_CACHE``, else ``~/.cache/voxtaichi`` (``voxtaichi.runtime.cache_dir``)."""
+    return runtime.cache_dir()
 
 
 def _build(grid: tuple[int, int]) -> MorphologyGraph:

@@ -28,8 +28,8 @@ def test_grad_train_prints_what_it_logs(tmp_path):
     result = _cli("grad", "train", "--morphology", WALKER_ID, "--iterations", "2", "--horizon", "10",
                   "--out", str(log))
     assert result.returncode == 0, result.stderr
-    from voxtaichi.runtime import compile_note
-    assert compile_note("differentiable") in result.stderr     # the one compile estimate
+    # the one compile estimate (its figure is this machine's once it has compiled here)
+    assert "the first run compiles the differentiable simulator's kernels: " in result.stderr
     assert f"wrote {log}" in result.stdout
     record = json.loads(log.read_text())
     rows = re.findall(rf"^iteration +(\d+) +fitness +({NUMBER}) +\|grad\| ({NUMBER})", result.stdout,

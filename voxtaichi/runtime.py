@@ -15,8 +15,14 @@ all, about two env steps of a 3x3 robot, so SPIR-V archs run one env step per ke
 
 from __future__ import annotations
 
+import contextlib
+import datetime
+import json
 import os
+import time
 import weakref
+from pathlib import Path
+from typing import Iterator
 
 PRECISION_NAMES = ("f64", "f32")
 ARCH_NAMES = ("cpu", "cuda", "vulkan", "metal", "gpu")
@@ -25,20 +31,61 @@ SPIRV_ENV_STEPS_PER_KERNEL = 1   # env steps per kernel launch there (llvmpipe's
 THREADS_ENV = "VOXTAICHI_THREADS"  # Taichi CPU threads of this process (unset or 0: all cores)
 
 # The one estimate of what a first run waits for while Taichi compiles kernels (then cached on
-# disk in ~/.cache/taichi, so later runs load them in about a second). Measured on an empty
-# cache (TI_OFFLINE_CACHE_FILE_PATH pointing at a new folder) on a 2-core AMD EPYC with AVX-512,
-# 2026-12-24, with a second job on the machine: `simulate` 9.4 s in all (1.0 s cached), `grad
-# train --iterations 1 --horizon 10` 24.5 s (4.2 s cached); a newcomer's measure on another
-# such machine: 7.8 s. Machines of this project differ by up to 8x in speed.
+# disk in ~/.cache/taichi, so later runs load them in about a second), until this machine has
+# measured its own (`first_call`). Measured on an empty cache (TI_OFFLINE_CACHE_FILE_PATH
+# pointing at a new folder) on a 2-core AMD EPYC with AVX-512, 2026-12-24, with a second job on
+# the machine: `simulate` 9.4 s in all (1.0 s cached), `grad train --iterations 1 --horizon 10`
+# 24.5 s (4.2 s cached); a newcomer's measure on another such machine: 7.8 s. Machines of this
+# project differ by up to 8x in speed.
 COMPILE_SECONDS = {"forward": "5 to 20 s", "differentiable": "15 to 60 s"}
+COMPILED_AFTER_S = 2.0   # a first call this long compiled its kernels (loading cached ones took
+#                          0.7 to 1.0 s where the estimate above was measured)
+CACHE_ENV = "VOXTAICHI_CACHE"
+COMPILE_RECORD = "compile-seconds.json"  # this machine's measured compile times, in the cache
+_DRIVERS = {"forward": "simulator's", "differentiable": "differentiable simulator's"}
+_first_calls: set = set()
+
+
+def cache_dir() -> Path:
+    """``$VOXTAICHI_CACHE``, else ``~/.cache/voxtaichi``: what the project keeps between runs."""
+    return Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "voxtaichi")
+
+
+def _measured() -> dict:
+    try:
+        return json.loads((cache_dir() / COMPILE_RECORD).read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def compile_note(driver: str = "forward") -> str:
     """What a command says before its first simulation: the kernels a first run compiles and
-    how long that takes (``COMPILE_SECONDS``)."""
-    what = {"forward": "simulator's", "differentiable": "differentiable simulator's"}[driver]
-    return (f"the first run compiles the {what} kernels: {COMPILE_SECONDS[driver]} on 2 cores, "
-            "then cached on disk")
+    how long that took when this machine last compiled them, or ``COMPILE_SECONDS``."""
+    measured = _measured().get(driver)
+    if isinstance(measured, dict) and "seconds" in measured:
+        took = f"{measured['seconds']:.0f} s when this machine last did ({measured.get('date', '?')})"
+    else:
+        took = f"{COMPILE_SECONDS[driver]} on 2 cores"
+    return f"the first run compiles the {_DRIVERS[driver]} kernels: {took}, then cached on disk"
+
+
+@contextlib.contextmanager
+def first_call(driver: str, key) -> Iterator[None]:
+    """Times the first call of a kernel configuration ``key`` in this process; one that took
+    ``COMPILED_AFTER_S`` or more compiled, and this machine's record of ``driver`` says so."""
+    if key in _first_calls:
+        yield
+        return
+    _first_calls.add(key)
+    start = time.perf_counter()
+    yield
+    seconds = time.perf_counter() - start
+    if seconds >= COMPILED_AFTER_S:
+        record = _measured()
+        record[driver] = {"seconds": round(seconds, 1), "date": datetime.date.today().isoformat()}
+        with contextlib.suppress(OSError):          # a read-only home: no record, no failure
+            cache_dir().mkdir(parents=True, exist_ok=True)
+            (cache_dir() / COMPILE_RECORD).write_text(json.dumps(record, indent=1) + "\n")
 
 _current: tuple[str, str, bool] | None = None
 generation = 0

@@ -324,7 +324,9 @@ class DiffSimulator:
         self.seed_x.from_numpy(np.ascontiguousarray(np.swapaxes(seed_x, 0, 1)))
         self.seed_v.from_numpy(self._pad(grad_v_end, n_pts, (2,)))
         self.seed_vt.from_numpy(self._pad(grad_vt_end, n_pts, (2,)))
-        self._run(*inputs, tape=True, validation=validation)
+        with runtime.first_call("differentiable", (self.precision, self.fast.arch, self.dims,
+                                                   self.env_steps)):
+            self._run(*inputs, tape=True, validation=validation)
         return (self.x_in.grad.to_numpy()[:nl], self.v_in.grad.to_numpy()[:nl],
                 self.vt_in.grad.to_numpy()[:nl], self.action.grad.to_numpy()[:nl])
 

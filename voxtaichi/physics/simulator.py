@@ -184,11 +184,13 @@ class Simulator:
         # one launch, or on SPIR-V archs one per env step (runtime.env_steps_per_kernel): the
         # same env steps either way, the state carried between launches in `state`
         launch = self.env_steps_per_kernel or n_env_steps
-        for first in range(0, n_env_steps, launch):
-            _advance(first, min(launch, n_env_steps - first), action_repeat or n_env_steps,
-                     self.spread, self.layout, self.counts, self.spring_i, self.spring_f,
-                     self.voxel_i, self.rigid, self.state, self.spring_state, self.stored_state,
-                     self.status, self.action, self.history, *self.terrain_arrays)
+        with runtime.first_call("forward", (self.precision, self.arch, self.dims)):
+            for first in range(0, n_env_steps, launch):
+                _advance(first, min(launch, n_env_steps - first), action_repeat or n_env_steps,
+                         self.spread, self.layout, self.counts, self.spring_i, self.spring_f,
+                         self.voxel_i, self.rigid, self.state, self.spring_state,
+                         self.stored_state, self.status, self.action, self.history,
+                         *self.terrain_arrays)
         return self.history.to_numpy()[:self.n_loaded, :n_env_steps]
 
     def stop(self, mask: np.ndarray):
