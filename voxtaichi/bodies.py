@@ -299,6 +299,8 @@ def check_start_clear(bodies: "Bodies", terrain, start: tuple[int, int]) -> None
     from voxtaichi.morphology import InvalidBodyError
 
     occupied = terrain.occupancy
+    if not occupied[start[0]:, start[1]:].any():   # every body lies up and right of its start
+        return
     for i, cb in enumerate(bodies.compiled):
         x = start[0] + cb.voxel_cells[:, 1]
         y = start[1] + cb.body.shape[0] - 1 - cb.voxel_cells[:, 0]
