@@ -73,19 +73,17 @@ def ours_rates(grid=(3, 3), n_robots: int = 1024, n_control_steps: int = 100, se
     """Robot-env-steps and points per CPU second of full open-loop episodes on one Taichi thread."""
     os.environ["VOXTAICHI_THREADS"] = "1"
     import voxtaichi
-    from voxtaichi.bodies import compile_bodies
-    from voxtaichi.morphology import bodies_from_ids, enumerate_viable, sample_bodies
+    from voxtaichi.throughput import benchmark_bodies, points_simulated
 
     rng = np.random.default_rng(seed)
-    bodies = (bodies_from_ids(rng.choice(enumerate_viable((3, 3)), n_robots), (3, 3))
-              if tuple(grid) == (3, 3) else sample_bodies(grid, n_robots, rng))
+    bodies = benchmark_bodies(grid, n_robots, rng)
     actions = rng.uniform(0.6, 1.6, (n_robots, n_control_steps, grid[0] * grid[1]))
     voxtaichi.rollout_open_loop(bodies, actions[:, :1])               # compiles
     start = time.process_time()
     out = voxtaichi.rollout_open_loop(bodies, actions)
     seconds = time.process_time() - start
-    points = int((out["env_steps"] * compile_bodies(bodies).n_points).sum())
-    return {"steps_per_cpu_s": int(out["env_steps"].sum()) / seconds, "points_per_cpu_s": points / seconds}
+    return {"steps_per_cpu_s": int(out["env_steps"].sum()) / seconds,
+            "points_per_cpu_s": points_simulated(out) / seconds}
 
 
 def main():

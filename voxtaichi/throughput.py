@@ -46,6 +46,23 @@ def check(sizes, precisions, n_control_steps: int, arch: str) -> None:
         runtime.check_names(arch, precision)
 
 
+def benchmark_bodies(grid, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` random viable bodies: 3x3 ones drawn from the paper's space (the figures every
+    session compares), others as EvoGym's ``sample_robot`` draws them."""
+    from voxtaichi.morphology import bodies_from_ids, enumerate_viable, sample_bodies
+
+    if tuple(grid) == (3, 3):
+        return bodies_from_ids(rng.choice(enumerate_viable((3, 3)), n), (3, 3))
+    return sample_bodies(grid, n, rng)
+
+
+def points_simulated(out: dict) -> int:
+    """Robot-env-steps x each robot's points of a ``rollout_open_loop`` result (its initial
+    positions are NaN past a robot's points)."""
+    n_points = (~np.isnan(out["positions"][:, 0, :, 0])).sum(axis=1)
+    return int((out["env_steps"] * n_points).sum())
+
+
 def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=100, seed=0,
         arch="cpu", log: Callable[[str], None] = print, grid=(3, 3)) -> list[dict]:
     """Times one full open-loop episode per batch size and precision; `log` gets each line.
@@ -63,19 +80,15 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
 
     import voxtaichi
     from voxtaichi import runtime
-    from voxtaichi.bodies import compile_bodies
-    from voxtaichi.morphology import bodies_from_ids, enumerate_viable, sample_bodies
     from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
     from voxtaichi.tasks.walker import ACTION_REPEAT
 
     rng = np.random.default_rng(seed)
     grid = tuple(int(s) for s in grid)
-    viable = enumerate_viable((3, 3)) if grid == (3, 3) else None
     rows = []
     for precision in precisions:
         for n in sizes:
-            bodies = (bodies_from_ids(rng.choice(viable, n), (3, 3)) if viable is not None
-                      else sample_bodies(grid, n, rng))
+            bodies = benchmark_bodies(grid, n, rng)
             actions = rng.uniform(ACTION_LOW, ACTION_HIGH, (n, n_control_steps, grid[0] * grid[1]))
             if n == sizes[0]:                   # once per precision: later sizes reuse its kernels
                 log(f"{precision}  warming up (each precision: {runtime.compile_note()}) ...")
@@ -86,7 +99,7 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
             out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch)
             seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
             steps = int(out["env_steps"].sum())
-            point_steps = int((out["env_steps"] * compile_bodies(bodies).n_points).sum())
+            point_steps = points_simulated(out)
             ended = int((out["done_at"] >= 0).sum())   # unstable, or past the goal, before the end
             threads = ti.lang.impl.current_cfg().cpu_max_num_threads if arch == "cpu" else None
             row = dict(precision=precision, n=n, grid=f"{grid[0]}x{grid[1]}", seconds=seconds,
