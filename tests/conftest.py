@@ -24,3 +24,27 @@ def openloop_ref():
 @pytest.fixture(scope="session")
 def closedloop_ref():
     return np.load(DATA / "evogym_walker_closedloop.npz")
+
+
+def actions_by_cell(body, actuator_actions):
+    """EvoGym's actions [n_ctrl, n_actuators] spread into row-major cell order [n_ctrl, R*C],
+    as `voxtaichi.rollout_open_loop` takes them."""
+    out = np.zeros((len(actuator_actions), body.size))
+    out[:, np.flatnonzero(body.reshape(-1) >= 3)] = actuator_actions
+    return out
+
+
+def open_loop_against_evogym(recorded, prefix: str, ks, **rollout_options):
+    """The recorded episodes ``{prefix}{k}`` (``_body``, ``_actions``, ``_steps``, ``_positions``
+    [S, 2, P]) run as one batch here; per episode (positions here, EvoGym's), both [S, P, 2] at
+    the recorded env steps."""
+    import voxtaichi
+
+    bodies = np.stack([recorded[f"{prefix}{k}_body"] for k in ks])
+    actions = np.stack([actions_by_cell(b, recorded[f"{prefix}{k}_actions"]) for b, k in zip(bodies, ks)])
+    out = voxtaichi.rollout_open_loop(bodies, actions, **rollout_options)
+    pairs = []
+    for i, k in enumerate(ks):
+        ref = recorded[f"{prefix}{k}_positions"].transpose(0, 2, 1)
+        pairs.append((out["positions"][i][recorded[f"{prefix}{k}_steps"], :ref.shape[1]], ref))
+    return pairs

@@ -7,18 +7,11 @@ bodies, random actions in [0.6, 1.6], recorded with EvoGym built by build_evogym
 import numpy as np
 import pytest
 
-import voxtaichi
-from conftest import DATA
+from conftest import DATA, open_loop_against_evogym
 from voxtaichi.bodies import batch_capacity, compile_bodies, grid_capacity
 from voxtaichi.morphology import InvalidBodyError, is_viable, morphology_id, validate_body
 
 TOLERANCE = 1e-9
-
-
-def _by_cell(body, actuator_actions):
-    out = np.zeros((len(actuator_actions), body.size))
-    out[:, np.flatnonzero(body.reshape(-1) >= 3)] = actuator_actions
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -45,11 +38,8 @@ def test_larger_bodies_follow_evogym(recorded, shape):
     bodies = np.stack([d[f"b{k}_body"] for k in ks])
     batch = compile_bodies(bodies)
     assert batch_capacity(batch)[0] == max(grid_capacity(shape)[0], int(batch.n_points.max()))
-    actions = np.stack([_by_cell(bodies[i], d[f"b{k}_actions"]) for i, k in enumerate(ks)])
-    out = voxtaichi.rollout_open_loop(bodies, actions)       # one batch: one simulator
-    for i, k in enumerate(ks):
-        ref = d[f"b{k}_positions"].transpose(0, 2, 1)
-        got = out["positions"][i][d[f"b{k}_steps"], :ref.shape[1]]
+    pairs = open_loop_against_evogym(d, "b", ks)            # one batch: one simulator
+    for i, (k, (got, ref)) in enumerate(zip(ks, pairs)):
         assert ref.shape[1] == batch.n_points[i]           # EvoGym's points, one for one
         assert np.array_equal(got[0], ref[0])
         assert np.abs(got - ref).max() <= TOLERANCE, (k, np.abs(got - ref).max())

@@ -8,14 +8,7 @@ import voxtaichi
 from voxtaichi.bodies import compile_body
 from voxtaichi.tasks.arrays import reported
 
-from conftest import DATA
-
-
-def _actions_by_cell(body, actuator_actions):
-    """Reference actions [n_ctrl, n_act] spread into row-major cell order [n_ctrl, 9]."""
-    out = np.zeros((len(actuator_actions), body.size))
-    out[:, np.flatnonzero(body.reshape(-1) >= 3)] = actuator_actions
-    return out
+from conftest import DATA, actions_by_cell
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +16,7 @@ def open_loop(openloop_ref):
     d = openloop_ref
     n = int(d["n"])
     bodies = np.stack([d[f"b{j}_body"] for j in range(n)])
-    actions = np.stack([_actions_by_cell(bodies[j], d[f"b{j}_actions"]) for j in range(n)])
+    actions = np.stack([actions_by_cell(bodies[j], d[f"b{j}_actions"]) for j in range(n)])
     out = voxtaichi.rollout_open_loop(bodies, actions)
     refs = [d[f"b{j}_positions"].transpose(0, 2, 1) for j in range(n)]   # [T+1, P, 2]
     return d, bodies, out, refs

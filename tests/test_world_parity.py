@@ -8,18 +8,11 @@ from `object_pos_at_time(get_time(), "robot")`; tests/data/README.md says how)."
 import numpy as np
 import pytest
 
-import voxtaichi
-from conftest import DATA
+from conftest import DATA, open_loop_against_evogym
 from voxtaichi.tasks.walker import Walker
 from voxtaichi.worlds import fixed_world_tasks, task_world
 
 TOLERANCE = 1e-9   # Walker-v0's standard, at env step 100
-
-
-def _by_cell(body, actuator_actions):
-    out = np.zeros((len(actuator_actions), body.size))
-    out[:, np.flatnonzero(body.reshape(-1) >= 3)] = actuator_actions
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -41,12 +34,8 @@ def test_positions_follow_evogym_on_the_tasks_world(recorded, task):
     d, by_task = recorded
     terrain, start = task_world(task)
     ks = by_task[task]
-    bodies = np.stack([d[f"w{k}_body"] for k in ks])
-    actions = np.stack([_by_cell(bodies[i], d[f"w{k}_actions"]) for i, k in enumerate(ks)])
-    out = voxtaichi.rollout_open_loop(bodies, actions, task=Walker(terrain=terrain, start_cell=start))
-    for i, k in enumerate(ks):
-        steps, ref = d[f"w{k}_steps"], d[f"w{k}_positions"].transpose(0, 2, 1)   # [5, P, 2]
-        assert list(steps) == [0, 1, 10, 50, 100] and int(d[f"w{k}_done_at"]) == -1
-        got = out["positions"][i][steps, :ref.shape[1]]
+    pairs = open_loop_against_evogym(d, "w", ks, task=Walker(terrain=terrain, start_cell=start))
+    for k, (got, ref) in zip(ks, pairs):
+        assert list(d[f"w{k}_steps"]) == [0, 1, 10, 50, 100] and int(d[f"w{k}_done_at"]) == -1
         assert np.array_equal(got[0], ref[0]), "the start, to the bit"
         assert np.abs(got - ref).max() <= TOLERANCE, (k, np.abs(got - ref).max())
