@@ -46,12 +46,17 @@ def _host(workers: int) -> None:
     cluster.shutdown()
 
 
+def short_ray_dir() -> Path:
+    """A new session directory of its own under /tmp: Ray's socket paths must fit in 107
+    characters, which a test's tmp_path may not leave room for."""
+    return Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
+
+
 class LoopbackCluster:
     """A loopback multi-node cluster in a host process of its own, and what is done to it."""
 
     def __init__(self):
-        # a short session directory: Ray's socket paths must fit in 107 characters
-        self.ray_dir = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
+        self.ray_dir = short_ray_dir()
         self.env = {**os.environ, "RAY_TMPDIR": str(self.ray_dir), "PYTHONPATH": str(ROOT),
                     "RAY_USAGE_STATS_ENABLED": "0"}
         self.address: str | None = None

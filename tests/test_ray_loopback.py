@@ -6,13 +6,12 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
-from benchmarks.loopback_cluster import LoopbackCluster, off_loopback, tcp_sockets
+from benchmarks.loopback_cluster import LoopbackCluster, off_loopback, short_ray_dir, tcp_sockets
 from evo.ray_loopback import is_loopback_address, is_loopback_ip
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,8 +58,7 @@ def _assert_ray_on_loopback(sockets):
 
 @pytest.fixture
 def ray_dir():
-    """A short session directory of its own: Ray's socket paths must fit in 107 characters."""
-    path = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
+    path = short_ray_dir()
     yield path
     shutil.rmtree(path, ignore_errors=True)
 
