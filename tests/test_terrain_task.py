@@ -29,21 +29,25 @@ class Jumper:
     far, so the fitness (before control penalties) is the highest COM y reached minus the
     starting one; an unstable step ends the episode without penalty. Walker's observation."""
 
+    name: str = "best-height"
+    version: int = 1
     terrain: Terrain = FLAT
     start_cell: tuple = (1, 1)
+    horizon: int = 500
 
     def observation_dim(self, n_points):
         return walker.observation_dim(n_points)
 
-    def observation(self, positions, velocities, n_points, obs_dim=None):
-        return walker.observation(positions, velocities, n_points, obs_dim)
+    def observation(self, frame, velocities, carry, obs_dim=None):
+        return walker.observation(frame.positions, velocities, frame.n_points, obs_dim)
 
-    def start(self, com):
-        return com[:, 1]
+    def start(self, frame, seeds):
+        return {"best": frame.com[:, 1]}
 
-    def step(self, com_before, com_after, unstable, carry):
-        best = namespace(com_after).where(com_after[:, 1] > carry, com_after[:, 1], carry)
-        return StepOutcome(best - carry, np.asarray(unstable), best, {})
+    def step(self, before, after, unstable, carry):
+        y, best = after.com[:, 1], carry["best"]
+        higher = namespace(y).where(y > best, y, best)
+        return StepOutcome(higher - best, np.asarray(unstable), {"best": higher}, {})
 
 
 def _episode(task, bodies=(BODY,), n_control=40):

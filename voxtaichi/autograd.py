@@ -101,7 +101,7 @@ def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: i
         if truncate and k and k % truncate == 0:
             x, v, vt, vel = (a.detach() for a in (x, v, vt, vel))
             episodes.detach()
-        obs = task.observation(episodes.positions, vel, episodes.n_points, obs_dim)
+        obs = episodes.observation(vel, obs_dim)
         action = policy(k, obs)
         x_env, v_end, vt_end, completed = ControlStep.apply(sim, episodes.live.copy(), x, v, vt,
                                                             action)

@@ -80,11 +80,12 @@ class _TaskBatch:
         self._start = self.sim.stored()[0].copy()
         self.episodes = Episodes(task, self._start.copy(), self.n_points)
 
-    def reset(self, mask: np.ndarray | None = None):
-        """Restore every robot (mask None) or those where `mask` is true to the start."""
+    def reset(self, mask: np.ndarray | None = None, seeds=None):
+        """Restore every robot (mask None) or those where `mask` is true to the start; `seeds`
+        int [N] are the new episodes' seeds (the task's random elements)."""
         if mask is None:
             self.sim.reset()
-            self.episodes = Episodes(self.task, self._start.copy(), self.n_points)
+            self.episodes = Episodes(self.task, self._start.copy(), self.n_points, seeds)
             return
         mask = np.asarray(mask, dtype=bool)
         if not mask.any():
@@ -93,12 +94,12 @@ class _TaskBatch:
         for name, value in state.items():
             value[:len(mask)][mask] = self._initial[name][:len(mask)][mask]
         self.sim.set_state(state)
-        self.episodes.restart(mask, self._start)
+        self.episodes.restart(mask, self._start, seeds)
 
     def observe(self, obs_dim: int | None = None) -> np.ndarray:
         """The task's observations float64 [N, obs_dim] (default width: the grid's padding)."""
         pos, vel = self.sim.stored()
-        return self.task.observation(pos, vel, self.n_points, obs_dim or self.obs_dim)
+        return self.episodes.observation(vel, obs_dim or self.obs_dim, positions=pos)
 
     def positions(self) -> np.ndarray:
         """Reported point positions float [N, P, 2] (rows past a robot's points: padding)."""
@@ -173,9 +174,11 @@ class WalkerEnv(gymnasium.Env):
         return self._batch.observe(self.observation_space.shape[0])[0]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start a new episode (no randomness: every episode starts alike)."""
+        """Start a new episode. The robot always starts alike; the task's random elements
+        (BidirectionalWalker's goals) come from an episode seed drawn from the env's generator,
+        which `seed` seeds, as Gymnasium's convention has it."""
         super().reset(seed=seed)
-        self._batch.reset()
+        self._batch.reset(seeds=self.np_random.integers(2 ** 31, size=1))
         self._t, self._return = 0, 0.0
         return self._obs(), {}
 

@@ -74,7 +74,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         steps = min(action_repeat * len(controls), n_env - t)
         if steps <= 0 or not episodes.live.any():
             break
-        obs = task.observation(pos, vel, bodies.n_points, obs_dim) if observe else None
+        obs = episodes.observation(vel, obs_dim, positions=pos) if observe else None
         sim.set_actions(np.stack([policy(k, obs) for k in controls], axis=1))
         history = sim.step(steps, action_repeat)
         completed = sim.status_and_time()[1][:, None] > t + np.arange(steps)[None, :]

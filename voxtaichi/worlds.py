@@ -106,14 +106,19 @@ def task_world(task: str) -> tuple[Terrain, tuple[int, int]]:
     return world_terrain(entry["world"]), (int(entry["start"][0]), int(entry["start"][1]))
 
 
-def world_terrain(world: str) -> Terrain:
-    """The terrain of one of the catalogue's worlds, by its EvoGym file name (e.g. "ShapeChange",
-    the world of the four shape tasks)."""
+def world_objects(world: str) -> dict[str, FixedObject]:
+    """The named objects of one of the catalogue's worlds, by its EvoGym file name (e.g.
+    "ShapeChange", the world of the four shape tasks), in the file's order."""
     worlds = _catalogue()["worlds"]
     if world not in worlds:
         raise ValueError(f"unknown world {world!r}; choose one of {', '.join(worlds)}")
-    return Terrain(tuple(FixedObject(o["col"], o["row"], tuple(tuple(int(v) for v in row) for row in o["cells"]))
-                         for o in worlds[world]["objects"].values()))
+    return {name: FixedObject(o["col"], o["row"], tuple(tuple(int(v) for v in row) for row in o["cells"]))
+            for name, o in worlds[world]["objects"].items()}
+
+
+def world_terrain(world: str) -> Terrain:
+    """The terrain of one of the catalogue's worlds (all its objects), by its EvoGym file name."""
+    return Terrain(tuple(world_objects(world).values()))
 
 
 def world_entry(width: int, height: int, objects: dict[str, FixedObject]) -> dict:

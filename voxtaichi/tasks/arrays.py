@@ -36,6 +36,8 @@ class _NumpyOps:
         return np.zeros(shape, dtype=like.dtype if dtype is None else dtype)
 
     where = staticmethod(np.where)
+    sqrt = staticmethod(np.sqrt)
+    arccos = staticmethod(np.arccos)
     concat = staticmethod(lambda arrays, axis: np.concatenate(arrays, axis=axis))
     take_along = staticmethod(lambda values, index, axis: np.take_along_axis(values, index, axis))
 
@@ -63,6 +65,12 @@ class _TorchOps:
 
     def where(self, cond, a, b):
         return self.torch.where(cond, a, b)
+
+    def sqrt(self, values):
+        return self.torch.sqrt(values)
+
+    def arccos(self, values):
+        return self.torch.arccos(values)
 
     def concat(self, arrays, axis):
         return self.torch.cat(arrays, dim=axis)
@@ -94,8 +102,9 @@ def reported(values):
     return (values / VOXEL_SIZE) * VOXEL_SIZE
 
 
-def row_mean(values, n_points: np.ndarray):
-    """Mean over the point axis (axis 1) of [N, P, ...], summed left to right as EvoGym does."""
+def row_sum(values, n_points: np.ndarray):
+    """Sum over the point axis (axis 1) of [N, P, ...] of each row's real points, left to
+    right as EvoGym sums them."""
     ops = namespace(values)
     n_points = np.asarray(n_points)
     shape = (-1,) + (1,) * (values.ndim - 2)
@@ -103,7 +112,13 @@ def row_mean(values, n_points: np.ndarray):
     for i in range(1, values.shape[1]):
         total = ops.where(ops.asarray(i < n_points, values).reshape(shape), total + values[:, i],
                           total)
-    return total / ops.counts(n_points, values).reshape(shape)
+    return total
+
+
+def row_mean(values, n_points: np.ndarray):
+    """Mean over the point axis (axis 1) of [N, P, ...], summed left to right as EvoGym does."""
+    shape = (-1,) + (1,) * (values.ndim - 2)
+    return row_sum(values, n_points) / namespace(values).counts(n_points, values).reshape(shape)
 
 
 def center_of_mass(positions, n_points: np.ndarray):

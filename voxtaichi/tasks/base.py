@@ -18,13 +18,23 @@ from voxtaichi.tasks.arrays import center_of_mass, namespace
 from voxtaichi.terrain import Terrain
 
 
+class Frame:
+    """A batch of robots at one moment, as a task reads it: internal positions [N, P, 2] (NumPy
+    or torch), real points per row, and the centre of mass EvoGym reports (computed once)."""
+
+    def __init__(self, positions, n_points: np.ndarray, com=None):
+        self.positions = positions
+        self.n_points = np.asarray(n_points)
+        self.com = center_of_mass(positions, self.n_points) if com is None else com
+
+
 class StepOutcome(NamedTuple):
     """A task's verdict on one env step of every robot.
 
     Attributes:
-        reward: float [N] (array or tensor, like the centre of mass given).
+        reward: float [N] (array or tensor, like the positions given).
         terminated: bool [N] NumPy: the step ended the episode.
-        carry: what the task keeps between steps ([N, ...] like the reward, or None).
+        carry: what the task keeps between steps: a dict of [N, ...] arrays (or None).
         info: dict of NumPy [N] arrays describing the step (e.g. Walker's `reached_goal`).
     """
 
@@ -38,28 +48,49 @@ class Task(Protocol):
     """A task: its world, its observation, and its reward and termination per env step.
 
     Attributes:
+        name: the task's name (EvoGym's, e.g. "Walker-v0"), as records and the CLI give it.
+        version: the version of its definition (recorded with every result).
         terrain: the fixed voxels the robots move on (`voxtaichi.terrain.Terrain`).
         start_cell: the world cell (x, y) of each robot's bottom-left voxel at the start.
+        horizon: EvoGym's time limit in env steps.
     """
 
+    name: str
+    version: int
     terrain: Terrain
     start_cell: tuple[int, int]
+    horizon: int
 
     def observation_dim(self, n_points: int) -> int:
         """Width of the observation of a robot with `n_points` points."""
 
-    def observation(self, positions, velocities, n_points: np.ndarray, obs_dim: int | None = None):
-        """Observations [N, obs_dim] (zero-padded) from internal positions and velocities
-        [N, P, 2]; `n_points` int [N] real points per row."""
+    def observation(self, frame: Frame, velocities, carry, obs_dim: int | None = None):
+        """Observations [N, obs_dim] (the point block zero-padded) of `frame`, with velocities
+        [N, P, 2] and the task's carry."""
 
-    def start(self, com):
-        """The carry at the start of an episode, from the centre of mass [N, 2] (None if the
-        task keeps nothing)."""
+    def start(self, frame: Frame, seeds: np.ndarray):
+        """The carry at the start of an episode (None if the task keeps nothing); `seeds`
+        int [N] are the episodes' seeds, the source of the task's random elements."""
 
-    def step(self, com_before, com_after, unstable: np.ndarray, carry) -> StepOutcome:
-        """One env step's outcome from the centre of mass [N, 2] before and after it;
-        `unstable` bool [N]: EvoGym's instability test stopped the step (the robot did not
-        move)."""
+    def step(self, before: Frame, after: Frame, unstable: np.ndarray, carry) -> StepOutcome:
+        """One env step's outcome; `unstable` bool [N]: EvoGym's instability test stopped the
+        step (the robot did not move)."""
+
+
+def select(mask, new, old):
+    """`new` where `mask` (bool [N]) is true, else `old`: arrays, tensors or dicts of them."""
+    if isinstance(old, dict):
+        return {key: select(mask, new[key], old[key]) for key in old}
+    ops = namespace(old)
+    mask = ops.asarray(mask, old) if isinstance(mask, np.ndarray) else mask
+    return ops.where(mask.reshape((-1,) + (1,) * (old.ndim - 1)), new, old)
+
+
+def detach(carry):
+    """The carry cut from the torch graph (arrays are returned as they are)."""
+    if isinstance(carry, dict):
+        return {key: detach(value) for key, value in carry.items()}
+    return carry.detach() if hasattr(carry, "detach") else carry
 
 
 class Episodes:
@@ -74,6 +105,7 @@ class Episodes:
         task: the task that scores the episodes.
         positions: float [N, P, 2] internal positions at the start.
         n_points: int [N] real points per robot.
+        seeds: int [N] each episode's seed (the task's random elements; default 0).
 
     Attributes:
         positions: float [N, P, 2] internal positions as last reported.
@@ -85,28 +117,32 @@ class Episodes:
         info: the task's step info of the last step (its ``StepOutcome.info``).
     """
 
-    def __init__(self, task: Task, positions, n_points: np.ndarray):
+    def __init__(self, task: Task, positions, n_points: np.ndarray, seeds=None):
         self.task = task
         self.ops = namespace(positions)
         self.n_points = np.asarray(n_points)
+        self.seeds = np.zeros(len(self.n_points), np.int64) if seeds is None else np.asarray(seeds)
         self.positions = positions
-        self.com = center_of_mass(positions, self.n_points)
-        self.carry = task.start(self.com)
+        frame = Frame(positions, self.n_points)
+        self.com = frame.com
+        self.carry = task.start(frame, self.seeds)
         self.fitness = self.ops.zeros(len(self.n_points), positions, np.float64)
         self.live = np.ones(len(self.n_points), dtype=bool)
         self.env_steps = np.zeros(len(self.n_points), dtype=np.int64)
         self.info: dict = {}
 
-    def restart(self, mask: np.ndarray, positions: np.ndarray) -> None:
+    def restart(self, mask: np.ndarray, positions: np.ndarray, seeds=None) -> None:
         """Start the robots where ``mask`` is true over from ``positions`` float [N, P, 2] (their
-        rows), as a new tally of them would (NumPy arrays: the Gymnasium envs' resets)."""
+        rows) and ``seeds`` (int [N], default: unchanged), as a new tally of them would (NumPy
+        arrays: the Gymnasium envs' resets)."""
         mask = np.asarray(mask, dtype=bool)
-        fresh = Episodes(self.task, positions, self.n_points)
+        if seeds is not None:
+            self.seeds = np.where(mask, np.asarray(seeds), self.seeds)
+        fresh = Episodes(self.task, positions, self.n_points, self.seeds)
         self.positions = np.where(mask[:, None, None], fresh.positions, self.positions)
         self.com = np.where(mask[:, None], fresh.com, self.com)
         if self.carry is not None:
-            self.carry = np.where(mask.reshape((-1,) + (1,) * (self.carry.ndim - 1)),
-                                  fresh.carry, self.carry)
+            self.carry = select(mask, fresh.carry, self.carry)
         self.fitness = np.where(mask, 0.0, self.fitness)
         self.live |= mask
         self.env_steps[mask] = 0
@@ -128,16 +164,16 @@ class Episodes:
         completed = np.asarray(completed, dtype=bool)
         positions = ops.where(ops.asarray(completed, new_positions)[:, None, None],
                               new_positions, self.positions)
-        com_after = center_of_mass(positions, self.n_points)
-        outcome = self.task.step(self.com, com_after, ~completed, self.carry)
+        after = Frame(positions, self.n_points)
+        outcome = self.task.step(Frame(self.positions, self.n_points, self.com), after,
+                                 ~completed, self.carry)
         reward, self.info = outcome.reward, outcome.info
         live = ops.asarray(alive, reward)
         self.fitness = ops.where(live, self.fitness + reward, self.fitness)
         self.positions = ops.where(live[:, None, None], positions, self.positions)
-        self.com = ops.where(live[:, None], com_after, self.com)
+        self.com = ops.where(live[:, None], after.com, self.com)
         if outcome.carry is not None:
-            shape = (-1,) + (1,) * (outcome.carry.ndim - 1)
-            self.carry = ops.where(live.reshape(shape), outcome.carry, self.carry)
+            self.carry = select(alive, outcome.carry, self.carry)
         self.env_steps += alive
         ended = alive & outcome.terminated
         self.live = alive & ~outcome.terminated
@@ -147,8 +183,12 @@ class Episodes:
         """Cut the torch graph at the current positions, centre of mass and carry (truncated
         backpropagation through time; the fitness so far keeps its graph)."""
         self.positions, self.com = self.positions.detach(), self.com.detach()
-        if self.carry is not None:
-            self.carry = self.carry.detach()
+        self.carry = detach(self.carry)
+
+    def observation(self, velocities, obs_dim: int | None = None, positions=None):
+        """The task's observation of every robot (at `positions`, default the last reported)."""
+        frame = Frame(self.positions if positions is None else positions, self.n_points)
+        return self.task.observation(frame, velocities, self.carry, obs_dim)
 
     def end_control_step(self, in_control: np.ndarray, penalty: float):
         """Subtract `penalty` from every robot that was live when the control step began."""

@@ -21,16 +21,14 @@ import numpy as np
 
 from voxtaichi.bodies import ROBOT_START, grid_capacity
 from voxtaichi.physics.constants import VOXEL_SIZE
-from voxtaichi.tasks.arrays import _NUMPY, center_of_mass, namespace, row_mean
-from voxtaichi.tasks.base import StepOutcome
+from voxtaichi.tasks.arrays import center_of_mass, namespace
+from voxtaichi.tasks.base import Frame
+from voxtaichi.tasks.suite import ACTION_REPEAT, CONTROL_PENALTY, UNSTABLE_PENALTY, EvoGymTask, get_task
 from voxtaichi.terrain import FLAT, Terrain
 
 GOAL_X = 99 * VOXEL_SIZE        # episode ends with a bonus once the COM passes it
 GOAL_BONUS = 1.0
-UNSTABLE_PENALTY = 3.0
 MAX_ENV_STEPS = 500             # Walker-v0's time limit
-CONTROL_PENALTY = 0.05          # the paper's penalty per control step (not part of Walker-v0)
-ACTION_REPEAT = 5               # the paper's env steps per control step
 
 
 # ---------------------------------------------------------------------- observation
@@ -47,29 +45,10 @@ def grid_observation_dim(grid) -> int:
 
 
 def observation(positions, velocities, n_points: np.ndarray, obs_dim: int | None = None):
-    """Walker-v0 observation [N, obs_dim] (default 2 + 2P), zero-padded (e.g. to 34 for 3x3).
-
-    Layout: COM velocity (x, y), then point positions relative to the COM, all x then all y.
-    Differentiable in positions and velocities for torch tensors.
-
-    Args:
-        positions, velocities: float [N, P, 2] internal (stored) state.
-        n_points: int [N] real points per row.
-    """
-    ops = namespace(positions)
-    n, p = positions.shape[:2]
-    width = obs_dim or observation_dim(p)
-    scaled_p = positions / VOXEL_SIZE
-    vel_com = row_mean(velocities / VOXEL_SIZE, n_points) * VOXEL_SIZE
-    rel = (scaled_p - row_mean(scaled_p, n_points)[:, None, :]) * VOXEL_SIZE
-    # ragged packing: x of every real point, then y, then zeros (column 2P of `source`)
-    counts = np.asarray(n_points)[:, None]
-    col = np.arange(width - 2)[None, :]
-    index = np.where(col < counts, col, np.where(col < 2 * counts, p + col - counts, 2 * p))
-    source = ops.concat([rel[..., 0], rel[..., 1], ops.zeros((n, 1), rel)], axis=1)
-    packed = ops.take_along(source, ops.asarray(index, source), axis=1)
-    obs = ops.concat([vel_com, packed], axis=1)
-    return obs.astype(np.float64) if ops is _NUMPY else obs   # NumPy: float64, as EvoGym's
+    """Walker-v0 observation [N, obs_dim] (default 2 + 2P), zero-padded (e.g. to 34 for 3x3):
+    COM velocity (x, y), then point positions relative to the COM, all x then all y.
+    Differentiable in positions and velocities for torch tensors."""
+    return WALKER.observation(Frame(positions, n_points), velocities, None, obs_dim)
 
 
 # ---------------------------------------------------------------------- reward and termination
@@ -84,42 +63,24 @@ def step_rewards(com_before, com_after, unstable: np.ndarray):
         (reward float [N], terminated bool [N], reached_goal bool [N]); the flags are NumPy.
     """
     ops = namespace(com_after)
-    reward = com_after - com_before
-    reward = ops.where(ops.asarray(unstable, reward), reward - UNSTABLE_PENALTY, reward)
-    reached = com_after > GOAL_X
-    reward = ops.where(reached, reward + GOAL_BONUS, reward)
-    reached = ops.to_numpy(reached)
-    return reward, np.asarray(unstable) | reached, reached
+    zeros = ops.zeros(len(com_after), com_after)
+    before = Frame(None, np.zeros(len(com_after), int), ops.concat([com_before[:, None],
+                                                                     zeros[:, None]], axis=1))
+    after = Frame(None, before.n_points, ops.concat([com_after[:, None], zeros[:, None]], axis=1))
+    outcome = WALKER.step(before, after, unstable, None)
+    return outcome.reward, outcome.terminated, outcome.info["reached_goal"]
 
 
-@dataclasses.dataclass(frozen=True)
-class Walker:
-    """Walker-v0 as a `voxtaichi.tasks.Task`: walk right (reward: COM x displacement), -3 and
-    the end on an unstable step, +1 and the end once the COM passes GOAL_X.
-
-    Attributes:
-        terrain: the world (default: Walker-v0's flat ground, the one EvoGym recordings test).
-        start_cell: the world cell (x, y) of the robot's bottom-left voxel (Walker-v0's (1, 1)).
-    """
-
-    terrain: Terrain = FLAT
-    start_cell: tuple[int, int] = ROBOT_START
-
-    def observation_dim(self, n_points: int) -> int:
-        return observation_dim(n_points)
-
-    def observation(self, positions, velocities, n_points: np.ndarray, obs_dim: int | None = None):
-        return observation(positions, velocities, n_points, obs_dim)
-
-    def start(self, com):
-        return None
-
-    def step(self, com_before, com_after, unstable: np.ndarray, carry) -> StepOutcome:
-        reward, terminated, reached = step_rewards(com_before[:, 0], com_after[:, 0], unstable)
-        return StepOutcome(reward, terminated, None, {"reached_goal": reached})
+def Walker(terrain: Terrain = FLAT, start_cell: tuple[int, int] = ROBOT_START) -> EvoGymTask:
+    """Walker-v0's observation, reward and termination on another world (`terrain`, robot at
+    `start_cell`); with the defaults, Walker-v0 itself."""
+    if terrain == FLAT and tuple(start_cell) == ROBOT_START:
+        return WALKER
+    return dataclasses.replace(WALKER, name="Walker-v0 (custom world)", terrain=terrain,
+                               start_cell=tuple(start_cell))
 
 
-WALKER = Walker()
+WALKER = get_task("Walker-v0")
 
 
 # ---------------------------------------------------------------------- summaries
