@@ -21,6 +21,7 @@ from torch.autograd.function import once_differentiable
 
 from voxtaichi.physics.diff import DiffSimulator
 from voxtaichi.tasks import Episodes, Task, walker
+from voxtaichi.tasks.suite import get_task
 from voxtaichi.tasks.walker import WALKER
 
 
@@ -91,6 +92,7 @@ def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: i
         dict with fitness (tensor [N], differentiable; equals `run_episodes`' fitness) and
         env_steps (int array [N]).
     """
+    task = get_task(task)
     sim.set_terrain(task.terrain)
     x, v, vt = (torch.from_numpy(a) for a in sim.initial_state())
     vel = v                                       # what EvoGym reports (stored state)

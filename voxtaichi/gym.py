@@ -35,9 +35,10 @@ from voxtaichi.morphology import check_connections, parse_body, validate_body
 from voxtaichi.physics import constants as c
 from voxtaichi.tasks import Episodes, Task, walker
 from voxtaichi.tasks.arrays import reported
+from voxtaichi.tasks.suite import get_task, task_names
 from voxtaichi.tasks.walker import WALKER
 
-ENV_ID = "voxtaichi/Walker-v0"
+ENV_ID = "voxtaichi/Walker-v0"     # the default task's id; every task has one (`env_id`)
 RENDER_FPS = 50
 
 
@@ -64,7 +65,7 @@ class _TaskBatch:
         from voxtaichi.bodies import batch_capacity, check_start_clear, compile_bodies
         from voxtaichi.physics.simulator import Simulator
 
-        self.task = task
+        task = self.task = get_task(task)
         self.compiled = compile_bodies(bodies, start=task.start_cell)
         check_start_clear(self.compiled, task.terrain, task.start_cell)
         self.grid = self.compiled.grid
@@ -150,7 +151,8 @@ class WalkerEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
     def __init__(self, body=None, render_mode: str | None = None, precision: str = "f64",
-                 arch: str = "cpu", frame_config=None, task: Task = WALKER, connections=None):
+                 arch: str = "cpu", frame_config=None, task: Task | str = WALKER, connections=None):
+        task = get_task(task)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}, got {render_mode!r}")
@@ -225,22 +227,26 @@ class WalkerVectorEnv(VectorEnv):
         bodies: sequence of bodies (arrays or CLI text); or give `body` and `num_envs`.
         num_envs: number of robots (with `body`; with `bodies` it must equal their number).
         body: one body for every robot.
-        max_episode_steps: time limit in env steps (Walker-v0: 500).
+        max_episode_steps: time limit in env steps (default "horizon": the task's, Walker-v0's
+            500; None: none).
         render_mode: None or "rgb_array" (`render` returns one frame per robot).
         autoreset_mode: an `AutoresetMode` or its value ("NextStep", "SameStep").
         precision, arch: simulator settings.
-        task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
+        task: the task (`voxtaichi.tasks.Task`) or its name, default Walker-v0.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, bodies=None, num_envs: int | None = None, body=None,
-                 max_episode_steps: int | None = walker.MAX_ENV_STEPS,
+                 max_episode_steps: int | str | None = "horizon",
                  render_mode: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  precision: str = "f64", arch: str = "cpu", frame_config=None,
-                 task: Task = WALKER):
+                 task: Task | str = WALKER):
+        task = get_task(task)
+        if max_episode_steps == "horizon":
+            max_episode_steps = task.horizon
         if (bodies is None) == (body is None):
             raise TypeError("give either bodies (one per robot) or body (with num_envs)")
         if bodies is None:
@@ -284,6 +290,10 @@ class WalkerVectorEnv(VectorEnv):
         return {"action_mask": self.action_mask.copy(),
                 "_action_mask": np.ones(self.num_envs, dtype=bool)}
 
+    def _episode_seeds(self) -> np.ndarray:
+        """Seeds of new episodes (the task's random elements), from the env's generator."""
+        return self.np_random.integers(2 ** 31, size=self.num_envs)
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Reset every robot (options={"reset_mask": bool [num_envs]} resets only those)."""
         super().reset(seed=seed)
@@ -292,10 +302,10 @@ class WalkerVectorEnv(VectorEnv):
             mask = np.asarray(mask, dtype=bool)
             if mask.shape != (self.num_envs,):
                 raise ValueError(f"reset_mask must have shape ({self.num_envs},)")
-            self._batch.reset(mask)
+            self._batch.reset(mask, self._episode_seeds())
         else:
             mask = np.ones(self.num_envs, dtype=bool)
-            self._batch.reset()
+            self._batch.reset(seeds=self._episode_seeds())
         self._elapsed[mask] = 0
         self._autoreset[mask] = False
         return self._batch.observe(), self._info()
@@ -321,7 +331,7 @@ class WalkerVectorEnv(VectorEnv):
         else:
             truncated = self._elapsed >= self.max_episode_steps
         if resetting.any():                       # NEXT_STEP: these return the reset obs
-            self._batch.reset(resetting)
+            self._batch.reset(resetting, self._episode_seeds())
             self._elapsed[resetting] = 0
             reward[resetting] = 0.0
             for flags in (terminated, truncated, *step_info.values()):
@@ -342,7 +352,7 @@ class WalkerVectorEnv(VectorEnv):
                     final_info[key], final_info["_" + key] = value.copy(), done.copy()
                 info["final_info"] = final_info
                 info["_final_info"] = done.copy()
-                self._batch.reset(done)
+                self._batch.reset(done, self._episode_seeds())
                 self._elapsed[done] = 0
                 obs = self._batch.observe()
         else:
@@ -365,12 +375,19 @@ class WalkerVectorEnv(VectorEnv):
         self._renderers = None
 
 
+def env_id(task: str) -> str:
+    """The Gymnasium id of a task, e.g. "voxtaichi/UpStepper-v0"."""
+    return f"voxtaichi/{task}"
+
+
 def register() -> None:
-    """Register `voxtaichi/Walker-v0` with Gymnasium (done on import; safe to repeat)."""
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(ENV_ID, entry_point="voxtaichi.gym:WalkerEnv",
-                           vector_entry_point="voxtaichi.gym:WalkerVectorEnv",
-                           max_episode_steps=walker.MAX_ENV_STEPS)
+    """Register `voxtaichi/<Task>` with Gymnasium for every task of the suite, with its time
+    limit (done on import; safe to repeat)."""
+    for name in task_names():
+        if env_id(name) not in gymnasium.registry:
+            gymnasium.register(env_id(name), entry_point="voxtaichi.gym:WalkerEnv",
+                               vector_entry_point="voxtaichi.gym:WalkerVectorEnv",
+                               max_episode_steps=get_task(name).horizon, kwargs={"task": name})
 
 
 register()

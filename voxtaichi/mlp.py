@@ -1,9 +1,9 @@
-"""The paper's controller: an MLP from the Walker observation to one action per grid cell.
+"""The paper's controller: an MLP from a task's observation to one action per grid cell.
 
 Layout of the flat parameter vector (PyTorch `nn.Linear` order): W1 [hidden, obs] row-major,
 b1 [hidden], W2 [cells, hidden] row-major, b2 [cells]. For 3x3 grids: 34 -> 32 -> 9, 1417
-parameters. The observation is `voxtaichi.tasks.walker.grid_observation_dim(grid)` wide and
-the action is ACTION_LOW + sigmoid(output), inside the action range [0.6, 1.6].
+parameters on Walker-v0. The observation is the task's, padded to the grid's full point count
+(`voxtaichi.tasks.Task.observation_dim`; 34 wide for 3x3 on Walker-v0), and the action is ACTION_LOW + sigmoid(output), inside the action range [0.6, 1.6].
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 
 from voxtaichi.morphology import grid_shape
 from voxtaichi.portable import batched_matvec, sigmoid
-from voxtaichi.tasks.walker import grid_observation_dim
+from voxtaichi.bodies import grid_capacity
 
 HIDDEN_DIM = 32
 
@@ -25,8 +25,8 @@ class MLPDims:
 
     Attributes:
         grid: (R, C).
-        obs_dim: observation width, 2 + 2 * (R + 1) * (C + 1) (COM velocity plus every
-            point mass of the full grid relative to the COM, zero-padded).
+        obs_dim: observation width: the task's observation of a full grid's points (Walker-v0:
+            2 + 2 * (R + 1) * (C + 1), COM velocity plus every point relative to the COM).
         hidden_dim: hidden width (32 in the paper).
         action_dim: one action per grid cell, R * C.
         n_params: length of one flat weight vector (1417 for 3x3).
@@ -72,21 +72,26 @@ class MLPDims:
         return w1, b1, w2, b2
 
 
-def mlp_dims(grid, hidden_dim: int = HIDDEN_DIM) -> MLPDims:
-    """Controller sizes for robots on a grid.
+def mlp_dims(grid, hidden_dim: int = HIDDEN_DIM, task=None) -> MLPDims:
+    """Controller sizes for robots on a grid, for a task.
 
     Args:
         grid: "RxC" text or an (R, C) pair.
         hidden_dim: hidden width.
+        task: a task or its name (default Walker-v0): its observation sets the input width.
 
     Returns:
-        The MLPDims; for "3x3": obs_dim 34, hidden_dim 32, action_dim 9, n_params 1417.
+        The MLPDims; for "3x3" on Walker-v0: obs_dim 34, hidden_dim 32, action_dim 9,
+        n_params 1417 (UpStepper-v0: obs_dim 46, 1801 parameters).
 
     Raises:
-        ValueError: if the grid is malformed or out of range.
+        ValueError: if the grid is malformed or out of range, or the task is unknown.
     """
+    from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
+
     rows, cols = grid_shape(grid)
-    obs_dim, n_out = grid_observation_dim((rows, cols)), rows * cols
+    task = get_task(DEFAULT_TASK if task is None else task)
+    obs_dim, n_out = task.observation_dim(grid_capacity((rows, cols))[0]), rows * cols
     return MLPDims((rows, cols), obs_dim, hidden_dim, n_out,
                    hidden_dim * obs_dim + hidden_dim + n_out * hidden_dim + n_out)
 
@@ -100,8 +105,8 @@ class MLPBatch:
     products and a sigmoid made of correctly rounded operations.
     """
 
-    def __init__(self, weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM):
-        dims = mlp_dims(grid, hidden_dim)
+    def __init__(self, weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM, task=None):
+        dims = mlp_dims(grid, hidden_dim, task)
         w1, b1, w2, b2 = dims.split(np.asarray(weights, np.float64))
         self._obs_shape = (w1.shape[0], dims.obs_dim)
         self._w1 = np.ascontiguousarray(np.moveaxis(w1, 2, 0))

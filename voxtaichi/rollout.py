@@ -13,12 +13,13 @@ from typing import Callable
 
 import numpy as np
 
-from voxtaichi.bodies import Bodies, check_start_clear, compile_bodies, grid_capacity
+from voxtaichi.bodies import Bodies, check_start_clear, compile_bodies
 from voxtaichi.mlp import MLPBatch, mlp_dims
 from voxtaichi.physics.cache import STEPS_PER_CALL, SimulatorCache, thread_cache
 from voxtaichi.physics.constants import ACTION_LOW
 from voxtaichi.tasks import Episodes, Task, walker
 from voxtaichi.tasks.arrays import reported
+from voxtaichi.tasks.suite import get_task
 from voxtaichi.tasks.walker import WALKER
 
 # Version of `evaluate_mlp`'s arithmetic, recorded in every manifest: the same inputs give the
@@ -58,6 +59,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         each control step, NaN after termination), and with record_positions positions
         [N, T+1, P, 2] (NaN for absent points and after termination).
     """
+    task = get_task(task)
     n_env = min(max_env_steps, n_control_steps * action_repeat)
     cache = thread_cache() if cache is None else cache
     sim = cache.simulator(bodies, precision, arch, max(STEPS_PER_CALL, action_repeat),
@@ -153,7 +155,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
         actions: float [N, n_ctrl, R*C], row-major voxel order; entries of non-actuator voxels
             are ignored. Each row is held for `action_repeat` env steps.
         cache: where the simulator comes from (default: the calling thread's own cache).
-        task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
+        task: the task (`voxtaichi.tasks.Task`) or its name, default Walker-v0.
 
     Returns:
         dict: positions [N, T+1, P, 2] (P = points of the full grid, 16 for 3x3; EvoGym point
@@ -163,6 +165,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
         executed), env_steps int [N].
     """
     arr = _bodies_array(bodies)
+    task = get_task(task)
     actions = np.asarray(actions, dtype=np.float64)
     n_cells = arr.shape[1] * arr.shape[2]
     if actions.ndim != 3 or actions.shape[0] != arr.shape[0] or actions.shape[2] != n_cells:
@@ -196,8 +199,8 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
         record_positions: also return `positions` [N, T+1, P, 2] and `rewards` [N, T], as
             `rollout_open_loop` does (for rendering and analysis).
         cache: where the simulator comes from (default: the calling thread's own cache).
-        task: the task (`voxtaichi.tasks.Task`), default Walker-v0; its observation of a full
-            grid must be the MLP's input width (34 for 3x3, as Walker-v0's).
+        task: the task (`voxtaichi.tasks.Task`) or its name, default Walker-v0; the MLP's input
+            is its observation of a full grid (34 wide for 3x3 on Walker-v0).
 
     Returns:
         dict: fitness [N], env_steps int [N], com [N, n_ctrl + 1, 2] (COM at the start and after
@@ -205,24 +208,21 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
         defaults; NaN after termination).
 
     Raises:
-        ValueError: weights of the wrong shape, or a task whose observation width is not the
-            MLP's.
+        ValueError: weights of the wrong shape for the grid and task.
     """
     arr = _bodies_array(bodies)
     grid = arr.shape[1:]
-    dims = mlp_dims(grid)
+    task = get_task(task)
+    dims = mlp_dims(grid, task=task)
     weights = np.asarray(weights, dtype=np.float64)
     if weights.shape != (arr.shape[0], dims.n_params):
         raise ValueError(f"weights must have shape [N={arr.shape[0]}, {dims.n_params}] for {grid[0]}x"
-                         f"{grid[1]} bodies, got {weights.shape}")
-    if task.observation_dim(grid_capacity(grid)[0]) != dims.obs_dim:
-        raise ValueError(f"the task observes {task.observation_dim(grid_capacity(grid)[0])} "
-                         f"values per robot, the MLP takes {dims.obs_dim}")
+                         f"{grid[1]} bodies on {task.name}, got {weights.shape}")
     batch = compile_bodies(arr, start=task.start_cell)
     check_start_clear(batch, task.terrain, task.start_cell)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
     first_obs, first_actions = [], []
-    controller = MLPBatch(weights, grid)
+    controller = MLPBatch(weights, grid, task=task)
 
     def policy(k, obs):
         out = ACTION_LOW + controller(obs)
