@@ -78,6 +78,20 @@ RAY_NOTE = ("a Ray instance started here listens and connects on 127.0.0.1 only;
             "docs/cluster.md before exposing a cluster")
 
 
+def task_option():
+    return typer.Option("Walker-v0", help="the task, by EvoGym's name (the 19 tasks of fixed "
+                        "worlds: docs/tasks.md), e.g. UpStepper-v0")
+
+
+def checked_task(name: str) -> str:
+    """The task's name, or the one-line error that lists the tasks."""
+    from voxtaichi.tasks.suite import get_task
+    try:
+        return get_task(name).name
+    except ValueError as err:
+        fail(str(err))
+
+
 def grid_option():
     return typer.Option("3x3", help="body grid RxC, R and C from 1 to 3 with at least 3 cells (the "
                         "paper's 3x3; 2x2 or 2x3 for runs of minutes to hours)")

@@ -10,13 +10,14 @@ import typer
 
 from commands.common import (RAY_NOTE, Arch, Precision, address_option, arch_option,
                              checkpoint_seconds_option, fail, grid_option, ids_from_file,
-                             long_run, note, precision_option, user_errors)
+                             long_run, note, precision_option, task_option, user_errors)
 from voxtaichi import runtime
 
 Executor = enum.Enum("Executor", {name: name for name in ("local", "ray")}, type=str)
 
 
 def sweep(grid: str = grid_option(),
+          task: str = task_option(),
           trainer: str = typer.Option("afpo-paper", help="controller trainer: afpo-paper (the "
                                       "paper's AFPO) or pgpe (evotorch's PGPE, same budget)"),
           generations: int = typer.Option(300, min=1, help="trainer generations per morphology, "
@@ -53,7 +54,7 @@ def sweep(grid: str = grid_option(),
     from voxtaichi.runtime import check_names
     try:                                     # every option is checked before any work
         config = SweepConfig(grid=grid, trainer=trainer, generations=generations, pop_size=pop,
-                             seed=seed, precision=precision.value, arch=arch.value,
+                             seed=seed, task=task, precision=precision.value, arch=arch.value,
                              batch_size=batch_size,
                              chunk_size=chunk_size, save_controllers=save_controllers,
                              ids=ids_from_file(ids, grid), sample=sample or None, limit=limit,

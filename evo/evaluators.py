@@ -49,6 +49,48 @@ def resolve_evaluator(evaluate: Evaluator | None) -> Evaluator:
     return default_evaluator() if evaluate is None else evaluate
 
 
+def on_task(evaluate: Evaluator, task: str) -> Evaluator:
+    """``evaluate`` running ``task``: given ``task=`` on every call, except on the default task
+    (Walker-v0), where it is returned as it is (so evaluators written for Walker-v0 alone keep
+    working there). An evaluator for other tasks takes a ``task`` keyword (a task name)."""
+    from voxtaichi.tasks.suite import DEFAULT_TASK
+
+    return evaluate if task == DEFAULT_TASK else functools.partial(evaluate, task=task)
+
+
+def task_entry(task: str) -> dict:
+    """How a manifest names the task its records ran: {"name": ..., "version": ...}."""
+    from voxtaichi.tasks.suite import get_task
+
+    return {"name": task, "version": get_task(task).version}
+
+
+def stored_task(manifest: dict) -> dict:
+    """The task a manifest's records ran (records from before tasks were recorded ran
+    Walker-v0, version 1)."""
+    from voxtaichi.tasks.suite import DEFAULT_TASK
+
+    return manifest.get("task") or {"name": DEFAULT_TASK, "version": 1}
+
+
+class TaskMismatchError(ValueError):
+    """Stored records ran another task (or another version of its definition)."""
+
+
+def check_task(manifest: dict, task: str, directory) -> None:
+    """Refuses, in one line, to add records of ``task`` to a directory of another task's.
+
+    Raises:
+        TaskMismatchError: naming both tasks.
+    """
+    stored, wanted = stored_task(manifest), task_entry(task)
+    if stored != wanted:
+        raise TaskMismatchError(
+            f"{directory}: holds records of task {stored['name']} (definition version "
+            f"{stored['version']}), not {wanted['name']} (version {wanted['version']}); their "
+            "fitness values measure different things, so they must not be mixed: use another --out")
+
+
 def answers(out: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
     """An evaluator's output for ``n`` candidates, checked once for every caller.
 

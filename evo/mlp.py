@@ -33,7 +33,8 @@ def init_bounds(dims: MLPDims) -> np.ndarray:
     return bound
 
 
-def init_weights(rng: np.random.Generator, n: int, grid, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
+def init_weights(rng: np.random.Generator, n: int, grid, hidden_dim: int = HIDDEN_DIM,
+                 task: str | None = None) -> np.ndarray:
     """Draws controllers the way PyTorch's nn.Linear initialises itself.
 
     Every weight and bias of a layer is U(-1/sqrt(fan_in), 1/sqrt(fan_in)) (nn.Linear's
@@ -45,11 +46,13 @@ def init_weights(rng: np.random.Generator, n: int, grid, hidden_dim: int = HIDDE
         n: number of controllers.
         grid: "RxC" text or an (R, C) pair.
         hidden_dim: hidden width.
+        task: the task's name (default Walker-v0): its observation is the input.
 
     Returns:
         float64 array of shape (n, n_params).
     """
-    bound = init_bounds(_dims_cached(grid if isinstance(grid, str) else tuple(grid), hidden_dim))
+    bound = init_bounds(_dims_cached(grid if isinstance(grid, str) else tuple(grid), hidden_dim,
+                                     task))
     return rng.uniform(-bound, bound, size=(n, len(bound)))
 
 
@@ -59,16 +62,18 @@ def _layer_bounds(dims: MLPDims, fan_ins) -> np.ndarray:
                            for s, f in zip(dims.shapes, fan_ins)])
 
 
-def _own_network(body, hidden_dim: int) -> tuple[MLPDims, int, np.ndarray]:
-    """(padded sizes, the body's own input count 2 + 2 * points, bool (cells,) actuator cells)."""
+def _own_network(body, hidden_dim: int, task: str | None) -> tuple[MLPDims, np.ndarray, np.ndarray]:
+    """(padded sizes, bool (obs_dim,) the body's own inputs, bool (cells,) actuator cells)."""
     from voxtaichi.bodies import compile_body
+    from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
     body = np.asarray(body)
-    dims = _dims_cached(tuple(body.shape), hidden_dim)
-    return dims, 2 + 2 * compile_body(body).n_points, np.isin(body.reshape(-1), ACTUATORS)
+    dims = _dims_cached(tuple(body.shape), hidden_dim, task)
+    inputs = get_task(task or DEFAULT_TASK).observation_mask(compile_body(body).n_points, dims.obs_dim)
+    return dims, inputs, np.isin(body.reshape(-1), ACTUATORS)
 
 
-def body_used_mask(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
+def body_used_mask(body, hidden_dim: int = HIDDEN_DIM, task: str | None = None) -> np.ndarray:
     """Which padded weights a body's own network has: bool (n_params,).
 
     The paper's landscape trainer gives each body an MLP sized for it (``brain.CENTRALIZED``):
@@ -78,32 +83,36 @@ def body_used_mask(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
     (row-major, the order EvoGym applies actions in). The other weights never affect the
     actions.
 
+    On tasks with more sensors than Walker-v0's, the body's inputs are its task observation's
+    entries (`voxtaichi.tasks.suite.EvoGymTask.observation_mask`).
+
     Args:
         body: int (R, C) EvoGym material codes.
         hidden_dim: hidden width.
+        task: the task's name (default Walker-v0).
     """
-    dims, n_inputs, actuator_cells = _own_network(body, hidden_dim)
-    w1 = np.zeros((dims.hidden_dim, dims.obs_dim), bool)
-    w1[:, :n_inputs] = True
+    dims, inputs, actuator_cells = _own_network(body, hidden_dim, task)
+    w1 = np.repeat(inputs[None, :], dims.hidden_dim, axis=0)
     b1 = np.ones(dims.hidden_dim, bool)
     w2 = np.repeat(actuator_cells[:, None], dims.hidden_dim, axis=1)
     return np.concatenate([w1.reshape(-1), b1, w2.reshape(-1), actuator_cells])
 
 
-def body_init_bounds(body, hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
+def body_init_bounds(body, hidden_dim: int = HIDDEN_DIM, task: str | None = None) -> np.ndarray:
     """nn.Linear init bounds of a body's own network, in the padded layout: float64 (n_params,).
 
     W1 and b1 get 1/sqrt(2 + 2 * points) (the body's own fan-in), W2 and b2 1/sqrt(hidden);
     weights outside the body's network get 0, so they are drawn as exactly 0.
     """
-    dims, n_inputs, _ = _own_network(body, hidden_dim)
+    dims, inputs, _ = _own_network(body, hidden_dim, task)
+    n_inputs = int(inputs.sum())
     bound = _layer_bounds(dims, (n_inputs, n_inputs, dims.hidden_dim, dims.hidden_dim))
-    return np.where(body_used_mask(body, hidden_dim), bound, 0.0)
+    return np.where(body_used_mask(body, hidden_dim, task), bound, 0.0)
 
 
 @functools.lru_cache(maxsize=64)
-def _dims_cached(grid, hidden_dim: int) -> MLPDims:
-    return mlp_dims(grid, hidden_dim)
+def _dims_cached(grid, hidden_dim: int, task: str | None = None) -> MLPDims:
+    return mlp_dims(grid, hidden_dim, task)
 
 
 @functools.cache
@@ -128,7 +137,7 @@ def _torch_class():
     return MLPController
 
 
-def to_torch(weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM, dtype=None):
+def to_torch(weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM, dtype=None, task=None):
     """Builds a torch module holding one flat controller, for gradient-based work.
 
     Args:
@@ -148,7 +157,7 @@ def to_torch(weights: np.ndarray, grid, hidden_dim: int = HIDDEN_DIM, dtype=None
     import torch
     from torch.nn.utils import vector_to_parameters
 
-    dims = mlp_dims(grid, hidden_dim)
+    dims = mlp_dims(grid, hidden_dim, task)
     weights = np.asarray(weights, np.float64)
     if weights.shape != (dims.n_params,):
         raise ValueError(f"weights must have shape ({dims.n_params},), got {weights.shape}")

@@ -145,7 +145,7 @@ def _bodies_array(bodies) -> np.ndarray:
 
 
 def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT,
-                      max_env_steps: int = walker.MAX_ENV_STEPS, precision: str = "f64",
+                      max_env_steps: int | None = None, precision: str = "f64",
                       arch: str = "cpu", cache: SimulatorCache | None = None,
                       task: Task = WALKER) -> dict:
     """Open-loop episodes of `task` (default Walker-v0).
@@ -154,6 +154,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
         bodies: int [N, R, C] material grids (R, C <= 10).
         actions: float [N, n_ctrl, R*C], row-major voxel order; entries of non-actuator voxels
             are ignored. Each row is held for `action_repeat` env steps.
+        max_env_steps: time limit in env steps (default: the task's horizon, Walker-v0's 500).
         cache: where the simulator comes from (default: the calling thread's own cache).
         task: the task (`voxtaichi.tasks.Task`) or its name, default Walker-v0.
 
@@ -166,6 +167,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
     """
     arr = _bodies_array(bodies)
     task = get_task(task)
+    max_env_steps = task.horizon if max_env_steps is None else max_env_steps
     actions = np.asarray(actions, dtype=np.float64)
     n_cells = arr.shape[1] * arr.shape[2]
     if actions.ndim != 3 or actions.shape[0] != arr.shape[0] or actions.shape[2] != n_cells:
@@ -185,7 +187,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
 
 
 def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
-                 max_env_steps: int = walker.MAX_ENV_STEPS,
+                 max_env_steps: int | None = None,
                  action_repeat: int = walker.ACTION_REPEAT, return_first_steps: int = 0,
                  record_positions: bool = False, cache: SimulatorCache | None = None,
                  task: Task = WALKER) -> dict:
@@ -193,7 +195,9 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
 
     Args:
         bodies: int [N, R, C] material grids, all of one grid size.
-        weights: float64 [N, W] flat MLP parameters in nn.Linear order (W = 1417 for 3x3).
+        weights: float64 [N, W] flat MLP parameters in nn.Linear order (W = 1417 for 3x3 on
+            Walker-v0; `voxtaichi.mlp.mlp_dims(grid, task=...)` for others).
+        max_env_steps: time limit in env steps (default: the task's horizon, Walker-v0's 500).
         return_first_steps: also return the padded observations and actions of this many
             first control steps (`first_obs` [N, k, obs_dim], `first_actions` [N, k, n_cells]).
         record_positions: also return `positions` [N, T+1, P, 2] and `rewards` [N, T], as
@@ -213,6 +217,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     arr = _bodies_array(bodies)
     grid = arr.shape[1:]
     task = get_task(task)
+    max_env_steps = task.horizon if max_env_steps is None else max_env_steps
     dims = mlp_dims(grid, task=task)
     weights = np.asarray(weights, dtype=np.float64)
     if weights.shape != (arr.shape[0], dims.n_params):

@@ -89,7 +89,7 @@ def check_shards(directories) -> tuple[list[Shard], SweepConfig, dict]:
             dataclasses.replace(s.config, shard=None).to_dict(), whole.to_dict(),
             ignored=("batch_size", "chunk_size"))
         diff += [f"{k}: {s.manifest.get(k)!r} against {first.manifest.get(k)!r}"
-                 for k in ("trainer", "evaluator", "evaluator_version")
+                 for k in ("trainer", "task", "evaluator", "evaluator_version")
                  if s.manifest.get(k) != first.manifest.get(k)]
         if diff or s.config.shard[1] != count:
             diff = diff or [f"shard count: {s.config.shard[1]} against {count}"]

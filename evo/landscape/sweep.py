@@ -25,8 +25,9 @@ import numpy as np
 import pyarrow as pa
 
 from evo import rundir, store
-from evo.evaluators import (Evaluator, check_evaluator_version, episodes_per_second, evaluator_name,
-                            evaluator_version, resolve_evaluator)
+from evo.evaluators import (Evaluator, check_evaluator_version, check_task, episodes_per_second,
+                            evaluator_name, evaluator_version, on_task, resolve_evaluator,
+                            task_entry)
 from evo.executors import make_executor
 from evo.landscape import records
 from evo.landscape.id_lists import check_viable
@@ -38,7 +39,7 @@ from evo.trainers.afpo import AFPOConfig, train_controllers
 from evo.trainers.es import ESConfig
 from voxtaichi.morphology import bodies_from_ids, count_materials, design_grid, enumerate_viable
 from voxtaichi.physics.constants import SUBSTEPS
-from voxtaichi.tasks.walker import MAX_ENV_STEPS
+from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
 __all__ = ["SweepConfig", "SweepConfigError", "SweepCost", "SweepSummary", "calibrate",
            "estimate_cost", "run_sweep", "select_ids", "train_batch"]
@@ -66,6 +67,7 @@ class SweepConfig:
         n_newcomers: random controllers injected per generation (AFPO only; PGPE evaluates
             its centre instead, one episode per generation too).
         seed: run seed; morphology m's stream is SeedSequence([seed, m]); also seeds ``sample``.
+        task: the task the controllers are trained on (``voxtaichi.tasks.suite``, by name).
         precision: simulator float precision ("f64" or "f32"), passed to the evaluator.
         arch: simulator backend ("cpu", "cuda", ...), passed to the evaluator.
         batch_size: morphologies trained together in one simulator batch (does not change results).
@@ -87,6 +89,7 @@ class SweepConfig:
     sigma: float = 0.1
     n_newcomers: int = 1
     seed: int = 0
+    task: str = DEFAULT_TASK
     precision: str = "f64"
     arch: str = "cpu"
     batch_size: int = 64
@@ -99,6 +102,7 @@ class SweepConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "grid", grid_name(design_grid(self.grid)))
+        get_task(self.task)                     # an unknown task: one line listing the tasks
         if self.ids is not None:
             unique = np.unique(np.asarray(self.ids, np.int64))
             object.__setattr__(self, "ids", tuple(int(i) for i in unique))
@@ -170,7 +174,8 @@ class SweepCost(Cost):
         substeps: physics substeps, 30 per env step (upper bound).
 
     ``episodes`` = n_morphologies * (pop_size + (generations - 1) * (pop_size + n_newcomers));
-    ``env_steps`` assumes no episode ends early (500 per episode): an upper bound.
+    ``env_steps`` assumes no episode ends early (the task's horizon, Walker-v0's 500, per
+    episode): an upper bound.
     """
 
     n_morphologies: int
@@ -195,7 +200,7 @@ def estimate_cost(config: SweepConfig, n_morphologies: int | None = None,
     """
     n = len(select_ids(config)) if n_morphologies is None else int(n_morphologies)
     episodes = n * config.trainer_config.episodes_per_morphology
-    env_steps = episodes * MAX_ENV_STEPS
+    env_steps = episodes * get_task(config.task).horizon
     return SweepCost(episodes=episodes, env_steps=env_steps, n_morphologies=n,
                      substeps=env_steps * SUBSTEPS, episodes_per_s=episodes_per_s,
                      seconds=seconds_at(episodes, episodes_per_s))
@@ -212,11 +217,11 @@ def calibrate(config: SweepConfig, ids: np.ndarray, evaluate: Evaluator | None =
     Returns:
         Episodes per second.
     """
-    evaluate = resolve_evaluator(evaluate)
+    evaluate = on_task(resolve_evaluator(evaluate), config.task)
     ids = np.asarray(ids, np.int64)[:config.batch_size]
     n_cands = config.pop_size + config.n_newcomers
     bodies = np.repeat(bodies_from_ids(ids, config.grid), n_cands, axis=0)
-    weights = init_weights(np.random.default_rng(0), len(bodies), config.grid)
+    weights = init_weights(np.random.default_rng(0), len(bodies), config.grid, task=config.task)
     return episodes_per_second(
         lambda: evaluate(bodies, weights, precision=config.precision, arch=config.arch),
         len(bodies), repeats)
@@ -263,8 +268,9 @@ def train_batch(ids: np.ndarray, config: SweepConfig, evaluate: Evaluator | None
         (table with M rows in ids order, episodes run, env steps run).
     """
     bodies = bodies_from_ids(ids, config.grid)
-    result = train_controllers(bodies, ids, resolve_evaluator(evaluate), seed=config.seed,
-                               config=config.trainer_config, precision=config.precision, arch=config.arch,
+    result = train_controllers(bodies, ids, on_task(resolve_evaluator(evaluate), config.task),
+                               seed=config.seed, config=config.trainer_config,
+                               precision=config.precision, arch=config.arch, task=config.task,
                                callback=on_generation, resume=resume,
                                checkpoint=checkpoint and checkpoint.save,
                                checkpoint_seconds=checkpoint.seconds if checkpoint else 0.0)
@@ -310,8 +316,8 @@ def sweep_manifest(config: SweepConfig, evaluator: str, version: int | None, n_t
     """The manifest a sweep of ``config`` writes (before ``records.write_manifest`` adds the
     format); ``evo.landscape.shards`` writes a merged landscape's the same way."""
     return {"kind": "sweep", "trainer": config.trainer_config.manifest_entry(),
-            "config": config.to_dict(), "evaluator": evaluator, "evaluator_version": version,
-            "n_morphologies": n_total}
+            "task": task_entry(config.task), "config": config.to_dict(), "evaluator": evaluator,
+            "evaluator_version": version, "n_morphologies": n_total}
 
 
 def _manifest(config: SweepConfig, evaluate, n_total: int) -> dict:
@@ -341,6 +347,7 @@ def _differences(stored: dict, wanted: dict) -> list[str]:
     if stored.get("kind") != "sweep":
         return [f"kind: stored {stored.get('kind')!r} (e.g. imported data), requested 'sweep'"]
     a, b = dict(stored.get("config", {})), _normalised(wanted["config"])
+    a.setdefault("task", DEFAULT_TASK)          # records from before tasks were recorded
     a.update({k: stored.get(k) for k in ("evaluator", "n_morphologies")})
     b.update({k: wanted[k] for k in ("evaluator", "n_morphologies")})
     # the trainer is compared by its manifest entry
@@ -359,6 +366,8 @@ def _prepare(out_dir: Path, config: SweepConfig, evaluate, ids: np.ndarray) -> l
         mismatch = stored.get("kind") == "sweep" and _trainer_mismatch(stored, manifest["trainer"], out_dir)
         if mismatch:
             raise SweepConfigError(mismatch)
+        if stored.get("kind") == "sweep":
+            check_task(stored, config.task, out_dir)
         if stored.get("kind") == "sweep" and stored.get("evaluator") == manifest["evaluator"]:
             check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
         rundir.refuse_differences(out_dir, "a sweep with a different configuration",

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from evo.evaluators import (Evaluator, check_evaluator_version, evaluator_name, evaluator_version,
-                            resolve_evaluator)
+                            on_task, resolve_evaluator, stored_task)
 from evo.landscape import records
 from voxtaichi.morphology import bodies_from_ids
 
@@ -56,8 +56,9 @@ def reevaluate_landscape(directory, sample: int | None = 20, seed: int = 0, top:
             frame = frame.iloc[rows]
     weights = np.stack([np.asarray(w, np.float64) for w in frame[records.WEIGHTS]])
     bodies = bodies_from_ids(frame["morphology_id"].to_numpy(), str(frame["grid"].iloc[0]))
-    fitness = np.asarray(resolve_evaluator(evaluate)(bodies, weights, precision=precision,
-                                                     arch=arch)["fitness"], np.float64)
+    task = stored_task(manifest)["name"]          # the task the sweep trained on
+    fitness = np.asarray(on_task(resolve_evaluator(evaluate), task)(
+        bodies, weights, precision=precision, arch=arch)["fitness"], np.float64)
     stored = frame["best_fitness"].to_numpy()
     table = pd.DataFrame({"morphology_id": frame["morphology_id"].to_numpy(), "stored": stored,
                           "reevaluated": fitness, "difference": fitness - stored})

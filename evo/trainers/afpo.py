@@ -84,9 +84,9 @@ class AFPOConfig:
         """Episodes one morphology costs: pop_size + (generations - 1) * (pop_size + n_newcomers)."""
         return self.pop_size + (self.generations - 1) * (self.pop_size + self.n_newcomers)
 
-    def make(self, grid) -> "AFPO":
-        """The trainer these settings configure."""
-        return AFPO(grid, self)
+    def make(self, grid, task: str | None = None) -> "AFPO":
+        """The trainer these settings configure, for controllers of `task` (default Walker-v0)."""
+        return AFPO(grid, self, task=task)
 
     def manifest_entry(self) -> dict:
         """How a landscape manifest names this trainer (its settings are the sweep's own fields)."""
@@ -175,11 +175,13 @@ class AFPO(Optimizer):
     name = TRAINER_NAME
     version = TRAINER_VERSION
 
-    def __init__(self, grid, config: AFPOConfig = AFPOConfig(), n_threads: int | None = None):
+    def __init__(self, grid, config: AFPOConfig = AFPOConfig(), n_threads: int | None = None,
+                 task: str | None = None):
         self.grid = mlp.grid_shape(grid)
+        self.task = task
         self.config = config
         self.n_threads = max(1, n_threads or min(os.cpu_count() or 1, 16))
-        self.dims = mlp_dims(self.grid, config.hidden_dim)
+        self.dims = mlp_dims(self.grid, config.hidden_dim, task)
 
     def init(self, morphology_ids, seed: int, bodies=None, centers=None, keys=None) -> AFPOState:
         """Starts one run per morphology.
@@ -203,7 +205,7 @@ class AFPO(Optimizer):
                    [keyed_rng(seed, *k) for k in np.asarray(keys)])
         rng_state = np.array([pack_rng(r) for r in streams], np.uint64).reshape(len(ids), 6)
         bodies = bodies_from_ids(ids, self.grid) if bodies is None else np.asarray(bodies)
-        bound = np.array([mlp.body_init_bounds(b, self.config.hidden_dim) for b in bodies])
+        bound = np.array([mlp.body_init_bounds(b, self.config.hidden_dim, self.task) for b in bodies])
         n_params = self.dims.n_params
         return AFPOState(morphology_ids=read_only(ids.copy()), seed=int(seed), generation=0,
                          weights=read_only(np.zeros((len(ids), 0, n_params))),
@@ -331,7 +333,8 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
                       config=AFPOConfig(), precision: str = "f64",
                       arch: str = "cpu", callback: Callable[[dict], None] | None = None,
                       checkpoint: Callable[[dict], None] | None = None,
-                      checkpoint_seconds: float = 300.0, resume=None) -> TrainResult:
+                      checkpoint_seconds: float = 300.0, resume=None,
+                      task: str | None = None) -> TrainResult:
     """Trains a controller for every body, evaluating each generation's candidates in one batch.
 
     Args:
@@ -350,6 +353,8 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
         checkpoint_seconds: seconds of work between checkpoint calls (<= 0: every generation).
         resume: arrays a ``checkpoint`` call received; the run continues from there and ends
             exactly as if it had never stopped.
+        task: the task's name (default Walker-v0): it sizes the controllers; ``evaluate``
+            must run the same task.
 
     Returns:
         The TrainResult.
@@ -362,7 +367,7 @@ def train_controllers(bodies: np.ndarray, morphology_ids, evaluate: Evaluator, *
     m_count = np.asarray(morphology_ids).size
     if bodies.ndim != 3 or bodies.shape[0] != m_count:
         raise ValueError(f"bodies of shape {bodies.shape} for {m_count} morphology ids")
-    trainer = config.make(bodies.shape[1:])
+    trainer = config.make(bodies.shape[1:], task)
     state = trainer.init(morphology_ids, seed, bodies)
     history = np.full((m_count, config.generations), np.nan)
     n_episodes = env_steps = 0

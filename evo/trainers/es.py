@@ -70,9 +70,9 @@ class ESConfig:
         """pop_size + (generations - 1) * (pop_size + 1): the samples and the centres."""
         return self.pop_size + (self.generations - 1) * (self.pop_size + 1)
 
-    def make(self, grid) -> "PGPE":
-        """The trainer these settings configure."""
-        return PGPE(grid, self)
+    def make(self, grid, task: str | None = None) -> "PGPE":
+        """The trainer these settings configure, for controllers of `task` (default Walker-v0)."""
+        return PGPE(grid, self, task=task)
 
     def manifest_entry(self) -> dict:
         """How a landscape manifest names this trainer, with the settings the sweep does not hold."""
@@ -148,10 +148,11 @@ class PGPE(Optimizer):
     name = TRAINER_NAME
     version = TRAINER_VERSION
 
-    def __init__(self, grid, config: ESConfig = ESConfig()):
+    def __init__(self, grid, config: ESConfig = ESConfig(), task: str | None = None):
         self.grid = mlp.grid_shape(grid)
         self.config = config
-        self.dims = mlp_dims(self.grid, config.hidden_dim)
+        self.task = task
+        self.dims = mlp_dims(self.grid, config.hidden_dim, task)
 
     def init(self, morphology_ids, seed: int, bodies=None, centers=None, keys=None) -> ESState:
         """Starts one search per body, centred on an nn.Linear-initialised controller.
@@ -169,7 +170,7 @@ class PGPE(Optimizer):
         searches, masks, rng_state = [], [], []
         for m, (morphology_id, body) in enumerate(zip(ids, bodies)):
             rng = morphology_rng(seed, morphology_id) if keys is None else keyed_rng(seed, *keys[m])
-            bound = mlp.body_init_bounds(body, cfg.hidden_dim)
+            bound = mlp.body_init_bounds(body, cfg.hidden_dim, self.task)
             center = rng.uniform(-bound, bound) if centers is None else np.array(centers[m], np.float64)
             searches.append(functional.pgpe(
                 center_init=torch.from_numpy(center), center_learning_rate=cfg.center_lr,

@@ -19,6 +19,7 @@ from evo.trainers.afpo import morphology_rng
 from voxtaichi.mlp import HIDDEN_DIM, MLPDims, mlp_dims
 from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 from voxtaichi.tasks import walker
+from voxtaichi.tasks.suite import DEFAULT_TASK
 from voxtaichi.tasks.walker import ACTION_REPEAT
 
 EXPLODING_NORM = 1e6    # gradient norms beyond this mean chaotic dynamics (docs/gradients.md,
@@ -90,13 +91,13 @@ class GradResult:
                 for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
 
 
-def mlp_policy(weights, dims: MLPDims, actuator_cells: np.ndarray):
+def mlp_policy(weights, dims: MLPDims, actuator_cells: np.ndarray, task=None):
     """A batched torch policy: robot i runs the MLP with flat weights[i] (the `evo.mlp`
     module, vmapped), and its per-cell outputs are gathered into actuator order."""
     import torch
     from torch.func import functional_call, vmap
 
-    module = mlp.to_torch(np.zeros(dims.n_params), dims.grid, dims.hidden_dim)
+    module = mlp.to_torch(np.zeros(dims.n_params), dims.grid, dims.hidden_dim, task=task)
     names = [name for name, _ in module.named_parameters()]
     offsets = np.cumsum([0] + [int(np.prod(s)) for s in dims.shapes])
     cells = torch.from_numpy(np.where(actuator_cells >= 0, actuator_cells, 0).astype(np.int64))
@@ -175,11 +176,15 @@ def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64") -> tupl
     return open_loop_theta(bodies, waves), screened["fitness"]
 
 
-def _diff_simulator(bodies: np.ndarray, precision: str):
-    from voxtaichi.bodies import compile_bodies
+def _diff_simulator(bodies: np.ndarray, precision: str, task=None):
+    from voxtaichi.bodies import check_start_clear, compile_bodies
     from voxtaichi.physics.cache import thread_cache
+    from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
-    return thread_cache().diff_simulator(compile_bodies(bodies), ACTION_REPEAT, precision=precision)
+    task = get_task(task or DEFAULT_TASK)
+    compiled = compile_bodies(bodies, start=task.start_cell)
+    check_start_clear(compiled, task.terrain, task.start_cell)
+    return thread_cache().diff_simulator(compiled, ACTION_REPEAT, precision=precision)
 
 
 def clip_per_body(grad, clip_norm: float):
@@ -209,8 +214,10 @@ def exploding(grad_norm) -> np.ndarray:
 
 def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: GradConfig = GradConfig(),
                    init_params: np.ndarray | None = None, env_step_budget=None,
-                   callback: Callable[[dict], None] | None = None) -> GradResult:
-    """Trains one controller per body by gradient ascent on its episode fitness.
+                   callback: Callable[[dict], None] | None = None,
+                   task: str | None = None) -> GradResult:
+    """Trains one controller per body by gradient ascent on its episode fitness (on `task`,
+    default Walker-v0).
 
     Each iteration simulates one training episode of `config.horizon` env steps per body,
     backpropagates its fitness to the parameters (through the observation, the MLP and the
@@ -241,19 +248,20 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
     ids = np.asarray(morphology_ids, np.int64).reshape(-1)
     if bodies.ndim != 3 or len(bodies) != len(ids):
         raise ValueError(f"need bodies (M, R, C) and M morphology ids, got {bodies.shape} and {len(ids)}")
-    sim = _diff_simulator(bodies, config.precision)
+    sim = _diff_simulator(bodies, config.precision, task)
     n_ctrl = config.horizon // ACTION_REPEAT
-    dims = mlp_dims(bodies.shape[1:], config.hidden_dim)
+    dims = mlp_dims(bodies.shape[1:], config.hidden_dim, task)
     n_params = n_ctrl * sim.n_actions if config.open_loop else dims.n_params
     rngs = [morphology_rng(seed, i) for i in ids]
     if init_params is None:
         init_params = np.stack([r.normal(0.0, config.init_scale, n_params) if config.open_loop
-                                else mlp.init_weights(r, 1, dims.grid, config.hidden_dim)[0] for r in rngs])
+                                else mlp.init_weights(r, 1, dims.grid, config.hidden_dim, task)[0]
+                                for r in rngs])
     params = torch.tensor(np.asarray(init_params, np.float64).reshape(len(ids), n_params), requires_grad=True)
     if config.open_loop:
         policy = open_loop_policy(params.view(len(ids), n_ctrl, sim.n_actions))
     else:
-        policy = mlp_policy(params, dims, sim.bodies.actuator_cells[:, :sim.n_actions])
+        policy = mlp_policy(params, dims, sim.bodies.actuator_cells[:, :sim.n_actions], task)
     optimizer = torch.optim.Adam([params], lr=config.lr)
     shape = (config.iterations, len(ids))
     fitness, grad_norm = np.full(shape, np.nan), np.full(shape, np.nan)
@@ -268,7 +276,7 @@ def train_gradient(bodies: np.ndarray, morphology_ids, *, seed: int, config: Gra
         n_done = it + 1
         optimizer.zero_grad()
         out = autograd.episode(sim, policy, n_ctrl, obs_dim=None if config.open_loop else dims.obs_dim,
-                               truncate=config.truncate)
+                               truncate=config.truncate, task=task or DEFAULT_TASK)
         (-out["fitness"].sum()).backward()
         fit = out["fitness"].detach().numpy()
         better = fit > best_fitness

@@ -72,6 +72,16 @@ class EvoGymTask:
     def observation_dim(self, n_points: int) -> int:
         return sum(s.width(n_points) for s in self.sensors)
 
+    def observation_mask(self, n_points: int, obs_dim: int) -> np.ndarray:
+        """bool [obs_dim]: the entries of a padded observation that a robot of `n_points`
+        points really has (the rest of the point block is zero padding)."""
+        mask, at = np.zeros(obs_dim, bool), 0
+        for sensor in self.sensors:
+            width = (obs_dim - self._fixed_width()) if getattr(sensor, "pads", False) else sensor.width(0)
+            mask[at:at + min(width, sensor.width(n_points))] = True
+            at += width
+        return mask
+
     def observation(self, frame: Frame, velocities, carry, obs_dim: int | None = None):
         width = (obs_dim or self.observation_dim(frame.positions.shape[1])) - self._fixed_width()
         parts = [s.read(frame, velocities, carry, width) for s in self.sensors]
