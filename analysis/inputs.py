@@ -169,6 +169,13 @@ class CooptRecords:
                 if s.manifest.get("config", {}).get("grid") is not None}
 
     @property
+    def tasks(self) -> set[str]:
+        """The tasks the sources ran (Walker-v0 for records from before tasks were recorded)."""
+        from evo.evaluators import stored_task
+
+        return {stored_task(s.manifest)["name"] for s in self.sources}
+
+    @property
     def learns(self) -> bool:
         """Whether the runs of any source learn (``coopt --learning``)."""
         return any((s.manifest.get("config") or {}).get("learning") for s in self.sources)

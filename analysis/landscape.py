@@ -93,6 +93,15 @@ class Landscape:
                              f"bodies the records use, e.g. {bad[:5].tolist()}")
         return pos
 
+    @property
+    def task(self) -> dict:
+        """The task its fitness values were measured on ({"name", "version"}; an update's is
+        its source's; Walker-v0 for records from before tasks were recorded)."""
+        from evo.evaluators import stored_task
+
+        source = (self.manifest.get("source") or {}).get("manifest") or {}
+        return stored_task(self.manifest if "task" in self.manifest else source)
+
     def load_trajectories(self) -> np.ndarray:
         """float32 (N, G) fitness per generation (read from the directory once)."""
         if self.trajectories is None:
@@ -227,7 +236,7 @@ def write_updated_landscape(landscape: Landscape, update: Update, out_dir, run_d
     if out_dir.exists() and any(out_dir.iterdir()):
         raise records.LandscapeFileError(f"{out_dir}: not empty; write the update into a new directory")
     out_dir.mkdir(parents=True, exist_ok=True)
-    manifest = {"kind": "update", "updated": True, "grid": landscape.grid,
+    manifest = {"kind": "update", "updated": True, "grid": landscape.grid, "task": landscape.task,
                 "n_morphologies": len(landscape), **update.counts(),
                 "source": {"landscape": str(landscape.directory), "manifest": landscape.manifest,
                            "runs": [str(d) for d in run_dirs],

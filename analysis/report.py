@@ -57,7 +57,7 @@ def open_inputs(landscape_dir, run_dirs=(), cache_dir=None) -> Inputs:
 
     Raises:
         ValueError: (LandscapeFileError, RecordsError) if a directory is unreadable, or the
-            records' grid differs from the landscape's.
+            records' grid or task differs from the landscape's.
     """
     if landscape_dir is None:
         raise ValueError("give --landscape DIR (a sweep, an import or an update)")
@@ -67,6 +67,10 @@ def open_inputs(landscape_dir, run_dirs=(), cache_dir=None) -> Inputs:
         other = records.grids - {landscape.grid}
         if other:
             raise ValueError(f"the records are on grid(s) {sorted(other)}, the landscape on {landscape.grid}")
+        other = records.tasks - {landscape.task["name"]}
+        if other:
+            raise ValueError(f"the records ran task(s) {sorted(other)}, the landscape "
+                             f"{landscape.task['name']}: their fitness values are not comparable")
     return Inputs(landscape, records, list(run_dirs), cache_dir)
 
 

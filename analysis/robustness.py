@@ -34,7 +34,8 @@ GROUPS = (*COOPTIMIZERS, "control-only")
 
 
 def perturbed_fitness(body_ids, grid: str, weights: np.ndarray, n: int = N_PERTURBATIONS,
-                      scale: float = RELATIVE_PERTURBATION, seed: int = 0) -> np.ndarray:
+                      scale: float = RELATIVE_PERTURBATION, seed: int = 0,
+                      task: str = "Walker-v0") -> np.ndarray:
     """float64 (M, n + 1): column 0 each controller re-evaluated as stored, then n perturbed.
 
     Each controller's perturbations come from a stream keyed by the seed and the controller's
@@ -52,7 +53,7 @@ def perturbed_fitness(body_ids, grid: str, weights: np.ndarray, n: int = N_PERTU
         noise = np.random.default_rng([seed, key]).standard_normal((n, w))
         batch[i, 1:] = weights[i] * (1.0 + scale * noise)
     bodies = bodies_from_ids(np.repeat(np.asarray(body_ids, np.int64), n + 1), grid)
-    fitness = voxtaichi.evaluate_mlp(bodies, batch.reshape(m * (n + 1), w))["fitness"]
+    fitness = voxtaichi.evaluate_mlp(bodies, batch.reshape(m * (n + 1), w), task=task)["fitness"]
     return np.asarray(fitness, np.float64).reshape(m, n + 1)
 
 
@@ -127,7 +128,8 @@ def robustness_numbers(landscape: Landscape, T: np.ndarray, run_dirs, n: int = N
     top = [t for t in _top_controllers(landscape, T, champions) if t["weights"] is not None]
     weights = np.stack([*champions["weights"], *(t["weights"] for t in top)])
     body_ids = np.r_[champions["body_id"].to_numpy(np.int64), [t["body_id"] for t in top]].astype(np.int64)
-    values = perturbed_fitness(body_ids, landscape.grid, weights, n, scale)
+    values = perturbed_fitness(body_ids, landscape.grid, weights, n, scale,
+                               task=landscape.task["name"])
     thr = threshold(T, NEAR_OPTIMAL)
     individuals = [{"group": str(row["algorithm"]), "source": int(row["source"]), "run": int(row["run"]),
                     "body_id": int(row["body_id"]), "stored": float(row["fitness"]), **_spread(v)}

@@ -39,6 +39,8 @@ def _pop_option(algorithm: str):
 
 _RUN_IDS = typer.Option(None, help="comma-separated run indices, instead of --runs")
 _GRID = grid_option()
+_TASK = typer.Option(None, help="the task, by EvoGym's name (docs/tasks.md; default Walker-v0, or "
+                     "the task of --landscape)")
 _SEED = typer.Option(0, help="run r draws from the seed sequence (seed, r)")
 _OUT = typer.Option(None, help="records directory (default runs/coopt-ALGORITHM)")
 _EXECUTOR = typer.Option("local", help="local, or ray (splits each generation's batch over "
@@ -70,6 +72,7 @@ def _coopt(algorithm: str, options: dict) -> None:
     from evo.coopt.driver import run_coopt
     options = dict(options)
     out = options.pop("out") or Path(f"runs/coopt-{algorithm}")
+    options["task"] = _task(options.get("task"), options.pop("task_of", None) or options.get("landscape"))
     executor, address = options.pop("executor"), options.pop("address")
     run_ids = options.pop("run_ids")
     checkpoint_seconds, extend = options.pop("checkpoint_seconds"), options.pop("extend")
@@ -100,12 +103,25 @@ def _coopt(algorithm: str, options: dict) -> None:
                   checkpoint_seconds=checkpoint_seconds, extend=extend)
 
 
+def _task(task: Optional[str], landscape) -> str:
+    """The task asked for, else the landscape's (a treatment reading one), else Walker-v0."""
+    from evo.evaluators import stored_task
+    if task is not None or landscape is None:
+        return task or "Walker-v0"
+    from evo.landscape.records import read_manifest
+    try:
+        return stored_task(read_manifest(landscape) or {})["name"]
+    except user_errors() as err:
+        fail(str(err))
+
+
 def _co_optimizer_command(algorithm: str, summary: str) -> None:
     """Registers `coopt ALGORITHM` for one of the three co-optimizers (the same options)."""
     def command(runs: Optional[int] = _runs_option(algorithm), run_ids: Optional[str] = _RUN_IDS,
                 generations: Optional[int] = _generations_option(algorithm),
                 pop: Optional[int] = _pop_option(algorithm),
-                grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                grid: str = _GRID, task: Optional[str] = _TASK, seed: int = _SEED,
+                out: Optional[Path] = _OUT,
                 precision: Precision = precision_option(), arch: Arch = arch_option(),
                 executor: str = _EXECUTOR,
                 address: Optional[str] = _ADDRESS, checkpoint_every: int = _CHECKPOINT,
@@ -133,7 +149,8 @@ def coopt_morph_only(landscape: Path = typer.Option(..., help="landscape directo
                      runs: Optional[int] = _runs_option("morph-only"), run_ids: Optional[str] = _RUN_IDS,
                      generations: Optional[int] = _generations_option("morph-only"),
                      pop: Optional[int] = _pop_option("morph-only"),
-                     grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                     grid: str = _GRID, task: Optional[str] = _TASK, seed: int = _SEED,
+                     out: Optional[Path] = _OUT,
                      checkpoint_every: int = _CHECKPOINT,
                      checkpoint_seconds: float = _CHECKPOINT_SECONDS,
                      random_injection: int = _INJECTION, extend: bool = _EXTEND):
@@ -150,7 +167,8 @@ def coopt_control_only(morphology: Optional[int] = typer.Option(None, min=0, hel
                        runs: Optional[int] = _runs_option("control-only"), run_ids: Optional[str] = _RUN_IDS,
                        generations: Optional[int] = _generations_option("control-only"),
                        pop: Optional[int] = _pop_option("control-only"),
-                       grid: str = _GRID, seed: int = _SEED, out: Optional[Path] = _OUT,
+                       grid: str = _GRID, task: Optional[str] = _TASK, seed: int = _SEED,
+                       out: Optional[Path] = _OUT,
                        precision: Precision = precision_option(), arch: Arch = arch_option(),
                        executor: str = _EXECUTOR, address: Optional[str] = _ADDRESS,
                        checkpoint_every: int = _CHECKPOINT,
@@ -163,6 +181,7 @@ def coopt_control_only(morphology: Optional[int] = typer.Option(None, min=0, hel
     """
     options = dict(locals())
     landscape, rank = options.pop("landscape"), options.pop("rank")
+    options["task_of"] = landscape
     if (morphology is None) == (landscape is None):
         fail("give --morphology ID or --landscape DIR (with --rank), not both or neither")
     if landscape is not None:

@@ -54,6 +54,7 @@ from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import (coopt_select, map_elites_cell, map_elites_select,
                            n_map_elites_cells, selected_mask)
 from voxtaichi.mlp import mlp_dims
+from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 from voxtaichi.morphology import (bodies_from_ids, design_grid, count_materials, enumerate_viable, is_viable,
                                   neighbours)
 from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES  # plain names: Taichi is not started
@@ -93,6 +94,7 @@ class CooptConfig:
         landscape: landscape directory of morph-only.
         updated: morph-only reads the landscape's ``updated_fitness`` instead of ``best_fitness``.
         precision, arch: simulator settings, passed to the evaluator.
+        task: the task the robots are evaluated on (``voxtaichi.tasks.suite``, by name).
         checkpoint_every: generations between pool chunks and checkpoints (no effect on records).
         learning: lifetime learning of new individuals (``evo.coopt.learning``; None: none).
         budget_episodes: a run stops before the generation that would take its episodes
@@ -114,6 +116,7 @@ class CooptConfig:
     updated: bool = False
     precision: str = "f64"
     arch: str = "cpu"
+    task: str = DEFAULT_TASK
     checkpoint_every: int = 100
     learning: Learning | None = None
     budget_episodes: int | None = None
@@ -125,6 +128,10 @@ class CooptConfig:
             put("grid", mlp.grid_name(design_grid(self.grid)))
         except ValueError as e:
             _fail(f"--grid: {e}")
+        try:
+            put("task", get_task(self.task).name)
+        except ValueError as e:
+            _fail(f"--task: {e}")
         put("pop_size", spec.pop_size if self.pop_size is None else int(self.pop_size))
         put("generations", spec.generations if self.generations is None else int(self.generations))
         if self.run_ids is not None:
@@ -210,7 +217,7 @@ class CooptConfig:
     @property
     def n_params(self) -> int:
         """Controller length (0 for morph-only)."""
-        return mlp_dims(self.grid).n_params if self.evolves_brain else 0
+        return mlp_dims(self.grid, task=self.task).n_params if self.evolves_brain else 0
 
     @property
     def n_cells(self) -> int:
@@ -232,10 +239,13 @@ class CooptConfig:
                 if k not in LAYOUT_FIELDS + ("n_runs", "run_ids")}
 
     def to_dict(self) -> dict:
-        """JSON-ready fields; ``learning`` and ``budget_episodes`` only when set, so records
-        made before they existed still describe the same invocation."""
+        """JSON-ready fields; ``learning`` and ``budget_episodes`` only when set, and ``task``
+        only when not Walker-v0, so records made before they existed still describe the same
+        invocation (the manifest names the task in every case)."""
         out = dataclasses.asdict(self)
         out["run_ids"] = None if self.run_ids is None else list(self.run_ids)
+        if self.task == DEFAULT_TASK:
+            del out["task"]
         for key in ("learning", "budget_episodes"):
             if getattr(self, key) is None:
                 del out[key]
@@ -302,7 +312,8 @@ def make_offspring(parents: Population, rng: np.random.Generator, *, grid, p_bod
 
 
 def random_individuals(n: int, rng: np.random.Generator, *, body_choices: np.ndarray, grid,
-                       n_params: int, first_uid: int, mutation: int = RANDOM) -> Population:
+                       n_params: int, first_uid: int, mutation: int = RANDOM,
+                       task: str | None = None) -> Population:
     """``n`` individuals with uniformly drawn bodies and freshly initialised controllers.
 
     Args:
@@ -313,9 +324,10 @@ def random_individuals(n: int, rng: np.random.Generator, *, body_choices: np.nda
         n_params: controller length; 0 draws no controller.
         first_uid: uid of the first; the others follow.
         mutation: INITIAL or RANDOM.
+        task: the task's name (sizes the controllers; default Walker-v0).
     """
     body_id = body_choices[rng.integers(0, len(body_choices), n)]
-    weights = mlp.init_weights(rng, n, grid) if n_params else np.zeros((n, 0))
+    weights = mlp.init_weights(rng, n, grid, task=task) if n_params else np.zeros((n, 0))
     return Population(uid=first_uid + np.arange(n), parent_uid=np.full(n, NO_PARENT),
                       body_id=body_id, weights=weights, age=np.zeros(n, np.int64),
                       mutation=np.full(n, mutation), fitness=np.full(n, np.nan),
@@ -404,7 +416,7 @@ class CoOptimizer(Optimizer):
             parents = state.population
             new = random_individuals(cfg.pop_size, rng, body_choices=self.body_choices,
                                      grid=self.grid, n_params=self.n_params, first_uid=uid,
-                                     mutation=INITIAL)
+                                     mutation=INITIAL, task=cfg.task)
         else:
             parents = state.population.replace(age=state.population.age + 1)
             offspring = make_offspring(parents, rng, grid=self.grid, p_body=cfg.p_body,
@@ -412,7 +424,7 @@ class CoOptimizer(Optimizer):
                                        body_age_zero=self.body_age_zero)
             randoms = random_individuals(cfg.random_injection, rng, body_choices=self.body_choices,
                                          grid=self.grid, n_params=self.n_params,
-                                         first_uid=uid + len(offspring))
+                                         first_uid=uid + len(offspring), task=cfg.task)
             new = Population.concat(offspring, randoms)
         new = self._with_cells(new)
         rng_state = read_only(pack_rng(rng))

@@ -34,7 +34,7 @@ from evo.coopt.algorithms import (LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptCo
                                   body_choices, make_optimizer)
 from evo.coopt.fitness import LandscapeFitness, evaluate_in_shards, fitness_source
 from evo.coopt.learning import learn
-from evo.evaluators import Evaluator, check_evaluator_version, episodes_per_second
+from evo.evaluators import Evaluator, check_evaluator_version, check_task, episodes_per_second, task_entry
 from evo.executors import make_executor
 from evo.optimizer import Candidates
 from evo.population import MUTATIONS
@@ -43,7 +43,7 @@ from evo.rng import PACKED_LEN
 from evo.rundir import Cost, seconds_at
 from evo.store import locking
 from voxtaichi.portable import torch_capability
-from voxtaichi.tasks.walker import MAX_ENV_STEPS
+from voxtaichi.tasks.suite import get_task
 
 EXECUTORS = ("local", "ray")
 
@@ -95,7 +95,7 @@ def estimate_cost(config: CooptConfig, first_generation: int = 0,
     if config.budget_episodes is not None and config.budget_episodes < per_run:
         per_run, upper_bound = config.budget_episodes, True
     episodes = n_runs * per_run
-    env_steps = episodes * MAX_ENV_STEPS if config.spec.fitness == SIMULATED else 0
+    env_steps = episodes * get_task(config.task).horizon if config.spec.fitness == SIMULATED else 0
     return CooptCost(episodes=episodes, env_steps=env_steps, episodes_per_s=episodes_per_s,
                      seconds=seconds_at(episodes, episodes_per_s), n_runs=n_runs,
                      n_generations=n_generations, upper_bound=upper_bound)
@@ -109,7 +109,7 @@ def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
     n = len(config.runs) * config.episodes_per_generation
     choices = body_choices(config)
     body_ids = choices[rng.integers(0, len(choices), n)]
-    weights = init_weights(rng, n, config.grid) if config.n_params else np.zeros((n, 0))
+    weights = init_weights(rng, n, config.grid, task=config.task) if config.n_params else np.zeros((n, 0))
     return episodes_per_second(lambda: source(body_ids, weights), n, repeats)
 
 
@@ -117,7 +117,7 @@ def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
 
 def _manifest(config: CooptConfig, source, out_dir=None) -> dict:
     manifest = {"kind": rec.KIND, "algorithm": config.algorithm, "config": config.to_dict(),
-                "runs": list(config.runs), "evaluator": source.name(),
+                "task": task_entry(config.task), "runs": list(config.runs), "evaluator": source.name(),
                 "evaluator_version": source.version(),
                 "n_params": config.n_params, "n_cells": config.n_cells}
     manifest.update(pool_columns=list(rec.pool_columns(manifest)), complete=False)
@@ -356,7 +356,8 @@ def _learn(config: CooptConfig, optimizer, states: list[CooptState], asks, fitne
     body_id = np.concatenate([p.body_id for p in individuals])
     weights = np.concatenate([p.weights for p in individuals])
     learned = learn(learning, config.grid, config.seed, np.stack([run, uid], 1)[learns],
-                    body_id[learns], weights[learns], fitness[learns], evaluate, config.precision)
+                    body_id[learns], weights[learns], fitness[learns], evaluate, config.precision,
+                    task=config.task)
     after = fitness.copy()
     after[learns] = learned.fitness
     if learning.inheritance == "lamarckian":
@@ -550,6 +551,7 @@ class _CooptRun(rundir.LongRun):
             stored = _extension(stored, config.generations, out_dir) if self.extend else stored
             if "extended_from" in stored:
                 manifest["extended_from"] = stored["extended_from"]
+            check_task(stored, config.task, out_dir)
             if stored.get("evaluator") == manifest["evaluator"] and source.simulates:
                 check_evaluator_version(stored, manifest["evaluator_version"], out_dir)
             _check_torch_kernels(stored, manifest, out_dir)

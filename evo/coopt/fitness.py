@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from evo.coopt.algorithms import LANDSCAPE, CooptConfig, CooptConfigError
-from evo.evaluators import Evaluator, answers, evaluator_name, evaluator_version, resolve_evaluator
+from evo.evaluators import (Evaluator, answers, check_task, evaluator_name, evaluator_version,
+                            on_task, resolve_evaluator)
+from voxtaichi.tasks.suite import DEFAULT_TASK
 from voxtaichi.morphology import bodies_from_ids, enumerate_viable
 
 
@@ -23,19 +25,21 @@ class SimulatorFitness:
         evaluate: the evaluator (``evo.evaluators``; None: voxtaichi.evaluate_mlp, looked up
             where the call runs, so a Ray worker imports it itself).
         precision, arch: passed to the evaluator.
+        task: the task's name (``evo.evaluators.on_task``).
     """
 
     grid: str
     evaluate: Evaluator | None = None
     precision: str = "f64"
     arch: str = "cpu"
+    task: str = DEFAULT_TASK
     simulates = True
 
     def __call__(self, body_ids: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(fitness float64 (n,), env_steps int64 (n,)); row i answers body_ids[i], weights[i]."""
         bodies = bodies_from_ids(body_ids, self.grid)
-        out = resolve_evaluator(self.evaluate)(bodies, weights, precision=self.precision,
-                                               arch=self.arch)
+        out = on_task(resolve_evaluator(self.evaluate), self.task)(
+            bodies, weights, precision=self.precision, arch=self.arch)
         return answers(out, len(body_ids))
 
     def name(self) -> str:
@@ -61,14 +65,20 @@ class LandscapeFitness:
     simulates = False
 
     @classmethod
-    def load(cls, directory, grid: str, updated: bool = False) -> "LandscapeFitness":
+    def load(cls, directory, grid: str, updated: bool = False,
+             task: str = DEFAULT_TASK) -> "LandscapeFitness":
         """Reads a landscape directory (``evo.landscape.records``) covering every viable body of ``grid``.
 
         Raises:
             LandscapeFileError: if the directory is not a readable landscape.
-            CooptConfigError: if it is of another grid, lacks bodies or updated values.
+            CooptConfigError: if it is of another grid or task, lacks bodies or updated values.
         """
         from evo.landscape import records
+
+        try:
+            check_task(records.read_manifest(directory) or {}, task, directory)
+        except ValueError as e:
+            raise CooptConfigError(str(e)) from None
 
         column = records.UPDATED if updated else "best_fitness"
         available = records.load_landscape(directory, columns=["morphology_id", "grid"])
@@ -113,8 +123,8 @@ class LandscapeFitness:
 def fitness_source(config: CooptConfig, evaluate: Evaluator | None = None):
     """The fitness of ``config``: a landscape lookup (morph-only) or the simulator."""
     if config.spec.fitness == LANDSCAPE:
-        return LandscapeFitness.load(config.landscape, config.grid, config.updated)
-    return SimulatorFitness(config.grid, evaluate, config.precision, config.arch)
+        return LandscapeFitness.load(config.landscape, config.grid, config.updated, config.task)
+    return SimulatorFitness(config.grid, evaluate, config.precision, config.arch, config.task)
 
 
 def _evaluate_shard(source, body_ids: np.ndarray, weights: np.ndarray):

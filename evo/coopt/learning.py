@@ -171,7 +171,7 @@ Evaluate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: np.ndarray,
           weights: np.ndarray, fitness: np.ndarray, evaluate: Evaluate,
-          precision: str = "f64") -> Learned:
+          precision: str = "f64", task: str | None = None) -> Learned:
     """Trains every learner's controller on its body for ``learning.steps`` inner generations
     (ES) or Adam steps (grad).
 
@@ -186,6 +186,7 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
         evaluate: (body_ids (N,), weights (N, W)) -> (fitness (N,), env_steps (N,)); row i
             answers row i alone.
         precision: the gradient's simulator precision.
+        task: the task's name (sizes the searches' controllers; ``evaluate`` runs it).
 
     Returns:
         The Learned results.
@@ -194,8 +195,9 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
     if n == 0:
         return Learned(np.zeros(0), np.zeros((0, weights.shape[1])), 0)
     if learning.spec.gradient:
-        return _learn_by_gradient(learning, grid, seed, body_ids, weights, fitness, evaluate, precision)
-    trainer = learning.trainer.make(grid)
+        return _learn_by_gradient(learning, grid, seed, body_ids, weights, fitness, evaluate,
+                                  precision, task)
+    trainer = learning.trainer.make(grid, task)
     state = trainer.init(body_ids, seed, centers=weights, keys=np.asarray(keys, np.int64))
     while not trainer.done(state):
         candidates, state = trainer.ask(state)
@@ -207,14 +209,14 @@ def learn(learning: Learning, grid: str, seed: int, keys: np.ndarray, body_ids: 
 
 
 def _learn_by_gradient(learning: Learning, grid: str, seed: int, body_ids, weights, fitness,
-                       evaluate: Evaluate, precision: str) -> Learned:
+                       evaluate: Evaluate, precision: str, task: str | None = None) -> Learned:
     """K Adam steps through the differentiable simulator from each learner's controller
     (``evo.trainers.gradient.train_gradient``), then the best one evaluated by ``evaluate``."""
     from evo.trainers.gradient import train_gradient
     from voxtaichi.morphology import bodies_from_ids
 
     result = train_gradient(bodies_from_ids(body_ids, grid), body_ids, seed=seed,
-                            config=learning.gradient(precision), init_params=weights)
+                            config=learning.gradient(precision), init_params=weights, task=task)
     evaluated, _ = evaluate(body_ids, result.best_params)
     return _better_of(fitness, weights, np.asarray(evaluated, np.float64), result.best_params,
                       int(result.env_steps.sum()))
