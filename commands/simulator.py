@@ -7,13 +7,14 @@ import os
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
-from commands.common import (TYPER, Arch, Precision, arch_option, fail, ids_from_file, note,
-                             precision_option, user_errors)
+from commands.common import (TYPER, Arch, Precision, arch_option, checked_task, fail,
+                             ids_from_file, note, precision_option, task_option, user_errors)
 from voxtaichi import runtime
 from voxtaichi.runtime import PRECISION_NAMES, THREADS_ENV
-from voxtaichi.tasks.walker import ACTION_REPEAT, CONTROL_PENALTY, MAX_ENV_STEPS
+from voxtaichi.tasks.walker import ACTION_REPEAT, CONTROL_PENALTY
 
 space_app = typer.Typer(**TYPER, help="The morphology space of a grid.")
 
@@ -46,12 +47,14 @@ def space_count(grid: str = typer.Option("3x3", help="grid as ROWSxCOLS")):
 
 def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated by '/', "
                                       "material codes by ','"),
-             steps: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps"),
+             steps: Optional[int] = typer.Option(None, min=1, help="env steps (default: the "
+                                                 "task's horizon, Walker-v0's 500)"),
              period: int = typer.Option(4, min=1, help="control steps per gait cycle"),
+             task: str = task_option(),
              precision: Precision = precision_option(), arch: Arch = arch_option()):
-    """Run one Walker-v0 episode with a default open-loop gait.
+    """Run one episode (Walker-v0 by default) with a default open-loop gait.
 
-    Prints the fitness and the distance walked.
+    Prints the fitness and, on Walker-v0, the distance walked.
 
     The gait: actuators oscillate between 0.6 and 1.6 with a phase that advances by a quarter
     cycle per column, a travelling wave that makes most walkers move forward.
@@ -64,15 +67,28 @@ def simulate(body: str = typer.Option("3,3,3/3,0,3/3,0,3", help="rows separated 
     import voxtaichi
     from voxtaichi.gaits import travelling_wave
     from voxtaichi.morphology import parse_body
+    from voxtaichi.tasks.suite import get_task
     from voxtaichi.tasks.walker import fitness_terms
+    task = get_task(checked_task(task))
+    steps = steps or task.horizon
     try:
         grid = parse_body(body)
         actions = travelling_wave(grid.shape, -(-steps // ACTION_REPEAT), period)
         note(f"simulating ({runtime.compile_note()}) ...")
         out = voxtaichi.rollout_open_loop(grid[None], actions[None], max_env_steps=steps,
-                                          precision=precision.value, arch=arch.value)
+                                          precision=precision.value, arch=arch.value, task=task)
     except user_errors() as err:
         fail(str(err))
+    if task.name != "Walker-v0":
+        last = int(out["env_steps"][0])
+        ended = {-1: "time limit"}.get(int(out["done_at"][0]), f"terminated at env step {last}")
+        rewards = float(np.nansum(out["rewards"][0]))
+        penalty = CONTROL_PENALTY * -(-last // ACTION_REPEAT)
+        typer.echo(f"body {body} on {task.name}: fitness {out['fitness'][0]:.4f} ({last} env "
+                   f"steps, {ended})")
+        typer.echo(f"fitness = the task's rewards {rewards:.4f} - control penalty {penalty:.4f} "
+                   f"({CONTROL_PENALTY} x {-(-last // ACTION_REPEAT)} control steps)")
+        return
     terms = {k: v[0] for k, v in fitness_terms(out["positions"], out["env_steps"],
                                                out["done_at"]).items()}
     last = int(out["env_steps"][0])
@@ -95,7 +111,8 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
           arch: Arch = arch_option(),
           threads: int = typer.Option(0, min=0, help="Taichi CPU threads (0: all)"),
           grid: str = typer.Option("3x3", help="body grid RxC up to 10x10 (beyond 3x3 the bodies "
-                                   "are drawn as EvoGym's sample_robot draws them)")):
+                                   "are drawn as EvoGym's sample_robot draws them)"),
+          task: str = task_option()):
     """Measure simulator throughput on full open-loop episodes.
 
     Prints robot-env-steps/s (wall and per CPU second) and points simulated per CPU second of
@@ -111,12 +128,18 @@ def bench(sizes: str = typer.Option("1,64,1024,8192", help="comma-separated batc
         fail(str(err))
     if threads:
         os.environ[THREADS_ENV] = str(threads)
-    rows = throughput.run(sizes_, precisions_, control_steps, arch=arch.value, grid=grid_,
-                         log=lambda line: (note if "warming up" in line else typer.echo)(line))
+    task = checked_task(task)
+    try:
+        rows = throughput.run(sizes_, precisions_, control_steps, arch=arch.value, grid=grid_,
+                              log=lambda line: (note if "warming up" in line else typer.echo)(line),
+                              task=task)
+    except user_errors() as err:
+        fail(str(err))
     throughput.print_evogym_ratio(rows, log=typer.echo)
 
 
 def screen(grid: str = typer.Option("3x3"),
+           task: str = task_option(),
            ids: Optional[Path] = typer.Option(None, help="text or .npy file of morphology ids"),
            sample: Optional[int] = typer.Option(None, min=0, help="random sample of this many ids "
                                                 "(0: all; default 1,000, or every id of --ids)"),
@@ -143,7 +166,7 @@ def screen(grid: str = typer.Option("3x3"),
         bodies = bodies_from_ids(chosen, config.grid)
         note(f"screening ({runtime.compile_note()}) ...")
         result = screen_gaits(bodies, batch_size=batch_size, precision=precision.value,
-                              arch=arch.value, progress=True)
+                              arch=arch.value, progress=True, task=checked_task(task))
     except user_errors() as err:
         fail(str(err))
     table = rank_screen(chosen, bodies, result)
@@ -170,7 +193,10 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
                                                 "champion of --run"),
            run: int = typer.Option(0, min=0, help="run of --coopt"),
            out: Path = typer.Option(Path("runs/walk.gif"), help="output .gif or .mp4"),
-           steps: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps"),
+           steps: Optional[int] = typer.Option(None, min=1, help="env steps (default: the task's "
+                                               "horizon, Walker-v0's 500)"),
+           task: Optional[str] = typer.Option(None, help="the task, by EvoGym's name (default "
+                                              "Walker-v0, or that of --landscape / --coopt)"),
            stride: int = typer.Option(2, min=1, help="draw every STRIDE-th env step"),
            fps: float = typer.Option(25.0, min=0.1, help="frames per second"),
            width: int = typer.Option(480, min=16, help="frame width in pixels"),
@@ -179,7 +205,7 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
            follow: bool = typer.Option(True, help="camera follows the robot"),
            period: int = typer.Option(4, min=1, help="control steps per cycle of the open-loop gait"),
            precision: Precision = precision_option(), arch: Arch = arch_option()):
-    """Render one Walker-v0 episode to a GIF or MP4.
+    """Render one episode, in its task's world, to a GIF or MP4.
 
     The controller: a landscape's (--landscape --morphology), a co-optimization run's champion
     (--coopt --run), a weights file (--weights, for --body or --morphology), or the open-loop
@@ -199,6 +225,7 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
         if coopt is not None and morphology is not None:
             raise ValueError("--coopt renders its run's champion: leave out --morphology")
         controller, own = None, None
+        task = _records_task(task, landscape, coopt)
         if landscape is not None:
             grid_text, controller = read_controller(landscape, morphology)
             own = body_from_id(morphology, parse_grid(grid_text))
@@ -213,11 +240,11 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
             raise ValueError(f"--body {body} is not that morphology ({format_body(own)})")
         grid_body = own if own is not None else parse_body(body or "3,3,3/3,0,3/3,0,3")
         if weights is not None:
-            controller = load_weights(weights, grid_body.shape)
+            controller = load_weights(weights, grid_body.shape, task)
         config = FrameConfig(width=width, height=height, voxel_px=voxel_px, follow=follow)
         result = render_walk(grid_body, out, controller, max_env_steps=steps, stride=stride,
                              fps=fps, config=config, period=period, precision=precision.value,
-                             arch=arch.value)
+                             arch=arch.value, task=task)
     except user_errors() + (MissingEncoderError,) as err:
         fail(str(err))
     ended = ("time limit" if result["done_at"] < 0
@@ -225,6 +252,22 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
     typer.echo(f"wrote {result['path']}: {result['n_frames']} frames, fitness "
                f"{result['fitness']:.4f} ({result['env_steps']} env steps, {ended}); simulated "
                f"in {result['sim_seconds']:.1f} s, rendered in {result['render_seconds']:.1f} s")
+
+
+def _records_task(task: Optional[str], landscape, coopt) -> str:
+    """The task asked for; else that of the records rendered from; else Walker-v0. Records of
+    another task than the one asked for are refused."""
+    from evo.evaluators import stored_task
+    from evo.landscape.records import read_manifest
+    stored = None
+    if landscape is not None:
+        stored = stored_task(read_manifest(landscape) or {})["name"]
+    elif coopt is not None:
+        from evo.coopt.records import read_coopt_manifest
+        stored = stored_task(read_coopt_manifest(coopt))["name"]
+    if task is not None and stored is not None and checked_task(task) != stored:
+        raise ValueError(f"the records ran {stored}, not {task}")
+    return checked_task(task or stored or "Walker-v0")
 
 
 def draw(body: Optional[list[str]] = typer.Option(None, metavar="BODY", help="a body (repeat for several)"),

@@ -55,10 +55,11 @@ def gait_family(periods=GAIT_PERIODS) -> list[dict]:
 
 
 def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision: str = "f64",
-                 arch: str = "cpu", progress: bool = False) -> dict:
+                 arch: str = "cpu", progress: bool = False, task="Walker-v0") -> dict:
     """A cheap proxy of a body's potential: its best Walker-v0 fitness over `gait_family`.
 
-    No controller is trained: each body runs one full (500 env step) open-loop episode per gait,
+    No controller is trained: each body runs one full open-loop episode of `task` (its horizon:
+    Walker-v0's 500 env steps) per gait,
     so a body that walks under some travelling wave ranks high. Results do not depend on
     `batch_size` (robots are simulated independently).
 
@@ -70,11 +71,12 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
         `gait_family(periods)`), all float64 [N, G] (every gait's fitness).
     """
     from voxtaichi.rollout import rollout_open_loop
-    from voxtaichi.tasks import walker
+    from voxtaichi.tasks.suite import get_task
 
     bodies = np.asarray(bodies)
     family = gait_family(periods)
-    n_ctrl = walker.MAX_ENV_STEPS // walker.ACTION_REPEAT
+    task = get_task(task)
+    n_ctrl = -(-task.horizon // task.action_repeat)
     fitness = np.empty((len(bodies), len(family)))
     tasks = [(g, start) for g in range(len(family)) for start in range(0, len(bodies), batch_size)]
     if progress:
@@ -84,7 +86,7 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
         chunk = bodies[start:start + batch_size]
         wave = travelling_wave(bodies.shape[1:], n_ctrl, **family[g])
         out = rollout_open_loop(chunk, np.broadcast_to(wave, (len(chunk),) + wave.shape),
-                                precision=precision, arch=arch)
+                                precision=precision, arch=arch, task=task)
         fitness[start:start + len(chunk), g] = out["fitness"]
     best = np.argmax(fitness, axis=1) if len(bodies) else np.zeros(0, np.int64)
     return dict(fitness=fitness[np.arange(len(bodies)), best], gait=best, all=fitness)

@@ -86,26 +86,50 @@ def _font(size: int):
 
 
 class Renderer:
-    """Draws one body's Walker-v0 frames from point positions.
+    """Draws one body's frames from point positions, in its task's world.
 
     Args:
         body: int [R, C] material grid (row 0 on top).
         config: frame settings.
+        task: the task (or its name; default Walker-v0): its fixed voxels are drawn, and its
+            goal line where it has one along x.
 
     Raises:
         InvalidBodyError: if the body is not a valid (connected, non-empty) body.
     """
 
-    def __init__(self, body, config: FrameConfig = FrameConfig()):
+    def __init__(self, body, config: FrameConfig = FrameConfig(), task=None):
         from voxtaichi.bodies import compile_body
+        from voxtaichi.tasks.rules import Reach
+        from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
         self.body = validate_body(body, min_actuators=0)
         self.config = config
+        self.task = get_task(task or DEFAULT_TASK)
+        world = self.task.terrain.arrays()
+        self.terrain_corners, self.terrain_surface = world.corners, world.surface
+        self.goal_x = next((e.cells * c.VOXEL_SIZE for e in self.task.endings
+                            if isinstance(e, Reach) and e.axis == 0), None)
         cb = compile_body(self.body, min_actuators=0)
         self.n_points = cb.n_points
         self.corners = cb.voxel_corners                    # [V, 4] TL, TR, BR, BL
         self.surface = cb.voxel_surface                    # [V, 4] top, right, bottom, left
         self.materials = self.body[cb.voxel_cells[:, 0], cb.voxel_cells[:, 1]]
+
+    def _draw_terrain(self, draw, to_px, w: int, h: int, ss: int) -> None:
+        """The world's fixed voxels in view, filled, with their surface sides as edges."""
+        corners = self.terrain_corners
+        px = np.stack(to_px(corners[..., 0], corners[..., 1]), axis=-1)       # [V, 4, 2]
+        seen = ((px[..., 0].max(1) >= -ss) & (px[..., 0].min(1) <= w + ss)
+                & (px[..., 1].max(1) >= -ss) & (px[..., 1].min(1) <= h + ss))
+        for v in np.flatnonzero(seen):
+            (x0, y0), (x1, y1) = px[v, 0], px[v, 2]
+            draw.rectangle([x0, y0, x1, y1], fill=COLORS[RIGID])
+        for v in np.flatnonzero(seen):
+            for side in range(4):
+                if self.terrain_surface[v, side]:
+                    a, b = px[v, side], px[v, (side + 1) % 4]
+                    draw.line([tuple(a), tuple(b)], fill=EDGE, width=ss)
 
     def center_of_mass(self, positions: np.ndarray) -> np.ndarray:
         """Mean point position [2] of positions [P, 2] (rows past the body's points ignored)."""
@@ -129,7 +153,7 @@ class Renderer:
         return out
 
     def frame(self, positions: np.ndarray, camera_x: float | None = None,
-              text: tuple[str, ...] = ()) -> np.ndarray:
+              text: tuple[str, ...] = (), camera_y: float | None = None) -> np.ndarray:
         """One frame.
 
         Args:
@@ -138,6 +162,9 @@ class Renderer:
             camera_x: x (simulation units) at the frame's centre; default the robot's centre
                 of mass.
             text: lines written in the top-left corner.
+            camera_y: the height drawn `ground_px` above the frame's bottom; default Walker's
+                ground top, raised as far as keeps the robot's centre of mass below 60% of
+                the frame's height (climbing, or starting high).
 
         Returns:
             uint8 [height, width, 3] RGB image.
@@ -151,10 +178,13 @@ class Renderer:
         if camera_x is None:
             camera_x = float(pos[:, 0].mean())
         scale = cfg.voxel_px * ss / c.VOXEL_SIZE              # pixels per simulation unit
-        ground_y = h - cfg.ground_px * ss                     # pixel row of y = GROUND_TOP
+        ground_y = h - cfg.ground_px * ss                     # pixel row of y = base
+        if camera_y is None:
+            camera_y = max(GROUND_TOP, float(pos[:, 1].mean()) - 0.6 * ground_y / scale)
+        base = camera_y
 
         def to_px(x, y):
-            return (x - camera_x) * scale + w / 2, ground_y - (y - GROUND_TOP) * scale
+            return (x - camera_x) * scale + w / 2, ground_y - (y - base) * scale
 
         img = Image.new("RGB", (w, h), BACKGROUND)
         draw = ImageDraw.Draw(img)
@@ -165,19 +195,14 @@ class Renderer:
             px = to_px(i * c.VOXEL_SIZE, 0.0)[0]
             draw.line([(px, 0), (px, h)], fill=MAJOR_LINE if i % 10 == 0 else GRID_LINE,
                       width=ss)
-        y_hi = int(np.ceil(GROUND_TOP / c.VOXEL_SIZE + ground_y / scale / c.VOXEL_SIZE))
-        y_lo = int(np.floor(GROUND_TOP / c.VOXEL_SIZE - (h - ground_y) / scale / c.VOXEL_SIZE))
+        y_hi = int(np.ceil(base / c.VOXEL_SIZE + ground_y / scale / c.VOXEL_SIZE))
+        y_lo = int(np.floor(base / c.VOXEL_SIZE - (h - ground_y) / scale / c.VOXEL_SIZE))
         for j in range(y_lo, y_hi + 1):
             py = to_px(0.0, j * c.VOXEL_SIZE)[1]
             draw.line([(0, py), (w, py)], fill=GRID_LINE, width=ss)
-        # ground: fixed voxels over x in [0, 10], y in [0, 0.1]
-        gx0, gy0 = to_px(0.0, GROUND_TOP)
-        gx1, gy1 = to_px(GROUND_RIGHT, 0.0)
-        if gx1 >= 0 and gx0 <= w:
-            draw.rectangle([max(gx0, -ss), gy0, min(gx1, w + ss), gy1], fill=COLORS[RIGID])
-            draw.line([(max(gx0, 0), gy0), (min(gx1, w), gy0)], fill=EDGE, width=ss)
-        # goal line
-        goal_px = to_px(walker.GOAL_X, 0.0)[0]
+        self._draw_terrain(draw, to_px, w, h, ss)
+        gy0 = to_px(0.0, GROUND_TOP)[1]
+        goal_px = -10 * w if self.goal_x is None else to_px(self.goal_x, 0.0)[0]
         if -ss <= goal_px <= w + ss:
             draw.line([(goal_px, 0), (goal_px, gy0)], fill=GOAL, width=2 * ss)
         # robot: deformed quads, then surface edges
@@ -196,7 +221,7 @@ class Renderer:
         # x labels below the ground at every unit, then the overlay text
         font = _font(max(8, cfg.height // 20))
         label_y = cfg.height - cfg.ground_px + cfg.voxel_px + 2
-        if label_y < cfg.height - 8:
+        if label_y < cfg.height - 8 and base == GROUND_TOP:
             for i in range(x_lo, x_hi + 1):
                 if i % 10 == 0:
                     lx = ((i * c.VOXEL_SIZE - camera_x) * scale + w / 2) / ss
@@ -228,7 +253,8 @@ def episode_frame_steps(env_steps: int, stride: int = 1) -> np.ndarray:
 
 
 def render_episode(body, positions: np.ndarray, fitness: np.ndarray | None = None,
-                   stride: int = 1, config: FrameConfig = FrameConfig()) -> list[np.ndarray]:
+                   stride: int = 1, config: FrameConfig = FrameConfig(),
+                   task=None) -> list[np.ndarray]:
     """Frames of one episode, with env step and fitness so far written on each.
 
     Args:
@@ -238,11 +264,12 @@ def render_episode(body, positions: np.ndarray, fitness: np.ndarray | None = Non
         fitness: float [T+1] fitness so far after each env step (optional).
         stride: draw every `stride`-th env step (the last one is always drawn).
         config: frame settings.
+        task: the task whose world is drawn (default Walker-v0).
 
     Returns:
         list of uint8 [height, width, 3] frames, one per drawn env step.
     """
-    renderer = Renderer(body, config)
+    renderer = Renderer(body, config, task)
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[2] != 2 or positions.shape[1] < renderer.n_points:
         raise ValueError(f"positions must have shape [T+1, >= {renderer.n_points}, 2], got "
@@ -264,7 +291,8 @@ def render_episode(body, positions: np.ndarray, fitness: np.ndarray | None = Non
         com_x = float(renderer.center_of_mass(positions[t])[0])
         lines.append(f"distance {com_x - camera0:+.2f}")
         if t == last < len(positions) - 1:
-            lines.append("goal reached" if com_x > walker.GOAL_X else "unstable: episode ended")
+            goal = renderer.goal_x is not None and com_x > renderer.goal_x
+            lines.append("goal reached" if goal else "episode ended")
         frames.append(renderer.frame(positions[t], None if config.follow else camera0,
                                      tuple(lines)))
     return frames
@@ -332,7 +360,7 @@ class WeightsFileError(ValueError):
     """A controller file is missing, unreadable or not weights for the body; names the file."""
 
 
-def load_weights(path, grid) -> np.ndarray:
+def load_weights(path, grid, task=None) -> np.ndarray:
     """A controller's flat MLP weights from a .npy file (shape [W] or [1, W]).
 
     Raises:
@@ -348,7 +376,7 @@ def load_weights(path, grid) -> np.ndarray:
         weights = load_array(path)
         if weights.dtype.kind != "f":  # saved controllers are floats; ints or bools are not one
             raise ValueError(f"dtype {weights.dtype}, not float")
-        return check_weights(weights, grid, source=f"weights file {path}")
+        return check_weights(weights, grid, source=f"weights file {path}", task=task)
     except ValueError as err:
         text = " ".join(str(err).split())[:160]
         if not text.startswith(f"weights file {path}"):
@@ -356,7 +384,7 @@ def load_weights(path, grid) -> np.ndarray:
         raise WeightsFileError(f"{text}; {hint}") from None
 
 
-def check_weights(weights, grid, source: str = "weights") -> np.ndarray:
+def check_weights(weights, grid, source: str = "weights", task=None) -> np.ndarray:
     """Flat float64 [W] weights of one MLP controller for bodies of `grid` (rows, cols).
 
     Raises:
@@ -364,7 +392,7 @@ def check_weights(weights, grid, source: str = "weights") -> np.ndarray:
     """
     from voxtaichi.mlp import mlp_dims
 
-    n_weights = mlp_dims(tuple(grid)).n_params
+    n_weights = mlp_dims(tuple(grid), task=task).n_params
     weights = np.asarray(weights)
     if weights.ndim == 2 and weights.shape[0] == 1:
         weights = weights[0]
@@ -372,7 +400,8 @@ def check_weights(weights, grid, source: str = "weights") -> np.ndarray:
         raise ValueError(f"{source}: expected a 1-D numeric array of {n_weights} weights, got "
                          f"shape {weights.shape} ({weights.dtype})")
     if len(weights) != n_weights:
-        raise ValueError(f"{source}: {grid[0]}x{grid[1]} bodies need {n_weights} MLP weights, "
+        raise ValueError(f"{source}: {grid[0]}x{grid[1]} bodies need {n_weights} MLP weights"
+                         f"{'' if task is None else ' on ' + str(getattr(task, 'name', task))}, "
                          f"got {len(weights)}")
     weights = weights.astype(np.float64)
     if not np.isfinite(weights).all():
@@ -380,15 +409,16 @@ def check_weights(weights, grid, source: str = "weights") -> np.ndarray:
     return weights
 
 
-def simulate_episode(body, weights=None, max_env_steps: int = walker.MAX_ENV_STEPS,
-                     period: int = 4, precision: str = "f64", arch: str = "cpu") -> dict:
-    """One Walker-v0 episode for rendering: the paper's MLP controller if `weights` are given,
-    else the default open-loop gait (`voxtaichi.gaits.travelling_wave`).
+def simulate_episode(body, weights=None, max_env_steps: int | None = None,
+                     period: int = 4, precision: str = "f64", arch: str = "cpu",
+                     task=None) -> dict:
+    """One episode of `task` (default Walker-v0) for rendering: the paper's MLP controller if
+    `weights` are given, else the default open-loop gait (`voxtaichi.gaits.travelling_wave`).
 
     Args:
         body: int [R, C] material grid.
-        weights: float [W] flat MLP parameters (W = 1417 for 3x3 bodies), or None.
-        max_env_steps: time limit in env steps.
+        weights: float [W] flat MLP parameters (W = 1417 for 3x3 bodies on Walker-v0), or None.
+        max_env_steps: time limit in env steps (default: the task's horizon).
         period: control steps per gait cycle of the open-loop gait.
 
     Returns:
@@ -401,20 +431,24 @@ def simulate_episode(body, weights=None, max_env_steps: int = walker.MAX_ENV_STE
     """
     from voxtaichi.gaits import travelling_wave
     from voxtaichi.rollout import evaluate_mlp, rollout_open_loop
+    from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
     body = validate_body(body)
+    task = get_task(task or DEFAULT_TASK)
+    max_env_steps = task.horizon if max_env_steps is None else max_env_steps
     if max_env_steps < 1:
         raise ValueError(f"max_env_steps must be >= 1, got {max_env_steps}")
     repeat = walker.ACTION_REPEAT
     if weights is None:
         actions = travelling_wave(body.shape, -(-max_env_steps // repeat), period)
         out = rollout_open_loop(body[None], actions[None], action_repeat=repeat,
-                                max_env_steps=max_env_steps, precision=precision, arch=arch)
+                                max_env_steps=max_env_steps, precision=precision, arch=arch,
+                                task=task)
     else:
-        weights = check_weights(weights, body.shape)
+        weights = check_weights(weights, body.shape, task=task)
         out = evaluate_mlp(body[None], weights[None], precision=precision, arch=arch,
                            max_env_steps=max_env_steps, action_repeat=repeat,
-                           record_positions=True)
+                           record_positions=True, task=task)
     rewards = out["rewards"][0]
     env_steps = int(out["env_steps"][0])
     t = np.arange(len(rewards) + 1)
@@ -426,9 +460,9 @@ def simulate_episode(body, weights=None, max_env_steps: int = walker.MAX_ENV_STE
                 done_at=int(out["done_at"][0]))
 
 
-def render_walk(body, out, weights=None, max_env_steps: int = walker.MAX_ENV_STEPS,
+def render_walk(body, out, weights=None, max_env_steps: int | None = None,
                 stride: int = 2, fps: float = 25, config: FrameConfig = FrameConfig(),
-                period: int = 4, precision: str = "f64", arch: str = "cpu") -> dict:
+                period: int = 4, precision: str = "f64", arch: str = "cpu", task=None) -> dict:
     """Simulates one episode (`simulate_episode`) and writes it as a GIF or MP4 (`out`).
 
     Returns:
@@ -437,9 +471,10 @@ def render_walk(body, out, weights=None, max_env_steps: int = walker.MAX_ENV_STE
     """
     check_animation_path(out)
     start = time.perf_counter()
-    episode = simulate_episode(body, weights, max_env_steps, period, precision, arch)
+    episode = simulate_episode(body, weights, max_env_steps, period, precision, arch, task)
     mid = time.perf_counter()
-    frames = render_episode(body, episode["positions"], episode["fitness_curve"], stride, config)
+    frames = render_episode(body, episode["positions"], episode["fitness_curve"], stride, config,
+                            task)
     path = save_animation(frames, out, fps)
     return dict(path=path, n_frames=len(frames), fitness=episode["fitness"],
                 env_steps=episode["env_steps"], done_at=episode["done_at"],

@@ -64,7 +64,7 @@ def points_simulated(out: dict) -> int:
 
 
 def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=100, seed=0,
-        arch="cpu", log: Callable[[str], None] = print, grid=(3, 3)) -> list[dict]:
+        arch="cpu", log: Callable[[str], None] = print, grid=(3, 3), task="Walker-v0") -> list[dict]:
     """Times one full open-loop episode per batch size and precision; `log` gets each line.
 
     Bodies: random viable 3x3 ones (the paper's space), or on another grid drawn as EvoGym's
@@ -93,10 +93,12 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
             if n == sizes[0]:                   # once per precision: later sizes reuse its kernels
                 log(f"{precision}  warming up (each precision: {runtime.compile_note()}) ...")
             start = time.perf_counter()
-            voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch)
+            voxtaichi.rollout_open_loop(bodies, actions[:, :1], precision=precision, arch=arch,
+                                        task=task)
             first_call = time.perf_counter() - start
             start, cpu_start = time.perf_counter(), time.process_time()
-            out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch)
+            out = voxtaichi.rollout_open_loop(bodies, actions, precision=precision, arch=arch,
+                                              task=task)
             seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
             steps = int(out["env_steps"].sum())
             point_steps = points_simulated(out)
