@@ -43,6 +43,9 @@ def _as_output(values, like):
 class ComVelocity:
     """The centre of mass's velocity (x, y)."""
 
+    def describe(self) -> str:
+        return "COM velocity (2)"
+
     def width(self, n_points: int) -> int:
         return 2
 
@@ -56,6 +59,9 @@ class Orientation:
 
     needs_origin = True
 
+    def describe(self) -> str:
+        return "orientation (1)"
+
     def width(self, n_points: int) -> int:
         return 1
 
@@ -68,6 +74,9 @@ class RelativePositions:
     """Every point's position relative to the centre of mass: the block zero-padding fills."""
 
     pads = True
+
+    def describe(self) -> str:
+        return "points relative to the COM (2 per point)"
 
     def width(self, n_points: int) -> int:
         return 2 * int(n_points)
@@ -86,6 +95,10 @@ class Elevations:
     below: bool
     points: np.ndarray = dataclasses.field(compare=False, repr=False, default=None)
 
+    def describe(self) -> str:
+        side = "floor" if self.below else "ceiling"
+        return f"{side} in {2 * self.sight + 1} columns ({2 * self.sight + 1})"
+
     def width(self, n_points: int) -> int:
         return 2 * self.sight + 1
 
@@ -98,6 +111,9 @@ class Elevations:
 class GoalSensor:
     """BidirectionalWalker's goal: the index of the goal shown, its x and its distance from
     the centre of mass's x (EvoGym shows the goal that was current before the last step)."""
+
+    def describe(self) -> str:
+        return "goal index, goal x, goal x - COM x (3)"
 
     def width(self, n_points: int) -> int:
         return 3
@@ -121,6 +137,10 @@ class Advance:
     axis: int = 0
     sideways: float = 0.0
 
+    def describe(self) -> str:
+        text = "COM x displacement" if self.axis == 0 else "COM y displacement"
+        return text + (f" + {self.sideways} x displacement" if self.sideways else "")
+
     def start(self, frame, seeds):
         return {}
 
@@ -135,6 +155,9 @@ class Advance:
 @dataclasses.dataclass(frozen=True)
 class Jump:
     """Jumper-v0: 10 times the rise minus 5 times the sideways drift of the centre of mass."""
+
+    def describe(self) -> str:
+        return "10 x COM rise - 5 x abs(COM x drift)"
 
     def start(self, frame, seeds):
         return {}
@@ -152,6 +175,9 @@ class Approach:
     x: float
     y: float
 
+    def describe(self) -> str:
+        return f"approach of the COM to cell ({self.x:g}, {self.y:g}), x plus y"
+
     def start(self, frame, seeds):
         return {}
 
@@ -168,6 +194,9 @@ class Turn:
     orientation wraps at 2 pi; the carry counts the wraps in "flips")."""
 
     needs_origin = True
+
+    def describe(self) -> str:
+        return "counter-clockwise rotation (whole turns counted)"
 
     def start(self, frame, seeds):
         return {"flips": np.zeros(len(frame.n_points), np.int64)}
@@ -190,6 +219,9 @@ class ShapeArea:
 
     sign: int
 
+    def describe(self) -> str:
+        return f"10 x {'growth' if self.sign > 0 else 'shrinkage'} of the convex hull's area"
+
     def start(self, frame, seeds):
         return {}
 
@@ -205,6 +237,9 @@ class Stretch:
     """WingspanMazimizer (axis 0) and HeightMaximizer (axis 1): the growth of the extent."""
 
     axis: int
+
+    def describe(self) -> str:
+        return f"growth of the {'width' if self.axis == 0 else 'height'}"
 
     def start(self, frame, seeds):
         return {}
@@ -235,6 +270,9 @@ class Goals:
     given goal cells (e.g. an EvoGym episode's) instead of drawing them from the seeds."""
 
     fixed: tuple[int, ...] | None = None
+
+    def describe(self) -> str:
+        return "approach of the COM to the current goal (random goals from the seed)"
 
     def start(self, frame, seeds):
         lists = [list(self.fixed) if self.fixed is not None else draw_goals(s) for s in seeds]
@@ -274,6 +312,9 @@ class Reach:
     axis: int = 0
     name: str = "reached_goal"
 
+    def describe(self) -> str:
+        return f"COM {'xy'[self.axis]} > {self.cells * VOXEL_SIZE:.1f}: +{self.bonus:g}"
+
     def __call__(self, after, carry):
         return self.bonus, after.com[:, self.axis] > self.cells * VOXEL_SIZE
 
@@ -288,6 +329,9 @@ class Tipped:
     penalty: float = 3.0
     name: str = "tipped"
     needs_origin = True
+
+    def describe(self) -> str:
+        return f"orientation in ({self.low:.2f}, {self.high:.2f}): -{self.penalty:g}"
 
     def __call__(self, after, carry):
         ort = orientation(after, carry)
@@ -304,6 +348,9 @@ class Below:
     axis: int = 1
     name: str = "fell"
 
+    def describe(self) -> str:
+        return f"COM {'xy'[self.axis]} < {self.at:g}" + (f": -{self.penalty:g}" if self.penalty else "")
+
     def __call__(self, after, carry):
         return -self.penalty, after.com[:, self.axis] < self.at
 
@@ -314,6 +361,9 @@ class AllGoals:
 
     bonus: float = 1.0
     name: str = "reached_goal"
+
+    def describe(self) -> str:
+        return f"every goal reached: +{self.bonus:g}"
 
     def __call__(self, after, carry):
         return self.bonus, carry["goal"] >= carry["n_goals"]
