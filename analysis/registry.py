@@ -34,6 +34,9 @@ class Analysis:
             runs without; ``analyze all`` leaves it out when no records learn.
         reads_t: its finding rests on T ranking bodies; on a T that cannot
             (``analysis.stats.t_support``) it says so in its JSON and its sentence.
+        needs_whole_space: it reads every body of the design space (its distribution, the
+            morphology graph, the landscape values of any mutant); on a space too large to
+            enumerate, which is swept over a sample, it does not run.
     """
 
     name: str
@@ -43,6 +46,7 @@ class Analysis:
     run: Callable[["Inputs", Path], Result]
     needs_learning: bool = False
     reads_t: bool = False
+    needs_whole_space: bool = False
 
 
 def _function(name: str) -> Callable:
@@ -80,32 +84,34 @@ ANALYSES: dict[str, Analysis] = {a.name: a for a in [
              False, _on_landscape("landscape_stats.ranking")),
     Analysis("distribution", "Distribution of the landscape's fitness",
              "Histogram of the landscape's fitness; fitness by actuator count and share.",
-             False, _on_landscape("landscape_stats.distribution")),
+             False, _on_landscape("landscape_stats.distribution"), needs_whole_space=True),
     Analysis("ruggedness", "Ruggedness of the morphology-fitness landscape",
              "Local maxima and mean BFS distances on the morphology graph.",
-             False, _on_landscape("landscape_stats.ruggedness", "cache_dir")),
+             False, _on_landscape("landscape_stats.ruggedness", "cache_dir"), needs_whole_space=True),
     Analysis("landscape-update", "Landscape update",
              "How many bodies the runs raise, and by how much (figure and numbers).",
-             True, _landscape_update),
+             True, _landscape_update, needs_whole_space=True),
     Analysis("champions", "Run champions: near-optimality and local maxima",
              "Run champions against the near-optimal threshold; are they local maxima?",
-             True, _on_records("coopt_stats.champions", "cache_dir"), reads_t=True),
+             True, _on_records("coopt_stats.champions", "cache_dir"), reads_t=True,
+             needs_whole_space=True),
     Analysis("fitness-change", "Fitness change by body mutation",
              "Mean fitness change of body-mutation offspring, observed and in the landscape.",
-             True, _on_records("coopt_stats.fitness_change"), reads_t=True),
+             True, _on_records("coopt_stats.fitness_change"), reads_t=True, needs_whole_space=True),
     Analysis("counterfactual", "Counterfactual selection accuracy",
              "Selection accuracy: recorded fates against selection replayed on the landscape.",
-             True, _on_records("coopt_stats.counterfactual"), reads_t=True),
+             True, _on_records("coopt_stats.counterfactual"), reads_t=True, needs_whole_space=True),
     Analysis("morph-only", "Morphology-only evolution against co-optimization",
              "Morphology-only evolution's champions against the co-optimizers'.",
-             True, _on_records("coopt_stats.morph_only"), reads_t=True),
+             True, _on_records("coopt_stats.morph_only"), reads_t=True, needs_whole_space=True),
     Analysis("coop-vs-control", "Co-optimization against control-only optimization",
              "The top-5 bodies: co-optimized best against control-only runs; lineages.",
              True, _on_records("coopt_stats.coop_vs_control"), reads_t=True),
     Analysis("learning", "Co-optimization with lifetime learning against without",
              "Per arm (with and without --learning): episodes, body-mutant selection accuracy, "
              "fitness change of body mutants before and after learning against T, champions.",
-             True, _on_records("learning.learning"), needs_learning=True, reads_t=True),
+             True, _on_records("learning.learning"), needs_learning=True, reads_t=True,
+             needs_whole_space=True),
     Analysis("robustness", "Stored fitness against re-evaluation under round-off perturbations",
              "Champions and T's best bodies re-evaluated under 1e-12 weight perturbations: "
              "robust values, upward bias of the stored ones, ties within the noise.",

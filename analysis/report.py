@@ -23,6 +23,7 @@ from analysis.inputs import CooptRecords, read_runs
 from analysis.landscape import Landscape, Update, load, true_fitness, write_updated_landscape
 from analysis.result import Result, jsonable
 from analysis.stats import t_support
+from voxtaichi.morphology import enumerable
 
 @dataclass
 class Inputs:
@@ -80,6 +81,10 @@ def run_one(name: str, inputs: Inputs, out_dir) -> Result:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     spec = registry.analysis(name)
+    if spec.needs_whole_space and not enumerable(inputs.landscape.grid):
+        raise ValueError(f"{name} needs every body of the design space, and the "
+                         f"{inputs.landscape.grid} space is swept over a sample "
+                         f"({len(inputs.landscape.ids):,} bodies): it does not allow this analysis")
     result = spec.run(inputs, out_dir)
     unsupported = t_support(inputs.T) if spec.reads_t else None
     if unsupported is not None:             # the one criterion, said by every analysis of T

@@ -95,7 +95,7 @@ class _Topology:
     surface: np.ndarray      # bool [V, 4]
 
 
-def compile_body(body, min_actuators: int = 3, start: tuple[int, int] = ROBOT_START) -> CompiledBody:
+def compile_body(body, min_actuators: int | None = None, start: tuple[int, int] = ROBOT_START) -> CompiledBody:
     """Build EvoGym's points and springs for `body` with its bottom-left cell at `start`.
 
     Args:
@@ -312,6 +312,24 @@ def check_start_clear(bodies: "Bodies", terrain, start: tuple[int, int]) -> None
                                    f"{tuple(start)})")
 
 
+def check_grid_fits(grid, task) -> None:
+    """Refuses a design space whose full grid, placed at the task's start cell, would overlap
+    the task's terrain (its bodies could start inside it), before any work.
+
+    Raises:
+        ValueError: naming the grid, the task and the first world cell in the way.
+    """
+    rows, cols = (int(s) for s in grid)
+    x0, y0 = task.start_cell
+    occupied = task.terrain.occupancy
+    block = occupied[x0:x0 + cols, y0:y0 + rows]
+    if block.any():
+        x, y = (int(v) for v in np.argwhere(block)[0])
+        raise ValueError(f"{rows}x{cols} bodies do not fit {task.name}'s world at its start cell "
+                         f"{tuple(task.start_cell)}: world cell ({x0 + x}, {y0 + y}) holds a fixed "
+                         f"voxel; use a smaller --grid")
+
+
 def batch_capacity(bodies: "Bodies") -> tuple[int, int, int]:
     """(points, springs, voxels) a simulator needs for `bodies`: its grid's padding, or more where
     a body has more points than a filled grid (EvoGym keeps two points where voxels touch only at
@@ -331,7 +349,7 @@ def _pad(arrays, fill, dtype):
     return out
 
 
-def compile_bodies(bodies, min_actuators: int = 3, start: tuple[int, int] = ROBOT_START) -> Bodies:
+def compile_bodies(bodies, min_actuators: int | None = None, start: tuple[int, int] = ROBOT_START) -> Bodies:
     """Compile a sequence of bodies (or an int array [N, R, C]) into one padded batch, each
     with its bottom-left voxel at world cell `start` (a task's `start_cell`).
 

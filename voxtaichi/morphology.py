@@ -1,4 +1,11 @@
-"""EvoGym voxel bodies: validation, base-5 morphology ids, viability and one-voxel neighbourhoods."""
+"""EvoGym voxel bodies: validation, base-5 morphology ids, viability and one-voxel neighbourhoods.
+
+Design spaces name their viability rule by their grid (`viability_actuators`): the paper's on its
+spaces (sides up to 3: 4-connected with at least 3 actuators), EvoGym's beyond (connected, at
+least one actuator). Spaces of up to 9 cells are enumerated (`enumerate_viable`); larger ones,
+EvoGym's 5x5 among them, are sampled as EvoGym's `sample_robot` samples them (`sample_bodies`,
+`sample_viable_ids`), and viability and neighbourhoods are computed body by body.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +16,9 @@ import numpy as np
 EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
 N_MATERIALS = 5
 ACTUATORS = (H_ACT, V_ACT)
-MAX_SIDE = 3  # design spaces (ids, viability tables): 5**(3*3) ids still fit a lookup table
+MAX_SIDE = 5  # design spaces with ids: base-5 ids of 5x5 bodies (5**25) still fit an int64
+PAPER_SIDE = 3  # the paper's spaces (up to 3x3) keep its rule; larger ones take EvoGym's
+ENUMERABLE_CELLS = 9  # spaces of up to 9 cells are enumerated (5**9 ids: a lookup table)
 MAX_BODY_SIDE = 10  # bodies the simulator takes (EvoGym's design spaces are 5x5 and larger)
 
 # _ALT[d] = the four codes other than d, ascending: the one-voxel edits of a cell holding d.
@@ -19,6 +28,30 @@ _CHUNK = 1 << 17  # ids per batch in neighbours(): bounds the [chunk, 4*R*C] can
 
 class InvalidBodyError(ValueError):
     """A body breaks one of EvoGym's rules; the message names the rule."""
+
+
+def viability_actuators(grid) -> int:
+    """The fewest actuators a viable body of `grid` has: 3 on the paper's spaces (sides up to
+    3), 1 (EvoGym's rule) on larger ones."""
+    rows, cols = (int(s) for s in grid)
+    return 3 if max(rows, cols) <= PAPER_SIDE else 1
+
+
+def viability_rule(grid) -> str:
+    """The viability rule of a design space, in words."""
+    n = viability_actuators(grid)
+    whose = "the paper's rule" if n == 3 else "EvoGym's rule"
+    return f"4-connected voxels and at least {n} actuator{'s' * (n > 1)} ({whose})"
+
+
+def _actuators(min_actuators, grid) -> int:
+    return viability_actuators(grid) if min_actuators is None else int(min_actuators)
+
+
+def enumerable(grid) -> bool:
+    """Whether a design space is small enough to enumerate (at most ENUMERABLE_CELLS cells)."""
+    rows, cols = grid_shape(grid)
+    return rows * cols <= ENUMERABLE_CELLS
 
 
 def parse_grid(text: str, max_side: int = MAX_SIDE) -> tuple[int, int]:
@@ -41,7 +74,7 @@ def parse_grid(text: str, max_side: int = MAX_SIDE) -> tuple[int, int]:
     return grid
 
 
-def design_grid(grid, min_actuators: int = 3) -> tuple[int, int]:
+def design_grid(grid, min_actuators: int | None = None) -> tuple[int, int]:
     """A grid that bodies are searched on: `grid_shape`, and at least one viable body (as many
     cells as the actuators viability needs).
 
@@ -49,6 +82,7 @@ def design_grid(grid, min_actuators: int = 3) -> tuple[int, int]:
         ValueError: if the grid is malformed, out of range or holds no viable body.
     """
     n_rows, n_cols = grid_shape(grid)
+    min_actuators = _actuators(min_actuators, (n_rows, n_cols))
     if n_rows * n_cols < min_actuators:
         raise ValueError(f"grid {n_rows}x{n_cols} holds no viable body: a body needs at least "
                          f"{min_actuators} actuator voxels, so at least {min_actuators} cells")
@@ -132,12 +166,13 @@ def _n_groups(occupied: np.ndarray) -> int:
     return groups
 
 
-def validate_body(body, min_actuators: int = 3) -> np.ndarray:
+def validate_body(body, min_actuators: int | None = None) -> np.ndarray:
     """Checks a body against EvoGym's rules, so bad bodies fail before reaching the simulator.
 
     Args:
         body: [R, C] array-like of material codes; float arrays are accepted only if integral.
-        min_actuators: minimum number of actuator voxels (codes 3 or 4); 0 disables the rule.
+        min_actuators: minimum number of actuator voxels (codes 3 or 4); 0 disables the rule;
+            None: the rule of the body's grid (`viability_actuators`).
 
     Returns:
         An int8 copy of the body.
@@ -154,13 +189,14 @@ def validate_body(body, min_actuators: int = 3) -> np.ndarray:
     if groups != 1:
         raise InvalidBodyError(f"invalid body: voxels are not 4-connected ({groups} separate groups)")
     n_act = int(np.isin(b, ACTUATORS).sum())
+    min_actuators = _actuators(min_actuators, b.shape)
     if n_act < min_actuators:
         raise InvalidBodyError(f"invalid body: needs at least {min_actuators} actuator voxels "
                                f"(codes 3 or 4), has {n_act}")
     return b
 
 
-def parse_body(text: str, min_actuators: int = 3) -> np.ndarray:
+def parse_body(text: str, min_actuators: int | None = None) -> np.ndarray:
     """Parses and validates a CLI body such as "3,3,3/3,0,3/3,0,3" (rows '/', cells ',').
 
     Raises:
@@ -260,25 +296,46 @@ def _connected_table(grid: tuple[int, int]) -> np.ndarray:
 _TABLE_CELLS = 12  # connectivity by table up to 2**12 occupancy masks, body by body beyond
 
 
+def _connected_batch(occupied: np.ndarray) -> np.ndarray:
+    """Whether each occupancy grid bool [N, R, C] is non-empty and 4-connected: the largest
+    cell label spreads to its occupied neighbours until nothing changes (a flood fill of the
+    whole batch at once)."""
+    n, rows, cols = occupied.shape
+    labels = np.where(occupied, np.arange(1, rows * cols + 1).reshape(rows, cols), 0)
+    while True:
+        spread = labels.copy()
+        spread[:, 1:] = np.maximum(spread[:, 1:], labels[:, :-1])
+        spread[:, :-1] = np.maximum(spread[:, :-1], labels[:, 1:])
+        spread[:, :, 1:] = np.maximum(spread[:, :, 1:], labels[:, :, :-1])
+        spread[:, :, :-1] = np.maximum(spread[:, :, :-1], labels[:, :, 1:])
+        spread = np.where(occupied, spread, 0)
+        if np.array_equal(spread, labels):
+            break
+        labels = spread
+    top = labels.reshape(n, -1).max(1)
+    return (top > 0) & ((labels == top[:, None, None]) | ~occupied).all(axis=(1, 2))
+
+
 def _viable_codes(codes: np.ndarray, grid: tuple[int, int], min_actuators: int) -> np.ndarray:
     """Viability of flattened bodies int8 [N, R*C]: connectivity (a table lookup on small grids,
-    a flood fill per body on larger ones) plus the actuator count."""
+    a flood fill of the batch on larger ones) plus the actuator count."""
     enough = (codes >= H_ACT).sum(1) >= min_actuators
     if codes.shape[1] <= _TABLE_CELLS:
         mask = (codes != EMPTY) @ (1 << np.arange(codes.shape[1], dtype=np.int64))
         return _connected_table(grid)[mask] & enough
-    occupied = (codes != EMPTY).reshape(-1, *grid)
-    return enough & np.array([o.any() and _n_groups(o.copy()) == 1 for o in occupied], bool)
+    return enough & _connected_batch((codes != EMPTY).reshape(-1, *grid))
 
 
-def is_viable(bodies, min_actuators: int = 3) -> np.ndarray:
-    """Viability (4-connected and >= min_actuators actuators) of bodies [N, R, C] or one [R, C].
+def is_viable(bodies, min_actuators: int | None = None) -> np.ndarray:
+    """Viability (4-connected and >= min_actuators actuators; None: the grid's rule) of bodies
+    [N, R, C] or one [R, C].
 
     Returns:
         bool array of shape bodies.shape[:-2]. Bad codes or shapes still raise InvalidBodyError.
     """
     b, shape = _as_batch(bodies)
-    return _viable_codes(b.reshape(-1, b.shape[1] * b.shape[2]), b.shape[1:], min_actuators).reshape(shape)
+    return _viable_codes(b.reshape(-1, b.shape[1] * b.shape[2]), b.shape[1:],
+                         _actuators(min_actuators, b.shape[1:])).reshape(shape)
 
 
 @functools.lru_cache(maxsize=None)
@@ -293,16 +350,40 @@ def _viable_table(grid: tuple[int, int], min_actuators: int) -> np.ndarray:
     return table
 
 
-def enumerate_viable(grid, min_actuators: int = 3) -> np.ndarray:
-    """Sorted int64 ids of every viable body on grid (R, C) or "RxC" (1,305,840 for 3x3)."""
-    return np.flatnonzero(_viable_table(grid_shape(grid), min_actuators)).astype(np.int64)
+class NotEnumerableError(ValueError):
+    """A design space too large to enumerate (more than ENUMERABLE_CELLS cells)."""
 
 
-def neighbours(ids, grid, min_actuators: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def check_enumerable(grid, what: str = "enumerate") -> tuple[int, int]:
+    """The grid, if its space can be enumerated.
+
+    Raises:
+        NotEnumerableError: in one line, saying how to sample the space instead.
+    """
+    rows, cols = grid_shape(grid)
+    if rows * cols > ENUMERABLE_CELLS:
+        raise NotEnumerableError(
+            f"the {rows}x{cols} design space holds 5^{rows * cols} bodies, too many to {what}: "
+            f"sample it (--sample N) or name its bodies (--ids FILE)")
+    return rows, cols
+
+
+def enumerate_viable(grid, min_actuators: int | None = None) -> np.ndarray:
+    """Sorted int64 ids of every viable body on grid (R, C) or "RxC" (1,305,840 for 3x3).
+
+    Raises:
+        NotEnumerableError: for a grid of more than ENUMERABLE_CELLS cells.
+    """
+    grid = check_enumerable(grid)
+    return np.flatnonzero(_viable_table(grid, _actuators(min_actuators, grid))).astype(np.int64)
+
+
+def neighbours(ids, grid, min_actuators: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Viable bodies one voxel edit away from each id, in CSR form.
 
     A neighbour changes exactly one cell to any other code, i.e. id + (new - old) * 5**pos,
-    so all 4*R*C candidates per id are computed at once and checked in the viable table.
+    so all 4*R*C candidates per id are computed at once and checked in the viable table (on
+    spaces too large for one, body by body).
 
     Returns:
         (offsets int64 [M+1], neighbour_ids int64 [K]); row i is
@@ -311,7 +392,8 @@ def neighbours(ids, grid, min_actuators: int = 3) -> tuple[np.ndarray, np.ndarra
     grid = grid_shape(grid)
     ids = _check_ids(ids, grid)
     n_cells = grid[0] * grid[1]
-    table = _viable_table(grid, min_actuators)
+    min_actuators = _actuators(min_actuators, grid)
+    table = _viable_table(grid, min_actuators) if n_cells <= ENUMERABLE_CELLS else None
     steps = _weights(n_cells)[:, None]
     counts, chunks = [], []
     for start in range(0, len(ids), _CHUNK):
@@ -319,7 +401,11 @@ def neighbours(ids, grid, min_actuators: int = 3) -> tuple[np.ndarray, np.ndarra
         codes = _digits(chunk, n_cells)
         cand = chunk[:, None, None] + (_ALT[codes] - codes[..., None]) * steps
         cand = np.sort(cand.reshape(len(chunk), -1), axis=1)
-        ok = table[cand]
+        if table is not None:
+            ok = table[cand]
+        else:
+            ok = _viable_codes(_digits(cand.reshape(-1), n_cells), grid,
+                               min_actuators).reshape(cand.shape)
         counts.append(ok.sum(1))
         chunks.append(cand[ok])
     offsets = np.zeros(len(ids) + 1, np.int64)
@@ -327,7 +413,7 @@ def neighbours(ids, grid, min_actuators: int = 3) -> tuple[np.ndarray, np.ndarra
     return offsets, np.concatenate(chunks or [np.zeros(0, np.int64)])
 
 
-def neighbours_of(body_or_id, grid=None, min_actuators: int = 3) -> np.ndarray:
+def neighbours_of(body_or_id, grid=None, min_actuators: int | None = None) -> np.ndarray:
     """Sorted viable one-voxel neighbours of one body [R, C] (grid inferred) or one id (grid needed)."""
     if np.ndim(body_or_id) == 0:
         if grid is None:
@@ -361,14 +447,15 @@ EVOGYM_SAMPLE_ODDS = (0.6, 0.2, 0.2, 0.2, 0.2)
 actuator for every cell, a body drawn again until it is viable."""
 
 
-def sample_bodies(grid, n: int, rng: np.random.Generator, min_actuators: int = 3,
+def sample_bodies(grid, n: int, rng: np.random.Generator, min_actuators: int | None = None,
                   odds=EVOGYM_SAMPLE_ODDS) -> np.ndarray:
     """``n`` random viable bodies int8 [n, R, C] of a grid of any size (up to ``MAX_BODY_SIDE``),
     drawn as EvoGym's ``sample_robot`` draws them: each cell from ``odds``, the whole body
     drawn again until it is viable (connected, with ``min_actuators`` actuators: 1 is EvoGym's
-    rule, 3 the paper's). Depends only on the generator's state.
+    rule, 3 the paper's; None: the grid's). Depends only on the generator's state.
     """
     rows, cols = (int(s) for s in grid)
+    min_actuators = _actuators(min_actuators, (rows, cols))
     if not (1 <= rows <= MAX_BODY_SIDE and 1 <= cols <= MAX_BODY_SIDE) or rows * cols < min_actuators:
         raise ValueError(f"no viable {rows}x{cols} body with {min_actuators} actuators to sample")
     p = np.asarray(odds, np.float64) / np.sum(odds)
@@ -413,3 +500,24 @@ def check_connections(body, connections) -> None:
         a, b = min(pairs - full)
         raise InvalidBodyError(f"connections join voxels {a} and {b}, which are not adjacent voxels "
                                "of the body")
+
+
+def sample_viable_ids(grid, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` distinct viable body ids of a design space, sorted: drawn uniformly from the
+    enumerated space where it can be enumerated, else by `sample_bodies` (EvoGym's
+    ``sample_robot``), bodies drawn again until ``n`` distinct ones are found.
+
+    Raises:
+        ValueError: if the enumerated space holds fewer than ``n`` viable bodies.
+    """
+    grid = grid_shape(grid)
+    if grid[0] * grid[1] <= ENUMERABLE_CELLS:
+        ids = enumerate_viable(grid)
+        if n > len(ids):
+            raise ValueError(f"sample={n} exceeds the {len(ids)} viable {grid[0]}x{grid[1]} bodies")
+        return np.sort(rng.choice(ids, n, replace=False))
+    chosen: dict[int, None] = {}
+    while len(chosen) < n:
+        for mid in morphology_ids(sample_bodies(grid, n - len(chosen), rng)):
+            chosen.setdefault(int(mid))
+    return np.array(sorted(chosen), np.int64)

@@ -54,9 +54,11 @@ from evo.rng import keyed_rng, pack_rng, unpack_rng
 from evo.selection import (coopt_select, map_elites_cell, map_elites_select,
                            n_map_elites_cells, selected_mask)
 from voxtaichi.mlp import mlp_dims
+from voxtaichi.bodies import check_grid_fits
 from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
-from voxtaichi.morphology import (bodies_from_ids, design_grid, count_materials, enumerate_viable, is_viable,
-                                  neighbours)
+from voxtaichi.morphology import (bodies_from_ids, count_materials, design_grid, enumerable,
+                                  enumerate_viable, is_viable, morphology_ids, neighbours,
+                                  sample_bodies, viability_actuators, viability_rule)
 from voxtaichi.runtime import ARCH_NAMES, PRECISION_NAMES  # plain names: Taichi is not started
 
 SIMULATED, LANDSCAPE = "simulated", "landscape"  # AlgorithmSpec.fitness
@@ -130,6 +132,7 @@ class CooptConfig:
             _fail(f"--grid: {e}")
         try:
             put("task", get_task(self.task).name)
+            check_grid_fits(mlp.grid_shape(self.grid), get_task(self.task))
         except ValueError as e:
             _fail(f"--task: {e}")
         put("pop_size", spec.pop_size if self.pop_size is None else int(self.pop_size))
@@ -189,7 +192,7 @@ class CooptConfig:
                 _fail(f"--morphology {self.morphology}: {e}")
             if not viable:
                 _fail(f"--morphology {self.morphology} is not a viable body on grid {self.grid} "
-                      "(needs 4-connected voxels and >= 3 actuators)")
+                      f"(needs {viability_rule(mlp.grid_shape(self.grid))})")
             object.__setattr__(self, "morphology", int(self.morphology))
         elif self.morphology is not None:
             _fail(f"--morphology applies to {_names(lambda s: s.fixed_body)} only")
@@ -225,7 +228,7 @@ class CooptConfig:
         if not self.spec.archive:
             return 0
         n_rows, n_cols = mlp.grid_shape(self.grid)
-        return n_map_elites_cells(n_rows * n_cols)
+        return n_map_elites_cells(n_rows * n_cols, viability_actuators((n_rows, n_cols)))
 
     @property
     def episodes_per_generation(self) -> int:
@@ -311,7 +314,7 @@ def make_offspring(parents: Population, rng: np.random.Generator, *, grid, p_bod
                       fitness=np.full(n, np.nan), cell=np.full(n, NO_CELL))
 
 
-def random_individuals(n: int, rng: np.random.Generator, *, body_choices: np.ndarray, grid,
+def random_individuals(n: int, rng: np.random.Generator, *, body_choices: np.ndarray | None, grid,
                        n_params: int, first_uid: int, mutation: int = RANDOM,
                        task: str | None = None) -> Population:
     """``n`` individuals with uniformly drawn bodies and freshly initialised controllers.
@@ -319,14 +322,19 @@ def random_individuals(n: int, rng: np.random.Generator, *, body_choices: np.nda
     Args:
         n: how many.
         rng: draws n body indices, then n controllers (``evo.mlp.init_weights``).
-        body_choices: int64 (k,) the bodies to draw from (all viable ids, or one fixed body).
+        body_choices: int64 (k,) the bodies to draw from (all viable ids, or one fixed body);
+            None on a space too large to enumerate: bodies drawn as EvoGym's ``sample_robot``
+            draws them (``voxtaichi.morphology.sample_bodies``).
         grid: "RxC" or (R, C).
         n_params: controller length; 0 draws no controller.
         first_uid: uid of the first; the others follow.
         mutation: INITIAL or RANDOM.
         task: the task's name (sizes the controllers; default Walker-v0).
     """
-    body_id = body_choices[rng.integers(0, len(body_choices), n)]
+    if body_choices is None:
+        body_id = morphology_ids(sample_bodies(mlp.grid_shape(grid), n, rng)) if n else np.zeros(0, np.int64)
+    else:
+        body_id = body_choices[rng.integers(0, len(body_choices), n)]
     weights = mlp.init_weights(rng, n, grid, task=task) if n_params else np.zeros((n, 0))
     return Population(uid=first_uid + np.arange(n), parent_uid=np.full(n, NO_PARENT),
                       body_id=body_id, weights=weights, age=np.zeros(n, np.int64),
@@ -366,9 +374,12 @@ def _champion_index(population: Population) -> int:
 
 
 def body_choices(config: CooptConfig) -> np.ndarray:
-    """int64 (k,) bodies random individuals are drawn from: the fixed one, or every viable one."""
+    """int64 (k,) bodies random individuals are drawn from: the fixed one, or every viable one
+    (None where the space is too large to enumerate: they are sampled)."""
     if config.spec.fixed_body:
         return np.array([config.morphology], np.int64)
+    if not enumerable(config.grid):
+        return None
     return enumerate_viable(mlp.grid_shape(config.grid))
 
 
@@ -506,7 +517,8 @@ class MapElites(CoOptimizer):
     def cells(self, body_ids) -> np.ndarray:
         """Archive cell id of each body, int64 (n,)."""
         counts = count_materials(bodies_from_ids(np.asarray(body_ids, np.int64), self.grid))
-        return map_elites_cell(counts["n_active"], counts["n_passive"], self.n_grid_cells)
+        return map_elites_cell(counts["n_active"], counts["n_passive"], self.n_grid_cells,
+                               viability_actuators(self.grid))
 
     def _with_cells(self, individuals):
         return individuals.replace(cell=self.cells(individuals.body_id))

@@ -31,7 +31,7 @@ import pyarrow as pa
 from evo import rundir, store
 from evo.coopt import records as rec
 from evo.coopt.algorithms import (LAYOUT_FIELDS, SIMULATED, CooptConfig, CooptConfigError, CooptState,
-                                  body_choices, make_optimizer)
+                                  body_choices, make_optimizer, random_individuals)
 from evo.coopt.fitness import LandscapeFitness, evaluate_in_shards, fitness_source
 from evo.coopt.learning import learn
 from evo.evaluators import Evaluator, check_evaluator_version, check_task, episodes_per_second, task_entry
@@ -103,14 +103,11 @@ def estimate_cost(config: CooptConfig, first_generation: int = 0,
 
 def calibrate(config: CooptConfig, source, repeats: int = 2) -> float:
     """Episodes/s of ``source`` on one generation-sized batch of random bodies and controllers."""
-    from evo.mlp import init_weights
-
-    rng = np.random.default_rng(0)
     n = len(config.runs) * config.episodes_per_generation
-    choices = body_choices(config)
-    body_ids = choices[rng.integers(0, len(choices), n)]
-    weights = init_weights(rng, n, config.grid, task=config.task) if config.n_params else np.zeros((n, 0))
-    return episodes_per_second(lambda: source(body_ids, weights), n, repeats)
+    batch = random_individuals(n, np.random.default_rng(0), body_choices=body_choices(config),
+                               grid=config.grid, n_params=config.n_params, first_uid=0,
+                               task=config.task)
+    return episodes_per_second(lambda: source(batch.body_id, batch.weights), n, repeats)
 
 
 # --- directory ----------------------------------------------------------------------------------

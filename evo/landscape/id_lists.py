@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from evo import store
-from voxtaichi.morphology import InvalidBodyError, bodies_from_ids, is_viable
+from voxtaichi.morphology import (InvalidBodyError, bodies_from_ids, grid_shape, is_viable,
+                                  viability_rule)
 from voxtaichi.npy import load_array
 
 HINT = ("give a text file of morphology ids (non-negative integers separated by spaces, commas "
@@ -28,8 +29,8 @@ def check_viable(ids: np.ndarray, grid: str) -> None:
     ids outside it)."""
     viable = is_viable(bodies_from_ids(ids, grid)) if len(ids) else np.ones(0, bool)
     if not viable.all():
-        raise InvalidBodyError(f"ids not viable on grid {grid} (need 4-connected voxels and >= 3 "
-                               f"actuators): {np.asarray(ids)[~viable][:10].tolist()}")
+        raise InvalidBodyError(f"ids not viable on grid {grid} (need {viability_rule(grid_shape(grid))}): "
+                               f"{np.asarray(ids)[~viable][:10].tolist()}")
 
 
 def _parse_text(path: Path) -> np.ndarray:

@@ -37,8 +37,10 @@ from evo.rundir import Cost, seconds_at
 from evo.trainers import SWEEP_TRAINERS
 from evo.trainers.afpo import AFPOConfig, train_controllers
 from evo.trainers.es import ESConfig
-from voxtaichi.morphology import bodies_from_ids, count_materials, design_grid, enumerate_viable
+from voxtaichi.morphology import (bodies_from_ids, count_materials, design_grid, enumerable,
+                                  enumerate_viable, sample_viable_ids)
 from voxtaichi.physics.constants import SUBSTEPS
+from voxtaichi.bodies import check_grid_fits
 from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
 __all__ = ["SweepConfig", "SweepConfigError", "SweepCost", "SweepSummary", "calibrate",
@@ -75,7 +77,9 @@ class SweepConfig:
             batch is stored when it finishes, as one file per run of consecutive rows.
         save_controllers: also store each morphology's best weights.
         ids: explicit morphology ids (sorted and deduplicated); None selects all viable ids.
-        sample: draw this many ids (seeded by ``seed``) from the selection.
+        sample: draw this many ids (seeded by ``seed``) from the selection; on a space too
+            large to enumerate (more than 9 cells), this many distinct bodies drawn as EvoGym's
+            ``sample_robot`` draws them (``voxtaichi.morphology.sample_viable_ids``).
         limit: keep only the first ``limit`` ids (after ``sample``).
         shard: (i, n): train only the i-th of n contiguous, near-equal blocks of the
             selection (i = 0..n-1), into a directory of its own; ``landscape merge`` joins
@@ -102,7 +106,7 @@ class SweepConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "grid", grid_name(design_grid(self.grid)))
-        get_task(self.task)                     # an unknown task: one line listing the tasks
+        check_grid_fits(design_grid(self.grid), get_task(self.task))   # one line if not
         if self.ids is not None:
             unique = np.unique(np.asarray(self.ids, np.int64))
             object.__setattr__(self, "ids", tuple(int(i) for i in unique))
@@ -151,9 +155,11 @@ def select_ids(config: SweepConfig) -> np.ndarray:
     if config.ids is not None:
         ids = np.asarray(config.ids, np.int64)
         check_viable(ids, config.grid)
+    elif config.sample is not None and not enumerable(config.grid):
+        ids = sample_viable_ids(config.grid, config.sample, np.random.default_rng(config.seed))
     else:
-        ids = enumerate_viable(config.grid)
-    if config.sample is not None:
+        ids = enumerate_viable(config.grid)     # a space too large to enumerate: one line
+    if config.sample is not None and (config.ids is not None or enumerable(config.grid)):
         if config.sample > len(ids):
             raise ValueError(f"sample={config.sample} exceeds the {len(ids)} selected ids")
         ids = np.sort(np.random.default_rng(config.seed).choice(ids, config.sample, replace=False))
