@@ -7,9 +7,9 @@ from typing import Optional
 
 import typer
 
-from commands.common import TYPER, Precision, fail, note, precision_option, user_errors
+from commands.common import (TYPER, Precision, checked_task, fail, note, precision_option,
+                             task_option, user_errors)
 from voxtaichi import runtime
-from voxtaichi.tasks.walker import MAX_ENV_STEPS
 
 app = typer.Typer(**TYPER, help="Gradient training through the differentiable simulator.")
 
@@ -18,8 +18,14 @@ def _numbers(values, fmt: str = ".4f") -> str:
     return " ".join(format(float(v), fmt) for v in values)
 
 
-def _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision):
+_HORIZON = typer.Option(None, min=1, help="env steps per training episode (default: the task's "
+                        "horizon, Walker-v0's 500)")
+
+
+def _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision, task):
     from evo.trainers.gradient import GradConfig
+    from voxtaichi.tasks.suite import get_task
+    horizon = horizon or get_task(task).horizon
     return GradConfig(iterations=iterations, lr=lr, horizon=horizon, clip_norm=clip,
                       open_loop=open_loop, truncate=truncate, precision=precision)
 
@@ -28,7 +34,7 @@ def _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision):
 def grad_train(morphology: list[int] = typer.Option(..., metavar="ID", help="morphology id (repeat for several bodies)"),
                grid: str = typer.Option("3x3"), iterations: int = typer.Option(50, min=1, help="Adam steps"),
                lr: float = typer.Option(0.01, help="Adam learning rate"),
-               horizon: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps per training episode"),
+               horizon: Optional[int] = _HORIZON, task: str = task_option(),
                clip: float = typer.Option(1.0, min=0.0, help="gradient norm limit per body (0: none)"),
                open_loop: bool = typer.Option(False, help="train action sequences, not the MLP"),
                truncate: int = typer.Option(0, min=0, help="backprop window in control steps (0: all)"),
@@ -62,15 +68,17 @@ def grad_train(morphology: list[int] = typer.Option(..., metavar="ID", help="mor
     try:
         if init_gait and not open_loop:
             raise ValueError("--init-gait starts open-loop training: add --open-loop")
+        task = checked_task(task)
         bodies = bodies_from_ids(np.array(morphology), grid)
-        config = _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision.value)
+        config = _grad_config(iterations, lr, horizon, clip, open_loop, truncate, precision.value, task)
         start = None
         if init_gait:
-            start, gait_fitness = gait_start(bodies, horizon, precision.value)
+            start, gait_fitness = gait_start(bodies, config.horizon, precision.value, task=task)
             typer.echo(f"starting from the best travelling waves (full-episode fitness "
                        f"{_numbers(gait_fitness)})")
         note(f"running the first iteration ({runtime.compile_note('differentiable')}) ...")
-        result = train_gradient(bodies, morphology, seed=seed, config=config, init_params=start, callback=log)
+        result = train_gradient(bodies, morphology, seed=seed, config=config, init_params=start,
+                                callback=log, task=task)
     except user_errors() as err:
         fail(str(err))
     typer.echo(f"best fitness {_numbers(result.best_fitness)}")
@@ -86,7 +94,7 @@ def grad_compare(morphology: list[int] = typer.Option(..., metavar="ID", help="m
                                                  "population included (sets the budget)"),
                  pop: int = typer.Option(8, min=2, help="AFPO population per body"),
                  lr: float = typer.Option(0.01, min=0.0, help="Adam learning rate"),
-                 horizon: int = typer.Option(MAX_ENV_STEPS, min=1, help="env steps per training episode"),
+                 horizon: Optional[int] = _HORIZON, task: str = task_option(),
                  clip: float = typer.Option(1.0, min=0.0, help="gradient norm limit per body (0: none)"),
                  open_loop: bool = typer.Option(False, help="train action sequences, not the MLP"),
                  truncate: int = typer.Option(0, min=0, help="backprop window in control steps (0: all)"),
@@ -119,10 +127,12 @@ def grad_compare(morphology: list[int] = typer.Option(..., metavar="ID", help="m
     try:
         note(f"AFPO first, then gradient training ({runtime.compile_note()}; "
              f"{runtime.compile_note('differentiable')}) ...")
+        task = checked_task(task)
         report = compare(bodies_from_ids(np.array(morphology), grid), morphology, seed=seed,
                          afpo=AFPOConfig(pop_size=pop, generations=generations),
-                         grad=_grad_config(0, lr, horizon, clip, open_loop, truncate, precision.value),
-                         max_iterations=max_iterations, callback=log)
+                         grad=_grad_config(0, lr, horizon, clip, open_loop, truncate,
+                                           precision.value, task),
+                         max_iterations=max_iterations, callback=log, task=task)
     except user_errors() as err:
         fail(str(err))
     for row in report["bodies"]:

@@ -11,7 +11,8 @@ from typing import Callable
 
 import numpy as np
 
-from evo.evaluators import Evaluator, resolve_evaluator
+from evo.evaluators import Evaluator, on_task, resolve_evaluator
+from voxtaichi.tasks.suite import DEFAULT_TASK
 from evo.trainers.afpo import AFPOConfig, train_controllers
 from evo.trainers.gradient import GradConfig, open_loop_cell_actions, train_gradient
 
@@ -19,7 +20,7 @@ from evo.trainers.gradient import GradConfig, open_loop_cell_actions, train_grad
 def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig = AFPOConfig(pop_size=8, generations=5),
             grad: GradConfig = GradConfig(), max_iterations: int | None = None,
             callback: Callable[[str, dict], None] | None = None,
-            evaluate: Evaluator | None = None) -> dict:
+            evaluate: Evaluator | None = None, task: str = DEFAULT_TASK) -> dict:
     """Gradient training against AFPO on the same bodies with the same simulated env steps.
 
     Both optimise the fitness of episodes of `grad.horizon` env steps (500: the paper's).
@@ -41,7 +42,7 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
     """
     import voxtaichi
 
-    evaluate = resolve_evaluator(evaluate)
+    evaluate = on_task(resolve_evaluator(evaluate), task)
     bodies = np.asarray(bodies)
     ids = np.asarray(morphology_ids, np.int64).reshape(-1)
     n_bodies = len(ids)
@@ -58,20 +59,22 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
             callback("afpo", metrics)
 
     start = time.perf_counter()
-    train_controllers(bodies, ids, counting, seed=seed, config=afpo, precision=grad.precision, callback=afpo_log)
+    train_controllers(bodies, ids, counting, seed=seed, config=afpo, precision=grad.precision,
+                      callback=afpo_log, task=task)
     afpo_seconds = time.perf_counter() - start
     afpo_steps = np.cumsum(afpo_steps, axis=0)          # (generations, M)
     afpo_best = np.stack(afpo_best)
     budget = afpo_steps[-1]
     cap = max_iterations or 4 * afpo.episodes_per_morphology
     result = train_gradient(bodies, ids, seed=seed, config=dataclasses.replace(grad, iterations=cap),
-                            env_step_budget=budget,
+                            env_step_budget=budget, task=task,
                             callback=None if callback is None else (lambda m: callback("grad", m)))
     grad_steps = np.cumsum(result.env_steps, axis=0)
     grad_best = np.maximum.accumulate(result.fitness, axis=0)
     if grad.open_loop:
         recheck = voxtaichi.rollout_open_loop(bodies, open_loop_cell_actions(bodies, result.best_params, grad.horizon),
-                                              max_env_steps=grad.horizon, precision=grad.precision)["fitness"]
+                                              max_env_steps=grad.horizon, precision=grad.precision,
+                                              task=task)["fitness"]
     else:
         recheck = evaluate(bodies, result.best_params, precision=grad.precision,
                            max_env_steps=grad.horizon)["fitness"]
@@ -87,6 +90,9 @@ def compare(bodies: np.ndarray, morphology_ids, *, seed: int, afpo: AFPOConfig =
             afpo_best=float(afpo_best[-1, m]), grad_best=float(grad_best[keep, m][-1]),
             grad_best_reevaluated=float(recheck[m])))
     ran = dataclasses.replace(grad, iterations=len(result.fitness))      # the iterations run
-    return dict(config=dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(ran),
-                            max_iterations=cap),
+    config = dict(seed=seed, afpo=dataclasses.asdict(afpo), grad=dataclasses.asdict(ran),
+                  max_iterations=cap)
+    if task != DEFAULT_TASK:                 # reports of Walker-v0 stay as they were
+        config["task"] = task
+    return dict(config=config,
                 afpo_seconds=afpo_seconds, grad_seconds=result.seconds, bodies=rows)

@@ -159,7 +159,8 @@ def open_loop_theta(bodies: np.ndarray, cell_actions: np.ndarray, margin: float 
     return theta.reshape(len(bodies), -1)
 
 
-def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64") -> tuple[np.ndarray, np.ndarray]:
+def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64",
+               task: str = DEFAULT_TASK) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop starting parameters: each body's best travelling wave (`voxtaichi.gaits`).
 
     Returns:
@@ -169,7 +170,7 @@ def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64") -> tupl
     from voxtaichi.gaits import gait_family, screen_gaits, travelling_wave
 
     bodies = np.asarray(bodies)
-    screened = screen_gaits(bodies, precision=precision)
+    screened = screen_gaits(bodies, precision=precision, task=task)
     family = gait_family()
     waves = np.stack([travelling_wave(bodies.shape[1:], horizon // ACTION_REPEAT, **family[g])
                       for g in screened["gait"]])
