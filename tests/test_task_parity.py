@@ -174,3 +174,17 @@ def test_larger_bodies_follow_evogym_on_terrain_tasks(large, name):
         ref_pos = d[f"b{k}_positions"].transpose(0, 2, 1)
         got = out["positions"][0][steps, :ref_pos.shape[1]]
         assert np.abs(got - ref_pos).max() <= TOLERANCE, k
+
+
+def test_the_docs_table_states_the_definitions():
+    """docs/tasks.md's table (benchmarks/task_table.py) matches the tasks as defined."""
+    doc = (DATA.parents[1] / "docs" / "tasks.md").read_text()
+    rows = {line.split("|")[1].strip(): line.split("|") for line in doc.splitlines()
+            if line.startswith("| ") and "![" in line}
+    assert set(rows) == set(task_names())
+    for name, cells in rows.items():
+        task = get_task(name)
+        assert cells[3].strip().endswith(f"{task.observation_dim(16)} / {task.observation_dim(36)}")
+        assert cells[4].strip() == task.reward.describe()
+        assert int(cells[6]) == task.horizon
+        assert (DATA.parents[1] / "docs" / "tasks" / f"{name}.png").is_file()
