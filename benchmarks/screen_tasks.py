@@ -4,8 +4,13 @@ task's landscape looks there: the first step of the generality study (studies/2x
 For every task of the suite, every viable body of the grid runs its best of the 12 travelling
 waves (`voxtaichi.gaits.screen_gaits`, as `cli.py screen` does). Per task:
 
-- moving: the share of bodies whose rewards add up to more than 0.1 over the episode (the
-  fitness above standing still, whose score is minus the control penalties);
+- moving: the share of bodies whose best gait's rewards (the task's own return, without the
+  paper's control penalty) add up to more than 0.1;
+- ended early: the share whose best gait's episode ended before the horizon (turned over,
+  fell, reached the goal, unstable). Under the paper's penalty of 0.05 per control step, a
+  task that ends an episode with -3 pays less for ending it at once than for standing still
+  through a long horizon (-10 over 1,000 env steps), so where most best gaits end early, the
+  landscape rewards giving up;
 - spread: the standard deviation of the best-gait fitness over the bodies, and its range;
 - local maxima: bodies whose screened fitness is above every viable one-voxel neighbour's.
 
@@ -15,7 +20,6 @@ waves (`voxtaichi.gaits.screen_gaits`, as `cli.py screen` does). Per task:
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 
@@ -32,29 +36,33 @@ def screen_task(task: str, grid: str) -> dict:
 
     spec = get_task(task)
     ids = enumerate_viable(grid)
-    fitness = screen_gaits(bodies_from_ids(ids, grid), task=task)["fitness"]
-    still = -spec.control_penalty * math.ceil(spec.horizon / spec.action_repeat)
+    screened = screen_gaits(bodies_from_ids(ids, grid), task=task)
+    fitness, steps = screened["fitness"], screened["env_steps"]
+    returns = fitness + spec.control_penalty * np.ceil(steps / spec.action_repeat)
     offsets, nbrs = neighbours(ids, grid)
     position = {int(m): i for i, m in enumerate(ids)}
     maxima = sum(all(fitness[i] > fitness[position[int(n)]] for n in nbrs[offsets[i]:offsets[i + 1]])
                  for i in range(len(ids)))
-    return dict(task=task, ids=ids, fitness=fitness,
-                moving=float(np.mean(fitness - still > MOVING)), std=float(np.std(fitness)),
+    return dict(task=task, ids=ids, fitness=fitness, env_steps=steps,
+                moving=float(np.mean(returns > MOVING)), early=float(np.mean(steps < spec.horizon)),
+                std=float(np.std(fitness)),
                 low=float(fitness.min()), high=float(fitness.max()), local_maxima=int(maxima))
 
 
-def choose(rows: list[dict], n: int = 2, min_maxima: int = 5) -> list[str]:
+def choose(rows: list[dict], n: int = 2, min_maxima: int = 5, max_early: float = 0.5) -> list[str]:
     """The `n` tasks other than Walker-v0 that look least degenerate: at least `min_maxima`
-    local maxima, then the largest share of moving bodies times the spread."""
-    fit = [r for r in rows if r["task"] != "Walker-v0" and r["local_maxima"] >= min_maxima]
+    local maxima, at most `max_early` of the best gaits ending early, then the largest share
+    of moving bodies times the spread."""
+    fit = [r for r in rows if r["task"] != "Walker-v0" and r["local_maxima"] >= min_maxima
+           and r["early"] <= max_early]
     return [r["task"] for r in sorted(fit, key=lambda r: -r["moving"] * r["std"])[:n]]
 
 
 def table(rows: list[dict], chosen: list[str]) -> list[str]:
-    lines = ["| task | bodies moving | fitness std | fitness range | local maxima | chosen |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| task | bodies moving | best gait ends early | fitness std | fitness range | "
+             "local maxima | chosen |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['moving']:.0%} | {r['std']:.3f} | {r['low']:.3f} .. "
+        lines.append(f"| {r['task']} | {r['moving']:.0%} | {r['early']:.0%} | {r['std']:.3f} | {r['low']:.3f} .. "
                      f"{r['high']:.3f} | {r['local_maxima']} | {'yes' if r['task'] in chosen else ''} |")
     return lines
 
@@ -73,13 +81,14 @@ def main():
         start = time.perf_counter()
         rows.append(screen_task(task, args.grid))
         r = rows[-1]
-        print(f"{task}: {r['moving']:.0%} moving, std {r['std']:.3f}, {r['local_maxima']} local "
+        print(f"{task}: {r['moving']:.0%} moving, {r['early']:.0%} ending early, std {r['std']:.3f}, {r['local_maxima']} local "
               f"maxima ({time.perf_counter() - start:.0f} s)", flush=True)
     chosen = choose(rows)
     print("\n".join(table(rows, chosen)))
     print(f"chosen: {', '.join(chosen)}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    pd.concat([pd.DataFrame(dict(task=r["task"], morphology_id=r["ids"], fitness=r["fitness"]))
+    pd.concat([pd.DataFrame(dict(task=r["task"], morphology_id=r["ids"], fitness=r["fitness"],
+                                 env_steps=r["env_steps"]))
                for r in rows]).to_csv(args.out, index=False)
     print(f"wrote {args.out}")
 

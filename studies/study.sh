@@ -8,12 +8,13 @@
 # on them (T, its 5 best bodies, the analysis) is redone.
 # STEPS picks steps (default all: "landscape coopt morph-only control-only analysis"); the
 # co-optimizers need no landscape, so STEPS=coopt runs them before the landscape exists.
+# TASK runs the study on another task than Walker-v0 (studies/2x2-<task>/run.sh).
 set -eu
 GRID=$1 SWEEP=$2
 cd "$(dirname "$0")/.."
 source studies/jobs.sh
 S=${STUDY_DIR:-studies/$GRID}   # STUDY_DIR: elsewhere, e.g. a smoke run at tiny budgets
-G="--grid $GRID --seed 0"
+G="--grid $GRID --seed 0${TASK:+ --task $TASK}"
 BUDGET="--generations ${GENERATIONS:-500} --checkpoint-every 50 --extend"
 STEPS=" ${STEPS:-landscape coopt morph-only control-only analysis} "
 step() { [[ $STEPS == *" $1 "* ]]; }

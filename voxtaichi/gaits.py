@@ -68,7 +68,8 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
 
     Returns:
         dict: fitness float64 [N] (best over the gaits), gait int [N] (index into
-        `gait_family(periods)`), all float64 [N, G] (every gait's fitness).
+        `gait_family(periods)`), all float64 [N, G] (every gait's fitness), env_steps int [N]
+        (the best gait's episode length: shorter than the horizon where the task ended it).
     """
     from voxtaichi.rollout import rollout_open_loop
     from voxtaichi.tasks.suite import get_task
@@ -78,6 +79,7 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
     task = get_task(task)
     n_ctrl = -(-task.horizon // task.action_repeat)
     fitness = np.empty((len(bodies), len(family)))
+    env_steps = np.empty((len(bodies), len(family)), np.int64)
     tasks = [(g, start) for g in range(len(family)) for start in range(0, len(bodies), batch_size)]
     if progress:
         from tqdm import tqdm
@@ -88,8 +90,11 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
         out = rollout_open_loop(chunk, np.broadcast_to(wave, (len(chunk),) + wave.shape),
                                 precision=precision, arch=arch, task=task)
         fitness[start:start + len(chunk), g] = out["fitness"]
+        env_steps[start:start + len(chunk), g] = out["env_steps"]
     best = np.argmax(fitness, axis=1) if len(bodies) else np.zeros(0, np.int64)
-    return dict(fitness=fitness[np.arange(len(bodies)), best], gait=best, all=fitness)
+    rows = np.arange(len(bodies))
+    return dict(fitness=fitness[rows, best], gait=best, all=fitness,
+                env_steps=env_steps[rows, best])
 
 
 def rank_screen(morphology_ids, bodies, screened: dict, periods=GAIT_PERIODS):
