@@ -213,3 +213,18 @@ def test_co_optimization_on_a_sampled_space_draws_its_random_bodies(tmp_path):
     pool = load_pool(tmp_path / "c")
     bodies = morphology.bodies_from_ids(pool["body_id"].to_numpy(), "4x4")
     assert morphology.is_viable(bodies).all() and len(set(pool["body_id"])) > 3
+
+
+def test_bodies_of_different_sizes_share_a_batch_and_run_as_alone():
+    small = np.array([[3, 3, 3], [3, 0, 3], [3, 0, 3]])
+    tall = np.full((5, 4), 4)
+    tall[0, 0] = 0
+    actions = np.random.default_rng(0).uniform(0.6, 1.6, (2, 20, 20))
+    mixed = voxtaichi.rollout_open_loop([small, tall], actions, task="UpStepper-v0")
+    for i, (body, own) in enumerate([(small, actions[:1, :, :9]), (tall, actions[1:])]):
+        alone = voxtaichi.rollout_open_loop(body[None], own, task="UpStepper-v0")
+        n = int(np.isfinite(alone["positions"][0, 0, :, 0]).sum())
+        assert np.array_equal(mixed["positions"][i][:, :n], alone["positions"][0][:, :n])
+        assert np.array_equal(mixed["rewards"][i], alone["rewards"][0], equal_nan=True)
+    with pytest.raises(ValueError, match="one size per batch"):
+        voxtaichi.evaluate_mlp([small, tall], np.zeros((2, 10)))

@@ -135,12 +135,25 @@ def _tally(episodes: Episodes, log: _EpisodeLog, history: np.ndarray, completed:
             log.com[in_control, k0 + r // action_repeat + 1] = episodes.com[in_control]
 
 
-def _bodies_array(bodies) -> np.ndarray:
+def _bodies_array(bodies, mixed_ok: bool = True):
+    """Bodies as one int array [N, R, C], or, for a sequence of bodies of different sizes, the
+    list of them (each simulated as its own grid, so its result is what it would be alone).
+
+    Raises:
+        ValueError: bad shapes, or sizes mixed where `mixed_ok` is False.
+    """
+    if not isinstance(bodies, np.ndarray) and len(bodies) and \
+            len({np.shape(b) for b in bodies}) > 1 and all(np.ndim(b) == 2 for b in bodies):
+        if not mixed_ok:
+            raise ValueError("the paper's controller is laid out for one grid: give bodies of one "
+                             f"size per batch, got {sorted({np.shape(b) for b in bodies})}")
+        return [np.asarray(b) for b in bodies]
     arr = np.asarray(bodies)
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3:
-        raise ValueError(f"bodies must be an int array [N, R, C], got shape {arr.shape}")
+        raise ValueError(f"bodies must be an int array [N, R, C] or a sequence of [R, C] "
+                         f"bodies, got shape {arr.shape}")
     return arr
 
 
@@ -151,8 +164,10 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
     """Open-loop episodes of `task` (default Walker-v0).
 
     Args:
-        bodies: int [N, R, C] material grids (R, C <= 10).
-        actions: float [N, n_ctrl, R*C], row-major voxel order; entries of non-actuator voxels
+        bodies: int [N, R, C] material grids (R, C <= 10), or a sequence of bodies of different
+            sizes (one batch, one simulator where the capacity allows).
+        actions: float [N, n_ctrl, K], each robot's row-major voxel order of its own grid in
+            its first R*C entries (K: the most cells of a body); entries of non-actuator voxels
             are ignored. Each row is held for `action_repeat` env steps.
         max_env_steps: time limit in env steps (default: the task's horizon, Walker-v0's 500).
         cache: where the simulator comes from (default: the calling thread's own cache).
@@ -169,9 +184,9 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
     task = get_task(task)
     max_env_steps = task.horizon if max_env_steps is None else max_env_steps
     actions = np.asarray(actions, dtype=np.float64)
-    n_cells = arr.shape[1] * arr.shape[2]
-    if actions.ndim != 3 or actions.shape[0] != arr.shape[0] or actions.shape[2] != n_cells:
-        raise ValueError(f"actions must have shape [N={arr.shape[0]}, n_ctrl, {n_cells}], "
+    n_cells = max(np.size(b) for b in arr)
+    if actions.ndim != 3 or actions.shape[0] != len(arr) or actions.shape[2] != n_cells:
+        raise ValueError(f"actions must have shape [N={len(arr)}, n_ctrl, {n_cells}], "
                          f"got {actions.shape}")
     batch = compile_bodies(arr, start=task.start_cell)
     check_start_clear(batch, task.terrain, task.start_cell)
@@ -194,7 +209,8 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     """The paper's closed loop: MLP controllers on `task` (default Walker-v0), one per robot.
 
     Args:
-        bodies: int [N, R, C] material grids, all of one grid size.
+        bodies: int [N, R, C] material grids, all of one grid size (the controller's layout is
+            the grid's).
         weights: float64 [N, W] flat MLP parameters in nn.Linear order (W = 1417 for 3x3 on
             Walker-v0; `voxtaichi.mlp.mlp_dims(grid, task=...)` for others).
         max_env_steps: time limit in env steps (default: the task's horizon, Walker-v0's 500).
@@ -214,7 +230,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     Raises:
         ValueError: weights of the wrong shape for the grid and task.
     """
-    arr = _bodies_array(bodies)
+    arr = _bodies_array(bodies, mixed_ok=False)
     grid = arr.shape[1:]
     task = get_task(task)
     max_env_steps = task.horizon if max_env_steps is None else max_env_steps
