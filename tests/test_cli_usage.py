@@ -71,7 +71,7 @@ def test_help_still_prints_and_a_group_alone_shows_its_help(capsys):
 
 
 @pytest.mark.parametrize("argv", [["coopt", "afpo", "--grid", "1x2"], ["sweep", "--grid", "1x1"],
-                                  ["coopt", "mip", "--grid", "4x4"]])
+                                  ["coopt", "mip", "--grid", "6x6"]])
 def test_a_grid_without_viable_bodies_or_out_of_range_is_one_line(capsys, argv):
     assert "grid" in _one_line(capsys, argv)
 
