@@ -75,7 +75,8 @@ def test_bad_body_is_one_clear_line():
     (("bench", "--sizes", "a"), "comma-separated integers"),
     (("bench", "--precisions", "f64,f16"), "precision must be one of"),
     (("sweep", "--grid", "2x2", "--sample", "200"), "exceeds the 112 selected ids"),
-    (("sweep", "--grid", "4x4"), "invalid grid"),
+    (("sweep", "--grid", "6x6"), "invalid grid"),
+    (("sweep", "--grid", "4x4"), "too many to enumerate"),
 ])
 def test_bad_options_are_one_line_before_any_work(tmp_path, args, fragment):
     out = tmp_path / "out"

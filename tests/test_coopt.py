@@ -62,7 +62,7 @@ def test_defaults_are_the_papers():
     (dict(n_runs=3, run_ids=(1,)), "not both"),
     (dict(generations=0), "--generations must be >= 1"),
     (dict(pop_size=0), "--pop"),
-    (dict(grid="4x4"), "--grid"),
+    (dict(grid="6x6"), "--grid"),
     (dict(precision="f16"), "--precision"),
     (dict(arch="tpu"), "--arch"),
     (dict(checkpoint_every=0), "--checkpoint-every"),

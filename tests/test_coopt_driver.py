@@ -421,7 +421,7 @@ def test_cli_morph_only_and_one_line_errors(landscape, tmp_path):
         (("afpo", "--grid", "2x2", "--runs", "0"), "--runs must be >= 1"),
         (("mip", "--run-ids", "1,x"), "--run-ids must be"),
         (("control-only", "--morphology", "1", "--grid", "2x2"), "not a viable body"),
-        (("map-elites", "--grid", "5x5"), "--grid"),
+        (("map-elites", "--grid", "6x6"), "--grid"),
         (("afpo", "--executor", "dask", "--grid", "2x2", "--out", str(tmp_path / "d")), "--executor"),
         (("morph-only", "--landscape", str(tmp_path / "none")), "no such landscape"),
     ]:

@@ -19,7 +19,7 @@ def test_mlp_dims(grid, sizes):
 
 def test_bad_grid_raises():
     with pytest.raises(ValueError):
-        mlp_dims("4x4")
+        mlp_dims("6x6")
 
 
 def test_layout_matches_nn_linear_parameter_order():

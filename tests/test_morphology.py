@@ -226,6 +226,6 @@ def test_parse_body_errors(text, pattern):
 
 def test_parse_grid():
     assert m.parse_grid("3x3") == (3, 3) and m.parse_grid("2x3") == (2, 3) and m.parse_grid("3X2") == (3, 2)
-    for bad in ["4x4", "3", "3x", "axb", "0x2", "2x2x2"]:
+    for bad in ["6x6", "3", "3x", "axb", "0x2", "2x2x2"]:
         with pytest.raises(ValueError, match="invalid grid"):
             m.parse_grid(bad)
