@@ -28,7 +28,7 @@ def parity() -> dict[str, dict]:
     """Per task, over the recorded 3x3 episodes: the largest position and reward differences
     from EvoGym up to env step 100, and how many episodes ended at EvoGym's step."""
     sys.path.insert(0, str(ROOT / "tests"))
-    from test_task_parity import DATA, PARITY_STEPS, _by_task, _full_episodes
+    from test_task_parity import PARITY_STEPS, _by_task, _full_episodes
 
     from voxtaichi.tasks.suite import get_task
 
@@ -51,7 +51,6 @@ def parity() -> dict[str, dict]:
                 ended += 1
                 same += int(run["done_at"][i]) == theirs
         out[name] = dict(positions=pos_err, rewards=rew_err, ended=ended, same_end=same)
-    del DATA
     return out
 
 

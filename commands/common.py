@@ -92,6 +92,19 @@ def checked_task(name: str) -> str:
         fail(str(err))
 
 
+def records_task(landscape=None, coopt=None) -> str | None:
+    """The task the records a command reads ran (a landscape, else a co-optimization
+    directory; None when it reads neither)."""
+    from evo.evaluators import stored_task
+    if landscape is not None:
+        from evo.landscape.records import read_manifest
+        return stored_task(read_manifest(landscape) or {})["name"]
+    if coopt is not None:
+        from evo.coopt.records import read_coopt_manifest
+        return stored_task(read_coopt_manifest(coopt))["name"]
+    return None
+
+
 def grid_option():
     return typer.Option("3x3", help="body grid RxC, R and C from 1 to 3 with at least 3 cells (the "
                         "paper's 3x3; 2x2 or 2x3 for runs of minutes to hours)")

@@ -10,7 +10,7 @@ import typer
 
 from commands.common import (RAY_NOTE, Arch, Precision, address_option, arch_option,
                              checkpoint_seconds_option, fail, grid_option, long_run,
-                             note, precision_option, user_errors)
+                             note, precision_option, records_task, user_errors)
 from evo.coopt.algorithms import ALGORITHMS  # names and defaults (no Taichi, no torch)
 
 app = typer.Typer(no_args_is_help=True, help="Brain-body co-optimization (AFPO, MIP, "
@@ -105,12 +105,10 @@ def _coopt(algorithm: str, options: dict) -> None:
 
 def _task(task: Optional[str], landscape) -> str:
     """The task asked for, else the landscape's (a treatment reading one), else Walker-v0."""
-    from evo.evaluators import stored_task
     if task is not None or landscape is None:
         return task or "Walker-v0"
-    from evo.landscape.records import read_manifest
     try:
-        return stored_task(read_manifest(landscape) or {})["name"]
+        return records_task(landscape)
     except user_errors() as err:
         fail(str(err))
 

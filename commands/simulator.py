@@ -11,7 +11,8 @@ import numpy as np
 import typer
 
 from commands.common import (TYPER, Arch, Precision, arch_option, checked_task, fail,
-                             ids_from_file, note, precision_option, task_option, user_errors)
+                             ids_from_file, note, precision_option, records_task, task_option,
+                             user_errors)
 from voxtaichi import runtime
 from voxtaichi.runtime import PRECISION_NAMES, THREADS_ENV
 from voxtaichi.tasks.walker import ACTION_REPEAT, CONTROL_PENALTY
@@ -257,14 +258,7 @@ def render(body: Optional[str] = typer.Option(None, help="rows separated by '/',
 def _records_task(task: Optional[str], landscape, coopt) -> str:
     """The task asked for; else that of the records rendered from; else Walker-v0. Records of
     another task than the one asked for are refused."""
-    from evo.evaluators import stored_task
-    from evo.landscape.records import read_manifest
-    stored = None
-    if landscape is not None:
-        stored = stored_task(read_manifest(landscape) or {})["name"]
-    elif coopt is not None:
-        from evo.coopt.records import read_coopt_manifest
-        stored = stored_task(read_coopt_manifest(coopt))["name"]
+    stored = records_task(landscape, coopt)
     if task is not None and stored is not None and checked_task(task) != stored:
         raise ValueError(f"the records ran {stored}, not {task}")
     return checked_task(task or stored or "Walker-v0")

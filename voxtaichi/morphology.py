@@ -361,7 +361,7 @@ def check_enumerable(grid, what: str = "enumerate") -> tuple[int, int]:
         NotEnumerableError: in one line, saying how to sample the space instead.
     """
     rows, cols = grid_shape(grid)
-    if rows * cols > ENUMERABLE_CELLS:
+    if not enumerable((rows, cols)):
         raise NotEnumerableError(
             f"the {rows}x{cols} design space holds 5^{rows * cols} bodies, too many to {what}: "
             f"sample it (--sample N) or name its bodies (--ids FILE)")
@@ -393,7 +393,7 @@ def neighbours(ids, grid, min_actuators: int | None = None) -> tuple[np.ndarray,
     ids = _check_ids(ids, grid)
     n_cells = grid[0] * grid[1]
     min_actuators = _actuators(min_actuators, grid)
-    table = _viable_table(grid, min_actuators) if n_cells <= ENUMERABLE_CELLS else None
+    table = _viable_table(grid, min_actuators) if enumerable(grid) else None
     steps = _weights(n_cells)[:, None]
     counts, chunks = [], []
     for start in range(0, len(ids), _CHUNK):
@@ -511,7 +511,7 @@ def sample_viable_ids(grid, n: int, rng: np.random.Generator) -> np.ndarray:
         ValueError: if the enumerated space holds fewer than ``n`` viable bodies.
     """
     grid = grid_shape(grid)
-    if grid[0] * grid[1] <= ENUMERABLE_CELLS:
+    if enumerable(grid):
         ids = enumerate_viable(grid)
         if n > len(ids):
             raise ValueError(f"sample={n} exceeds the {len(ids)} viable {grid[0]}x{grid[1]} bodies")

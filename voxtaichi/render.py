@@ -39,7 +39,6 @@ _LIGHT_END = {H_ACT: (255, 245, 235), V_ACT: (247, 251, 255)}   # actuator at fu
 _DARK_END = {H_ACT: (127, 39, 4), V_ACT: (8, 48, 107)}          # actuator fully contracted
 
 GROUND_TOP = c.VOXEL_SIZE                       # Walker-v0's ground: one row of fixed voxels
-GROUND_RIGHT = c.GROUND_CELLS * c.VOXEL_SIZE    # ... spanning x in [0, 10]
 
 
 @dataclass(frozen=True)

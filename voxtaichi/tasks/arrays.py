@@ -50,6 +50,8 @@ class _TorchOps:
         self.torch = torch
 
     def asarray(self, values, like):
+        if isinstance(values, self.torch.Tensor):
+            return values.to(like.device)
         return self.torch.as_tensor(np.asarray(values), device=like.device)
 
     def counts(self, n_points, like):

@@ -20,12 +20,19 @@ from voxtaichi.terrain import Terrain
 
 class Frame:
     """A batch of robots at one moment, as a task reads it: internal positions [N, P, 2] (NumPy
-    or torch), real points per row, and the centre of mass EvoGym reports (computed once)."""
+    or torch), real points per row, and the centre of mass EvoGym reports (computed once, when
+    first read: observations of most tasks never read it)."""
 
     def __init__(self, positions, n_points: np.ndarray, com=None):
         self.positions = positions
         self.n_points = np.asarray(n_points)
-        self.com = center_of_mass(positions, self.n_points) if com is None else com
+        self._com = com
+
+    @property
+    def com(self):
+        if self._com is None:
+            self._com = center_of_mass(self.positions, self.n_points)
+        return self._com
 
 
 class StepOutcome(NamedTuple):

@@ -129,8 +129,15 @@ class GoalSensor:
 
 
 # ---------------------------------------------------------------------- rewards
+class _Memoryless:
+    """A reward that keeps nothing between steps (its carry entries: none)."""
+
+    def start(self, frame, seeds):
+        return {}
+
+
 @dataclasses.dataclass(frozen=True)
-class Advance:
+class Advance(_Memoryless):
     """The centre of mass's displacement along `axis` (0: walk right, 1: climb), plus
     `sideways` times the displacement along the other axis (Climber-v2: 0.2)."""
 
@@ -141,9 +148,6 @@ class Advance:
         text = "COM x displacement" if self.axis == 0 else "COM y displacement"
         return text + (f" + {self.sideways} x displacement" if self.sideways else "")
 
-    def start(self, frame, seeds):
-        return {}
-
     def __call__(self, before, after, carry):
         reward = after.com[:, self.axis] - before.com[:, self.axis]
         if self.sideways:
@@ -153,14 +157,11 @@ class Advance:
 
 
 @dataclasses.dataclass(frozen=True)
-class Jump:
+class Jump(_Memoryless):
     """Jumper-v0: 10 times the rise minus 5 times the sideways drift of the centre of mass."""
 
     def describe(self) -> str:
         return "10 x COM rise - 5 x abs(COM x drift)"
-
-    def start(self, frame, seeds):
-        return {}
 
     def __call__(self, before, after, carry):
         return ((after.com[:, 1] - before.com[:, 1]) * 10
@@ -168,7 +169,7 @@ class Jump:
 
 
 @dataclasses.dataclass(frozen=True)
-class Approach:
+class Approach(_Memoryless):
     """The Balancers: how much closer the centre of mass came to the cell (x, y) (in voxels),
     summed over the two axes."""
 
@@ -177,9 +178,6 @@ class Approach:
 
     def describe(self) -> str:
         return f"approach of the COM to cell ({self.x:g}, {self.y:g}), x plus y"
-
-    def start(self, frame, seeds):
-        return {}
 
     def __call__(self, before, after, carry):
         tx, ty = self.x * VOXEL_SIZE, self.y * VOXEL_SIZE
@@ -214,16 +212,13 @@ class Turn:
 
 
 @dataclasses.dataclass(frozen=True)
-class ShapeArea:
+class ShapeArea(_Memoryless):
     """The shape tasks: 10 times the growth (`sign` 1) or shrinkage (-1) of the convex hull."""
 
     sign: int
 
     def describe(self) -> str:
         return f"10 x {'growth' if self.sign > 0 else 'shrinkage'} of the convex hull's area"
-
-    def start(self, frame, seeds):
-        return {}
 
     def __call__(self, before, after, carry):
         init = sensors.hull_area(before.positions, before.n_points)
@@ -233,16 +228,13 @@ class ShapeArea:
 
 
 @dataclasses.dataclass(frozen=True)
-class Stretch:
+class Stretch(_Memoryless):
     """WingspanMazimizer (axis 0) and HeightMaximizer (axis 1): the growth of the extent."""
 
     axis: int
 
     def describe(self) -> str:
         return f"growth of the {'width' if self.axis == 0 else 'height'}"
-
-    def start(self, frame, seeds):
-        return {}
 
     def __call__(self, before, after, carry):
         final = sensors.span(after.positions, after.n_points, self.axis)

@@ -59,8 +59,6 @@ def eigen_row_sum(values, n_points: np.ndarray):
             quad = (values[:, i] + values[:, i + 1]) + (values[:, i + 2] + values[:, i + 3])
             use = ops.asarray(i < grouped_until, values)[:, None]
             total = ops.where(use, total + quad, total)
-        else:
-            use = ops.asarray(np.zeros(len(n_points), bool), values)[:, None]
         for j in block:
             one = ops.asarray((i >= grouped_until) & (j < n_points), values)[:, None]
             total = ops.where(one, total + values[:, j], total)
@@ -91,14 +89,16 @@ def orientation(positions, origin, n_points: np.ndarray):
     return ops.where(turned, 2 * PI - average, average)
 
 
-def terrain_points(terrain_arrays, objects=None) -> np.ndarray:
+def terrain_points(terrain_arrays) -> np.ndarray:
     """The distinct corner points [M, 2] of a terrain's voxels, in voxel units as EvoGym's
-    sensors read them (internal position / 0.1); `objects` restricts them to some voxels
-    (a bool mask over the terrain's voxels)."""
+    sensors read them (internal position / 0.1)."""
     corners = np.asarray(terrain_arrays.corners, np.float64)
-    if objects is not None:
-        corners = corners[np.asarray(objects, bool)]
     return np.unique(corners.reshape(-1, 2) / VOXEL_SIZE, axis=0)
+
+
+def _numpy(values) -> np.ndarray:
+    """float64 NumPy values of arrays or tensors (the sensors computed outside the graph)."""
+    return np.asarray(namespace(values).to_numpy(values), np.float64)
 
 
 def elevations(positions, n_points: np.ndarray, points: np.ndarray, sight: int, below: bool,
@@ -113,8 +113,7 @@ def elevations(positions, n_points: np.ndarray, points: np.ndarray, sight: int, 
         positions: internal positions [N, P, 2]; points: terrain points [M, 2] in voxel units
             (`terrain_points`).
     """
-    pos = np.asarray(positions.detach().cpu().numpy() if hasattr(positions, "detach")
-                     else positions, np.float64)
+    pos = _numpy(positions)
     com = row_mean(pos / VOXEL_SIZE, n_points)                           # voxel units
     px, py = points[None, :, 0], points[None, :, 1]
     near = ((px > com[:, :1] - (sight + 0.5)) & (px < com[:, :1] + (sight + 0.5))
@@ -128,11 +127,6 @@ def elevations(positions, n_points: np.ndarray, points: np.ndarray, sight: int, 
         out[:, k] = np.where(window.any(axis=1), extreme, out[:, k])
     gap = com[:, 1:] - out if below else out - com[:, 1:]
     return np.clip(gap, 0, sight_range) * VOXEL_SIZE
-
-
-def _numpy(values) -> np.ndarray:
-    return np.asarray(values.detach().cpu().numpy() if hasattr(values, "detach") else values,
-                      np.float64)
 
 
 def hull_area(positions, n_points: np.ndarray) -> np.ndarray:

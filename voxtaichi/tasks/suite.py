@@ -103,8 +103,7 @@ class EvoGymTask:
         terminated, info = unstable.copy(), {}
         for ending in self.endings:
             bonus, hit = ending(after, carry)
-            reward = ops.where(hit if not isinstance(hit, np.ndarray) else ops.asarray(hit, reward),
-                               reward + bonus, reward)
+            reward = ops.where(ops.asarray(hit, reward), reward + bonus, reward)
             hit = ops.to_numpy(hit).astype(bool)
             info[ending.name] = info.get(ending.name, False) | hit
             terminated |= hit
