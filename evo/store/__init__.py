@@ -267,7 +267,10 @@ def check_schema(path, required: Mapping[str, pa.DataType],
 
 
 def short(e: Exception) -> str:
-    """An exception's text on one line, at most 120 characters."""
+    """An exception's text on one line, at most 120 characters. A decoding error says only that
+    the file is binary: where its first bad byte lies depends on the writer's version."""
+    if isinstance(e, UnicodeDecodeError):
+        return "binary data, not UTF-8 text"
     return " ".join(str(e).split())[:120]
 
 
