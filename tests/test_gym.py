@@ -167,17 +167,21 @@ def test_make_vec_uses_the_batched_env():
     assert np.array_equal(obs2[0], obs2[2]) and not np.array_equal(obs2[0], obs[0])
 
 
-def test_paper_wrappers_reproduce_evaluate_mlp():
+@pytest.mark.parametrize("task", ["Walker-v0", "UpStepper-v0"])
+def test_paper_wrappers_reproduce_evaluate_mlp(task):
+    """On any task: the wrappers take the task's action repeat, penalty and input width."""
     bodies, _ = _random_batch(4, seed=2)
     bodies = bodies[:2]
-    weights = np.random.default_rng(0).normal(0, 0.5, (2, 1417))
-    ref = voxtaichi.evaluate_mlp(bodies, weights, max_env_steps=100)
+    n_params = voxtaichi.mlp.mlp_dims((3, 3), task=task).n_params
+    weights = np.random.default_rng(0).normal(0, 0.5, (2, n_params))
+    ref = voxtaichi.evaluate_mlp(bodies, weights, max_env_steps=100, task=task)
     for i in range(2):
-        env = paper_env(bodies[i], max_episode_steps=100)
+        env = paper_env(bodies[i], task=task, max_episode_steps=100)
+        assert env.observation_space.shape == (voxtaichi.mlp.mlp_dims((3, 3), task=task).obs_dim,)
         obs, _ = env.reset()
         fitness, env_steps = 0.0, 0
         while True:
-            action = 0.6 + mlp_forward(weights[i:i + 1], obs[None], (3, 3))[0]
+            action = 0.6 + mlp_forward(weights[i:i + 1], obs[None], (3, 3), task=task)[0]
             obs, reward, terminated, truncated, info = env.step(action)
             fitness += reward
             env_steps += info["env_steps"]

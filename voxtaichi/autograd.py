@@ -20,7 +20,7 @@ import torch
 from torch.autograd.function import once_differentiable
 
 from voxtaichi.physics.diff import DiffSimulator
-from voxtaichi.tasks import Episodes, Task, walker
+from voxtaichi.tasks import Episodes, Task
 from voxtaichi.tasks.suite import get_task
 from voxtaichi.tasks.walker import WALKER
 
@@ -70,7 +70,7 @@ Policy = Callable[[int, torch.Tensor], torch.Tensor]
 
 
 def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: int | None = None,
-            control_penalty: float = walker.CONTROL_PENALTY, truncate: int = 0,
+            control_penalty: float | None = None, truncate: int = 0,
             task: Task = WALKER) -> dict:
     """One differentiable episode of `task` per loaded robot (the paper's closed loop).
 
@@ -83,7 +83,8 @@ def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: i
         n_control_steps: episode length in control steps (the horizon is n_control_steps *
             sim.env_steps env steps).
         obs_dim: zero-pad observations to this width.
-        control_penalty: subtracted from the fitness after every control step executed.
+        control_penalty: subtracted from the fitness after every control step executed
+            (default: the task's, 0.05).
         truncate: if > 0, backpropagate through windows of this many control steps only
             (truncated backpropagation through time: the state entering a window is detached).
         task: the task (`voxtaichi.tasks.Task`), default Walker-v0.
@@ -93,6 +94,7 @@ def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: i
         env_steps (int array [N]).
     """
     task = get_task(task)
+    control_penalty = task.control_penalty if control_penalty is None else control_penalty
     sim.set_terrain(task.terrain)
     x, v, vt = (torch.from_numpy(a) for a in sim.initial_state())
     vel = v                                       # what EvoGym reports (stored state)

@@ -33,7 +33,7 @@ from gymnasium.vector.utils import batch_space
 
 from voxtaichi.morphology import check_connections, parse_body, validate_body
 from voxtaichi.physics import constants as c
-from voxtaichi.tasks import Episodes, Task, walker
+from voxtaichi.tasks import Episodes, Task
 from voxtaichi.tasks.arrays import reported
 from voxtaichi.tasks.suite import get_task, task_names
 from voxtaichi.tasks.walker import WALKER
@@ -161,6 +161,7 @@ class WalkerEnv(gymnasium.Env):
         self.render_mode = render_mode
         self._frame_config = frame_config
         self._batch = _TaskBatch([self.body], precision, arch, task)
+        self.task = self._batch.task                     # the task's definition (`EvoGymTask`)
         self.n_points = int(self._batch.n_points[0])
         self.n_actuators = int(self._batch.n_actuators[0])
         cells = self._batch.compiled.actuator_cells[0]

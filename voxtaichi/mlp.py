@@ -128,11 +128,12 @@ class MLPBatch:
 
 
 def mlp_forward(weights: np.ndarray, obs: np.ndarray, grid,
-                hidden_dim: int = HIDDEN_DIM) -> np.ndarray:
+                hidden_dim: int = HIDDEN_DIM, task=None) -> np.ndarray:
     """sigmoid(W2 relu(W1 obs + b1) + b2) for each robot: float [N, cells] in (0, 1).
 
     Args:
         weights: float64 [N, W] flat parameters, one controller per robot.
         obs: float64 [N, obs_dim] padded observations.
+        task: the task (default Walker-v0), which sets the input width.
     """
-    return MLPBatch(weights, grid, hidden_dim)(obs)
+    return MLPBatch(weights, grid, hidden_dim, task=task)(obs)

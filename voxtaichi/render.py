@@ -19,7 +19,6 @@ from PIL import Image, ImageDraw, ImageFont
 from voxtaichi.morphology import EMPTY, H_ACT, RIGID, SOFT, V_ACT, validate_body
 from voxtaichi.npy import load_array
 from voxtaichi.physics import constants as c
-from voxtaichi.tasks import walker
 
 # EvoGym's renderer colours (SimulatorCPP/Interface.cpp), as 8-bit RGB.
 COLORS = {
@@ -437,7 +436,7 @@ def simulate_episode(body, weights=None, max_env_steps: int | None = None,
     max_env_steps = task.horizon if max_env_steps is None else max_env_steps
     if max_env_steps < 1:
         raise ValueError(f"max_env_steps must be >= 1, got {max_env_steps}")
-    repeat = walker.ACTION_REPEAT
+    repeat = task.action_repeat
     if weights is None:
         actions = travelling_wave(body.shape, -(-max_env_steps // repeat), period)
         out = rollout_open_loop(body[None], actions[None], action_repeat=repeat,
@@ -452,7 +451,7 @@ def simulate_episode(body, weights=None, max_env_steps: int | None = None,
     env_steps = int(out["env_steps"][0])
     t = np.arange(len(rewards) + 1)
     curve = np.concatenate([[0.0], np.cumsum(np.nan_to_num(rewards))])
-    curve = curve - walker.CONTROL_PENALTY * (-(-t // repeat))
+    curve = curve - task.control_penalty * (-(-t // repeat))
     curve[t > env_steps] = np.nan
     return dict(positions=out["positions"][0], rewards=rewards, fitness_curve=curve,
                 fitness=float(out["fitness"][0]), env_steps=env_steps,

@@ -17,7 +17,7 @@ from voxtaichi.bodies import Bodies, check_start_clear, compile_bodies
 from voxtaichi.mlp import MLPBatch, mlp_dims
 from voxtaichi.physics.cache import STEPS_PER_CALL, SimulatorCache, thread_cache
 from voxtaichi.physics.constants import ACTION_LOW
-from voxtaichi.tasks import Episodes, Task, walker
+from voxtaichi.tasks import Episodes, Task
 from voxtaichi.tasks.arrays import reported
 from voxtaichi.tasks.suite import get_task
 from voxtaichi.tasks.walker import WALKER
@@ -30,9 +30,9 @@ EVALUATOR_VERSION = 2
 
 
 def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray],
-                 n_control_steps: int, action_repeat: int = walker.ACTION_REPEAT,
-                 max_env_steps: int = walker.MAX_ENV_STEPS,
-                 control_penalty: float = walker.CONTROL_PENALTY, obs_dim: int | None = None,
+                 n_control_steps: int, action_repeat: int | None = None,
+                 max_env_steps: int | None = None,
+                 control_penalty: float | None = None, obs_dim: int | None = None,
                  record_positions: bool = False, observe: bool = True, precision: str = "f64",
                  arch: str = "cpu", cache: SimulatorCache | None = None,
                  task: Task = WALKER) -> dict:
@@ -43,9 +43,11 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         policy: maps (control step index, observation float [N, obs_dim]) to actions
             float [N, A] in row-major actuator order; it is called once per control step, in
             order (without observations, several control steps run in one kernel call).
-        n_control_steps: most control steps; each holds its action for `action_repeat` env steps.
-        max_env_steps: time limit in env steps.
-        control_penalty: subtracted from the fitness after every control step executed.
+        n_control_steps: most control steps; each holds its action for `action_repeat` env steps
+            (default: the task's, 5 on every task).
+        max_env_steps: time limit in env steps (default: the task's horizon).
+        control_penalty: subtracted from the fitness after every control step executed
+            (default: the task's, the paper's 0.05).
         obs_dim: zero-pad observations to this width.
         record_positions: also return reported positions after every env step.
         observe: compute observations for the policy (open-loop policies pass False and
@@ -60,6 +62,9 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         [N, T+1, P, 2] (NaN for absent points and after termination).
     """
     task = get_task(task)
+    action_repeat = task.action_repeat if action_repeat is None else action_repeat
+    max_env_steps = task.horizon if max_env_steps is None else max_env_steps
+    control_penalty = task.control_penalty if control_penalty is None else control_penalty
     n_env = min(max_env_steps, n_control_steps * action_repeat)
     cache = thread_cache() if cache is None else cache
     sim = cache.simulator(bodies, precision, arch, max(STEPS_PER_CALL, action_repeat),
@@ -157,7 +162,7 @@ def _bodies_array(bodies, mixed_ok: bool = True):
     return arr
 
 
-def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT,
+def rollout_open_loop(bodies, actions, action_repeat: int | None = None,
                       max_env_steps: int | None = None, precision: str = "f64",
                       arch: str = "cpu", cache: SimulatorCache | None = None,
                       task: Task = WALKER) -> dict:
@@ -168,7 +173,8 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
             sizes (one batch, one simulator where the capacity allows).
         actions: float [N, n_ctrl, K], each robot's row-major voxel order of its own grid in
             its first R*C entries (K: the most cells of a body); entries of non-actuator voxels
-            are ignored. Each row is held for `action_repeat` env steps.
+            are ignored. Each row is held for `action_repeat` env steps (default: the
+            task's, 5).
         max_env_steps: time limit in env steps (default: the task's horizon, Walker-v0's 500).
         cache: where the simulator comes from (default: the calling thread's own cache).
         task: the task (`voxtaichi.tasks.Task`) or its name, default Walker-v0.
@@ -177,7 +183,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
         dict: positions [N, T+1, P, 2] (P = points of the full grid, 16 for 3x3; EvoGym point
         order, NaN for absent points and after termination), rewards [N, T] (the task's,
         without the per-control-step penalty; NaN after termination), done_at int [N] (-1 if
-        none), fitness [N] (rewards minus Walker-v0's control penalty, 0.05, per control step
+        none), fitness [N] (rewards minus the task's control penalty, 0.05, per control step
         executed), env_steps int [N].
     """
     arr = _bodies_array(bodies)
@@ -203,7 +209,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int = walker.ACTION_REPEAT
 
 def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
                  max_env_steps: int | None = None,
-                 action_repeat: int = walker.ACTION_REPEAT, return_first_steps: int = 0,
+                 action_repeat: int | None = None, return_first_steps: int = 0,
                  record_positions: bool = False, cache: SimulatorCache | None = None,
                  task: Task = WALKER) -> dict:
     """The paper's closed loop: MLP controllers on `task` (default Walker-v0), one per robot.
@@ -253,6 +259,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
                                           np.take_along_axis(out, cells, axis=1), 0.0))
         return np.take_along_axis(out, cells, axis=1)
 
+    action_repeat = task.action_repeat if action_repeat is None else action_repeat
     n_ctrl = -(-max_env_steps // action_repeat)
     out = run_episodes(batch, policy, n_ctrl, action_repeat, max_env_steps, obs_dim=dims.obs_dim,
                        record_positions=record_positions, precision=precision, arch=arch,

@@ -1,4 +1,4 @@
-"""Gymnasium wrappers that turn `voxtaichi/Walker-v0` into the paper's control problem.
+"""Gymnasium wrappers that turn a `voxtaichi/<Task>` env into the paper's control problem.
 
 The paper holds each action for 5 env steps (`ActionRepeat`), subtracts 0.05 per control step
 (`ControlPenalty`), feeds its MLP the observation zero-padded to the grid's full point count
@@ -14,7 +14,8 @@ import numpy as np
 from gymnasium import spaces
 
 from voxtaichi.physics import constants as c
-from voxtaichi.tasks import walker
+from voxtaichi.mlp import mlp_dims
+from voxtaichi.tasks.suite import ACTION_REPEAT, CONTROL_PENALTY, get_task
 
 
 class ActionRepeat(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
@@ -24,7 +25,7 @@ class ActionRepeat(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     `env_steps` (steps taken).
     """
 
-    def __init__(self, env: gymnasium.Env, repeat: int = walker.ACTION_REPEAT):
+    def __init__(self, env: gymnasium.Env, repeat: int = ACTION_REPEAT):
         if int(repeat) < 1:
             raise ValueError(f"repeat must be >= 1, got {repeat}")
         gymnasium.utils.RecordConstructorArgs.__init__(self, repeat=repeat)
@@ -44,7 +45,7 @@ class ActionRepeat(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
 class ControlPenalty(gymnasium.RewardWrapper, gymnasium.utils.RecordConstructorArgs):
     """Subtracts `penalty` from every step's reward (the paper: 0.05 per control step)."""
 
-    def __init__(self, env: gymnasium.Env, penalty: float = walker.CONTROL_PENALTY):
+    def __init__(self, env: gymnasium.Env, penalty: float = CONTROL_PENALTY):
         gymnasium.utils.RecordConstructorArgs.__init__(self, penalty=penalty)
         gymnasium.RewardWrapper.__init__(self, env)
         self.penalty = float(penalty)
@@ -54,23 +55,25 @@ class ControlPenalty(gymnasium.RewardWrapper, gymnasium.utils.RecordConstructorA
 
 
 class PaddedObservation(gymnasium.ObservationWrapper, gymnasium.utils.RecordConstructorArgs):
-    """Zero-pads observations to `obs_dim` entries (default: the paper's width for the body's
-    grid, `walker.grid_observation_dim`, i.e. 34 for 3x3)."""
+    """Zero-pads observations to `obs_dim` entries (default: the controller's input width for
+    the body's grid on the env's task, `voxtaichi.mlp.mlp_dims`: 34 for 3x3 on Walker-v0)."""
 
     def __init__(self, env: gymnasium.Env, obs_dim: int | None = None):
         gymnasium.utils.RecordConstructorArgs.__init__(self, obs_dim=obs_dim)
         gymnasium.ObservationWrapper.__init__(self, env)
         width = env.observation_space.shape[0]
         if obs_dim is None:
-            obs_dim = walker.grid_observation_dim(env.unwrapped.body.shape)
+            obs_dim = mlp_dims(env.unwrapped.body.shape, task=env.unwrapped.task).obs_dim
         if obs_dim < width:
             raise ValueError(f"obs_dim ({obs_dim}) is smaller than the observation ({width})")
         self.obs_dim = int(obs_dim)
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_dim,), np.float64)
+        # the task's layout: the padding fills the point block, later sensors keep their place
+        self._real = env.unwrapped.task.observation_mask(env.unwrapped.n_points, self.obs_dim)
 
     def observation(self, observation):
         out = np.zeros(self.obs_dim, dtype=np.float64)
-        out[:len(observation)] = observation
+        out[self._real] = observation
         return out
 
 
@@ -93,22 +96,24 @@ class CellActions(gymnasium.ActionWrapper, gymnasium.utils.RecordConstructorArgs
         return action[self.cells]
 
 
-def paper_env(body, max_episode_steps: int = walker.MAX_ENV_STEPS,
-              action_repeat: int = walker.ACTION_REPEAT,
-              control_penalty: float = walker.CONTROL_PENALTY, **kwargs) -> gymnasium.Env:
-    """The paper's Walker problem: `voxtaichi/Walker-v0` with a `max_episode_steps` time limit,
-    per-cell actions held for `action_repeat` env steps, `control_penalty` per control step,
-    and observations padded to the grid's full width.
+def paper_env(body, task: str = "Walker-v0", max_episode_steps: int | None = None,
+              action_repeat: int | None = None, control_penalty: float | None = None,
+              **kwargs) -> gymnasium.Env:
+    """The paper's problem on `task` (default Walker-v0): its `voxtaichi/<task>` env with a
+    `max_episode_steps` time limit (default: the task's horizon), per-cell actions held for
+    `action_repeat` env steps, `control_penalty` per control step (defaults: the task's, 5 and
+    0.05), and observations padded to the grid's full width.
 
     Args:
         body: int [R, C] material grid or CLI text.
         **kwargs: passed to `gymnasium.make` (render_mode, precision, arch, ...).
     """
-    import voxtaichi.gym  # noqa: F401  (registers the env id)
+    import voxtaichi.gym
 
-    env = gymnasium.make(voxtaichi.gym.ENV_ID, body=body, max_episode_steps=max_episode_steps,
-                         **kwargs)
+    task = get_task(task)
+    env = gymnasium.make(voxtaichi.gym.env_id(task.name), body=body,
+                         max_episode_steps=max_episode_steps or task.horizon, **kwargs)
     env = CellActions(env)
-    env = ActionRepeat(env, action_repeat)
-    env = ControlPenalty(env, control_penalty)
+    env = ActionRepeat(env, action_repeat or task.action_repeat)
+    env = ControlPenalty(env, task.control_penalty if control_penalty is None else control_penalty)
     return PaddedObservation(env)

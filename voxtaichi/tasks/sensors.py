@@ -136,7 +136,7 @@ def hull_area(positions, n_points: np.ndarray) -> np.ndarray:
     pts = reported(_numpy(positions))
     n_points = np.asarray(n_points)
     rows = np.arange(len(pts))
-    x, y = pts[..., 0], pts[..., 1]
+    x = pts[..., 0]
     real = np.arange(pts.shape[1])[None, :] < n_points[:, None]
     leftmost = np.argmax(real & (x == np.where(real, x, np.inf).min(axis=1, keepdims=True)), axis=1)
     first = pts[rows, leftmost]
