@@ -20,11 +20,12 @@ import taichi as ti  # noqa: E402
 
 from voxtaichi import runtime  # noqa: E402
 from voxtaichi.bodies import compile_bodies  # noqa: E402
-from voxtaichi.morphology import bodies_from_ids, enumerate_viable  # noqa: E402
+from voxtaichi.morphology import MAX_BODY_SIDE, parse_grid  # noqa: E402
 from voxtaichi.physics import simulator as sim_module  # noqa: E402
 from voxtaichi.physics import substep as phases  # noqa: E402
 from voxtaichi.physics.cache import thread_cache  # noqa: E402
 from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW  # noqa: E402
+from voxtaichi.throughput import benchmark_bodies  # noqa: E402
 
 PHASES = ("reload", "substep", "collide", "rest lengths + RK4", "clamp_lengths")
 
@@ -35,7 +36,9 @@ def phase_kernel(name: str, sim):
     @ti.kernel
     def bench(reps: ti.i32, counts: sim_module.nd, spring_i: sim_module.nd,
               spring_f: sim_module.nd, voxel_i: sim_module.nd, rigid: sim_module.nd,
-              state: sim_module.nd, spring_state: sim_module.nd):
+              state: sim_module.nd, spring_state: sim_module.nd, t_corners: sim_module.nd,
+              t_surface: sim_module.nd, t_columns: sim_module.nd, t_bounds: sim_module.nd):
+        terrain = ti.static(phases.TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
         for r in range(counts.shape[0]):
             body = sim.layout.body_type()
             st = sim.layout.state_type()
@@ -44,9 +47,9 @@ def phase_kernel(name: str, sim):
             for _ in range(reps):
                 sim_module._load_state(r, body, st, state, spring_state)
                 if ti.static(name == "substep"):
-                    phases.substep(body, st, tmp)
+                    phases.substep(body, st, tmp, terrain)
                 elif ti.static(name == "collide"):
-                    phases.collide(body, st, tmp, None)
+                    phases.collide(body, st, tmp, None, terrain)
                 elif ti.static(name == "rest lengths + RK4"):
                     phases.relax_rest_lengths(body, st, tmp)
                     phases.integrate(body, st, tmp)
@@ -62,15 +65,17 @@ def main():
     parser.add_argument("--reps", type=int, default=300)
     parser.add_argument("--precision", default="f64")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--grid", default="3x3", help="body grid (beyond 3x3: sampled as EvoGym does)")
     args = parser.parse_args()
     runtime.ensure("cpu", args.precision)
     rng = np.random.default_rng(0)
-    batch = compile_bodies(bodies_from_ids(rng.choice(enumerate_viable((3, 3)), args.robots),
-                                           (3, 3)))
+    grid = parse_grid(args.grid, MAX_BODY_SIDE)
+    batch = compile_bodies(benchmark_bodies(grid, args.robots, rng))
     sim = thread_cache().simulator(batch, args.precision)
+    n_cells = grid[0] * grid[1]
     snapshots = []
     for k in range(100):
-        sim.set_actions(rng.uniform(ACTION_LOW, ACTION_HIGH, (args.robots, 9)))
+        sim.set_actions(rng.uniform(ACTION_LOW, ACTION_HIGH, (args.robots, n_cells)))
         sim.step(5)
         if k % 20 == 10:
             snapshots.append(sim.get_state())
@@ -79,7 +84,7 @@ def main():
     threads = ti.lang.impl.current_cfg().cpu_max_num_threads
     cost = {name: float("inf") for name in kernels}
     arrays = (sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i, sim.rigid, sim.state,
-              sim.spring_state)
+              sim.spring_state, *sim.terrain_arrays)
     for bench in kernels.values():
         bench(1, *arrays)
         ti.sync()
@@ -93,8 +98,10 @@ def main():
                 ti.sync()
                 total += time.process_time() - start
             cost[name] = min(cost[name], total / (len(snapshots) * args.robots * args.reps) * 1e6)
+    points = batch.n_points.mean()
     for name in PHASES[1:]:
-        print(f"{name:>18}: {cost[name] - cost['reload']:6.3f} us per robot-substep (CPU time)")
+        print(f"{name:>18}: {cost[name] - cost['reload']:6.3f} us per robot-substep, "
+              f"{(cost[name] - cost['reload']) / points * 1e3:6.1f} ns per point (CPU time)")
     print(f"{'state reload':>18}: {cost['reload']:6.3f} us (subtracted above); {threads} thread(s), "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
