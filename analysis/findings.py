@@ -46,7 +46,7 @@ def _distribution(n: dict) -> str:
     share = n["n_nonfunctional"] / n["n_bodies"]
     functional = (f"functional mean {f['mean']:.2f}, median {f['median']:.2f}" if f["count"]
                   else "no functional body")
-    return f"{share:.0%} below -4.4; {functional}; best {n['max']:.2f}"
+    return f"{share:.0%} below {n.get('nonfunctional_below', -4.4)}; {functional}; best {n['max']:.2f}"
 
 
 def _ruggedness(n: dict) -> str:

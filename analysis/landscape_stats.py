@@ -11,10 +11,11 @@ from analysis import figures, graph as mgraph
 from analysis.landscape import Landscape
 from analysis.result import Result
 from analysis.stats import (MIN_FUNCTIONAL_BODIES, MIN_GROUP_BODIES, MIN_SPEARMAN_BODIES, WALKS_FROM, spearman_to_last,
-                            top_fraction_rows)
+                            top_fraction_rows, walks_from)
 
 TOP_FRACTIONS = (1.0, 0.5, 0.05, 0.01)
-NONFUNCTIONAL_BELOW = WALKS_FROM  # the paper: fitness below -4.4 is a body that does not locomote
+NONFUNCTIONAL_BELOW = WALKS_FROM  # the paper's, on Walker-v0: below -4.4 a body does not locomote
+#                                 (other tasks: `analysis.stats.walks_from`)
 NEAR_OPTIMAL = 0.7          # min + 0.7 (max - min): the paper's near-optimality threshold
 NEAR_OPTIMAL_LOCAL_MAX = 0.85  # "top 15%" of the fitness range, for local maxima
 
@@ -144,8 +145,10 @@ def share_groups(n_active, n_passive) -> tuple[list[str], np.ndarray]:
     return [f"{n}/{d}" for n, d in pairs[order]], rank[group.reshape(-1)]
 
 
-def distribution_numbers(fitness, n_active, n_passive, bins: int = 60) -> dict:
+def distribution_numbers(fitness, n_active, n_passive, bins: int = 60,
+                         nonfunctional_below: float = NONFUNCTIONAL_BELOW) -> dict:
     """Histogram of the fitness; its statistics by actuator count and by actuator share.
+    Bodies below `nonfunctional_below` (the task's `walks_from`) hardly move.
 
     Returns:
         {"n_bodies", "min", "max", "mean", "median", "nonfunctional_below", "n_nonfunctional",
@@ -161,24 +164,25 @@ def distribution_numbers(fitness, n_active, n_passive, bins: int = 60) -> dict:
     labels, group = share_groups(n_active, n_passive)
     out = {"n_bodies": int(len(f)), "min": float(finite.min()), "max": float(finite.max()),
            "mean": float(finite.mean()), "median": float(np.median(finite)),
-           "nonfunctional_below": NONFUNCTIONAL_BELOW,
-           "n_nonfunctional": int((finite < NONFUNCTIONAL_BELOW).sum()),
-           "functional": _group_stats(finite[finite >= NONFUNCTIONAL_BELOW]),
+           "nonfunctional_below": nonfunctional_below,
+           "n_nonfunctional": int((finite < nonfunctional_below).sum()),
+           "functional": _group_stats(finite[finite >= nonfunctional_below]),
            "histogram": {"edges": edges, "counts": counts},
            "by_n_active": {int(a): _group_stats(f[n_active == a]) for a in np.unique(n_active)},
            "by_active_share": {label: _group_stats(f[group == k]) for k, label in enumerate(labels)}}
-    out["actuators_decide"] = actuators_decide(f, n_active, group, labels)
+    out["actuators_decide"] = actuators_decide(f, n_active, group, labels, nonfunctional_below)
     return out
 
 
 IQR_RULE = "the interquartile ranges of all groups of at least MIN_GROUP_BODIES functional bodies overlap"
 
 
-def actuators_decide(fitness, n_active, share_group, share_labels) -> dict:
+def actuators_decide(fitness, n_active, share_group, share_labels,
+                     nonfunctional_below: float = NONFUNCTIONAL_BELOW) -> dict:
     """Does the number, or the share, of actuators decide a functional body's fitness?
 
     The paper's "neither decides (wide groups)" is read as: among the bodies at or above
-    ``NONFUNCTIONAL_BELOW``, the middle halves of the groups overlap (``IQR_RULE``), so knowing
+    `nonfunctional_below`, the middle halves of the groups overlap (``IQR_RULE``), so knowing
     the group does not place a body above or below another group's typical body. It is only
     judged with at least ``MIN_FUNCTIONAL_BODIES`` functional bodies and two groups of at least
     ``MIN_GROUP_BODIES``; otherwise the reason is given.
@@ -189,7 +193,7 @@ def actuators_decide(fitness, n_active, share_group, share_labels) -> dict:
          None, "reason": None or why}}.
     """
     f = np.asarray(fitness, np.float64)
-    ok = np.isfinite(f) & (f >= NONFUNCTIONAL_BELOW)
+    ok = np.isfinite(f) & (f >= nonfunctional_below)
     n_active, share_group = np.asarray(n_active)[ok], np.asarray(share_group)[ok]
     by_count = {str(int(a)): f[ok][n_active == a] for a in np.unique(n_active)}
     by_share = {label: f[ok][share_group == k] for k, label in enumerate(share_labels)}
@@ -240,8 +244,9 @@ def plot_distribution(numbers: dict, path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     edges, counts = np.asarray(numbers["histogram"]["edges"]), np.asarray(numbers["histogram"]["counts"])
     ax.bar(edges[:-1], counts, width=np.diff(edges), align="edge", color="#56B4E9", edgecolor="#2a475e", lw=0.4)
-    ax.axvline(NONFUNCTIONAL_BELOW, color="k", ls="--", lw=1,
-               label=f"{NONFUNCTIONAL_BELOW}: below, bodies hardly move ({numbers['n_nonfunctional']:,})")
+    below = numbers["nonfunctional_below"]
+    ax.axvline(below, color="k", ls="--", lw=1,
+               label=f"{below}: below, bodies hardly move ({numbers['n_nonfunctional']:,})")
     func = numbers["functional"]
     if func.get("count"):
         ax.axvline(func["mean"], color="#D55E00", lw=1.2, label=f"mean above it {func['mean']:.2f}")
@@ -287,7 +292,7 @@ def plot_by_actuators(fitness, n_active, n_passive, numbers: dict, path) -> Path
 
 def distribution(landscape: Landscape, out_dir) -> Result:
     f, a, p = landscape.initial, landscape.n_active, landscape.n_passive
-    numbers = distribution_numbers(f, a, p)
+    numbers = distribution_numbers(f, a, p, nonfunctional_below=walks_from(landscape.task))
     out_dir = Path(out_dir)
     paths = [plot_distribution(numbers, out_dir / "distribution.png"),
              plot_by_actuators(f, a, p, numbers, out_dir / "distribution-by-actuators.png")]
@@ -295,7 +300,7 @@ def distribution(landscape: Landscape, out_dir) -> Result:
     rest = {0: "none moves more", 1: f"the one that does has {func.get('mean', 0):.2f}"}.get(
         func["count"], f"the rest have mean {func.get('mean', 0):.2f} and median {func.get('median', 0):.2f}")
     summary = (f"Fitness of every body as swept: {numbers['n_nonfunctional']:,} of {numbers['n_bodies']:,} "
-               f"hardly move (below {NONFUNCTIONAL_BELOW}); {rest}; the best is {numbers['max']:.2f}. "
+               f"hardly move (below {numbers['nonfunctional_below']}); {rest}; the best is {numbers['max']:.2f}. "
                + actuators_text(numbers["actuators_decide"]))
     return Result("distribution", numbers, paths, summary)
 

@@ -86,7 +86,7 @@ def run_one(name: str, inputs: Inputs, out_dir) -> Result:
                          f"{inputs.landscape.grid} space is swept over a sample "
                          f"({len(inputs.landscape.ids):,} bodies): it does not allow this analysis")
     result = spec.run(inputs, out_dir)
-    unsupported = t_support(inputs.T) if spec.reads_t else None
+    unsupported = t_support(inputs.T, inputs.landscape.task) if spec.reads_t else None
     if unsupported is not None:             # the one criterion, said by every analysis of T
         result = dataclasses.replace(result, numbers={**result.numbers, "t_support": unsupported},
                                      summary=f"{unsupported['statement']}: {result.summary}")

@@ -24,7 +24,8 @@ import pandas as pd
 
 from analysis import figures
 from analysis.landscape import COOPTIMIZERS, Landscape, top_positions
-from analysis.landscape_stats import NEAR_OPTIMAL, NONFUNCTIONAL_BELOW, threshold
+from analysis.landscape_stats import NEAR_OPTIMAL, threshold
+from analysis.stats import walks_from
 from analysis.result import Result
 
 RELATIVE_PERTURBATION = 1e-12
@@ -130,7 +131,7 @@ def robustness_numbers(landscape: Landscape, T: np.ndarray, run_dirs, n: int = N
     body_ids = np.r_[champions["body_id"].to_numpy(np.int64), [t["body_id"] for t in top]].astype(np.int64)
     values = perturbed_fitness(body_ids, landscape.grid, weights, n, scale,
                                task=landscape.task["name"])
-    thr = threshold(T, NEAR_OPTIMAL)
+    thr, walking = threshold(T, NEAR_OPTIMAL), walks_from(landscape.task)
     individuals = [{"group": str(row["algorithm"]), "source": int(row["source"]), "run": int(row["run"]),
                     "body_id": int(row["body_id"]), "stored": float(row["fitness"]), **_spread(v)}
                    for (_, row), v in zip(champions.iterrows(), values)]
@@ -145,14 +146,14 @@ def robustness_numbers(landscape: Landscape, T: np.ndarray, run_dirs, n: int = N
                          "robust_median": float(np.median(robust)),
                          "mean_upward_bias": float(np.mean(stored - robust)),
                          "max_upward_bias": float(np.max(stored - robust)),
-                         "n_walking_stored": int((stored > NONFUNCTIONAL_BELOW).sum()),
-                         "n_walking_robust": int((robust > NONFUNCTIONAL_BELOW).sum()),
+                         "n_walking_stored": int((stored > walking).sum()),
+                         "n_walking_robust": int((robust > walking).sum()),
                          "n_near_optimal_stored": int((stored >= thr).sum()),
                          "n_near_optimal_robust": int((robust >= thr).sum())}
     bodies = mark_ties([{k: v for k, v in t.items() if k != "weights"} | _spread(v)
                         for t, v in zip(top, values[len(champions):])])
     unmeasured = [t["rank"] for t in _top_controllers(landscape, T, champions) if t["weights"] is None]
-    return {"perturbation": {"relative": scale, "n": n, "seed": 0}, "walking_above": NONFUNCTIONAL_BELOW,
+    return {"perturbation": {"relative": scale, "n": n, "seed": 0}, "walking_above": walking,
             "near_optimal_threshold": thr, "groups": groups, "top_bodies": bodies,
             "top_ranks_without_controller": unmeasured,
             "coop_vs_control": _coop_vs_control(individuals), "individuals": individuals}

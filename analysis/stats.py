@@ -22,6 +22,9 @@ MIN_GROUP_BODIES = 10      # a group's quartiles rest on at least 2 or 3 bodies 
 MIN_FUNCTIONAL_BODIES = 2 * MIN_GROUP_BODIES  # "actuators do not decide fitness" compares at
 #                            least two groups of functional bodies
 WALKS_FROM = -4.4          # the paper: fitness below -4.4 is a body that does not locomote
+#                            (Walker-v0's idle fitness, -0.05 on each of 100 control steps, plus
+#                            0.6 of reward; `walks_from` gives it for any task)
+MOVES_BY = 0.6             # the reward above the idle fitness that counts as doing something
 MIN_WALKING_BODIES = MIN_FUNCTIONAL_BODIES  # T ranks bodies only where enough of them walk: the
 #                            rest stand at about -5, their order a matter of round-off, so a
 #                            finding that reads T (selection against it, its champions, its
@@ -309,18 +312,33 @@ def predictive_exceed_probability(values, threshold: float) -> dict:
     return out
 
 
-def t_support(T) -> dict | None:
+def walks_from(task=None) -> float:
+    """The fitness from which a body does something on `task` (a name or a task's record entry
+    {"name", ...}; default Walker-v0): the fitness of standing still over the whole horizon
+    (the control penalty on every control step) plus ``MOVES_BY``. On Walker-v0 this is the
+    paper's -4.4; on a task of 1,000 env steps it is -9.4."""
+    from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
+
+    name = task["name"] if isinstance(task, dict) else task
+    spec = get_task(name or DEFAULT_TASK)
+    idle = -spec.control_penalty * -(-spec.horizon // spec.action_repeat)
+    return round(idle + MOVES_BY, 9)
+
+
+def t_support(T, task=None) -> dict | None:
     """None where T can support a finding; otherwise why not, as every analysis that reads T
     reports it (in its JSON as ``t_support``, and first in its sentence).
 
-    T supports a finding when at least ``MIN_WALKING_BODIES`` bodies walk (T >= ``WALKS_FROM``).
+    T supports a finding when at least ``MIN_WALKING_BODIES`` bodies walk (T >= ``walks_from``
+    of the landscape's task, -4.4 on Walker-v0).
     """
     values = np.asarray(T, np.float64)
-    n_walking = int((values >= WALKS_FROM).sum())
+    threshold = walks_from(task)
+    n_walking = int((values >= threshold).sum())
     if n_walking >= MIN_WALKING_BODIES:
         return None
     return {"supported": False, "n_bodies": int(len(values)), "n_walking": n_walking,
-            "walks_from": WALKS_FROM, "min_walking_bodies": MIN_WALKING_BODIES,
+            "walks_from": threshold, "min_walking_bodies": MIN_WALKING_BODIES,
             "statement": f"T cannot support this finding: only {n_walking} of {len(values):,} bodies "
-                         f"walk (T >= {WALKS_FROM}; at least {MIN_WALKING_BODIES} are needed to rank "
+                         f"walk (T >= {threshold}; at least {MIN_WALKING_BODIES} are needed to rank "
                          "them), so its numbers rank round-off, not bodies"}

@@ -154,3 +154,21 @@ def test_graph_analyses_refuse_a_partial_landscape(land, tmp_path):
     part = ls.Landscape(land.ids[:50], "2x2", land.initial[:50], land.n_active[:50], land.n_passive[:50])
     with pytest.raises(ValueError, match="every viable 2x2 body; the landscape has 50 of 112"):
         lst.ruggedness(part, tmp_path)
+
+
+def test_a_task_of_another_horizon_moves_the_functional_threshold():
+    """Standing still costs 0.05 per control step: -5 over Walker-v0's 100, -10 over a
+    1,000-step task's 200, so what counts as moving follows the task."""
+    from analysis.stats import t_support, walks_from
+
+    assert walks_from("Walker-v0") == -4.4 and walks_from(None) == -4.4
+    assert walks_from({"name": "ObstacleTraverser-v1", "version": 1}) == pytest.approx(-9.4)
+    fitness = [-10.0, -9.0, -5.0, -4.0]
+    walker = lst.distribution_numbers(fitness, [3, 3, 3, 3], [0, 0, 0, 0])
+    longer = lst.distribution_numbers(fitness, [3, 3, 3, 3], [0, 0, 0, 0],
+                                      nonfunctional_below=walks_from("ObstacleTraverser-v1"))
+    assert (walker["n_nonfunctional"], longer["n_nonfunctional"]) == (3, 1)
+    assert longer["nonfunctional_below"] == pytest.approx(-9.4)
+    moving = np.full(30, -9.0)                     # every body moves on the longer task only
+    assert t_support(moving, "ObstacleTraverser-v1") is None
+    assert t_support(moving)["n_walking"] == 0
