@@ -37,6 +37,9 @@ class CompiledBody:
         voxel_rigid: bool [V].
         actuator_voxels: int32 [A] voxel indices of actuators (row-major = action order).
         spring_actuators: int32 [S, 2] actuator indices driving each spring (-1 for none).
+        voxel_objects: int32 [V] the object each voxel belongs to: 0 the robot, k >= 1 the
+            scene's k-th passive body (`voxtaichi.scene`); None: the robot alone.
+        robot_points: the robot's points, the first ones (None: all of them).
     """
 
     body: np.ndarray
@@ -51,10 +54,21 @@ class CompiledBody:
     voxel_rigid: np.ndarray
     actuator_voxels: np.ndarray
     spring_actuators: np.ndarray
+    voxel_objects: np.ndarray | None = None
+    robot_points: int | None = None
 
     @property
     def n_points(self) -> int:
         return len(self.positions)
+
+    @property
+    def n_robot_points(self) -> int:
+        return self.n_points if self.robot_points is None else self.robot_points
+
+    @property
+    def objects(self) -> np.ndarray:
+        """int32 [V]: each voxel's object (0: the robot)."""
+        return np.zeros(self.n_voxels, np.int32) if self.voxel_objects is None else self.voxel_objects
 
     @property
     def n_springs(self) -> int:
@@ -107,7 +121,12 @@ def compile_body(body, min_actuators: int | None = None, start: tuple[int, int] 
     Raises:
         InvalidBodyError: the body breaks a viability rule.
     """
-    grid = validate_body(body, min_actuators=min_actuators)
+    return compile_grid(validate_body(body, min_actuators=min_actuators), start)
+
+
+def compile_grid(grid: np.ndarray, start: tuple[int, int]) -> CompiledBody:
+    """`compile_body` of a material grid taken as it is (a passive body of a scene, which
+    the robot's viability rules do not concern)."""
     topology = _share_corners_and_sides(grid)
     _add_materials(topology)
     _orient_surface(topology)
@@ -258,6 +277,8 @@ class Bodies:
     surface_voxels: np.ndarray     # int32 [N, V] voxel indices of surface voxels
     rigid_sides: np.ndarray        # int32 [N, 4V]
     actuator_cells: np.ndarray     # int32 [N, R*C] flat cell index of each actuator (-1 pad)
+    voxel_objects: np.ndarray      # int32 [N, V] object of each voxel (0: the robot)
+    robot_points: np.ndarray       # int32 [N] the robot's points (the first ones)
 
     @property
     def size(self) -> int:
@@ -351,7 +372,8 @@ def _pad(arrays, fill, dtype):
 
 def compile_bodies(bodies, min_actuators: int | None = None, start: tuple[int, int] = ROBOT_START) -> Bodies:
     """Compile a sequence of bodies (or an int array [N, R, C]) into one padded batch, each
-    with its bottom-left voxel at world cell `start` (a task's `start_cell`).
+    with its bottom-left voxel at world cell `start` (a task's `start_cell`). Entries already
+    compiled (a `CompiledBody`, e.g. a scene of `voxtaichi.scene`) are taken as they are.
 
     Raises:
         InvalidBodyError: naming the index of the first invalid body.
@@ -361,7 +383,8 @@ def compile_bodies(bodies, min_actuators: int | None = None, start: tuple[int, i
     compiled = []
     for i, body in enumerate(bodies):
         try:
-            compiled.append(compile_body(body, min_actuators=min_actuators, start=start))
+            compiled.append(body if isinstance(body, CompiledBody)
+                            else compile_body(body, min_actuators=min_actuators, start=start))
         except InvalidBodyError as err:
             raise InvalidBodyError(f"body {i}: {err}") from None
     if not compiled:
@@ -391,4 +414,6 @@ def compile_bodies(bodies, min_actuators: int | None = None, start: tuple[int, i
         surface_voxels=_pad([cb.surface_voxels for cb in compiled], 0, np.int32),
         rigid_sides=_pad([cb.rigid_sides.reshape(-1) for cb in compiled], 0, np.int32),
         actuator_cells=np.stack(act_cells),
+        voxel_objects=_pad([cb.objects for cb in compiled], 0, np.int32),
+        robot_points=np.array([cb.n_robot_points for cb in compiled], dtype=np.int32),
     )

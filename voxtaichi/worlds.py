@@ -19,6 +19,9 @@ import json
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
+from voxtaichi.scene import PassiveBody, SceneError
 from voxtaichi.terrain import FixedObject, Terrain
 
 FIXED = 5  # EvoGym's voxel type of fixed (immovable) voxels
@@ -31,28 +34,64 @@ class WorldFileError(ValueError):
 
 
 def read_evogym_world(source) -> tuple[int, int, dict[str, FixedObject]]:
-    """An EvoGym world file (a path, or its parsed JSON) as (width, height, {name: FixedObject}).
+    """An EvoGym world file (a path, or its parsed JSON) of fixed voxels only, as (width,
+    height, {name: FixedObject}).
 
     Raises:
         WorldFileError: on a malformed file, an object with voxels that are not fixed (boxes,
-            soft terrain: worlds with other bodies), cells outside the grid, or 4-adjacent
-            voxels of one object that are not connected (the terrain model connects them).
+            soft terrain: worlds with other bodies, `read_evogym_scene`), cells outside the
+            grid, or 4-adjacent voxels of one object that are not connected (the terrain model
+            connects them).
     """
-    where = str(source) if not isinstance(source, dict) else "world"
+    width, height, fixed, passive = read_evogym_scene(source)
+    if passive:
+        name, body = next(iter(passive.items()))
+        kinds = sorted({EVOGYM_TYPE_NAMES[int(t)] for t in np.unique(body.cells) if t})
+        raise WorldFileError(f"{_where(source)}: object {name!r} has {', '.join(kinds)} voxels; "
+                             "only worlds of fixed voxels are terrain (worlds with other bodies are not)")
+    return width, height, fixed
+
+
+def read_evogym_scene(source) -> tuple[int, int, dict[str, FixedObject], dict[str, PassiveBody]]:
+    """An EvoGym world file (a path, or its parsed JSON) as (width, height, its objects of
+    fixed voxels, its passive bodies of rigid and soft voxels), each in the file's order.
+
+    Raises:
+        WorldFileError: on a malformed file, an object mixing fixed and movable voxels (EvoGym's
+            soft terrain, not simulated here), cells outside the grid, or 4-adjacent voxels of
+            one object that are not connected (both models connect them).
+    """
+    where = _where(source)
     try:
         data = source if isinstance(source, dict) else json.loads(Path(source).read_text())
         width, height, objects = int(data["grid_width"]), int(data["grid_height"]), data["objects"]
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise WorldFileError(f"{where}: not an EvoGym world file ({type(err).__name__}: {err})") from None
-    out = {}
+    fixed, passive = {}, {}
     for name, obj in objects.items():
-        out[name] = _fixed_object(where, name, obj, width, height)
-    if not out:
+        x0, y0, grid = _object_grid(where, name, obj, width, height)
+        kinds = set(np.unique(grid).tolist()) - {0}
+        if kinds == {FIXED}:
+            fixed[name] = FixedObject(x0, y0, tuple(tuple(int(v == FIXED) for v in row) for row in grid))
+        elif FIXED in kinds:
+            raise WorldFileError(f"{where}: object {name!r} mixes fixed and movable voxels (soft "
+                                 "terrain), which is not simulated")
+        else:
+            try:
+                passive[name] = PassiveBody(name, grid, x0, y0)
+            except SceneError as err:
+                raise WorldFileError(f"{where}: {err}") from None
+    if not fixed and not passive:
         raise WorldFileError(f"{where}: the world has no objects")
-    return width, height, out
+    return width, height, fixed, passive
 
 
-def _fixed_object(where: str, name: str, obj: dict, width: int, height: int) -> FixedObject:
+def _where(source) -> str:
+    return str(source) if not isinstance(source, dict) else "world"
+
+
+def _object_grid(where: str, name: str, obj: dict, width: int, height: int):
+    """(x0, y0, int grid of EvoGym voxel types, top row first) of one object."""
     try:
         indices = [int(i) for i in obj["indices"]]
         types = [int(t) for t in obj["types"]]
@@ -62,13 +101,12 @@ def _fixed_object(where: str, name: str, obj: dict, width: int, height: int) -> 
     if not indices or len(indices) != len(types) or set(neighbors) != set(indices):
         raise WorldFileError(f"{where}: object {name!r} has {len(indices)} indices, {len(types)} "
                              f"types and {len(neighbors)} neighbour lists")
-    other = sorted({EVOGYM_TYPE_NAMES.get(t, str(t)) for t in types if t != FIXED})
-    if other:
-        raise WorldFileError(f"{where}: object {name!r} has {', '.join(other)} voxels; only worlds "
-                             "of fixed voxels are terrain (worlds with other bodies are not)")
+    unknown = sorted({t for t in types if t not in EVOGYM_TYPE_NAMES or t == 0})
+    if unknown:
+        raise WorldFileError(f"{where}: object {name!r} has voxels of unknown type {unknown}")
     if min(indices) < 0 or max(indices) >= width * height:
         raise WorldFileError(f"{where}: object {name!r} has cells outside the {width} x {height} grid")
-    cells = {(i % width, i // width) for i in indices}
+    cells = {(i % width, i // width): t for i, t in zip(indices, types)}
     for i in indices:
         x, y = i % width, i // width
         for dx, dy in ((1, 0), (0, 1)):
@@ -78,8 +116,9 @@ def _fixed_object(where: str, name: str, obj: dict, width: int, height: int) -> 
                                      f"({x + dx}, {y + dy}) touch but are not connected")
     x0, y0 = min(x for x, _ in cells), min(y for _, y in cells)
     x1, y1 = max(x for x, _ in cells), max(y for _, y in cells)
-    rows = tuple(tuple(int((x, y) in cells) for x in range(x0, x1 + 1)) for y in range(y1, y0 - 1, -1))
-    return FixedObject(x0, y0, rows)
+    grid = np.array([[cells.get((x, y), 0) for x in range(x0, x1 + 1)] for y in range(y1, y0 - 1, -1)],
+                    dtype=np.int8)
+    return x0, y0, grid
 
 
 @functools.cache

@@ -23,7 +23,8 @@ class LocalLayout:
             k=vec(n_springs, real), act=mat(n_springs, 2, ti.i32),
             corner=mat(n_voxels, 4, ti.i32), side=mat(n_voxels, 4, ti.i32),
             surf=mat(n_voxels, 4, ti.i32), cell=mat(n_voxels, 2, ti.i32),
-            surface_voxel=vec(n_voxels, ti.i32), rigid=vec(4 * n_voxels, ti.i32))
+            surface_voxel=vec(n_voxels, ti.i32), obj=vec(n_voxels, ti.i32),
+            rigid=vec(4 * n_voxels, ti.i32))
         self.state_type = ti.types.struct(
             x=mat(n_points, 2, real), v=mat(n_points, 2, real), x_prev=mat(n_points, 2, real),
             v_true=mat(n_points, 2, real), rest=vec(n_springs, real), goal=vec(n_springs, real))

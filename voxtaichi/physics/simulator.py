@@ -24,10 +24,12 @@ from voxtaichi.terrain import FLAT, Terrain
 RUNNING, UNSTABLE, STOPPED = 0, 1, 2
 
 # A robot's voxels packed as int rows (`voxel_i[b, v]`): corner points (TL, TR, BR, BL), side
-# springs (top, right, bottom, left), surface flags of those sides, grid cell (row, col), and
-# at VOXEL_SURFACE_LIST the voxel index of the v-th surface voxel.
+# springs (top, right, bottom, left), surface flags of those sides, grid cell (row, col), at
+# VOXEL_SURFACE_LIST the voxel index of the v-th surface voxel, and at VOXEL_OBJECT the voxel's
+# object in its scene (0: the robot; `voxtaichi.scene`).
 VOXEL_CORNERS, VOXEL_SIDES, VOXEL_SURFACE, VOXEL_CELL, VOXEL_SURFACE_LIST = 0, 4, 8, 12, 14
-VOXEL_INTS = 15
+VOXEL_OBJECT = 15
+VOXEL_INTS = 16
 
 
 class Simulator:
@@ -136,7 +138,7 @@ class Simulator:
         surface_list[:, :bodies.surface_voxels.shape[1]] = bodies.surface_voxels
         voxels = np.concatenate([bodies.voxel_corners, bodies.voxel_sides,
                                  bodies.voxel_surface.astype(np.int32), bodies.voxel_cells,
-                                 surface_list[..., None]], axis=2)
+                                 surface_list[..., None], bodies.voxel_objects[..., None]], axis=2)
         self.voxel_i.from_numpy(fit(voxels, n_vox))
         self.rigid.from_numpy(fit(bodies.rigid_sides, 4 * n_vox))
         self.initial.from_numpy(fit(bodies.positions, n_pts).astype(self.np_real))
@@ -308,6 +310,7 @@ def _load_body(b, body: ti.template(), counts: ti.template(), spring_i: ti.templ
         body.cell[v, 0] = voxel_i[b, v, VOXEL_CELL]
         body.cell[v, 1] = voxel_i[b, v, VOXEL_CELL + 1]
         body.surface_voxel[v] = voxel_i[b, v, VOXEL_SURFACE_LIST]
+        body.obj[v] = voxel_i[b, v, VOXEL_OBJECT]
     for i in range(body.n_rigid):
         body.rigid[i] = rigid[b, i]
 

@@ -292,9 +292,10 @@ def recording(rec) -> bool:
 def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
             terrain: ti.template()) -> bool:
     """This substep's contact forces into tmp.contact. Every overlapping pair of surface-voxel
-    boxes is processed: robot-robot pairs in both orders (self contacts count twice, as in
-    EvoGym), robot-terrain pairs once. Returns EvoGym's crowding test: more overlapping
-    non-neighbouring surface-voxel pairs than surface voxels.
+    boxes is processed: pairs of one object (the robot, or a passive body of the scene) in both
+    orders (self contacts count twice, as in EvoGym), pairs of two objects and pairs with the
+    terrain once. Returns EvoGym's crowding test: more overlapping non-neighbouring pairs of the
+    robot's surface voxels than surface voxels.
 
     With a record struct `rec` (`n`, `ids`: see `record_contact`) instead of None, the contacts
     are also listed in the order their forces are applied, for the differentiable driver."""
@@ -311,8 +312,11 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
     n_surf = body.n_surface
     for p in range(ti.static(st.x.n)):
         set_row(tmp.contact, p, ti.Vector([0.0, 0.0]))
+    n_robot_surf = 0                       # the robot's surface voxels come first
     for i in range(n_surf):
         v = body.surface_voxel[i]
+        if body.obj[v] == 0:
+            n_robot_surf += 1
         box = voxel_box(corner(body, st, v, 0), corner(body, st, v, 1), corner(body, st, v, 2),
                         corner(body, st, v, 3))
         for d in ti.static(range(4)):
@@ -338,9 +342,12 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                 vj = body.surface_voxel[t]
                 box_j = ti.Vector([tmp.box[t, 0], tmp.box[t, 1], tmp.box[t, 2], tmp.box[t, 3]])
             if boxes_overlap(box_i, box_j):
-                if not on_terrain and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
-                                      or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
-                    crowding += 2                 # ordered pairs: (i, j) and (j, i)
+                # one object's pair (EvoGym visits both orders: self contacts count twice), or
+                # a pair of two objects of the scene, or of a voxel and the terrain (once)
+                own = not on_terrain and body.obj[vi] == body.obj[vj]
+                if own and body.obj[vi] == 0 and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
+                                                  or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
+                    crowding += 2                 # the robot's ordered pairs (i, j) and (j, i)
                 # broad phase: skip the pair when none of its corner tests below can pass
                 visit = True
                 if ti.static(broad_phase and use_point_masks(st)):
@@ -364,8 +371,8 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                         if near_box(x, ref_box) and (on_terrain
                                                      or not is_corner_of(body, p, ref_v)):
                             point_contact(body, st, tmp, rec, terrain, p, x, main_v, k, main_g,
-                                          ref_v, ref_g, 1 if on_terrain else 2)
-    return crowding > n_surf
+                                          ref_v, ref_g, 2 if own else 1)
+    return crowding > n_robot_surf
 
 
 MASK_POINTS = 64        # robots of at most this many points use point bit masks in `collide`
