@@ -114,3 +114,23 @@ def test_bad_scenes_get_one_line():
         "indices": [0, 1], "types": [5, 2], "neighbors": {"0": [1], "1": [0]}}}}
     with pytest.raises(WorldFileError, match="mixes fixed and movable voxels"):
         read_evogym_scene(soft_terrain)
+
+
+def test_the_differentiable_driver_runs_scenes_as_the_forward_driver():
+    """A soft package on a robot, 20 control steps of random actions: the differentiable driver's
+    trajectory is the forward driver's, bit for bit, robot and package."""
+    from voxtaichi.physics.cache import thread_cache
+
+    robot = np.array([[1, 3, 4], [2, 4, 1], [3, 0, 3]])
+    scene = compile_scene(robot, [PassiveBody("package", np.full((2, 3), 2), 1, 5)], start=(1, 1))
+    sim = thread_cache().diff_simulator(compile_bodies([scene]), 5)
+    rng = np.random.default_rng(0)
+    fast = diff = start = sim.initial_state()
+    live = np.ones(1, bool)
+    for _ in range(20):
+        action = rng.uniform(0.6, 1.6, (1, sim.n_actions))
+        a, b = sim.forward_fast(*fast, action, live), sim.forward(*diff, action, live)
+        np.testing.assert_array_equal(a[0], b[0])
+        fast, diff = (a[0][:, -1], a[1], a[2]), (b[0][:, -1], b[1], b[2])
+    package = slice(scene.n_robot_points, scene.n_points)
+    assert np.abs(fast[0][0, package] - start[0][0, package]).max() > 0.05   # it was moved
