@@ -1,5 +1,7 @@
 """Derives ``voxtaichi/data/fixed_worlds.json`` from EvoGym 2.0.0's source: every task whose world
-file holds fixed voxels only (and whose robot is alone in it), its world and its robot's start cell.
+file holds fixed voxels only (and whose robot is alone in it), its world and its robot's start cell;
+and ``scene_worlds.json``: the tasks whose world file also holds passive bodies (rigid and soft
+boxes, packages and beams), with those bodies.
 
 EvoGym's source comes from the package registry (``pip download --no-deps --no-binary :all:
 --ignore-requires-python evogym==2.0.0``; EvoGym is not installed, and nothing of it is
@@ -7,8 +9,8 @@ imported). A task is a ``register(id=..., entry_point='evogym.envs.MODULE:CLASS'
 ``evogym/envs/__init__.py``; its class's constructor loads one world file
 (``EvoWorld.from_json(... 'NAME.json')``) and adds the robot at (x, y)
 (``add_from_array('robot', body, X, Y, ...)``). Tasks whose constructors add other objects
-(Catcher's package and pegs, Traverser's blocks) or whose world holds voxels that are not fixed
-are left out, with a line saying why.
+(Catcher's package and pegs, Traverser's blocks) or whose world mixes fixed and movable voxels in
+one object (soft terrain) are left out, with a line saying why.
 
     python -m benchmarks.derive_worlds [--sdist evogym-2.0.0.tar.gz]
 """
@@ -24,10 +26,11 @@ import tarfile
 import tempfile
 from pathlib import Path
 
-from voxtaichi.worlds import WorldFileError, read_evogym_world, world_entry
+from voxtaichi.worlds import WorldFileError, read_evogym_scene, world_entry
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "voxtaichi" / "data" / "fixed_worlds.json"
+SCENES_OUT = ROOT / "voxtaichi" / "data" / "scene_worlds.json"
 VERSION = "2.0.0"
 
 
@@ -50,10 +53,12 @@ def tasks(envs: Path) -> list[tuple[str, str, str]]:
     return re.findall(r"id\s*=\s*'([^']+)',\s*entry_point\s*=\s*'evogym\.envs\.(\w+):(\w+)'", text)
 
 
-def derive(envs: Path) -> tuple[dict, list[str]]:
-    """The catalogue and the lines saying which tasks were left out and why."""
-    out, skipped = {"source": f"EvoGym {VERSION}: evogym/envs/__init__.py, evogym/envs/*.py, "
-                              "evogym/envs/sim_files/*.json", "tasks": {}, "worlds": {}}, []
+def derive(envs: Path) -> tuple[dict, dict, list[str]]:
+    """The catalogues of fixed worlds and of worlds with passive bodies, and the lines saying
+    which tasks were left out and why."""
+    source = f"EvoGym {VERSION}: evogym/envs/__init__.py, evogym/envs/*.py, evogym/envs/sim_files/*.json"
+    out, scenes, skipped = ({"source": source, "tasks": {}, "worlds": {}},
+                            {"source": source, "tasks": {}, "worlds": {}}, [])
     for task, module, cls in tasks(envs):
         init = _class_source((envs / f"{module}.py").read_text(), cls).split("def step")[0]
         worlds = re.findall(r"from_json\(os\.path\.join\(self\.DATA_PATH, '([^']+)\.json'\)\)", init)
@@ -62,13 +67,14 @@ def derive(envs: Path) -> tuple[dict, list[str]]:
             skipped.append(f"{task}: its world is more than one file or adds objects")
             continue
         try:
-            width, height, objects = read_evogym_world(envs / "sim_files" / f"{worlds[0]}.json")
+            width, height, objects, bodies = read_evogym_scene(envs / "sim_files" / f"{worlds[0]}.json")
         except WorldFileError as err:
             skipped.append(f"{task}: {err}")
             continue
-        out["worlds"][worlds[0]] = world_entry(width, height, objects)
-        out["tasks"][task] = {"world": worlds[0], "start": [int(robot[0][0]), int(robot[0][1])]}
-    return out, skipped
+        catalogue = scenes if bodies else out
+        catalogue["worlds"][worlds[0]] = world_entry(width, height, objects, bodies)
+        catalogue["tasks"][task] = {"world": worlds[0], "start": [int(robot[0][0]), int(robot[0][1])]}
+    return out, scenes, skipped
 
 
 def main(argv=None) -> int:
@@ -79,10 +85,11 @@ def main(argv=None) -> int:
         sdist = args.sdist or _sdist(Path(tmp))
         with tarfile.open(sdist) as archive:
             archive.extractall(tmp, filter="data")
-        catalogue, skipped = derive(Path(tmp) / f"evogym-{VERSION}" / "evogym" / "envs")
+        catalogue, scenes, skipped = derive(Path(tmp) / f"evogym-{VERSION}" / "evogym" / "envs")
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(catalogue, indent=1) + "\n")
-    print(f"wrote {OUT}: {len(catalogue['tasks'])} tasks, {len(catalogue['worlds'])} worlds")
+    for path, data in ((OUT, catalogue), (SCENES_OUT, scenes)):
+        path.write_text(json.dumps(data, indent=1) + "\n")
+        print(f"wrote {path}: {len(data['tasks'])} tasks, {len(data['worlds'])} worlds")
     for line in skipped:
         print(f"left out {line}")
     return 0

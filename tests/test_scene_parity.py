@@ -68,7 +68,7 @@ def test_every_object_follows_evogym_to_1e_9_at_env_step_100(episodes):
         history = sim.step(100, 5)
         ranges, at = {"robot": (0, scene.n_robot_points)}, scene.n_robot_points
         for body in scene_order(passive):
-            n = compile_grid(body.cells, (body.col, body.row)).n_points
+            n = compile_grid(body.grid, (body.col, body.row)).n_points
             ranges[body.name], at = (at, at + n), at + n
         for i, t in enumerate(CHECKED_STEPS):
             for name, (a, b) in ranges.items():
@@ -134,3 +134,52 @@ def test_the_differentiable_driver_runs_scenes_as_the_forward_driver():
         fast, diff = (a[0][:, -1], a[1], a[2]), (b[0][:, -1], b[1], b[2])
     package = slice(scene.n_robot_points, scene.n_points)
     assert np.abs(fast[0][0, package] - start[0][0, package]).max() > 0.05   # it was moved
+
+
+SCENE_TASKS = ("Carrier-v0", "Carrier-v1", "Pusher-v0", "Pusher-v1", "Thrower-v0")
+
+
+def test_package_tasks_observe_and_reward_as_evogym(episodes):
+    """The registered tasks with passive bodies, through their Gymnasium env: each env step's
+    reward within 1e-9 of EvoGym's up to step 100, observations within 1e-8 (velocities
+    amplify round-off), EvoGym's observation width."""
+    from voxtaichi.gym import WalkerEnv
+    from voxtaichi.tasks.suite import get_task, task_names
+
+    assert set(SCENE_TASKS) <= set(task_names())
+    checked = set()
+    for task, g, *_ in episodes:
+        if task not in SCENE_TASKS:
+            continue
+        env = WalkerEnv(g["body"], task=get_task(task))
+        obs, _ = env.reset()
+        assert obs.shape == g["obs"][0].shape
+        observed, worst_reward = [obs], 0.0
+        for t in range(100):
+            obs, reward, terminated, _, _ = env.step(g["actions"][t // 5])
+            worst_reward = max(worst_reward, abs(reward - g["rewards"][t]))
+            if t + 1 in CHECKED_STEPS:
+                observed.append(obs)
+            assert not terminated                  # EvoGym's episodes ran the 100 steps
+        assert worst_reward < 1e-9, (task, worst_reward)
+        assert np.abs(np.stack(observed) - g["obs"]).max() < 1e-8, task
+        checked.add(task)
+    assert checked == set(SCENE_TASKS)
+
+
+def test_a_scene_task_runs_everywhere_by_name():
+    """rollout_open_loop and evaluate_mlp on a task with a package: the package is simulated
+    with each robot (its points follow the robot's), the fitness is the task's."""
+    import voxtaichi
+    from voxtaichi.mlp import mlp_dims
+
+    bodies = np.array([[[3, 3, 3], [3, 0, 3], [3, 0, 3]], [[4, 4, 4], [1, 1, 1], [3, 0, 3]]])
+    actions = np.random.default_rng(0).uniform(0.6, 1.6, (2, 20, 9))
+    out = voxtaichi.rollout_open_loop(bodies, actions, task="Carrier-v0", max_env_steps=100)
+    assert out["positions"].shape[2] == 28 and np.isfinite(out["positions"][:, :, :28]).all()
+    np.testing.assert_allclose(out["fitness"], np.nansum(out["rewards"], axis=1) - 0.05 * 20)
+    weights = np.random.default_rng(1).normal(0, 0.3, (2, mlp_dims((3, 3), task="Carrier-v0").n_params))
+    mlp = voxtaichi.evaluate_mlp(bodies, weights, task="Carrier-v0", max_env_steps=50)
+    assert mlp_dims((3, 3), task="Carrier-v0").obs_dim == 6 + 32 and np.isfinite(mlp["fitness"]).all()
+    with pytest.raises(SceneError, match="body 0: passive body 'package' overlaps the robot"):
+        voxtaichi.rollout_open_loop(np.full((1, 7, 7), 3), np.ones((1, 1, 49)), task="Carrier-v0")

@@ -98,7 +98,7 @@ def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: i
     sim.set_terrain(task.terrain)
     x, v, vt = (torch.from_numpy(a) for a in sim.initial_state())
     vel = v                                       # what EvoGym reports (stored state)
-    episodes = Episodes(task, x, sim.bodies.n_points)
+    episodes = Episodes(task, x, sim.bodies.robot_points)
     for k in range(n_control_steps):
         if not episodes.live.any():
             break

@@ -39,7 +39,7 @@ class CompiledBody:
         spring_actuators: int32 [S, 2] actuator indices driving each spring (-1 for none).
         voxel_objects: int32 [V] the object each voxel belongs to: 0 the robot, k >= 1 the
             scene's k-th passive body (`voxtaichi.scene`); None: the robot alone.
-        robot_points: the robot's points, the first ones (None: all of them).
+        robot_points, robot_springs: the robot's points and springs, the first ones (None: all).
     """
 
     body: np.ndarray
@@ -56,6 +56,7 @@ class CompiledBody:
     spring_actuators: np.ndarray
     voxel_objects: np.ndarray | None = None
     robot_points: int | None = None
+    robot_springs: int | None = None
 
     @property
     def n_points(self) -> int:
@@ -64,6 +65,14 @@ class CompiledBody:
     @property
     def n_robot_points(self) -> int:
         return self.n_points if self.robot_points is None else self.robot_points
+
+    @property
+    def passive_sizes(self) -> tuple[int, int, int]:
+        """(points, springs, voxels) of a scene's passive bodies (zeros for a robot alone)."""
+        if self.voxel_objects is None:
+            return 0, 0, 0
+        return (self.n_points - self.robot_points, self.n_springs - self.robot_springs,
+                int((self.voxel_objects != 0).sum()))
 
     @property
     def objects(self) -> np.ndarray:
@@ -323,8 +332,9 @@ def check_start_clear(bodies: "Bodies", terrain, start: tuple[int, int]) -> None
     if not occupied[start[0]:, start[1]:].any():   # every body lies up and right of its start
         return
     for i, cb in enumerate(bodies.compiled):
-        x = start[0] + cb.voxel_cells[:, 1]
-        y = start[1] + cb.body.shape[0] - 1 - cb.voxel_cells[:, 0]
+        cells = cb.voxel_cells[cb.objects == 0]          # the robot's (a scene's passive bodies
+        x = start[0] + cells[:, 1]                       # are the world's)
+        y = start[1] + cb.body.shape[0] - 1 - cells[:, 0]
         inside = (x < occupied.shape[0]) & (y < occupied.shape[1])
         hit = np.flatnonzero(inside)[occupied[x[inside], y[inside]]]
         if len(hit):
@@ -357,8 +367,11 @@ def batch_capacity(bodies: "Bodies") -> tuple[int, int, int]:
     a corner: 4x4 and larger bodies can), so that one compiled simulator serves every batch of a
     grid whose bodies fit its padding."""
     points, springs, voxels = grid_capacity(bodies.grid)
-    return (max(points, bodies.max_points), max(springs, bodies.max_springs),
-            max(voxels, bodies.max_voxels))
+    # a scene's passive bodies (the same for every robot of a task) come on top
+    extra = np.max([cb.passive_sizes for cb in bodies.compiled], axis=0)
+    return (max(points + int(extra[0]), bodies.max_points),
+            max(springs + int(extra[1]), bodies.max_springs),
+            max(voxels + int(extra[2]), bodies.max_voxels))
 
 
 def _pad(arrays, fill, dtype):

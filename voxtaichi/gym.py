@@ -62,21 +62,22 @@ class _TaskBatch:
     """
 
     def __init__(self, bodies: list[np.ndarray], precision: str, arch: str, task: Task):
-        from voxtaichi.bodies import batch_capacity, check_start_clear, compile_bodies
+        from voxtaichi.bodies import batch_capacity, grid_capacity
         from voxtaichi.physics.simulator import Simulator
+        from voxtaichi.scene import compile_for_task
 
         task = self.task = get_task(task)
-        self.compiled = compile_bodies(bodies, start=task.start_cell)
-        check_start_clear(self.compiled, task.terrain, task.start_cell)
+        self.compiled = compile_for_task(bodies, task)
         self.grid = self.compiled.grid
         dims = batch_capacity(self.compiled)
         self.sim = Simulator(len(bodies), *dims, precision=precision, arch=arch,
                              max_steps_per_call=1, max_actions=dims[2], terrain=task.terrain)
         self.sim.load(self.compiled)
-        self.n_points = self.compiled.n_points
+        self.n_points = self.compiled.robot_points      # the robot's (a scene's come first)
         self.n_actuators = self.compiled.n_actuators
         self.max_actuators = int(self.n_actuators.max())
-        self.obs_dim = task.observation_dim(dims[0])   # the grid's padding: 34 for 3x3
+        padding = max(grid_capacity(self.grid)[0], int(self.n_points.max()))
+        self.obs_dim = task.observation_dim(padding)   # the grid's padding: 34 for 3x3
         self._initial = self.sim.get_state()
         self._start = self.sim.stored()[0].copy()
         self.episodes = Episodes(task, self._start.copy(), self.n_points)

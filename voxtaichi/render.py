@@ -97,7 +97,7 @@ class Renderer:
     """
 
     def __init__(self, body, config: FrameConfig = FrameConfig(), task=None):
-        from voxtaichi.bodies import compile_body
+        from voxtaichi.scene import compile_for_task
         from voxtaichi.tasks.rules import Reach
         from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
@@ -108,11 +108,15 @@ class Renderer:
         self.terrain_corners, self.terrain_surface = world.corners, world.surface
         self.goal_x = next((e.cells * c.VOXEL_SIZE for e in self.task.endings
                             if isinstance(e, Reach) and e.axis == 0), None)
-        cb = compile_body(self.body, min_actuators=0)
-        self.n_points = cb.n_points
+        cb = compile_for_task(self.body[None], self.task, min_actuators=0).compiled[0]
+        self.n_points = cb.n_points                        # the scene's: robot, passive bodies
+        self.robot_points = cb.n_robot_points
         self.corners = cb.voxel_corners                    # [V, 4] TL, TR, BR, BL
         self.surface = cb.voxel_surface                    # [V, 4] top, right, bottom, left
-        self.materials = self.body[cb.voxel_cells[:, 0], cb.voxel_cells[:, 1]]
+        robot = cb.objects == 0
+        self.materials = np.concatenate(
+            [self.body[cb.voxel_cells[robot, 0], cb.voxel_cells[robot, 1]],
+             *(passive.grid[passive.grid != 0] for passive in self.task.passive)])
 
     def _draw_terrain(self, draw, to_px, w: int, h: int, ss: int) -> None:
         """The world's fixed voxels in view, filled, with their surface sides as edges."""
@@ -130,8 +134,9 @@ class Renderer:
                     draw.line([tuple(a), tuple(b)], fill=EDGE, width=ss)
 
     def center_of_mass(self, positions: np.ndarray) -> np.ndarray:
-        """Mean point position [2] of positions [P, 2] (rows past the body's points ignored)."""
-        return np.asarray(positions, dtype=np.float64)[:self.n_points].mean(axis=0)
+        """Mean point position [2] of the robot's positions among [P, 2] (its points come
+        first; later rows, a scene's passive bodies and padding, are ignored)."""
+        return np.asarray(positions, dtype=np.float64)[:self.robot_points].mean(axis=0)
 
     def _colors(self, quads: np.ndarray) -> list[tuple[int, int, int]]:
         out = []
@@ -173,12 +178,13 @@ class Renderer:
         pos = np.asarray(positions, dtype=np.float64)[:self.n_points]
         if not np.isfinite(pos).all():
             raise ValueError("positions must be finite for every point of the body")
+        robot = pos[:self.robot_points]
         if camera_x is None:
-            camera_x = float(pos[:, 0].mean())
+            camera_x = float(robot[:, 0].mean())
         scale = cfg.voxel_px * ss / c.VOXEL_SIZE              # pixels per simulation unit
         ground_y = h - cfg.ground_px * ss                     # pixel row of y = base
         if camera_y is None:
-            camera_y = max(GROUND_TOP, float(pos[:, 1].mean()) - 0.6 * ground_y / scale)
+            camera_y = max(GROUND_TOP, float(robot[:, 1].mean()) - 0.6 * ground_y / scale)
         base = camera_y
 
         def to_px(x, y):

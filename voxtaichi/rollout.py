@@ -13,10 +13,11 @@ from typing import Callable
 
 import numpy as np
 
-from voxtaichi.bodies import Bodies, check_start_clear, compile_bodies
+from voxtaichi.bodies import Bodies
 from voxtaichi.mlp import MLPBatch, mlp_dims
 from voxtaichi.physics.cache import STEPS_PER_CALL, SimulatorCache, thread_cache
 from voxtaichi.physics.constants import ACTION_LOW
+from voxtaichi.scene import compile_for_task
 from voxtaichi.tasks import Episodes, Task
 from voxtaichi.tasks.arrays import reported
 from voxtaichi.tasks.suite import get_task
@@ -72,7 +73,7 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
     # closed loop: one control step per kernel call; open loop: as many as fit in one call
     per_call = 1 if observe else max(1, sim.max_steps_per_call // action_repeat)
     pos, vel = sim.stored()
-    episodes = Episodes(task, pos, bodies.n_points)
+    episodes = Episodes(task, pos, bodies.robot_points)
     log = _EpisodeLog(bodies.n_points, n_env, n_control_steps, episodes.com,
                       reported(pos) if record_positions else None)
     t = 0
@@ -194,8 +195,7 @@ def rollout_open_loop(bodies, actions, action_repeat: int | None = None,
     if actions.ndim != 3 or actions.shape[0] != len(arr) or actions.shape[2] != n_cells:
         raise ValueError(f"actions must have shape [N={len(arr)}, n_ctrl, {n_cells}], "
                          f"got {actions.shape}")
-    batch = compile_bodies(arr, start=task.start_cell)
-    check_start_clear(batch, task.terrain, task.start_cell)
+    batch = compile_for_task(arr, task)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
 
     def policy(k, _obs):
@@ -245,8 +245,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
     if weights.shape != (arr.shape[0], dims.n_params):
         raise ValueError(f"weights must have shape [N={arr.shape[0]}, {dims.n_params}] for {grid[0]}x"
                          f"{grid[1]} bodies on {task.name}, got {weights.shape}")
-    batch = compile_bodies(arr, start=task.start_cell)
-    check_start_clear(batch, task.terrain, task.start_cell)
+    batch = compile_for_task(arr, task)
     cells = np.where(batch.actuator_cells >= 0, batch.actuator_cells, 0)
     first_obs, first_actions = [], []
     controller = MLPBatch(weights, grid, task=task)

@@ -30,7 +30,7 @@ class PassiveBody:
     2 voxels) with its bottom-left cell at world cell (`col`, `row`)."""
 
     name: str
-    cells: np.ndarray
+    cells: tuple[tuple[int, ...], ...]
     col: int
     row: int
 
@@ -42,13 +42,20 @@ class PassiveBody:
         if bad:
             raise SceneError(f"passive body {self.name!r}: materials {bad} are not passive "
                              "(rigid 1 and soft 2 only; fixed voxels are terrain)")
-        object.__setattr__(self, "cells", cells)
+        object.__setattr__(self, "cells", tuple(tuple(int(v) for v in row) for row in cells))
+        object.__setattr__(self, "col", int(self.col))
+        object.__setattr__(self, "row", int(self.row))
+
+    @property
+    def grid(self) -> np.ndarray:
+        """int8 [R, C] its material grid."""
+        return np.array(self.cells, dtype=np.int8)
 
     @property
     def occupied(self) -> set[tuple[int, int]]:
         """World cells (x, y) of its voxels."""
-        rows = self.cells.shape[0]
-        return {(self.col + c, self.row + rows - 1 - r) for r, c in np.argwhere(self.cells != EMPTY)}
+        rows = len(self.cells)
+        return {(self.col + int(c), self.row + rows - 1 - int(r)) for r, c in np.argwhere(self.grid != EMPTY)}
 
 
 def scene_order(objects) -> list[PassiveBody]:
@@ -75,7 +82,7 @@ def compile_scene(robot, objects, start: tuple[int, int] = ROBOT_START,
                 raise SceneError(f"passive body {obj.name!r} overlaps {taken[cell]} at world cell "
                                  f"{cell}")
             taken[cell] = f"passive body {obj.name!r}"
-        parts.append(compile_grid(obj.cells, (obj.col, obj.row)))
+        parts.append(compile_grid(obj.grid, (obj.col, obj.row)))
     return concatenate(parts)
 
 
@@ -107,4 +114,43 @@ def concatenate(parts: list[CompiledBody]) -> CompiledBody:
         voxel_cells=np.concatenate([p.voxel_cells for p in parts]),
         voxel_rigid=np.concatenate([p.voxel_rigid for p in parts]),
         spring_actuators=np.concatenate(actuators), voxel_objects=np.concatenate(objects),
-        robot_points=robot.n_points)
+        robot_points=robot.n_points, robot_springs=robot.n_springs)
+
+
+def spans(objects) -> dict:
+    """{name: `voxtaichi.tasks.base.Span`} of each passive body of a scene: where its points lie
+    after the robot's, in EvoGym's order."""
+    from voxtaichi.tasks.base import Span
+
+    out, offset = {}, 0
+    for obj in scene_order(objects):
+        count = compile_grid(obj.grid, (obj.col, obj.row)).n_points
+        out[obj.name], offset = Span(offset, count), offset + count
+    return out
+
+
+def compile_for_task(bodies, task, min_actuators: int | None = None) -> "Bodies":
+    """The batch a task simulates: each body alone at the task's start cell, or, where the
+    task's world holds passive bodies, each body's scene with them.
+
+    Raises:
+        InvalidBodyError or SceneError: naming the first body that cannot start (invalid, on
+            the terrain, or on a passive body).
+    """
+    from voxtaichi.bodies import check_start_clear, compile_bodies
+    from voxtaichi.morphology import InvalidBodyError
+
+    passive = getattr(task, "passive", ())
+    if not passive:
+        batch = compile_bodies(bodies, min_actuators=min_actuators, start=task.start_cell)
+    else:
+        scenes = []
+        for i, body in enumerate(bodies):
+            try:
+                scenes.append(compile_scene(body, passive, start=task.start_cell,
+                                            min_actuators=min_actuators))
+            except (InvalidBodyError, SceneError) as err:
+                raise type(err)(f"body {i}: {err}") from None
+        batch = compile_bodies(scenes)
+    check_start_clear(batch, task.terrain, task.start_cell)
+    return batch

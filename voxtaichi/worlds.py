@@ -160,9 +160,49 @@ def world_terrain(world: str) -> Terrain:
     return Terrain(tuple(world_objects(world).values()))
 
 
-def world_entry(width: int, height: int, objects: dict[str, FixedObject]) -> dict:
-    """A world as ``fixed_worlds.json`` stores it (cells as strings of 0/1, top row first)."""
-    return {"width": width, "height": height,
-            "objects": {name: {"col": o.col, "row": o.row,
-                               "cells": ["".join(map(str, row)) for row in o.cells]}
-                        for name, o in objects.items()}}
+def world_entry(width: int, height: int, objects: dict[str, FixedObject],
+                bodies: dict[str, PassiveBody] | None = None) -> dict:
+    """A world as ``fixed_worlds.json`` stores it (cells as strings of 0/1, top row first);
+    passive bodies, if any, under "bodies" (cells as strings of their materials)."""
+    entry = {"width": width, "height": height,
+             "objects": {name: {"col": o.col, "row": o.row,
+                                "cells": ["".join(map(str, row)) for row in o.cells]}
+                         for name, o in objects.items()}}
+    if bodies:
+        entry["bodies"] = {name: {"col": b.col, "row": b.row,
+                                  "cells": ["".join(map(str, row)) for row in b.cells]}
+                           for name, b in bodies.items()}
+    return entry
+
+
+@functools.cache
+def _scene_catalogue() -> dict:
+    return json.loads(resources.files("voxtaichi").joinpath("data/scene_worlds.json").read_text())
+
+
+def scene_world_tasks() -> tuple[str, ...]:
+    """EvoGym's tasks whose world file holds passive bodies besides fixed voxels, in EvoGym's
+    order (Catcher's and Traverser's constructors add theirs: not among them)."""
+    return tuple(_scene_catalogue()["tasks"])
+
+
+def scene_task_world(task: str) -> tuple[Terrain, tuple[int, int], tuple[PassiveBody, ...]]:
+    """The terrain, the robot's start cell and the passive bodies (in EvoGym's order) of one of
+    ``scene_world_tasks()``.
+
+    Raises:
+        ValueError: for another task (naming them).
+    """
+    from voxtaichi.scene import scene_order
+
+    catalogue = _scene_catalogue()
+    if task not in catalogue["tasks"]:
+        raise ValueError(f"unknown task with passive bodies {task!r}; choose one of "
+                         f"{', '.join(catalogue['tasks'])}")
+    entry = catalogue["tasks"][task]
+    world = catalogue["worlds"][entry["world"]]
+    terrain = Terrain(tuple(FixedObject(o["col"], o["row"], tuple(tuple(int(v) for v in row) for row in o["cells"]))
+                            for o in world["objects"].values()))
+    bodies = [PassiveBody(name, np.array([[int(v) for v in row] for row in b["cells"]]), b["col"], b["row"])
+              for name, b in world["bodies"].items()]
+    return terrain, (int(entry["start"][0]), int(entry["start"][1])), tuple(scene_order(bodies))

@@ -178,13 +178,12 @@ def gait_start(bodies: np.ndarray, horizon: int, precision: str = "f64",
 
 
 def _diff_simulator(bodies: np.ndarray, precision: str, task=None):
-    from voxtaichi.bodies import check_start_clear, compile_bodies
     from voxtaichi.physics.cache import thread_cache
+    from voxtaichi.scene import compile_for_task
     from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
     task = get_task(task or DEFAULT_TASK)
-    compiled = compile_bodies(bodies, start=task.start_cell)
-    check_start_clear(compiled, task.terrain, task.start_cell)
+    compiled = compile_for_task(bodies, task)
     return thread_cache().diff_simulator(compiled, ACTION_REPEAT, precision=precision)
 
 

@@ -34,6 +34,26 @@ class Frame:
             self._com = center_of_mass(self.positions, self.n_points)
         return self._com
 
+    def object_points(self, values, span: "Span"):
+        """A passive body's rows [N, count, 2] of `values` [N, P, 2] (the positions, or the
+        velocities): its points follow the robot's, `span.offset` further on."""
+        ops = namespace(values)
+        index = self.n_points[:, None] + span.offset + np.arange(span.count)[None, :]
+        index = np.ascontiguousarray(np.broadcast_to(index[..., None], index.shape + (2,)))
+        return ops.take_along(values, ops.asarray(index, values), axis=1)
+
+    def object_com(self, span: "Span"):
+        """A passive body's centre of mass [N, 2], as EvoGym's tasks compute it."""
+        counts = np.full(len(self.n_points), span.count)
+        return center_of_mass(self.object_points(self.positions, span), counts)
+
+
+class Span(NamedTuple):
+    """Where a scene's passive body lies among a robot's points: `offset` points after the
+    robot's last, `count` points."""
+    offset: int
+    count: int
+
 
 class StepOutcome(NamedTuple):
     """A task's verdict on one env step of every robot.

@@ -18,7 +18,7 @@ import numpy as np
 from voxtaichi.physics.constants import VOXEL_SIZE
 from voxtaichi.tasks import sensors
 from voxtaichi.tasks.arrays import namespace
-from voxtaichi.tasks.base import Frame
+from voxtaichi.tasks.base import Frame, Span
 
 GOAL_RANGE = (20, 50)     # BidirectionalWalker-v0's goals: cells drawn from [20, 50)
 GOAL_TRAVEL = 100         # ... until the robot must travel at least this many cells
@@ -128,6 +128,41 @@ class GoalSensor:
                           axis=1)
 
 
+@dataclasses.dataclass(frozen=True)
+class ObjectOffset:
+    """A passive body's centre of mass relative to the robot's (x, y)."""
+
+    name: str
+    span: Span
+
+    def describe(self) -> str:
+        return f"{self.name} COM - robot COM (2)"
+
+    def width(self, n_points: int) -> int:
+        return 2
+
+    def read(self, frame, velocities, carry, width):
+        return frame.object_com(self.span) - frame.com
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectVelocity:
+    """A passive body's centre-of-mass velocity (x, y)."""
+
+    name: str
+    span: Span
+
+    def describe(self) -> str:
+        return f"{self.name} COM velocity (2)"
+
+    def width(self, n_points: int) -> int:
+        return 2
+
+    def read(self, frame, velocities, carry, width):
+        counts = np.full(len(frame.n_points), self.span.count)
+        return sensors.com_velocity(frame.object_points(velocities, self.span), counts)
+
+
 # ---------------------------------------------------------------------- rewards
 class _Memoryless:
     """A reward that keeps nothing between steps (its carry entries: none)."""
@@ -184,6 +219,86 @@ class Approach(_Memoryless):
         reward = abs(tx - before.com[:, 0]) - abs(tx - after.com[:, 0])
         reward = reward + (abs(ty - before.com[:, 1]) - abs(ty - after.com[:, 1]))
         return reward, carry
+
+
+def _below(reward, after_y, before_y, thresh):
+    """EvoGym's package tasks: + 10 x the package's drop where it ends below `thresh`."""
+    ops = namespace(reward)
+    return ops.where(after_y < thresh, reward + 10 * (after_y - before_y), reward)
+
+
+@dataclasses.dataclass(frozen=True)
+class Carry(_Memoryless):
+    """Carrier-v0: half the package's and half the robot's advance, plus 10 x the package's
+    drop below `thresh` (in voxels)."""
+
+    span: Span
+    thresh: float
+
+    def describe(self) -> str:
+        return f"0.5 x (package x + robot x advance), package drop below {self.thresh:g} x 10"
+
+    def __call__(self, before, after, carry):
+        p0, p1 = before.object_com(self.span), after.object_com(self.span)
+        reward = (p1[:, 0] - p0[:, 0]) * 0.5
+        reward = reward + (after.com[:, 0] - before.com[:, 0]) * 0.5
+        return _below(reward, p1[:, 1], p0[:, 1], self.thresh * VOXEL_SIZE), carry
+
+
+@dataclasses.dataclass(frozen=True)
+class CarryToTable(_Memoryless):
+    """Carrier-v1: the robot's approach to cell 40 (EvoGym overwrites the package's term), plus
+    10 x the package's drop below 6 voxels (4 once the package passed cell 20)."""
+
+    span: Span
+
+    def describe(self) -> str:
+        return "robot's approach to x = 4.0, package drop below 0.6 (0.4 past x = 2.0) x 10"
+
+    def __call__(self, before, after, carry):
+        ops = namespace(after.com)
+        p0, p1 = before.object_com(self.span), after.object_com(self.span)
+        goal = 40 * VOXEL_SIZE
+        reward = abs(goal - before.com[:, 0]) - abs(goal - after.com[:, 0])
+        thresh = ops.where(p1[:, 0] > 20 * VOXEL_SIZE, 4.0 * VOXEL_SIZE, 6.0 * VOXEL_SIZE)
+        return _below(reward, p1[:, 1], p0[:, 1], thresh), carry
+
+
+@dataclasses.dataclass(frozen=True)
+class Push(_Memoryless):
+    """The Pushers: 0.75 x the package's advance, 0.5 x the robot's, how much closer the two
+    came along x, plus 10 x the package's drop below `thresh` (in voxels)."""
+
+    span: Span
+    thresh: float = 0.0
+
+    def describe(self) -> str:
+        return "0.75 x package x + 0.5 x robot x advance + closing on the package"
+
+    def __call__(self, before, after, carry):
+        p0, p1 = before.object_com(self.span), after.object_com(self.span)
+        reward = (p1[:, 0] - p0[:, 0]) * 0.75
+        reward = reward + (after.com[:, 0] - before.com[:, 0]) * 0.5
+        reward = reward + (abs(before.com[:, 0] - p0[:, 0]) - abs(after.com[:, 0] - p1[:, 0]))
+        return _below(reward, p1[:, 1], p0[:, 1], self.thresh * VOXEL_SIZE), carry
+
+
+@dataclasses.dataclass(frozen=True)
+class Throw(_Memoryless):
+    """Thrower-v0: the package's advance minus a quarter of the robot's (the robot's term
+    changes sign where its centre of mass is left of x = 0)."""
+
+    span: Span
+
+    def describe(self) -> str:
+        return "package x advance - 0.25 x robot x advance"
+
+    def __call__(self, before, after, carry):
+        ops = namespace(after.com)
+        p0, p1 = before.object_com(self.span), after.object_com(self.span)
+        motion = (before.com[:, 0] - after.com[:, 0]) * 0.25
+        motion = ops.where(after.com[:, 0] < 0, -motion, motion)
+        return p1[:, 0] - p0[:, 0] + motion, carry
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""EvoGym's 19 tasks of fixed worlds as data: `TASKS`, by name, and `get_task`.
+"""EvoGym's tasks as data: its 19 tasks of fixed worlds and those with passive bodies that are
+defined so far, by name (`get_task`, `task_names`).
 
 A task (`EvoGymTask`) is its world (`voxtaichi.worlds`), the robot's start cell, EvoGym's time
 limit, its sensors, its reward and its endings (`voxtaichi.tasks.rules`), all as EvoGym 2.0
@@ -16,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -47,6 +49,8 @@ class EvoGymTask:
         sensors: the observation, in order (`rules.ComVelocity`, ...).
         reward: the reward of one env step (`rules.Advance`, ...).
         endings: what else ends an episode, applied in order after the unstable penalty.
+        passive: the world's passive bodies (`voxtaichi.scene.PassiveBody`, EvoGym's order),
+            simulated with each robot; none in the fixed worlds.
     """
 
     name: str
@@ -56,6 +60,7 @@ class EvoGymTask:
     sensors: tuple
     reward: object
     endings: tuple = ()
+    passive: tuple = dataclasses.field(default=(), repr=False)
     version: int = TASK_VERSION
     action_repeat: int = ACTION_REPEAT
     control_penalty: float = CONTROL_PENALTY
@@ -173,14 +178,42 @@ def _definitions() -> dict[str, dict]:
     }
 
 
+def _package(reward, horizon: int, endings=()) -> "Callable":
+    """EvoGym's PackageBase tasks: robot velocity, package offset and velocity, points."""
+    def define(spans):
+        package = spans["package"]
+        return dict(horizon=horizon, reward=reward(package), endings=endings,
+                    sensors=(rules.ComVelocity(), rules.ObjectOffset("package", package),
+                             rules.ObjectVelocity("package", package), rules.RelativePositions()))
+    return define
+
+
+def _scene_definitions() -> dict:
+    """Definitions of the tasks with passive bodies, from the bodies' spans."""
+    return {
+        "Carrier-v0": _package(lambda p: rules.Carry(p, 3.0), 500, (rules.Reach(99, 1.0),)),
+        "Carrier-v1": _package(rules.CarryToTable, 1000),
+        "Pusher-v0": _package(lambda p: rules.Push(p), 500, (rules.Reach(99, 1.0),)),
+        "Pusher-v1": _package(lambda p: rules.Push(p), 600, (rules.Reach(69, 1.0),)),
+        "Thrower-v0": _package(rules.Throw, 300),
+    }
+
+
 @functools.cache
 def _tasks() -> dict[str, EvoGymTask]:
-    from voxtaichi.worlds import fixed_world_tasks, task_world
+    from voxtaichi.scene import spans
+    from voxtaichi.worlds import fixed_world_tasks, scene_task_world, scene_world_tasks, task_world
     definitions = _definitions()
     out = {}
     for name in fixed_world_tasks():
         terrain, start = task_world(name)
         out[name] = EvoGymTask(name=name, terrain=terrain, start_cell=start, **definitions[name])
+    scene_definitions = _scene_definitions()
+    for name in scene_world_tasks():
+        if name in scene_definitions:
+            terrain, start, passive = scene_task_world(name)
+            out[name] = EvoGymTask(name=name, terrain=terrain, start_cell=start, passive=passive,
+                                   **scene_definitions[name](spans(passive)))
     return out
 
 
