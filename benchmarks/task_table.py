@@ -1,7 +1,8 @@
 """The task suite's table and pictures for docs/tasks.md: each task's observation, reward,
 endings and horizon (from its definition, `voxtaichi.tasks.suite`), its parity with EvoGym 2.0.0
-(from the recorded episodes the tests replay), and one picture of its world with a robot at its
-start cell, drawn by the project's renderer.
+(from the recorded episodes the tests replay: the robot's positions on fixed worlds, every
+object's in scenes with passive bodies), and one picture of its world with a robot at its start
+cell, drawn by the project's renderer.
 
     python -m benchmarks.task_table            # prints the table
     python -m benchmarks.task_table --write    # also writes docs/tasks.md's table and pictures
@@ -51,6 +52,35 @@ def parity() -> dict[str, dict]:
                 ended += 1
                 same += int(run["done_at"][i]) == theirs
         out[name] = dict(positions=pos_err, rewards=rew_err, ended=ended, same_end=same)
+    out.update(scene_parity())
+    return out
+
+
+def scene_parity() -> dict[str, dict]:
+    """The same figures for the tasks with passive bodies, over EvoGym's recorded episodes
+    (tests/test_scene_parity.py): every object's positions and the rewards up to env step 100."""
+    from conftest import actions_by_cell
+    from test_scene_parity import CHECKED_STEPS
+
+    import voxtaichi
+    from voxtaichi.tasks.suite import get_task, task_names
+
+    d = np.load(ROOT / "tests" / "data" / "evogym_scenes_openloop.npz")
+    out = {}
+    for k in range(int(d["n"])):
+        g = {key[len(f"s{k}_"):]: d[key] for key in d.files if key.startswith(f"s{k}_")}
+        name = str(g["task"])
+        if name not in task_names():
+            continue
+        task = get_task(name)
+        actions = actions_by_cell(g["body"], g["actions"])[None]
+        run = voxtaichi.rollout_open_loop(g["body"][None], actions, max_env_steps=100, task=task)
+        ref = np.concatenate([g["pos_robot"], *(g[f"pos_{b.name}"] for b in task.passive)],
+                             axis=2).transpose(0, 2, 1)
+        got = run["positions"][0][list(CHECKED_STEPS), :ref.shape[1]]
+        f = out.setdefault(name, dict(positions=0.0, rewards=0.0, ended=0, same_end=0))
+        f["positions"] = max(f["positions"], float(np.abs(got - ref[1:]).max()))
+        f["rewards"] = max(f["rewards"], float(np.abs(run["rewards"][0][:100] - g["rewards"][:100]).max()))
     return out
 
 
@@ -76,9 +106,9 @@ def rows(figures: dict[str, dict]) -> list[str]:
 def pictures() -> None:
     """One PNG per task: its world around the start cell, with a 5x5 robot (3x3 where a 5x5
     body does not fit the start)."""
-    from voxtaichi.bodies import check_start_clear, compile_bodies
     from voxtaichi.physics.constants import VOXEL_SIZE
     from voxtaichi.render import FrameConfig, Renderer, save_image
+    from voxtaichi.scene import compile_for_task
     from voxtaichi.tasks.suite import get_task, task_names
 
     PICTURES.mkdir(parents=True, exist_ok=True)
@@ -86,11 +116,10 @@ def pictures() -> None:
         task = get_task(name)
         body = PICTURE_BODY
         try:
-            check_start_clear(compile_bodies(body[None], start=task.start_cell), task.terrain,
-                              task.start_cell)
+            compile_for_task(body[None], task)
         except ValueError:
             body = SMALL_BODY
-        compiled = compile_bodies(body[None], start=task.start_cell)
+        compiled = compile_for_task(body[None], task)
         positions = compiled.positions[0, :compiled.n_points[0]]
         renderer = Renderer(body, FrameConfig(width=360, height=200, voxel_px=10, ground_px=20),
                             task)

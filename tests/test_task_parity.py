@@ -18,6 +18,9 @@ from conftest import DATA, actions_by_cell
 from voxtaichi.gym import WalkerEnv
 from voxtaichi.tasks import rules
 from voxtaichi.tasks.suite import get_task, task_names
+from voxtaichi.worlds import fixed_world_tasks
+
+FIXED = fixed_world_tasks()
 
 TOLERANCE = 1e-9         # Walker-v0's standard, up to env step 100
 OBS_TOLERANCE = 1e-8     # observations hold velocities, which amplify round-off tenfold
@@ -60,7 +63,7 @@ def _episodes(d, prefix, ks, task, steps):
 
 def test_every_task_is_recorded_with_its_horizon(small):
     d, by_task = small
-    assert set(by_task) == set(task_names()) and len(task_names()) == 19
+    assert set(by_task) == set(FIXED) and len(FIXED) == 19
     for name, ks in by_task.items():
         assert len(ks) == 6
         assert get_task(name).horizon == int(d[f"w{ks[0]}_horizon"]), name
@@ -81,7 +84,7 @@ def replayed(small):
     return {name: _full_episodes(d, ks, get_task(name)) for name, ks in by_task.items()}
 
 
-@pytest.mark.parametrize("name", sorted(task_names()))
+@pytest.mark.parametrize("name", sorted(FIXED))
 def test_rewards_and_positions_follow_evogym(small, replayed, name):
     d, by_task = small
     out = replayed[name]
@@ -134,7 +137,7 @@ def _on_sensor_edge(task, env) -> np.ndarray:
     return edge
 
 
-@pytest.mark.parametrize("name", sorted(task_names()))
+@pytest.mark.parametrize("name", sorted(FIXED))
 def test_observations_follow_evogym(small, name):
     d, by_task = small
     task = get_task(name)

@@ -21,6 +21,7 @@ from torch.autograd.function import once_differentiable
 
 from voxtaichi.physics.diff import DiffSimulator
 from voxtaichi.tasks import Episodes, Task
+from voxtaichi.tasks.base import protocol
 from voxtaichi.tasks.suite import get_task
 from voxtaichi.tasks.walker import WALKER
 
@@ -94,7 +95,7 @@ def episode(sim: DiffSimulator, policy: Policy, n_control_steps: int, obs_dim: i
         env_steps (int array [N]).
     """
     task = get_task(task)
-    control_penalty = task.control_penalty if control_penalty is None else control_penalty
+    control_penalty = protocol(task)[1] if control_penalty is None else control_penalty
     sim.set_terrain(task.terrain)
     x, v, vt = (torch.from_numpy(a) for a in sim.initial_state())
     vel = v                                       # what EvoGym reports (stored state)

@@ -72,12 +72,13 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
         (the best gait's episode length: shorter than the horizon where the task ended it).
     """
     from voxtaichi.rollout import rollout_open_loop
+    from voxtaichi.tasks.base import protocol
     from voxtaichi.tasks.suite import get_task
 
     bodies = np.asarray(bodies)
     family = gait_family(periods)
     task = get_task(task)
-    n_ctrl = -(-task.horizon // task.action_repeat)
+    n_ctrl = -(-task.horizon // protocol(task)[0])
     fitness = np.empty((len(bodies), len(family)))
     env_steps = np.empty((len(bodies), len(family)), np.int64)
     tasks = [(g, start) for g in range(len(family)) for start in range(0, len(bodies), batch_size)]

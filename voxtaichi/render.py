@@ -435,6 +435,7 @@ def simulate_episode(body, weights=None, max_env_steps: int | None = None,
     """
     from voxtaichi.gaits import travelling_wave
     from voxtaichi.rollout import evaluate_mlp, rollout_open_loop
+    from voxtaichi.tasks.base import protocol
     from voxtaichi.tasks.suite import DEFAULT_TASK, get_task
 
     body = validate_body(body)
@@ -442,7 +443,7 @@ def simulate_episode(body, weights=None, max_env_steps: int | None = None,
     max_env_steps = task.horizon if max_env_steps is None else max_env_steps
     if max_env_steps < 1:
         raise ValueError(f"max_env_steps must be >= 1, got {max_env_steps}")
-    repeat = task.action_repeat
+    repeat, penalty = protocol(task)
     if weights is None:
         actions = travelling_wave(body.shape, -(-max_env_steps // repeat), period)
         out = rollout_open_loop(body[None], actions[None], action_repeat=repeat,
@@ -457,7 +458,7 @@ def simulate_episode(body, weights=None, max_env_steps: int | None = None,
     env_steps = int(out["env_steps"][0])
     t = np.arange(len(rewards) + 1)
     curve = np.concatenate([[0.0], np.cumsum(np.nan_to_num(rewards))])
-    curve = curve - task.control_penalty * (-(-t // repeat))
+    curve = curve - penalty * (-(-t // repeat))
     curve[t > env_steps] = np.nan
     return dict(positions=out["positions"][0], rewards=rewards, fitness_curve=curve,
                 fitness=float(out["fitness"][0]), env_steps=env_steps,

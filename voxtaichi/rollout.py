@@ -19,6 +19,7 @@ from voxtaichi.physics.cache import STEPS_PER_CALL, SimulatorCache, thread_cache
 from voxtaichi.physics.constants import ACTION_LOW
 from voxtaichi.scene import compile_for_task
 from voxtaichi.tasks import Episodes, Task
+from voxtaichi.tasks.base import protocol
 from voxtaichi.tasks.arrays import reported
 from voxtaichi.tasks.suite import get_task
 from voxtaichi.tasks.walker import WALKER
@@ -63,9 +64,10 @@ def run_episodes(bodies: Bodies, policy: Callable[[int, np.ndarray], np.ndarray]
         [N, T+1, P, 2] (NaN for absent points and after termination).
     """
     task = get_task(task)
-    action_repeat = task.action_repeat if action_repeat is None else action_repeat
+    repeat, penalty = protocol(task)
+    action_repeat = repeat if action_repeat is None else action_repeat
     max_env_steps = task.horizon if max_env_steps is None else max_env_steps
-    control_penalty = task.control_penalty if control_penalty is None else control_penalty
+    control_penalty = penalty if control_penalty is None else control_penalty
     n_env = min(max_env_steps, n_control_steps * action_repeat)
     cache = thread_cache() if cache is None else cache
     sim = cache.simulator(bodies, precision, arch, max(STEPS_PER_CALL, action_repeat),
@@ -258,7 +260,7 @@ def evaluate_mlp(bodies, weights, precision: str = "f64", arch: str = "cpu",
                                           np.take_along_axis(out, cells, axis=1), 0.0))
         return np.take_along_axis(out, cells, axis=1)
 
-    action_repeat = task.action_repeat if action_repeat is None else action_repeat
+    action_repeat = protocol(task)[0] if action_repeat is None else action_repeat
     n_ctrl = -(-max_env_steps // action_repeat)
     out = run_episodes(batch, policy, n_ctrl, action_repeat, max_env_steps, obs_dim=dims.obs_dim,
                        record_positions=record_positions, precision=precision, arch=arch,

@@ -13,11 +13,15 @@ springs keep their rest lengths. Fixed voxels stay terrain (`voxtaichi.terrain`)
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from voxtaichi.bodies import ROBOT_START, CompiledBody, compile_body, compile_grid
 from voxtaichi.morphology import EMPTY, RIGID, SOFT
+
+if TYPE_CHECKING:
+    from voxtaichi.bodies import Bodies
 
 
 class SceneError(ValueError):
@@ -129,7 +133,7 @@ def spans(objects) -> dict:
     return out
 
 
-def compile_for_task(bodies, task, min_actuators: int | None = None) -> "Bodies":
+def compile_for_task(bodies, task, min_actuators: int | None = None) -> Bodies:
     """The batch a task simulates: each body alone at the task's start cell, or, where the
     task's world holds passive bodies, each body's scene with them.
 

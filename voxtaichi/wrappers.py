@@ -15,7 +15,8 @@ from gymnasium import spaces
 
 from voxtaichi.physics import constants as c
 from voxtaichi.mlp import mlp_dims
-from voxtaichi.tasks.suite import ACTION_REPEAT, CONTROL_PENALTY, get_task
+from voxtaichi.tasks.base import ACTION_REPEAT, CONTROL_PENALTY, protocol
+from voxtaichi.tasks.suite import get_task
 
 
 class ActionRepeat(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
@@ -114,6 +115,7 @@ def paper_env(body, task: str = "Walker-v0", max_episode_steps: int | None = Non
     env = gymnasium.make(voxtaichi.gym.env_id(task.name), body=body,
                          max_episode_steps=max_episode_steps or task.horizon, **kwargs)
     env = CellActions(env)
-    env = ActionRepeat(env, action_repeat or task.action_repeat)
-    env = ControlPenalty(env, task.control_penalty if control_penalty is None else control_penalty)
+    repeat, penalty = protocol(task)
+    env = ActionRepeat(env, action_repeat or repeat)
+    env = ControlPenalty(env, penalty if control_penalty is None else control_penalty)
     return PaddedObservation(env)

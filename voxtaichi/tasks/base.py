@@ -18,6 +18,17 @@ from voxtaichi.tasks.arrays import center_of_mass, namespace
 from voxtaichi.terrain import Terrain
 
 
+ACTION_REPEAT = 5           # the paper's env steps per control step
+CONTROL_PENALTY = 0.05      # the paper's penalty per control step (not part of EvoGym's tasks)
+
+
+def protocol(task) -> tuple[int, float]:
+    """(action repeat, control penalty) of `task`: its own, or the paper's 5 and 0.05 for a
+    task that names none."""
+    return (getattr(task, "action_repeat", ACTION_REPEAT),
+            getattr(task, "control_penalty", CONTROL_PENALTY))
+
+
 class Frame:
     """A batch of robots at one moment, as a task reads it: internal positions [N, P, 2] (NumPy
     or torch), real points per row, and the centre of mass EvoGym reports (computed once, when

@@ -236,7 +236,8 @@ class Carry(_Memoryless):
     thresh: float
 
     def describe(self) -> str:
-        return f"0.5 x (package x + robot x advance), package drop below {self.thresh:g} x 10"
+        return (f"0.5 x (package + robot) x advance + 10 x package drop below y = "
+                f"{self.thresh * VOXEL_SIZE:g}")
 
     def __call__(self, before, after, carry):
         p0, p1 = before.object_com(self.span), after.object_com(self.span)
@@ -253,7 +254,7 @@ class CarryToTable(_Memoryless):
     span: Span
 
     def describe(self) -> str:
-        return "robot's approach to x = 4.0, package drop below 0.6 (0.4 past x = 2.0) x 10"
+        return "robot's approach to x = 4 + 10 x package drop below y = 0.6 (0.4 past x = 2)"
 
     def __call__(self, before, after, carry):
         ops = namespace(after.com)
@@ -273,7 +274,8 @@ class Push(_Memoryless):
     thresh: float = 0.0
 
     def describe(self) -> str:
-        return "0.75 x package x + 0.5 x robot x advance + closing on the package"
+        return (f"0.75 x package + 0.5 x robot x advance + closing in x + 10 x package drop "
+                f"below y = {self.thresh * VOXEL_SIZE:g}")
 
     def __call__(self, before, after, carry):
         p0, p1 = before.object_com(self.span), after.object_com(self.span)

@@ -23,14 +23,12 @@ import numpy as np
 
 from voxtaichi.tasks import rules
 from voxtaichi.tasks.arrays import _NUMPY, namespace
-from voxtaichi.tasks.base import Frame, StepOutcome
+from voxtaichi.tasks.base import ACTION_REPEAT, CONTROL_PENALTY, Frame, StepOutcome
 from voxtaichi.tasks.sensors import terrain_points
 from voxtaichi.terrain import Terrain
 
 TASK_VERSION = 1            # EvoGym 2.0.0's definitions
 UNSTABLE_PENALTY = 3.0
-ACTION_REPEAT = 5           # the paper's env steps per control step
-CONTROL_PENALTY = 0.05      # the paper's penalty per control step (not part of EvoGym's tasks)
 DEFAULT_TASK = "Walker-v0"
 
 
