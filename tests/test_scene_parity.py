@@ -136,7 +136,8 @@ def test_the_differentiable_driver_runs_scenes_as_the_forward_driver():
     assert np.abs(fast[0][0, package] - start[0][0, package]).max() > 0.05   # it was moved
 
 
-SCENE_TASKS = ("Carrier-v0", "Carrier-v1", "Pusher-v0", "Pusher-v1", "Thrower-v0")
+SCENE_TASKS = ("Carrier-v0", "Carrier-v1", "Pusher-v0", "Pusher-v1", "Thrower-v0", "BeamToppler-v0",
+               "BeamSlider-v0", "Lifter-v0")
 
 
 def test_package_tasks_observe_and_reward_as_evogym(episodes):

@@ -56,11 +56,21 @@ def benchmark_bodies(grid, n: int, rng: np.random.Generator) -> np.ndarray:
     return sample_bodies(grid, n, rng)
 
 
-def points_simulated(out: dict) -> int:
-    """Robot-env-steps x each robot's points of a ``rollout_open_loop`` result (its initial
-    positions are NaN past a robot's points)."""
-    n_points = (~np.isnan(out["positions"][:, 0, :, 0])).sum(axis=1)
-    return int((out["env_steps"] * n_points).sum())
+def points_simulated(out: dict, n_points=None) -> int:
+    """Robot-env-steps x each robot's points of a ``rollout_open_loop`` result (default: every
+    point it returned, NaN past a robot's points; `n_points` [N]: count these instead, e.g. a
+    scene's robot points, `robot_points`)."""
+    if n_points is None:
+        n_points = (~np.isnan(out["positions"][:, 0, :, 0])).sum(axis=1)
+    return int((out["env_steps"] * np.asarray(n_points)).sum())
+
+
+def robot_points(bodies, task) -> np.ndarray:
+    """int [N]: the robots' own points on `task` (its scene's passive bodies left out)."""
+    from voxtaichi.scene import compile_for_task
+    from voxtaichi.tasks.suite import get_task
+
+    return compile_for_task(bodies, get_task(task)).robot_points
 
 
 def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=100, seed=0,
@@ -69,8 +79,8 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
 
     Bodies: random viable 3x3 ones (the paper's space), or on another grid drawn as EvoGym's
     `sample_robot` draws them (`voxtaichi.morphology.sample_bodies`). Each row also counts
-    points simulated per CPU second (robot-env-steps x the robots' points), the work that
-    grows with the body.
+    points simulated per CPU second (robot-env-steps x the robots' own points: a scene's passive
+    bodies are simulated, not counted), the work that grows with the body.
 
     Raises:
         ValueError: as `check`, before anything runs.
@@ -101,7 +111,7 @@ def run(sizes=(1, 64, 1024, 8192), precisions=("f64", "f32"), n_control_steps=10
                                               task=task)
             seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
             steps = int(out["env_steps"].sum())
-            point_steps = points_simulated(out)
+            point_steps = points_simulated(out, robot_points(bodies, task))
             ended = int((out["done_at"] >= 0).sum())   # unstable, or past the goal, before the end
             threads = ti.lang.impl.current_cfg().cpu_max_num_threads if arch == "cpu" else None
             row = dict(precision=precision, n=n, grid=f"{grid[0]}x{grid[1]}", seconds=seconds,

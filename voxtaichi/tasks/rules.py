@@ -163,6 +163,27 @@ class ObjectVelocity:
         return sensors.com_velocity(frame.object_points(velocities, self.span), counts)
 
 
+@dataclasses.dataclass(frozen=True)
+class ObjectOrientation:
+    """A passive body's orientation (one value, radians in [0, 2 pi)), as EvoGym estimates it
+    for any object (`sensors.orientation` of its points since the start)."""
+
+    name: str
+    span: Span
+    needs_origin = True
+
+    def describe(self) -> str:
+        return f"{self.name} orientation (1)"
+
+    def width(self, n_points: int) -> int:
+        return 1
+
+    def read(self, frame, velocities, carry, width):
+        counts = np.full(len(frame.n_points), self.span.count)
+        return sensors.orientation(frame.object_points(frame.positions, self.span),
+                                   frame.object_points(carry["origin"], self.span), counts)[:, None]
+
+
 # ---------------------------------------------------------------------- rewards
 class _Memoryless:
     """A reward that keeps nothing between steps (its carry entries: none)."""
@@ -304,6 +325,52 @@ class Throw(_Memoryless):
 
 
 @dataclasses.dataclass(frozen=True)
+class MoveBeam(_Memoryless):
+    """The beam tasks: how much closer the robot came to the beam along x, plus the beam's
+    advance (BeamSlider-v0); BeamToppler-v0 (`topple`) counts its x and 3 x its y movement
+    either way, plus 10 x its drop."""
+
+    span: Span
+    topple: bool = False
+
+    def describe(self) -> str:
+        if self.topple:
+            return "closing on the beam in x + abs(beam x move) + 3 x abs(beam y move) + 10 x beam drop"
+        return "closing on the beam in x + beam x advance"
+
+    def __call__(self, before, after, carry):
+        b0, b1 = before.object_com(self.span), after.object_com(self.span)
+        reward = abs(b0[:, 0] - before.com[:, 0]) - abs(b1[:, 0] - after.com[:, 0])
+        if self.topple:
+            reward = reward + abs(b1[:, 0] - b0[:, 0]) * 1.0
+            reward = reward + abs(b1[:, 1] - b0[:, 1]) * 3.0
+            reward = reward + (b0[:, 1] - b1[:, 1]) * 10
+        else:
+            reward = reward + (b1[:, 0] - b0[:, 0]) * 1.0
+        return reward, carry
+
+
+@dataclasses.dataclass(frozen=True)
+class Lift(_Memoryless):
+    """Lifter-v0: 10 x the package's rise, 10 x its approach to x = 0.55, and 20 x the robot's
+    rise where it ends below y = 0.3."""
+
+    span: Span
+
+    def describe(self) -> str:
+        return "10 x package rise + 10 x package approach to x = 0.55 + 20 x robot rise below y = 0.3"
+
+    def __call__(self, before, after, carry):
+        ops = namespace(after.com)
+        p0, p1 = before.object_com(self.span), after.object_com(self.span)
+        reward = (p1[:, 1] - p0[:, 1]) * 10
+        goal = 5.5 * VOXEL_SIZE
+        reward = reward + (abs(goal - p0[:, 0]) - abs(goal - p1[:, 0])) * 10
+        low = after.com[:, 1] < 3 * VOXEL_SIZE
+        return ops.where(low, reward + 20 * (after.com[:, 1] - before.com[:, 1]), reward), carry
+
+
+@dataclasses.dataclass(frozen=True)
 class Turn:
     """Flipper-v0: the counter-clockwise rotation of the step, counting whole turns (the
     orientation wraps at 2 pi; the carry counts the wraps in "flips")."""
@@ -426,6 +493,24 @@ class Reach:
 
     def __call__(self, after, carry):
         return self.bonus, after.com[:, self.axis] > self.cells * VOXEL_SIZE
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectLeftOf:
+    """The episode ends with `bonus` once a passive body's centre of mass is left of `cells`
+    voxels (the beam tasks: the beam brought to x < 0.2)."""
+
+    object_name: str
+    span: Span
+    cells: float
+    bonus: float
+    name: str = "reached_goal"
+
+    def describe(self) -> str:
+        return f"{self.object_name} COM x < {self.cells * VOXEL_SIZE:.1f}: +{self.bonus:g}"
+
+    def __call__(self, after, carry):
+        return self.bonus, after.object_com(self.span)[:, 0] < self.cells * VOXEL_SIZE
 
 
 @dataclasses.dataclass(frozen=True)

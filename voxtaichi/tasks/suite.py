@@ -186,6 +186,18 @@ def _package(reward, horizon: int, endings=()) -> "Callable":
     return define
 
 
+def _beam(topple: bool) -> "Callable":
+    """EvoGym's beam tasks: beam offset, robot and beam velocity, beam orientation, points."""
+    def define(spans):
+        beam = spans["beam"]
+        return dict(horizon=1000, reward=rules.MoveBeam(beam, topple),
+                    endings=(rules.ObjectLeftOf("beam", beam, 2, 1.0),),
+                    sensors=(rules.ObjectOffset("beam", beam), rules.ComVelocity(),
+                             rules.ObjectVelocity("beam", beam), rules.ObjectOrientation("beam", beam),
+                             rules.RelativePositions()))
+    return define
+
+
 def _scene_definitions() -> dict:
     """Definitions of the tasks with passive bodies, from the bodies' spans."""
     return {
@@ -194,6 +206,13 @@ def _scene_definitions() -> dict:
         "Pusher-v0": _package(lambda p: rules.Push(p), 500, (rules.Reach(99, 1.0),)),
         "Pusher-v1": _package(lambda p: rules.Push(p), 600, (rules.Reach(69, 1.0),)),
         "Thrower-v0": _package(rules.Throw, 300),
+        "BeamToppler-v0": _beam(True),
+        "BeamSlider-v0": _beam(False),
+        "Lifter-v0": lambda spans: dict(
+            horizon=300, reward=rules.Lift(spans["package"]),
+            sensors=(rules.ComVelocity(), rules.ObjectOffset("package", spans["package"]),
+                     rules.ObjectVelocity("package", spans["package"]),
+                     rules.ObjectOrientation("package", spans["package"]), rules.RelativePositions())),
     }
 
 
