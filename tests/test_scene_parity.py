@@ -184,3 +184,35 @@ def test_a_scene_task_runs_everywhere_by_name():
     assert mlp_dims((3, 3), task="Carrier-v0").obs_dim == 6 + 32 and np.isfinite(mlp["fitness"]).all()
     with pytest.raises(SceneError, match="body 0: passive body 'package' overlaps the robot"):
         voxtaichi.rollout_open_loop(np.full((1, 7, 7), 3), np.ones((1, 1, 49)), task="Carrier-v0")
+
+
+def test_scene_fitness_gradients_match_finite_differences():
+    """The differentiable episode of Carrier-v0 (the package starts on the robot, so its pair
+    with the robot is in contact from the first steps): d fitness / d actions, through the
+    package's sensors and reward, against central differences."""
+    import torch
+
+    from evo.trainers.gradient import open_loop_policy
+    from voxtaichi import autograd
+    from voxtaichi.physics.cache import thread_cache
+    from voxtaichi.scene import compile_for_task
+    from voxtaichi.tasks.suite import get_task
+
+    task = get_task("Carrier-v0")
+    sim = thread_cache().diff_simulator(
+        compile_for_task(np.array([[[1, 3, 4], [2, 4, 1], [3, 0, 3]]]), task), 5)
+    theta0 = np.random.default_rng(3).uniform(-0.5, 0.5, (1, 4, sim.n_actions))
+
+    def fitness(theta, grad=False):
+        theta = torch.tensor(theta, requires_grad=grad)
+        value = autograd.episode(sim, open_loop_policy(theta), 4, task=task)["fitness"].sum()
+        if grad:
+            value.backward()
+            return float(value), theta.grad.numpy()
+        return float(value)
+
+    _, grad = fitness(theta0, grad=True)
+    direction = np.random.default_rng(4).normal(size=theta0.shape)
+    eps = 1e-7
+    fd = (fitness(theta0 + eps * direction) - fitness(theta0 - eps * direction)) / (2 * eps)
+    np.testing.assert_allclose(np.sum(grad * direction), fd, rtol=1e-4, atol=1e-9)
