@@ -110,6 +110,15 @@ def test_bad_scenes_get_one_line():
         PassiveBody("motor", np.full((1, 2), 3), 0, 0)
     with pytest.raises(InvalidBodyError):
         compile_scene(np.zeros((3, 3)), [], start=(1, 1))
+    import dataclasses
+
+    from voxtaichi.scene import compile_for_task
+    from voxtaichi.tasks.suite import get_task
+
+    sunk = dataclasses.replace(get_task("Carrier-v0"),
+                               passive=(PassiveBody("package", np.full((2, 3), 2), 3, 0),))
+    with pytest.raises(SceneError, match=r"'package' overlaps the terrain at world cell \(3, 0\)"):
+        compile_for_task(np.full((1, 3, 3), 3), sunk)
     soft_terrain = {"grid_width": 3, "grid_height": 1, "objects": {"deck": {
         "indices": [0, 1], "types": [5, 2], "neighbors": {"0": [1], "1": [0]}}}}
     with pytest.raises(WorldFileError, match="mixes fixed and movable voxels"):

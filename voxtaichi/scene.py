@@ -133,6 +133,23 @@ def spans(objects) -> dict:
     return out
 
 
+def check_on_terrain(objects, terrain) -> None:
+    """Refuses passive bodies that start inside the terrain's fixed voxels (EvoGym would push
+    them out with huge contact forces).
+
+    Raises:
+        SceneError: naming the body and the world cell.
+    """
+    if not objects:
+        return
+    occupied = terrain.occupancy
+    for obj in scene_order(objects):
+        for x, y in sorted(obj.occupied):
+            if x < occupied.shape[0] and y < occupied.shape[1] and occupied[x, y]:
+                raise SceneError(f"passive body {obj.name!r} overlaps the terrain at world cell "
+                                 f"({x}, {y}), which holds a fixed voxel")
+
+
 def compile_for_task(bodies, task, min_actuators: int | None = None) -> Bodies:
     """The batch a task simulates: each body alone at the task's start cell, or, where the
     task's world holds passive bodies, each body's scene with them.
@@ -145,6 +162,7 @@ def compile_for_task(bodies, task, min_actuators: int | None = None) -> Bodies:
     from voxtaichi.morphology import InvalidBodyError
 
     passive = getattr(task, "passive", ())
+    check_on_terrain(passive, task.terrain)
     if not passive:
         batch = compile_bodies(bodies, min_actuators=min_actuators, start=task.start_cell)
     else:
