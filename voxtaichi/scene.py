@@ -99,7 +99,7 @@ def concatenate(parts: list[CompiledBody]) -> CompiledBody:
     """One compiled body of `parts` (the first is the robot): indices offset part by part,
     the passive parts' actuators dropped."""
     robot = parts[0]
-    points = springs = voxels = 0
+    points = springs = 0
     ends, corners, sides, objects, actuators = [], [], [], [], []
     for k, part in enumerate(parts):
         ends.append(part.spring_ends + points)
@@ -107,7 +107,7 @@ def concatenate(parts: list[CompiledBody]) -> CompiledBody:
         sides.append(part.voxel_sides + springs)
         objects.append(np.full(part.n_voxels, k, np.int32))
         actuators.append(part.spring_actuators if k == 0 else np.full_like(part.spring_actuators, -1))
-        points, springs, voxels = points + part.n_points, springs + part.n_springs, voxels + part.n_voxels
+        points, springs = points + part.n_points, springs + part.n_springs
     return replace(
         robot,
         positions=np.concatenate([p.positions for p in parts]),
