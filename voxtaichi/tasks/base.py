@@ -31,7 +31,8 @@ def protocol(task) -> tuple[int, float]:
 
 class Frame:
     """A batch of robots at one moment, as a task reads it: internal positions [N, P, 2] (NumPy
-    or torch), real points per row, and the centre of mass EvoGym reports (computed once, when
+    or torch), the robot's real points per row (in a scene its passive bodies' points follow,
+    `object_points`), and the robot's centre of mass as EvoGym reports it (computed once, when
     first read: observations of most tasks never read it)."""
 
     def __init__(self, positions, n_points: np.ndarray, com=None):
@@ -142,7 +143,7 @@ class Episodes:
     Args:
         task: the task that scores the episodes.
         positions: float [N, P, 2] internal positions at the start.
-        n_points: int [N] real points per robot.
+        n_points: int [N] the robots' own points per row (a scene's passive bodies follow them).
         seeds: int [N] each episode's seed (the task's random elements; default 0).
 
     Attributes:
