@@ -225,3 +225,21 @@ def test_scene_fitness_gradients_match_finite_differences():
     eps = 1e-7
     fd = (fitness(theta0 + eps * direction) - fitness(theta0 - eps * direction)) / (2 * eps)
     np.testing.assert_allclose(np.sum(grad * direction), fd, rtol=1e-4, atol=1e-9)
+
+
+def test_shipped_scene_worlds_are_evogyms_world_files():
+    """voxtaichi/data/scene_worlds.json (derived from EvoGym's source) against the world files
+    copied into tests/data: the same terrain and the same passive bodies, in EvoGym's order."""
+    from voxtaichi.worlds import scene_task_world, scene_world_tasks
+
+    checked = 0
+    for task in scene_world_tasks():
+        path = WORLDS / f"{task}.json"
+        if not path.exists():
+            continue
+        terrain, start, passive = scene_task_world(task)
+        expected_terrain, expected_passive = world(task)
+        assert terrain == expected_terrain and start == START[task], task
+        assert passive == tuple(scene_order(expected_passive)), task
+        checked += 1
+    assert checked == 8
