@@ -332,15 +332,26 @@ def check_start_clear(bodies: "Bodies", terrain, start: tuple[int, int]) -> None
     if not occupied[start[0]:, start[1]:].any():   # every body lies up and right of its start
         return
     for i, cb in enumerate(bodies.compiled):
-        cells = cb.voxel_cells[cb.objects == 0]          # the robot's (a scene's passive bodies
-        x = start[0] + cells[:, 1]                       # are the world's)
-        y = start[1] + cb.body.shape[0] - 1 - cells[:, 0]
-        inside = (x < occupied.shape[0]) & (y < occupied.shape[1])
-        hit = np.flatnonzero(inside)[occupied[x[inside], y[inside]]]
-        if len(hit):
+        hit = first_on_terrain(world_cells(cb.body, start), occupied)
+        if hit is not None:
             raise InvalidBodyError(f"body {i} overlaps the task's terrain at its start: world cell "
-                                   f"({x[hit[0]]}, {y[hit[0]]}) holds a fixed voxel (start cell "
-                                   f"{tuple(start)})")
+                                   f"{hit} holds a fixed voxel (start cell {tuple(start)})")
+
+
+def world_cells(grid: np.ndarray, start: tuple[int, int]) -> list[tuple[int, int]]:
+    """World cells (x, y) of a grid's voxels, row-major from the top row, with the grid's
+    bottom-left cell at `start`."""
+    rows = grid.shape[0]
+    return [(start[0] + int(c), start[1] + rows - 1 - int(r)) for r, c in np.argwhere(grid != 0)]
+
+
+def first_on_terrain(cells, occupied: np.ndarray) -> tuple[int, int] | None:
+    """The first of `cells` (world (x, y)) that holds a fixed voxel of `occupied` (a terrain's
+    occupancy), or None."""
+    for x, y in cells:
+        if x < occupied.shape[0] and y < occupied.shape[1] and occupied[x, y]:
+            return x, y
+    return None
 
 
 def check_grid_fits(grid, task) -> None:

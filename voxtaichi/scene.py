@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from voxtaichi.bodies import ROBOT_START, CompiledBody, compile_body, compile_grid
+from voxtaichi.bodies import (ROBOT_START, CompiledBody, compile_body, compile_grid, first_on_terrain,
+                              world_cells)
 from voxtaichi.morphology import EMPTY, RIGID, SOFT
 
 if TYPE_CHECKING:
@@ -58,8 +59,7 @@ class PassiveBody:
     @property
     def occupied(self) -> set[tuple[int, int]]:
         """World cells (x, y) of its voxels."""
-        rows = len(self.cells)
-        return {(self.col + int(c), self.row + rows - 1 - int(r)) for r, c in np.argwhere(self.grid != EMPTY)}
+        return set(world_cells(self.grid, (self.col, self.row)))
 
 
 def scene_order(objects) -> list[PassiveBody]:
@@ -78,8 +78,7 @@ def compile_scene(robot, objects, start: tuple[int, int] = ROBOT_START,
             another one.
     """
     parts = [compile_body(robot, min_actuators=min_actuators, start=start)]
-    robot_cells = _robot_cells(parts[0], start)
-    taken = {cell: "the robot" for cell in robot_cells}
+    taken = {cell: "the robot" for cell in world_cells(parts[0].body, start)}
     for obj in scene_order(objects):
         for cell in sorted(obj.occupied):
             if cell in taken:
@@ -88,11 +87,6 @@ def compile_scene(robot, objects, start: tuple[int, int] = ROBOT_START,
             taken[cell] = f"passive body {obj.name!r}"
         parts.append(compile_grid(obj.grid, (obj.col, obj.row)))
     return concatenate(parts)
-
-
-def _robot_cells(cb: CompiledBody, start) -> set[tuple[int, int]]:
-    rows = cb.body.shape[0]
-    return {(start[0] + int(c), start[1] + rows - 1 - int(r)) for r, c in cb.voxel_cells}
 
 
 def concatenate(parts: list[CompiledBody]) -> CompiledBody:
@@ -144,10 +138,10 @@ def check_on_terrain(objects, terrain) -> None:
         return
     occupied = terrain.occupancy
     for obj in scene_order(objects):
-        for x, y in sorted(obj.occupied):
-            if x < occupied.shape[0] and y < occupied.shape[1] and occupied[x, y]:
-                raise SceneError(f"passive body {obj.name!r} overlaps the terrain at world cell "
-                                 f"({x}, {y}), which holds a fixed voxel")
+        hit = first_on_terrain(sorted(obj.occupied), occupied)
+        if hit is not None:
+            raise SceneError(f"passive body {obj.name!r} overlaps the terrain at world cell "
+                             f"{hit}, which holds a fixed voxel")
 
 
 def compile_for_task(bodies, task, min_actuators: int | None = None) -> Bodies:
