@@ -1,7 +1,8 @@
 """Derives ``voxtaichi/data/fixed_worlds.json`` from EvoGym 2.0.0's source: every task whose world
 file holds fixed voxels only (and whose robot is alone in it), its world and its robot's start cell;
 and ``scene_worlds.json``: the tasks whose world file also holds passive bodies (rigid and soft
-boxes, packages and beams), with those bodies.
+boxes, packages and beams, and soft terrain: objects mixing fixed and soft voxels), with those
+bodies.
 
 EvoGym's source comes from the package registry (``pip download --no-deps --no-binary :all:
 --ignore-requires-python evogym==2.0.0``; EvoGym is not installed, and nothing of it is
@@ -9,8 +10,7 @@ imported). A task is a ``register(id=..., entry_point='evogym.envs.MODULE:CLASS'
 ``evogym/envs/__init__.py``; its class's constructor loads one world file
 (``EvoWorld.from_json(... 'NAME.json')``) and adds the robot at (x, y)
 (``add_from_array('robot', body, X, Y, ...)``). Tasks whose constructors add other objects
-(Catcher's package and pegs, Traverser's blocks) or whose world mixes fixed and movable voxels in
-one object (soft terrain) are left out, with a line saying why.
+(Catcher's package and pegs, Traverser's blocks) are left out, with a line saying why.
 
     python -m benchmarks.derive_worlds [--sdist evogym-2.0.0.tar.gz]
 """

@@ -36,14 +36,16 @@ def phase_kernel(name: str, sim):
     @ti.kernel
     def bench(reps: ti.i32, counts: sim_module.nd, spring_i: sim_module.nd,
               spring_f: sim_module.nd, voxel_i: sim_module.nd, rigid: sim_module.nd,
-              state: sim_module.nd, spring_state: sim_module.nd, t_corners: sim_module.nd,
-              t_surface: sim_module.nd, t_columns: sim_module.nd, t_bounds: sim_module.nd):
-        terrain = ti.static(phases.TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
+              fixed: sim_module.nd, state: sim_module.nd, spring_state: sim_module.nd,
+              t_corners: sim_module.nd, t_surface: sim_module.nd, t_columns: sim_module.nd,
+              t_bounds: sim_module.nd, t_owners: sim_module.nd, t_anchors: sim_module.nd):
+        terrain = ti.static(phases.TerrainArgs(t_corners, t_surface, t_columns, t_bounds,
+                                               t_owners, t_anchors))
         for r in range(counts.shape[0]):
             body = sim.layout.body_type()
             st = sim.layout.state_type()
             tmp = sim.layout.scratch_type()
-            sim_module._load_body(r, body, counts, spring_i, spring_f, voxel_i, rigid)
+            sim_module._load_body(r, body, counts, spring_i, spring_f, voxel_i, rigid, fixed)
             for _ in range(reps):
                 sim_module._load_state(r, body, st, state, spring_state)
                 if ti.static(name == "substep"):
@@ -83,7 +85,7 @@ def main():
     kernels = {name: phase_kernel(name, sim) for name in PHASES}
     threads = ti.lang.impl.current_cfg().cpu_max_num_threads
     cost = {name: float("inf") for name in kernels}
-    arrays = (sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i, sim.rigid, sim.state,
+    arrays = (sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i, sim.rigid, sim.fixed, sim.state,
               sim.spring_state, *sim.terrain_arrays)
     for bench in kernels.values():
         bench(1, *arrays)

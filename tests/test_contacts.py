@@ -22,14 +22,15 @@ def _contacts_kernel(layout):
 
     @ti.kernel
     def contacts(robot: nd, counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd,
-                 state: nd, n_rec: nd, ids: nd, force: nd, crowded: nd, t_corners: nd,
-                 t_surface: nd, t_columns: nd, t_bounds: nd):
-        terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
+                 fixed: nd, state: nd, n_rec: nd, ids: nd, force: nd, crowded: nd, t_corners: nd,
+                 t_surface: nd, t_columns: nd, t_bounds: nd, t_owners: nd, t_anchors: nd):
+        terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds, t_owners,
+                                        t_anchors))
         for m in range(state.shape[0]):
             body = layout.body_type()
             st = layout.state_type()
             tmp = layout.scratch_type()
-            sim_module._load_body(robot[m], body, counts, spring_i, spring_f, voxel_i, rigid)
+            sim_module._load_body(robot[m], body, counts, spring_i, spring_f, voxel_i, rigid, fixed)
             for p in range(body.n_points):
                 for d in ti.static(range(2)):
                     st.x[p, d], st.v_true[p, d] = state[m, 0, p, d], state[m, 3, p, d]
@@ -75,7 +76,7 @@ def _compare(sim, states, robots):
     force = np.zeros((m, 2, n_pts, 2), sim.np_real)
     crowded = np.zeros((m, 2), np.int32)
     _contacts_kernel(sim.layout)(robots, sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i,
-                                 sim.rigid, states, n_rec, ids, force, crowded,
+                                 sim.rigid, sim.fixed, states, n_rec, ids, force, crowded,
                                  *sim.terrain_arrays)
     assert n_rec.max() <= MAX_CONTACTS
     np.testing.assert_array_equal(n_rec[:, 0], n_rec[:, 1])

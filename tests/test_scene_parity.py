@@ -119,10 +119,10 @@ def test_bad_scenes_get_one_line():
                                passive=(PassiveBody("package", np.full((2, 3), 2), 3, 0),))
     with pytest.raises(SceneError, match=r"'package' overlaps the terrain at world cell \(3, 0\)"):
         compile_for_task(np.full((1, 3, 3), 3), sunk)
-    soft_terrain = {"grid_width": 3, "grid_height": 1, "objects": {"deck": {
-        "indices": [0, 1], "types": [5, 2], "neighbors": {"0": [1], "1": [0]}}}}
-    with pytest.raises(WorldFileError, match="mixes fixed and movable voxels"):
-        read_evogym_scene(soft_terrain)
+    rigid_on_fixed = {"grid_width": 3, "grid_height": 1, "objects": {"deck": {
+        "indices": [0, 1], "types": [5, 1], "neighbors": {"0": [1], "1": [0]}}}}
+    with pytest.raises(WorldFileError, match="a rigid voxel touches a fixed one"):
+        read_evogym_scene(rigid_on_fixed)
 
 
 def test_the_differentiable_driver_runs_scenes_as_the_forward_driver():

@@ -40,6 +40,10 @@ class CompiledBody:
         voxel_objects: int32 [V] the object each voxel belongs to: 0 the robot, k >= 1 the
             scene's k-th passive body (`voxtaichi.scene`); None: the robot alone.
         robot_points, robot_springs: the robot's points and springs, the first ones (None: all).
+        fixed_points: int32 [F] points that never move (a scene's soft terrain, on its fixed
+            voxels); None: none.
+        anchor_base: where the points of the scene's soft terrain start (its terrain's
+            `corner_points` count from there); -1: no soft terrain.
     """
 
     body: np.ndarray
@@ -57,6 +61,8 @@ class CompiledBody:
     voxel_objects: np.ndarray | None = None
     robot_points: int | None = None
     robot_springs: int | None = None
+    fixed_points: np.ndarray | None = None
+    anchor_base: int = -1
 
     @property
     def n_points(self) -> int:
@@ -288,6 +294,9 @@ class Bodies:
     actuator_cells: np.ndarray     # int32 [N, R*C] flat cell index of each actuator (-1 pad)
     voxel_objects: np.ndarray      # int32 [N, V] object of each voxel (0: the robot)
     robot_points: np.ndarray       # int32 [N] the robot's points (the first ones)
+    fixed_points: np.ndarray       # int32 [N, F] points that never move (soft terrain), F >= 1
+    n_fixed: np.ndarray            # int32 [N]
+    anchor_base: np.ndarray        # int32 [N] first point of the soft terrain (-1: none)
 
     @property
     def size(self) -> int:
@@ -440,4 +449,11 @@ def compile_bodies(bodies, min_actuators: int | None = None, start: tuple[int, i
         actuator_cells=np.stack(act_cells),
         voxel_objects=_pad([cb.objects for cb in compiled], 0, np.int32),
         robot_points=np.array([cb.n_robot_points for cb in compiled], dtype=np.int32),
+        fixed_points=_pad([_fixed(cb) for cb in compiled], -1, np.int32),
+        n_fixed=np.array([len(_fixed(cb)) for cb in compiled], dtype=np.int32),
+        anchor_base=np.array([cb.anchor_base for cb in compiled], dtype=np.int32),
     )
+
+
+def _fixed(cb: CompiledBody) -> np.ndarray:
+    return np.zeros(0, np.int32) if cb.fixed_points is None else cb.fixed_points

@@ -116,7 +116,7 @@ class Renderer:
         robot = cb.objects == 0
         self.materials = np.concatenate(
             [self.body[cb.voxel_cells[robot, 0], cb.voxel_cells[robot, 1]],
-             *(passive.grid[passive.grid != 0] for passive in self.task.passive)])
+             *(passive.movable[passive.movable != 0] for passive in self.task.passive)])
 
     def _draw_terrain(self, draw, to_px, w: int, h: int, ss: int) -> None:
         """The world's fixed voxels in view, filled, with their surface sides as edges."""

@@ -8,6 +8,15 @@ the pairs apart (EvoGym's, `voxtaichi.physics.substep.collide`): a pair of voxel
 is processed in both orders (self contacts count twice), a pair of two objects once; only the
 robot's own overlaps count for the instability test. Passive bodies have no actuators: their
 springs keep their rest lengths. Fixed voxels stay terrain (`voxtaichi.terrain`).
+
+Soft terrain (EvoGym's bridges, a cave's soft ceiling, a pipe's soft walls) is one object that
+mixes fixed and movable voxels. Here it is a passive body holding FIXED voxels: its fixed voxels
+become terrain owned by it (`soft_terrain`), its movable voxels a passive body whose points on
+the fixed voxels are fixed points (EvoGym's rule: the integrator's update and the length clamp
+leave them alone). Only their stage states move, so they keep the forces EvoGym gives them:
+their springs, gravity, drag and contacts, including those of the owned terrain's corners and
+sides, which are theirs (`FixedObject.corner_points`). The fixed voxels' own springs join
+fixed points only and are left out (their forces are round-off: their lengths never change).
 """
 
 from __future__ import annotations
@@ -20,6 +29,9 @@ import numpy as np
 from voxtaichi.bodies import (ROBOT_START, CompiledBody, compile_body, compile_grid, first_on_terrain,
                               world_cells)
 from voxtaichi.morphology import EMPTY, RIGID, SOFT
+from voxtaichi.terrain import FixedObject
+
+FIXED = 5  # EvoGym's voxel type of fixed (immovable) voxels
 
 if TYPE_CHECKING:
     from voxtaichi.bodies import Bodies
@@ -32,7 +44,8 @@ class SceneError(ValueError):
 @dataclass(frozen=True)
 class PassiveBody:
     """A movable object of a world: its material grid (row 0 on top; EvoGym's rigid 1 and soft
-    2 voxels) with its bottom-left cell at world cell (`col`, `row`)."""
+    2 voxels, and fixed 5 voxels holding them in place: soft terrain) with its bottom-left cell
+    at world cell (`col`, `row`)."""
 
     name: str
     cells: tuple[tuple[int, ...], ...]
@@ -43,10 +56,18 @@ class PassiveBody:
         cells = np.asarray(self.cells, dtype=np.int8)
         if cells.ndim != 2 or not (cells != EMPTY).any():
             raise SceneError(f"passive body {self.name!r}: cells must be a non-empty 2-D grid")
-        bad = sorted(set(np.unique(cells).tolist()) - {EMPTY, RIGID, SOFT})
+        bad = sorted(set(np.unique(cells).tolist()) - {EMPTY, RIGID, SOFT, FIXED})
         if bad:
             raise SceneError(f"passive body {self.name!r}: materials {bad} are not passive "
-                             "(rigid 1 and soft 2 only; fixed voxels are terrain)")
+                             "(rigid 1, soft 2 and fixed 5 only)")
+        if not np.isin(cells, (RIGID, SOFT)).any():
+            raise SceneError(f"passive body {self.name!r} has no movable voxels (fixed voxels "
+                             "alone are terrain)")
+        fixed = np.pad(cells == FIXED, 1)
+        rigid = np.argwhere(cells == RIGID)
+        if any(fixed[r:r + 3, c:c + 3].any() for r, c in rigid):
+            raise SceneError(f"passive body {self.name!r}: a rigid voxel touches a fixed one, "
+                             "which is not simulated (the rigid length clamp would move fixed points)")
         object.__setattr__(self, "cells", tuple(tuple(int(v) for v in row) for row in cells))
         object.__setattr__(self, "col", int(self.col))
         object.__setattr__(self, "row", int(self.row))
@@ -57,9 +78,79 @@ class PassiveBody:
         return np.array(self.cells, dtype=np.int8)
 
     @property
+    def anchored(self) -> bool:
+        """Whether fixed voxels hold it (soft terrain)."""
+        return bool((self.grid == FIXED).any())
+
+    @property
+    def movable(self) -> np.ndarray:
+        """int8 [R, C] its material grid without the fixed voxels."""
+        grid = self.grid
+        return np.where(grid == FIXED, EMPTY, grid).astype(np.int8)
+
+    @property
     def occupied(self) -> set[tuple[int, int]]:
-        """World cells (x, y) of its voxels."""
-        return set(world_cells(self.grid, (self.col, self.row)))
+        """World cells (x, y) of its movable voxels (its fixed ones are terrain)."""
+        return set(world_cells(self.movable, (self.col, self.row)))
+
+    def compiled(self) -> tuple[CompiledBody, np.ndarray]:
+        """Its movable voxels compiled as EvoGym builds the whole object (points shared with the
+        fixed voxels included), and int32 [F, 4] the points (-1: none) at the corners of its
+        fixed voxels, row-major; the compiled body's `fixed_points` are those on fixed voxels."""
+        grid = self.grid
+        whole = compile_grid(np.where(grid == FIXED, RIGID, grid).astype(np.int8),
+                             (self.col, self.row))
+        fixed = np.array([grid[tuple(cell)] == FIXED for cell in whole.voxel_cells], dtype=bool)
+        if not fixed.any():
+            return whole, np.zeros((0, 4), np.int32)
+        return _without_fixed_voxels(whole, fixed)
+
+
+def _without_fixed_voxels(whole: CompiledBody, fixed: np.ndarray) -> tuple[CompiledBody, np.ndarray]:
+    """`whole` without its `fixed` voxels: the points and springs of its other voxels (EvoGym's
+    order kept), and the new index of each fixed voxel's corners (-1: not kept)."""
+    keep_voxels = ~fixed
+    keep_points = np.zeros(whole.n_points, bool)
+    keep_points[whole.voxel_corners[keep_voxels].ravel()] = True
+    new_point = np.cumsum(keep_points) - 1
+    new_point[~keep_points] = -1
+    diagonals = 2 * np.arange(whole.n_voxels)     # the two diagonals of each voxel, voxel by voxel
+    n_sides = whole.n_springs - 2 * whole.n_voxels
+    keep_springs = np.zeros(whole.n_springs, bool)
+    keep_springs[whole.voxel_sides[keep_voxels].ravel()] = True
+    keep_springs[n_sides + diagonals[keep_voxels]] = True
+    keep_springs[n_sides + diagonals[keep_voxels] + 1] = True
+    new_spring = np.cumsum(keep_springs) - 1
+    on_fixed = np.zeros(whole.n_points, bool)
+    on_fixed[whole.voxel_corners[fixed].ravel()] = True
+    part = replace(
+        whole, positions=whole.positions[keep_points],
+        spring_ends=new_point[whole.spring_ends[keep_springs]].astype(np.int32),
+        rest_lengths=whole.rest_lengths[keep_springs], stiffness=whole.stiffness[keep_springs],
+        voxel_corners=new_point[whole.voxel_corners[keep_voxels]].astype(np.int32),
+        voxel_sides=new_spring[whole.voxel_sides[keep_voxels]].astype(np.int32),
+        voxel_surface=whole.voxel_surface[keep_voxels], voxel_cells=whole.voxel_cells[keep_voxels],
+        voxel_rigid=whole.voxel_rigid[keep_voxels],
+        actuator_voxels=np.zeros(0, np.int32),
+        spring_actuators=np.full((int(keep_springs.sum()), 2), -1, np.int32),
+        fixed_points=new_point[on_fixed & keep_points].astype(np.int32))
+    return part, new_point[whole.voxel_corners[fixed]].astype(np.int32)
+
+
+def soft_terrain(objects) -> tuple[FixedObject, ...]:
+    """The fixed voxels of the scene's anchored passive bodies (soft terrain) as terrain owned
+    by them: the fixed objects a task's terrain holds besides its own (`scene_task_world`)."""
+    out = []
+    for k, obj in enumerate(scene_order(objects), start=1):
+        if obj.anchored:
+            _part, corners = obj.compiled()
+            grid = obj.grid
+            out.append(FixedObject(obj.col, obj.row, tuple(map(tuple, (grid == FIXED).astype(int))),
+                                   owner=k, attached=tuple(map(tuple, np.isin(grid, (RIGID, SOFT)).astype(int))),
+                                   corner_points=tuple(map(tuple, corners.tolist()))))
+    if len(out) > 1:
+        raise SceneError("a scene holds at most one passive body with fixed voxels (soft terrain)")
+    return tuple(out)
 
 
 def scene_order(objects) -> list[PassiveBody]:
@@ -85,7 +176,7 @@ def compile_scene(robot, objects, start: tuple[int, int] = ROBOT_START,
                 raise SceneError(f"passive body {obj.name!r} overlaps {taken[cell]} at world cell "
                                  f"{cell}")
             taken[cell] = f"passive body {obj.name!r}"
-        parts.append(compile_grid(obj.grid, (obj.col, obj.row)))
+        parts.append(obj.compiled()[0])
     return concatenate(parts)
 
 
@@ -94,8 +185,12 @@ def concatenate(parts: list[CompiledBody]) -> CompiledBody:
     the passive parts' actuators dropped."""
     robot = parts[0]
     points = springs = 0
-    ends, corners, sides, objects, actuators = [], [], [], [], []
+    ends, corners, sides, objects, actuators, fixed = [], [], [], [], [], []
+    anchor_base = -1
     for k, part in enumerate(parts):
+        if part.fixed_points is not None and len(part.fixed_points):
+            fixed.append(part.fixed_points + points)
+            anchor_base = points
         ends.append(part.spring_ends + points)
         corners.append(part.voxel_corners + points)
         sides.append(part.voxel_sides + springs)
@@ -112,7 +207,8 @@ def concatenate(parts: list[CompiledBody]) -> CompiledBody:
         voxel_cells=np.concatenate([p.voxel_cells for p in parts]),
         voxel_rigid=np.concatenate([p.voxel_rigid for p in parts]),
         spring_actuators=np.concatenate(actuators), voxel_objects=np.concatenate(objects),
-        robot_points=robot.n_points, robot_springs=robot.n_springs)
+        robot_points=robot.n_points, robot_springs=robot.n_springs,
+        fixed_points=np.concatenate(fixed) if fixed else None, anchor_base=anchor_base)
 
 
 def spans(objects) -> dict:
@@ -122,7 +218,7 @@ def spans(objects) -> dict:
 
     out, offset = {}, 0
     for obj in scene_order(objects):
-        count = compile_grid(obj.grid, (obj.col, obj.row)).n_points
+        count = obj.compiled()[0].n_points
         out[obj.name], offset = Span(offset, count), offset + count
     return out
 

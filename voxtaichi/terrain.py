@@ -30,15 +30,28 @@ class FixedObject:
         col, row: world cell of the grid's bottom-left corner (both >= 0).
         cells: rows of 0/1, top row first (like a body); 4-adjacent voxels of one object are
             connected (the side they share is interior), voxels of different objects are not.
+        owner: for the fixed voxels of a scene's soft terrain (a passive body holding fixed
+            voxels, `voxtaichi.scene`): that body's object index in the scene; -1 otherwise.
+        attached: with an owner, 0/1 rows (the grid's shape) of the owner's movable voxels,
+            connected to these: the sides they share are interior.
+        corner_points: with an owner, per voxel (row-major) the owner's points (TL, TR, BR,
+            BL) at its corners, -1 where a corner is not one of them: contacts of those corners
+            act on the owner's points.
     """
 
     col: int
     row: int
     cells: tuple[tuple[int, ...], ...]
+    owner: int = -1
+    attached: tuple[tuple[int, ...], ...] | None = None
+    corner_points: tuple[tuple[int, int, int, int], ...] | None = None
 
     def __post_init__(self):
         cells = tuple(tuple(int(bool(v)) for v in r) for r in self.cells)
         object.__setattr__(self, "cells", cells)
+        if self.attached is not None:
+            object.__setattr__(self, "attached",
+                               tuple(tuple(int(bool(v)) for v in r) for r in self.attached))
         if not cells or len({len(r) for r in cells}) != 1 or not any(map(any, cells)):
             raise ValueError("a fixed object needs a rectangular grid with at least one voxel")
         if self.col < 0 or self.row < 0:
@@ -61,6 +74,9 @@ class TerrainArrays:
         columns: int32 [W + 1]: the voxels of world column k are columns[k] .. columns[k+1] - 1.
         bounds: float [4] (min x, min y, max x, max y) of all voxels.
         cells: int32 [V, 2] world cell (col, row) of each voxel.
+        owners: int32 [V] the scene object owning each voxel (`FixedObject.owner`; -1: none).
+        anchors: int32 [V, 4] the owner's point at each corner (`FixedObject.corner_points`;
+            -1: none).
     """
 
     corners: np.ndarray
@@ -68,6 +84,8 @@ class TerrainArrays:
     columns: np.ndarray
     bounds: np.ndarray
     cells: np.ndarray
+    owners: np.ndarray
+    anchors: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,12 +130,16 @@ class Terrain:
         """The voxels as the simulator loads them, in precision `dtype`."""
         real = np.dtype(dtype).type
         cs = real(c.VOXEL_SIZE)
-        corners, surface, cells = [], [], []
+        corners, surface, cells, owners, anchors = [], [], [], [], []
         for obj in self.objects:
             grid = np.array(obj.cells, dtype=bool)
             n_rows, n_cols = grid.shape
-            filled = np.pad(grid, 1)
+            joined = grid if obj.attached is None else grid | np.array(obj.attached, dtype=bool)
+            filled = np.pad(joined, 1)
             y_top = real(obj.row) * cs + real(n_rows) * cs
+            owners += [obj.owner] * int(grid.sum())
+            anchors += (list(obj.corner_points) if obj.corner_points is not None
+                        else [(-1, -1, -1, -1)] * int(grid.sum()))
             for r, k in zip(*np.nonzero(grid)):
                 xs = [real(obj.col) * cs + real(k + dc) * cs for dc in (0, 1, 1, 0)]
                 ys = [y_top - real(r + dr) * cs for dr in (0, 0, 1, 1)]
@@ -134,7 +156,8 @@ class Terrain:
         bounds = np.array([corners[:, 0, 0].min(), corners[:, 3, 1].min(),
                            corners[:, 1, 0].max(), corners[:, 0, 1].max()], dtype=real)
         return TerrainArrays(corners, np.array(surface, dtype=np.int32)[order], columns, bounds,
-                             cells)
+                             cells, np.array(owners, dtype=np.int32)[order],
+                             np.array(anchors, dtype=np.int32).reshape(-1, 4)[order])
 
 
 FLAT = Terrain.flat()

@@ -54,12 +54,14 @@ def read_evogym_world(source) -> tuple[int, int, dict[str, FixedObject]]:
 
 def read_evogym_scene(source) -> tuple[int, int, dict[str, FixedObject], dict[str, PassiveBody]]:
     """An EvoGym world file (a path, or its parsed JSON) as (width, height, its objects of
-    fixed voxels, its passive bodies of rigid and soft voxels), each in the file's order.
+    fixed voxels, its passive bodies of rigid and soft voxels), each in the file's order. An
+    object mixing fixed and movable voxels (soft terrain) is a passive body holding fixed
+    voxels (`voxtaichi.scene`).
 
     Raises:
-        WorldFileError: on a malformed file, an object mixing fixed and movable voxels (EvoGym's
-            soft terrain, not simulated here), cells outside the grid, or 4-adjacent voxels of
-            one object that are not connected (both models connect them).
+        WorldFileError: on a malformed file, cells outside the grid, 4-adjacent voxels of one
+            object that are not connected (both models connect them), or soft terrain that
+            is not simulated (a rigid voxel touching a fixed one).
     """
     where = _where(source)
     try:
@@ -73,9 +75,6 @@ def read_evogym_scene(source) -> tuple[int, int, dict[str, FixedObject], dict[st
         kinds = set(np.unique(grid).tolist()) - {0}
         if kinds == {FIXED}:
             fixed[name] = FixedObject(x0, y0, tuple(tuple(int(v == FIXED) for v in row) for row in grid))
-        elif FIXED in kinds:
-            raise WorldFileError(f"{where}: object {name!r} mixes fixed and movable voxels (soft "
-                                 "terrain), which is not simulated")
         else:
             try:
                 passive[name] = PassiveBody(name, grid, x0, y0)
@@ -201,8 +200,10 @@ def scene_task_world(task: str) -> tuple[Terrain, tuple[int, int], tuple[Passive
                          f"{', '.join(catalogue['tasks'])}")
     entry = catalogue["tasks"][task]
     world = catalogue["worlds"][entry["world"]]
+    from voxtaichi.scene import soft_terrain
+
+    bodies = scene_order(PassiveBody(name, np.array([[int(v) for v in row] for row in b["cells"]]),
+                                     b["col"], b["row"]) for name, b in world["bodies"].items())
     terrain = Terrain(tuple(FixedObject(o["col"], o["row"], tuple(tuple(int(v) for v in row) for row in o["cells"]))
-                            for o in world["objects"].values()))
-    bodies = [PassiveBody(name, np.array([[int(v) for v in row] for row in b["cells"]]), b["col"], b["row"])
-              for name, b in world["bodies"].items()]
-    return terrain, (int(entry["start"][0]), int(entry["start"][1])), tuple(scene_order(bodies))
+                            for o in world["objects"].values()) + soft_terrain(bodies))
+    return terrain, (int(entry["start"][0]), int(entry["start"][1])), tuple(bodies)

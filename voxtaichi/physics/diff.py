@@ -140,7 +140,8 @@ class DiffSimulator:
             return ti.field(dtype, shape=shape, needs_grad=dtype == real)
 
         # static description: the forward driver's packed arrays, as fields
-        self.counts = ti.field(ti.i32, (n, 4))
+        self.counts = ti.field(ti.i32, (n, self.fast.counts.shape[1]))
+        self.fixed = ti.field(ti.i32, (n, n_pts))
         self.spring_i = ti.field(ti.i32, (n, n_spr, 4))
         self.spring_f = ti.field(real, (n, n_spr, 2))
         self.voxel_i = ti.field(ti.i32, (n, n_vox, self.fast.voxel_i.shape[2]))
@@ -211,7 +212,8 @@ class DiffSimulator:
     @staticmethod
     def _terrain_capacity(arrays) -> tuple[int, int, int, int]:
         voxels = max(len(arrays.corners), TERRAIN_VOXELS)
-        return voxels, voxels, max(len(arrays.columns), TERRAIN_COLUMNS + 1), len(arrays.bounds)
+        return (voxels, voxels, max(len(arrays.columns), TERRAIN_COLUMNS + 1), len(arrays.bounds),
+                voxels, voxels)
 
     def _fill_terrain(self, arrays):
         """The terrain's arrays into the fields, padded: voxels beyond its own are never read,
@@ -225,9 +227,12 @@ class DiffSimulator:
     def load(self, bodies: Bodies):
         """Put `bodies` in slots 0..len-1 (the forward driver's packing, mirrored in fields)."""
         self._check_live()
+        if bodies.n_fixed.any():
+            raise ValueError("the differentiable driver does not simulate soft terrain (a "
+                             "scene's fixed points); use the forward Simulator for this task")
         self.fast.load(bodies)
         self.bodies, self.n_loaded = bodies, bodies.size
-        for name in ("counts", "spring_i", "spring_f", "voxel_i", "rigid"):
+        for name in ("counts", "spring_i", "spring_f", "voxel_i", "rigid", "fixed"):
             getattr(self, name).from_numpy(getattr(self.fast, name).to_numpy())
         src, last = rigid_chain(bodies, self.n, self.dims[0], self.chain_src.shape[1])
         self.chain_src.from_numpy(src)
@@ -403,7 +408,8 @@ class DiffSimulator:
             st = self.layout.state_type()
             tmp = self.layout.scratch_type()
             if run > 0:
-                _load_body(b, body, self.counts, self.spring_i, self.spring_f, self.voxel_i, self.rigid)
+                _load_body(b, body, self.counts, self.spring_i, self.spring_f, self.voxel_i, self.rigid,
+                           self.fixed)
                 for p in range(body.n_points):
                     for d in ti.static(range(2)):
                         st.x[p, d], st.v[p, d] = self.x_in[b, p][d], self.v_in[b, p][d]
@@ -554,7 +560,7 @@ class DiffSimulator:
         if ia >= 0:
             ea, eb, va, vb = self.x[t, b, ia], self.x[t, b, ib], self.vt[t, b, ia], self.vt[t, b, ib]
         else:
-            ea, eb, _surface = terrain_side(terrain, ids[4] // 4, ids[4] % 4)
+            ea, eb, _surface, _ka, _kb = terrain_side(terrain, ids[4] // 4, ids[4] % 4)
         to_p, to_a, to_b, fr = contact_forces(xp, vp, ea, eb, va, vb, line_distance(xp, ea, eb))
         for rep in ti.static(range(2)):
             if rep < repeat:

@@ -8,17 +8,25 @@ arrays that never alias global fields.
 import taichi as ti
 
 
+# Robots of more points than this run on views of the global arrays (`voxtaichi.physics.views`):
+# local structs of a few hundred points take LLVM minutes to compile.
+LOCAL_POINTS_MAX = 128
+
+
 class LocalLayout:
     """Struct types for robots of at most `n_points` points, `n_springs` springs, `n_voxels`;
-    `block_dim`: robots per block of the driver's parallel loop."""
+    `block_dim`: robots per block of the driver's parallel loop. `global_state`: the robots
+    are too large for local structs (more than LOCAL_POINTS_MAX points) and run on views."""
 
     def __init__(self, n_points: int, n_springs: int, n_voxels: int, real, block_dim: int = 2):
         self.real, self.block_dim = real, block_dim
-        self.n_voxels = n_voxels
+        self.n_points, self.n_voxels = n_points, n_voxels
+        self.global_state = n_points > LOCAL_POINTS_MAX
         mat = ti.types.matrix
         vec = ti.types.vector
         self.body_type = ti.types.struct(
             n_points=ti.i32, n_springs=ti.i32, n_surface=ti.i32, n_rigid=ti.i32,
+            n_fixed=ti.i32, anchor_base=ti.i32, fixed=vec(n_points, ti.i32),
             a=vec(n_springs, ti.i32), b=vec(n_springs, ti.i32), rest0=vec(n_springs, real),
             k=vec(n_springs, real), act=mat(n_springs, 2, ti.i32),
             corner=mat(n_voxels, 4, ti.i32), side=mat(n_voxels, 4, ti.i32),

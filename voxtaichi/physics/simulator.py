@@ -19,6 +19,7 @@ from voxtaichi.bodies import Bodies
 from voxtaichi.physics import constants as c
 from voxtaichi.physics.layout import LocalLayout
 from voxtaichi.physics.substep import TerrainArgs, apply_actions, substep
+from voxtaichi.physics.views import SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view, state_view
 from voxtaichi.terrain import FLAT, Terrain
 
 RUNNING, UNSTABLE, STOPPED = 0, 1, 2
@@ -30,6 +31,9 @@ RUNNING, UNSTABLE, STOPPED = 0, 1, 2
 VOXEL_CORNERS, VOXEL_SIDES, VOXEL_SURFACE, VOXEL_CELL, VOXEL_SURFACE_LIST = 0, 4, 8, 12, 14
 VOXEL_OBJECT = 15
 VOXEL_INTS = 16
+# A robot's counts (`counts[b]`): points, springs, surface voxels, rigid sides, fixed points
+# (`fixed[b]` lists them) and the first point of the scene's soft terrain (-1: none).
+COUNTS = 6
 
 
 class Simulator:
@@ -70,7 +74,8 @@ class Simulator:
         self.env_steps_per_kernel = runtime.env_steps_per_kernel(arch)
         i32 = ti.i32
         # static description
-        self.counts = runtime.ndarray(i32, (n, 4))              # points, springs, surface, rigid
+        self.counts = runtime.ndarray(i32, (n, COUNTS))         # see COUNTS
+        self.fixed = runtime.ndarray(i32, (n, n_pts))           # fixed points (soft terrain)
         self.spring_i = runtime.ndarray(i32, (n, n_spr, 4))     # a, b, actuator 0, actuator 1
         self.spring_f = runtime.ndarray(real, (n, n_spr, 2))    # rest length, stiffness
         self.voxel_i = runtime.ndarray(i32, (n, n_vox, VOXEL_INTS))
@@ -83,6 +88,11 @@ class Simulator:
         self.status = runtime.ndarray(i32, (n, 2))              # status, env steps completed
         self.action = runtime.ndarray(real, (n, max_steps_per_call, max_actions))
         self.history = runtime.ndarray(real, (n, max_steps_per_call, n_pts, 2))
+        # substep intermediates in global memory, for robots too large for local structs
+        m = (n, n_pts, n_spr, n_vox) if self.layout.global_state else (1, 1, 1, 1)
+        self.scratch = (runtime.ndarray(real, (m[0], len(SCRATCH_POINTS), m[1], 2)),
+                        runtime.ndarray(real, (m[0], len(SCRATCH_SPRINGS), m[2], 2)),
+                        runtime.ndarray(real, (m[0], m[3], 4)), runtime.ndarray(ti.i64, (m[0], m[3])))
         self.terrain = None
         self.set_terrain(terrain)
 
@@ -126,10 +136,12 @@ class Simulator:
             return out
 
         self.bodies, self.n_loaded = bodies, bodies.size
-        counts = np.zeros((self.n, 4), np.int32)
+        counts = np.zeros((self.n, COUNTS), np.int32)
         counts[:bodies.size] = np.stack([bodies.n_points, bodies.n_springs, bodies.n_surface,
-                                         bodies.n_rigid_sides], axis=1)
+                                         bodies.n_rigid_sides, bodies.n_fixed, bodies.anchor_base],
+                                        axis=1)
         self.counts.from_numpy(counts)
+        self.fixed.from_numpy(fit(bodies.fixed_points, n_pts, -1))
         self.spring_i.from_numpy(fit(np.concatenate([bodies.spring_ends, bodies.spring_actuators],
                                                     axis=2), n_spr, -1))
         self.spring_f.from_numpy(fit(np.stack([bodies.rest_lengths, bodies.stiffness], axis=2),
@@ -190,9 +202,9 @@ class Simulator:
             for first in range(0, n_env_steps, launch):
                 _advance(first, min(launch, n_env_steps - first), action_repeat or n_env_steps,
                          self.spread, self.layout, self.counts, self.spring_i, self.spring_f,
-                         self.voxel_i, self.rigid, self.state, self.spring_state,
+                         self.voxel_i, self.rigid, self.fixed, self.state, self.spring_state,
                          self.stored_state, self.status, self.action, self.history,
-                         *self.terrain_arrays)
+                         *self.scratch, *self.terrain_arrays)
         return self.history.to_numpy()[:self.n_loaded, :n_env_steps]
 
     def stop(self, mask: np.ndarray):
@@ -295,9 +307,13 @@ def _reset(counts: nd, initial: nd, spring_f: nd, state: nd, spring_state: nd,
 
 @ti.func
 def _load_body(b, body: ti.template(), counts: ti.template(), spring_i: ti.template(),
-               spring_f: ti.template(), voxel_i: ti.template(), rigid: ti.template()):
+               spring_f: ti.template(), voxel_i: ti.template(), rigid: ti.template(),
+               fixed: ti.template()):
     body.n_points, body.n_springs = counts[b, 0], counts[b, 1]
     body.n_surface, body.n_rigid = counts[b, 2], counts[b, 3]
+    body.n_fixed, body.anchor_base = counts[b, 4], counts[b, 5]
+    for i in range(body.n_fixed):
+        body.fixed[i] = fixed[b, i]
     for s in range(body.n_springs):
         body.a[s], body.b[s] = spring_i[b, s, 0], spring_i[b, s, 1]
         body.act[s, 0], body.act[s, 1] = spring_i[b, s, 2], spring_i[b, s, 3]
@@ -340,56 +356,68 @@ def _save_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
 @ti.kernel
 def _advance(first: ti.i32, n_env_steps: ti.i32, action_repeat: ti.i32, spread: ti.i32,
              layout: ti.template(), counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd,
-             rigid: nd, state: nd, spring_state: nd, stored_state: nd, status: nd, action: nd,
-             history: nd, t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd):
+             rigid: nd, fixed: nd, state: nd, spring_state: nd, stored_state: nd, status: nd,
+             action: nd, history: nd, s_points: nd, s_springs: nd, s_boxes: nd, s_near: nd,
+             t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd, t_owners: nd,
+             t_anchors: nd):
     """Env steps first .. first + n_env_steps - 1 of a `Simulator.step` call (its action k
-    drives steps [k * action_repeat, (k + 1) * action_repeat); history is indexed likewise)."""
-    terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds))
+    drives steps [k * action_repeat, (k + 1) * action_repeat); history is indexed likewise).
+    The s_* arrays hold the substeps' intermediates of robots too large for local structs
+    (`layout.global_state`)."""
+    terrain = ti.static(TerrainArgs(t_corners, t_surface, t_columns, t_bounds, t_owners,
+                                    t_anchors))
     ti.loop_config(block_dim=layout.block_dim)
     for t in range(counts.shape[0] * spread):     # robot t // spread at every spread-th index
+        b = t // spread
         if t % spread == 0:
-            _advance_robot(t // spread, first, n_env_steps, action_repeat, layout, counts,
-                           spring_i, spring_f, voxel_i, rigid, state, spring_state, stored_state,
-                           status, action, history, terrain)
+            if status[b, 0] == RUNNING:
+                if ti.static(layout.global_state):
+                    _run_robot(b, first, n_env_steps, action_repeat, layout,
+                               body_view(b, counts, spring_i, spring_f, voxel_i, rigid, fixed),
+                               state_view(b, state, spring_state, layout.n_points),
+                               scratch_view(b, s_points, s_springs, s_boxes, s_near,
+                                            layout.n_points),
+                               stored_state, status, action, history, terrain)
+                else:
+                    body = layout.body_type()
+                    st = layout.state_type()
+                    tmp = layout.scratch_type()
+                    _load_body(b, body, counts, spring_i, spring_f, voxel_i, rigid, fixed)
+                    _load_state(b, body, st, state, spring_state)
+                    _run_robot(b, first, n_env_steps, action_repeat, layout, body, st, tmp,
+                               stored_state, status, action, history, terrain)
+                    _save_state(b, body, st, state, spring_state)
+            else:
+                for k in range(first, first + n_env_steps):
+                    for p in range(counts[b, 0]):
+                        for d in ti.static(range(2)):
+                            history[b, k, p, d] = stored_state[b, 0, p, d]
 
 
 @ti.func
-def _advance_robot(b, first, n_env_steps, action_repeat, layout: ti.template(),
-                   counts: ti.template(),
-                   spring_i: ti.template(), spring_f: ti.template(), voxel_i: ti.template(),
-                   rigid: ti.template(), state: ti.template(), spring_state: ti.template(),
-                   stored_state: ti.template(), status: ti.template(), action: ti.template(),
-                   history: ti.template(), terrain: ti.template()):
-    n_points = counts[b, 0]
-    if status[b, 0] == RUNNING:
-        body = layout.body_type()
-        st = layout.state_type()
-        tmp = layout.scratch_type()
-        act = ti.Vector.zero(layout.real, layout.n_voxels)    # at most one per voxel
-        _load_body(b, body, counts, spring_i, spring_f, voxel_i, rigid)
-        _load_state(b, body, st, state, spring_state)
-        for k in range(first, first + n_env_steps):
-            if status[b, 0] == RUNNING and k % action_repeat == 0:
-                for a in range(action.shape[2]):
-                    act[a] = action[b, k // action_repeat, a]
-                apply_actions(body, st, act)
+def _run_robot(b, first, n_env_steps, action_repeat, layout: ti.template(), body: ti.template(),
+               st: ti.template(), tmp: ti.template(), stored_state: ti.template(),
+               status: ti.template(), action: ti.template(), history: ti.template(),
+               terrain: ti.template()):
+    """A running robot's env steps of the call, on its structs (local, or views)."""
+    n_points = body.n_points
+    act = ti.Vector.zero(layout.real, layout.n_voxels)    # at most one per voxel
+    for k in range(first, first + n_env_steps):
+        if status[b, 0] == RUNNING and k % action_repeat == 0:
+            for a in range(action.shape[2]):
+                act[a] = action[b, k // action_repeat, a]
+            apply_actions(body, st, act)
+        if status[b, 0] == RUNNING:
+            for _ in range(c.SUBSTEPS):
+                if substep(body, st, tmp, terrain):
+                    status[b, 0] = UNSTABLE
+                    break
             if status[b, 0] == RUNNING:
-                for _ in range(c.SUBSTEPS):
-                    if substep(body, st, tmp, terrain):
-                        status[b, 0] = UNSTABLE
-                        break
-                if status[b, 0] == RUNNING:
-                    status[b, 1] += 1
-                    for p in range(n_points):
-                        for d in ti.static(range(2)):
-                            stored_state[b, 0, p, d] = st.x[p, d]
-                            stored_state[b, 1, p, d] = st.v[p, d]
-            for p in range(n_points):
-                for d in ti.static(range(2)):
-                    history[b, k, p, d] = stored_state[b, 0, p, d]
-        _save_state(b, body, st, state, spring_state)
-    else:
-        for k in range(first, first + n_env_steps):
-            for p in range(n_points):
-                for d in ti.static(range(2)):
-                    history[b, k, p, d] = stored_state[b, 0, p, d]
+                status[b, 1] += 1
+                for p in range(n_points):
+                    for d in ti.static(range(2)):
+                        stored_state[b, 0, p, d] = st.x[p, d]
+                        stored_state[b, 1, p, d] = st.v[p, d]
+        for p in range(n_points):
+            for d in ti.static(range(2)):
+                history[b, k, p, d] = stored_state[b, 0, p, d]

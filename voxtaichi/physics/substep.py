@@ -44,11 +44,14 @@ def add_row(m: ti.template(), i, value):
 
 class TerrainArgs(NamedTuple):
     """The terrain arrays of a kernel (`voxtaichi.terrain.TerrainArrays`: corners, surface,
-    columns, bounds), bundled at compile time with `ti.static(TerrainArgs(...))`."""
+    columns, bounds, owners, anchors), bundled at compile time with
+    `ti.static(TerrainArgs(...))`."""
     corners: object
     surface: object
     columns: object
     bounds: object
+    owners: object
+    anchors: object
 
 
 @ti.func
@@ -66,14 +69,48 @@ def terrain_box(terrain: ti.template(), g):
 
 @ti.func
 def terrain_side(terrain: ti.template(), g, e):
-    """Side e (top, right, bottom, left) of terrain voxel g: (start, end, is_surface). Surface
-    sides are oriented outward as robot sides are (bottom BR->BL, left BL->TL); interior ones
-    keep EvoGym's orientation (bottom BL->BR, left TL->BL)."""
+    """Side e (top, right, bottom, left) of terrain voxel g: (start, end, is_surface, start
+    corner, end corner). Surface sides are oriented outward as robot sides are (bottom BR->BL,
+    left BL->TL); interior ones keep EvoGym's orientation (bottom BL->BR, left TL->BL)."""
     surface = terrain.surface[g, e] != 0
     start, stop = e, (e + 1) % 4
     if not surface and e >= 2:
         start, stop = stop, start
-    return terrain_corner(terrain, g, start), terrain_corner(terrain, g, stop), surface
+    return terrain_corner(terrain, g, start), terrain_corner(terrain, g, stop), surface, start, stop
+
+
+@ti.func
+def terrain_point(body: ti.template(), terrain: ti.template(), g, k):
+    """The body's point at corner k of terrain voxel g (a fixed point of the scene's soft
+    terrain), or -1."""
+    p = -1
+    if body.anchor_base >= 0:
+        if terrain.anchors[g, k] >= 0:
+            p = body.anchor_base + terrain.anchors[g, k]
+    return p
+
+
+@ti.func
+def is_terrain_corner(body: ti.template(), terrain: ti.template(), p, g) -> bool:
+    """Whether body point p is a corner of terrain voxel g (soft terrain's fixed points are)."""
+    local = p - body.anchor_base
+    found = False
+    if body.anchor_base >= 0 and local >= 0:
+        for k in ti.static(range(4)):
+            if terrain.anchors[g, k] == local:
+                found = True
+    return found
+
+
+@ti.func
+def hold_fixed_points(body: ti.template(), st: ti.template()):
+    """EvoGym's fixed points (soft terrain's, on its fixed voxels) keep their place and zero
+    velocity: the integrator's update and the length clamps leave them alone."""
+    for i in range(body.n_fixed):
+        p = body.fixed[i]
+        for d in ti.static(range(2)):
+            st.x[p, d] = st.x_prev[p, d]
+            st.v[p, d] = 0.0
 
 
 @ti.func
@@ -125,7 +162,9 @@ def recorded_substep(body: ti.template(), st: ti.template(), tmp: ti.template(),
     crowded = collide(body, st, tmp, rec, terrain)
     relax_rest_lengths(body, st, tmp)
     integrate(body, st, tmp)
+    hold_fixed_points(body, st)
     clamp_lengths(body, st, tmp)
+    hold_fixed_points(body, st)
     for p in range(ti.static(st.x.n)):         # padding points too: independent, vectorized
         for d in ti.static(range(2)):
             st.v_true[p, d] = (st.x[p, d] - st.x_prev[p, d]) / c.DT
@@ -342,10 +381,15 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                 vj = body.surface_voxel[t]
                 box_j = ti.Vector([tmp.box[t, 0], tmp.box[t, 1], tmp.box[t, 2], tmp.box[t, 3]])
             if boxes_overlap(box_i, box_j):
-                # one object's pair (EvoGym visits both orders: self contacts count twice), or
-                # a pair of two objects of the scene, or of a voxel and the terrain (once)
-                own = not on_terrain and body.obj[vi] == body.obj[vj]
-                if own and body.obj[vi] == 0 and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
+                # one object's pair (EvoGym visits both orders: self contacts count twice; soft
+                # terrain and its own fixed voxels are one object), or a pair of two objects of
+                # the scene, or of a voxel and the terrain (once)
+                own = False
+                if on_terrain:
+                    own = terrain.owners[g] == body.obj[vi]
+                else:
+                    own = body.obj[vi] == body.obj[vj]
+                if own and not on_terrain and body.obj[vi] == 0 and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
                                                   or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
                     crowding += 2                 # the robot's ordered pairs (i, j) and (j, i)
                 # broad phase: skip the pair when none of its corner tests below can pass
@@ -368,10 +412,17 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                             x = row(st.x, p)
                         else:
                             x = terrain_corner(terrain, main_g, k)
-                        if near_box(x, ref_box) and (on_terrain
-                                                     or not is_corner_of(body, p, ref_v)):
-                            point_contact(body, st, tmp, rec, terrain, p, x, main_v, k, main_g,
-                                          ref_v, ref_g, 2 if own else 1)
+                            p = terrain_point(body, terrain, main_g, k)
+                        if near_box(x, ref_box):
+                            shared = False            # a corner of both voxels is not tested
+                            if p >= 0:
+                                if ref_v >= 0:
+                                    shared = is_corner_of(body, p, ref_v)
+                                else:
+                                    shared = is_terrain_corner(body, terrain, p, ref_g)
+                            if not shared:
+                                point_contact(body, st, tmp, rec, terrain, p, x, main_v, k,
+                                              main_g, ref_v, ref_g, 2 if own else 1)
     return crowding > n_robot_surf
 
 
@@ -419,9 +470,9 @@ def voxel_corner(body: ti.template(), st: ti.template(), terrain: ti.template(),
 @ti.func
 def voxel_side(body: ti.template(), st: ti.template(), terrain: ti.template(), v, g, e):
     """Side e (top, right, bottom, left) of robot voxel v, or of terrain voxel g when v < 0:
-    (start, end, is_surface, start index, end index), terrain points having index -1.
-    Surface sides are oriented so that rotating them by +90 degrees points outward; interior
-    sides keep EvoGym's orientation."""
+    (start, end, is_surface, start index, end index), terrain points having index -1 (but
+    soft terrain's fixed points their own). Surface sides are oriented so that rotating them
+    by +90 degrees points outward; interior sides keep EvoGym's orientation."""
     ia, ib = -1, -1
     surface = True
     ea = ti.Vector([0.0, 0.0])
@@ -432,7 +483,8 @@ def voxel_side(body: ti.template(), st: ti.template(), terrain: ti.template(), v
         ea, eb = row(st.x, ia), row(st.x, ib)
         surface = body.surf[v, e] != 0
     else:
-        ea, eb, surface = terrain_side(terrain, g, e)
+        ea, eb, surface, ka, kb = terrain_side(terrain, g, e)
+        ia, ib = terrain_point(body, terrain, g, ka), terrain_point(body, terrain, g, kb)
     return ea, eb, surface, ia, ib
 
 
@@ -474,18 +526,22 @@ def point_contact(body: ti.template(), st: ti.template(), tmp: ti.template(), re
             if p >= 0:
                 vp = row(st.v_true, p)
             if ia >= 0:
-                va, vb = row(st.v_true, ia), row(st.v_true, ib)
+                va = row(st.v_true, ia)
+            if ib >= 0:
+                vb = row(st.v_true, ib)
             to_p, to_a, to_b, fr = contact_forces(x, vp, ea, eb, va, vb, best_d)
             for _rep in range(repeat):
                 if p >= 0:
                     add_row(tmp.contact, p, to_p)
                 if ia >= 0:
                     add_row(tmp.contact, ia, -to_a)
+                if ib >= 0:
                     add_row(tmp.contact, ib, -to_b)
                 if p >= 0:
                     add_row(tmp.contact, p, fr)
                 if ia >= 0:
                     add_row(tmp.contact, ia, -fr / 2.0)
+                if ib >= 0:
                     add_row(tmp.contact, ib, -fr / 2.0)
 
 

@@ -88,12 +88,14 @@ class RelativePositions:
 @dataclasses.dataclass(frozen=True)
 class Elevations:
     """The terrain below (floor) or above (ceiling) the centre of mass, in the 2 sight + 1
-    columns around it; `points` are the sensed objects' corners (voxel units)."""
+    columns around it; `points` are the sensed objects' fixed corners (voxel units), `moving`
+    where a sensed passive body's points lie (soft terrain: they move)."""
 
     objects: tuple[str, ...]
     sight: int
     below: bool
     points: np.ndarray = dataclasses.field(compare=False, repr=False, default=None)
+    moving: Span | None = None
 
     def describe(self) -> str:
         side = "floor" if self.below else "ceiling"
@@ -103,7 +105,13 @@ class Elevations:
         return 2 * self.sight + 1
 
     def read(self, frame, velocities, carry, width):
-        return _as_output(sensors.elevations(frame.positions, frame.n_points, self.points,
+        points = self.points
+        if self.moving is not None:
+            ops = namespace(frame.positions)
+            moving = np.asarray(ops.to_numpy(frame.object_points(frame.positions, self.moving)),
+                                np.float64) / VOXEL_SIZE
+            points = np.concatenate([np.broadcast_to(points, (len(moving),) + points.shape), moving], 1)
+        return _as_output(sensors.elevations(frame.positions, frame.n_points, points,
                                              self.sight, self.below), frame.positions)
 
 

@@ -111,11 +111,12 @@ def elevations(positions, n_points: np.ndarray, points: np.ndarray, sight: int, 
 
     Args:
         positions: internal positions [N, P, 2]; points: terrain points [M, 2] in voxel units
-            (`terrain_points`).
+            (`terrain_points`), or [N, M, 2] each robot's own (a scene's soft terrain moves).
     """
     pos = _numpy(positions)
     com = row_mean(pos / VOXEL_SIZE, n_points)                           # voxel units
-    px, py = points[None, :, 0], points[None, :, 1]
+    points = points if points.ndim == 3 else points[None]
+    px, py = points[..., 0], points[..., 1]
     near = ((px > com[:, :1] - (sight + 0.5)) & (px < com[:, :1] + (sight + 0.5))
             & ((py < com[:, 1:]) if below else (py > com[:, 1:])))
     sign = -1.0 if below else 1.0

@@ -198,9 +198,29 @@ def _beam(topple: bool) -> "Callable":
     return define
 
 
+def _soft_floor(task: str, name: str, sight: int, below: bool, span):
+    """`rules.Elevations` of a scene's soft terrain `name`: its fixed corners, and its points."""
+    from voxtaichi.scene import FIXED
+    from voxtaichi.terrain import FixedObject
+    from voxtaichi.worlds import scene_task_world
+
+    body = next(b for b in scene_task_world(task)[2] if b.name == name)
+    fixed = FixedObject(body.col, body.row, tuple(map(tuple, (body.grid == FIXED).astype(int))))
+    return rules.Elevations((name,), sight, below, terrain_points(Terrain((fixed,)).arrays()), span)
+
+
 def _scene_definitions() -> dict:
     """Definitions of the tasks with passive bodies, from the bodies' spans."""
     return {
+        "BridgeWalker-v0": lambda spans: dict(
+            horizon=500, reward=rules.Advance(), endings=(rules.Reach(60, 1.0),),
+            sensors=(rules.ComVelocity(), rules.Orientation(), rules.RelativePositions())),
+        "CaveCrawler-v0": lambda spans: dict(
+            horizon=1000, reward=rules.Advance(), endings=(rules.Reach(69, 1.0),),
+            sensors=_BODY + tuple(_soft_floor("CaveCrawler-v0", "terrain", 5, below, spans["terrain"])
+                                  for below in (True, False))),
+        "Climber-v1": lambda spans: dict(horizon=600, sensors=_BODY, reward=rules.Advance(axis=1),
+                                         endings=(rules.Reach(65, 1.0, axis=1),)),
         "Carrier-v0": _package(lambda p: rules.Carry(p, 3.0), 500, (rules.Reach(99, 1.0),)),
         "Carrier-v1": _package(rules.CarryToTable, 1000),
         "Pusher-v0": _package(lambda p: rules.Push(p), 500, (rules.Reach(99, 1.0),)),

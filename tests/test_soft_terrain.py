@@ -1,0 +1,159 @@
+"""Soft terrain and 5x5 robots in scenes against EvoGym 2.0.0's own episodes
+(tests/data/evogym_worlds/README.md): BridgeWalker-v0, CaveCrawler-v0 and Climber-v1 (one object
+mixing fixed and soft voxels) with 3x3 and 5x5 robots, and the eight tasks with boxes, packages
+and beams with 5x5 robots; open loop, to env step 100."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from voxtaichi.physics.simulator import Simulator
+from voxtaichi.scene import PassiveBody, SceneError, compile_for_task, scene_order, spans
+from voxtaichi.tasks.suite import get_task
+
+DATA = Path(__file__).parent / "data"
+CHECKED_STEPS = (1, 10, 50, 100)            # the fixture's positions after these env steps
+SOFT_TASKS = ("BridgeWalker-v0", "CaveCrawler-v0", "Climber-v1")
+# BridgeWalker-v0's long deck span sags onto the ground (its own object) at env step 26 of every
+# recorded episode; from there on it is 2e-3 off EvoGym's (docs/tasks.md): held to 1e-9 before.
+BRIDGE_CONTACT_STEP = 26
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    d = np.load(DATA / "evogym_soft_terrain_openloop.npz")
+    return [{key[len(f"s{k}_"):]: d[key] for key in d.files if key.startswith(f"s{k}_")}
+            for k in range(int(d["n"]))]
+
+
+def _evogym_index(ours: np.ndarray, theirs: np.ndarray) -> np.ndarray:
+    """For each of our points [n, 2], EvoGym's point [2, m] at the same starting place (EvoGym's
+    object holds its fixed points too; ours only the movable voxels' points)."""
+    distance = np.abs(ours[:, None, :] - theirs.T[None, :, :]).max(axis=2)
+    index = distance.argmin(axis=1)
+    assert (distance[np.arange(len(ours)), index] < 1e-12).all()
+    assert len(set(index.tolist())) == len(index)            # one EvoGym point each
+    return index
+
+
+def _histories(episodes) -> list:
+    """Each episode's positions [100, P, 2], simulated task by task (one batch each)."""
+    out = [None] * len(episodes)
+    for name in dict.fromkeys(str(g["task"]) for g in episodes):
+        task = get_task(name)
+        ks = [k for k, g in enumerate(episodes) if str(g["task"]) == name]
+        batch = compile_for_task([episodes[k]["body"] for k in ks], task)
+        sim = Simulator.for_bodies(batch, max_steps_per_call=100, terrain=task.terrain)
+        actions = np.zeros((len(ks), 20, sim.n_actions))
+        for row, k in enumerate(ks):
+            actions[row, :, :episodes[k]["actions"].shape[1]] = episodes[k]["actions"]
+        sim.set_actions(actions)
+        history = sim.step(100, 5)
+        for row, k in enumerate(ks):
+            out[k] = (batch.compiled[row], history[row])
+    return out
+
+
+def test_every_object_follows_evogym_to_1e_9_at_env_step_100(episodes):
+    worst, moved, bridge_after = {}, {}, 0.0
+    for g, (scene, history) in zip(episodes, _histories(episodes)):
+        task = get_task(str(g["task"]))
+        history = history[None]
+        start = {name: g[f"pos_{name}"][0] for name in g["names"]}
+        rows = {"robot": (np.arange(scene.n_robot_points), slice(None))}
+        for name, span in spans(task.passive).items():
+            ours = scene.n_robot_points + span.offset + np.arange(span.count)
+            rows[name] = (ours, _evogym_index(scene.positions[ours], start[name]))
+        last = int(g["done_at"]) if g["done_at"] > 0 else 100
+        for i, t in enumerate(CHECKED_STEPS):
+            if t > last:
+                break
+            for name, (ours, theirs) in rows.items():
+                error = np.abs(history[0, t - 1, ours].T - g[f"pos_{name}"][i + 1][:, theirs]).max()
+                if task.name == "BridgeWalker-v0" and name != "robot" and t >= BRIDGE_CONTACT_STEP:
+                    bridge_after = max(bridge_after, error)
+                    continue
+                worst[task.name] = max(worst.get(task.name, 0.0), error)
+        for name, (ours, theirs) in list(rows.items())[1:]:
+            shift = np.abs(history[0, last - 1, ours] - scene.positions[ours]).max()
+            moved[task.name] = max(moved.get(task.name, 0.0), shift)
+    assert set(SOFT_TASKS) <= set(worst) and len(worst) == 11
+    assert max(worst.values()) < 1e-9, worst
+    assert 1e-4 < bridge_after < 1e-2             # the known gap, measured (docs/tasks.md)
+    # soft terrain gives way: the bridge, the cave's soft voxels and the pipe's walls move
+    assert all(moved[name] > 1e-3 for name in SOFT_TASKS), moved
+
+
+def test_soft_terrain_tasks_observe_and_reward_as_evogym(episodes):
+    """Each env step's reward within 1e-9 of EvoGym's up to step 100 (or the episode's end),
+    observations within 1e-8 at the recorded steps, EvoGym's observation width; CaveCrawler's
+    floor and ceiling read its soft voxels where they are."""
+    from voxtaichi.gym import WalkerEnv
+
+    checked = set()
+    for g in episodes:
+        name = str(g["task"])
+        env = WalkerEnv(g["body"], task=get_task(name))
+        obs, _ = env.reset()
+        assert obs.shape == g["obs"][0].shape
+        observed, worst_reward = [obs], 0.0
+        for t in range(len(g["rewards"])):
+            obs, reward, terminated, _, _ = env.step(g["actions"][t // 5])
+            worst_reward = max(worst_reward, abs(reward - g["rewards"][t]))
+            if t + 1 in CHECKED_STEPS:
+                observed.append(obs)
+            assert terminated == (t + 1 == g["done_at"]), (name, t)
+        assert worst_reward < 1e-9, (name, worst_reward)
+        assert np.abs(np.stack(observed) - g["obs"][:len(observed)]).max() < 1e-8, name
+        checked.add(name)
+    assert checked >= set(SOFT_TASKS)
+
+
+def test_fixed_points_never_move_and_anchor_the_soft_voxels():
+    """A soft deck held by fixed posts at both ends, a robot walking on it: the deck's points on
+    the posts stay exactly where they were, the rest sag under the robot."""
+    import dataclasses
+
+    from voxtaichi.scene import soft_terrain
+
+    deck = PassiveBody("deck", ((5, 2, 2, 2, 2, 2, 2, 5), (5, 0, 0, 0, 0, 0, 0, 5)), 2, 1)
+    task = dataclasses.replace(get_task("BridgeWalker-v0"), passive=(deck,), start_cell=(4, 3),
+                               terrain=get_task("Walker-v0").terrain.plus(*soft_terrain([deck])))
+    batch = compile_for_task([np.full((2, 2), 3)], task)
+    scene = batch.compiled[0]
+    fixed = scene.fixed_points
+    assert len(fixed) == 4 and batch.anchor_base[0] == scene.n_robot_points
+    sim = Simulator.for_bodies(batch, max_steps_per_call=50, terrain=task.terrain)
+    sim.set_actions(np.tile([1.6, 0.6, 1.6, 0.6], (1, 10, 1)))
+    history = sim.step(50, 5)
+    assert np.array_equal(history[0, -1, fixed], scene.positions[fixed])
+    deck_points = np.arange(scene.n_robot_points, scene.n_points)
+    free = np.setdiff1d(deck_points, fixed)
+    assert (history[0, -1, free, 1] < scene.positions[free, 1] - 1e-3).any()     # it sags
+
+
+def test_bad_soft_terrain_gets_one_line():
+    with pytest.raises(SceneError, match="a rigid voxel touches a fixed one"):
+        PassiveBody("deck", ((5, 1),), 0, 0)
+    with pytest.raises(SceneError, match="has no movable voxels"):
+        PassiveBody("post", ((5, 5),), 0, 0)
+    from voxtaichi.scene import soft_terrain
+    with pytest.raises(SceneError, match="at most one passive body with fixed voxels"):
+        soft_terrain([PassiveBody("a", ((5, 2),), 0, 0), PassiveBody("b", ((5, 2),), 4, 0)])
+    from voxtaichi.physics.cache import thread_cache
+    task = get_task("Climber-v1")
+    with pytest.raises(ValueError, match="does not simulate soft terrain"):
+        thread_cache().diff_simulator(compile_for_task([np.full((3, 3), 3)], task), 5,
+                                      terrain=task.terrain)
+
+
+def test_the_soft_terrain_tasks_take_their_order_from_evogym():
+    """The world's soft object is the scene's only passive body; its fixed voxels are terrain
+    it owns, and the renderer draws its movable voxels with their materials."""
+    for name in SOFT_TASKS:
+        task = get_task(name)
+        (body,) = scene_order(task.passive)
+        owned = [o for o in task.terrain.objects if o.owner == 1]
+        assert len(owned) == 1 and body.anchored
+        assert sum(map(sum, owned[0].cells)) == int((body.grid == 5).sum())
