@@ -10,7 +10,9 @@ imported). A task is a ``register(id=..., entry_point='evogym.envs.MODULE:CLASS'
 ``evogym/envs/__init__.py``; its class's constructor loads one world file
 (``EvoWorld.from_json(... 'NAME.json')``) and adds the robot at (x, y)
 (``add_from_array('robot', body, X, Y, ...)``). Tasks whose constructors add other objects
-(Catcher's package and pegs, Traverser's blocks) are left out, with a line saying why.
+(Catcher's package and pegs, drawn at random) are left out, with a line saying why, except
+Traverser's rigid blocks, a fixed list in its constructor (``self.blocks``: [x, y, size] of each
+``rigid_{size}x{size}.json``, named ``block_{k}``).
 
     python -m benchmarks.derive_worlds [--sdist evogym-2.0.0.tar.gz]
 """
@@ -18,6 +20,7 @@ imported). A task is a ``register(id=..., entry_point='evogym.envs.MODULE:CLASS'
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import re
 import subprocess
@@ -26,6 +29,7 @@ import tarfile
 import tempfile
 from pathlib import Path
 
+from voxtaichi.scene import PassiveBody
 from voxtaichi.worlds import WorldFileError, read_evogym_scene, world_entry
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,6 +57,24 @@ def tasks(envs: Path) -> list[tuple[str, str, str]]:
     return re.findall(r"id\s*=\s*'([^']+)',\s*entry_point\s*=\s*'evogym\.envs\.(\w+):(\w+)'", text)
 
 
+def _blocks(init: str, sim_files: Path) -> dict | None:
+    """The rigid blocks a constructor adds from its ``self.blocks`` list (Traverser's), by name,
+    or None."""
+    listed = re.search(r"self\.blocks = (\[.*?\])\n", init, re.S)
+    if listed is None:
+        return None
+    blocks = ast.literal_eval(listed.group(1))
+    for start, stop, step, y, size in re.findall(
+            r"for i in range\((\d+), (\d+), (\d+)\):\s*self\.blocks\.append\(\[i, (\d+), (\d+)\]\)", init):
+        blocks += [[i, int(y), int(size)] for i in range(int(start), int(stop), int(step))]
+    out = {}
+    for k, (x, y, size) in enumerate(blocks):
+        _, _, _, bodies = read_evogym_scene(sim_files / f"rigid_{size}x{size}.json")
+        (block,) = bodies.values()
+        out[f"block_{k}"] = PassiveBody(f"block_{k}", block.cells, x, y)
+    return out
+
+
 def derive(envs: Path) -> tuple[dict, dict, list[str]]:
     """The catalogues of fixed worlds and of worlds with passive bodies, and the lines saying
     which tasks were left out and why."""
@@ -63,7 +85,8 @@ def derive(envs: Path) -> tuple[dict, dict, list[str]]:
         init = _class_source((envs / f"{module}.py").read_text(), cls).split("def step")[0]
         worlds = re.findall(r"from_json\(os\.path\.join\(self\.DATA_PATH, '([^']+)\.json'\)\)", init)
         robot = re.findall(r"add_from_array\(\s*'robot',\s*[\w.]+,\s*(\d+),\s*(\d+)", init)
-        if len(worlds) != 1 or len(robot) != 1 or "add_object" in init:
+        blocks = _blocks(init, envs / "sim_files")
+        if len(worlds) != 1 or len(robot) != 1 or ("add_object" in init and blocks is None):
             skipped.append(f"{task}: its world is more than one file or adds objects")
             continue
         try:
@@ -71,6 +94,7 @@ def derive(envs: Path) -> tuple[dict, dict, list[str]]:
         except WorldFileError as err:
             skipped.append(f"{task}: {err}")
             continue
+        bodies.update(blocks or {})
         catalogue = scenes if bodies else out
         catalogue["worlds"][worlds[0]] = world_entry(width, height, objects, bodies)
         catalogue["tasks"][task] = {"world": worlds[0], "start": [int(robot[0][0]), int(robot[0][1])]}

@@ -89,13 +89,13 @@ class RelativePositions:
 class Elevations:
     """The terrain below (floor) or above (ceiling) the centre of mass, in the 2 sight + 1
     columns around it; `points` are the sensed objects' fixed corners (voxel units), `moving`
-    where a sensed passive body's points lie (soft terrain: they move)."""
+    where the sensed passive bodies' points lie (soft terrain, loose blocks: they move)."""
 
     objects: tuple[str, ...]
     sight: int
     below: bool
     points: np.ndarray = dataclasses.field(compare=False, repr=False, default=None)
-    moving: Span | None = None
+    moving: tuple[Span, ...] = ()
 
     def describe(self) -> str:
         side = "floor" if self.below else "ceiling"
@@ -106,11 +106,12 @@ class Elevations:
 
     def read(self, frame, velocities, carry, width):
         points = self.points
-        if self.moving is not None:
+        if self.moving:
             ops = namespace(frame.positions)
-            moving = np.asarray(ops.to_numpy(frame.object_points(frame.positions, self.moving)),
-                                np.float64) / VOXEL_SIZE
-            points = np.concatenate([np.broadcast_to(points, (len(moving),) + points.shape), moving], 1)
+            moving = [np.asarray(ops.to_numpy(frame.object_points(frame.positions, span)), np.float64)
+                      / VOXEL_SIZE for span in self.moving]
+            points = np.concatenate([np.broadcast_to(points, (len(moving[0]),) + points.shape),
+                                     *moving], 1)
         return _as_output(sensors.elevations(frame.positions, frame.n_points, points,
                                              self.sight, self.below), frame.positions)
 

@@ -206,7 +206,16 @@ def _soft_floor(task: str, name: str, sight: int, below: bool, span):
 
     body = next(b for b in scene_task_world(task)[2] if b.name == name)
     fixed = FixedObject(body.col, body.row, tuple(map(tuple, (body.grid == FIXED).astype(int))))
-    return rules.Elevations((name,), sight, below, terrain_points(Terrain((fixed,)).arrays()), span)
+    return rules.Elevations((name,), sight, below, terrain_points(Terrain((fixed,)).arrays()), (span,))
+
+
+def _blocks_floor(spans):
+    """Traverser's floor: its ground's corners and its blocks' points, where they are."""
+    from voxtaichi.worlds import scene_task_world
+
+    ground = scene_task_world("Traverser-v0")[0]
+    return rules.Elevations(("ground", *spans), 5, True, terrain_points(ground.arrays()),
+                            tuple(spans.values()))
 
 
 def _scene_definitions() -> dict:
@@ -221,6 +230,10 @@ def _scene_definitions() -> dict:
                                   for below in (True, False))),
         "Climber-v1": lambda spans: dict(horizon=600, sensors=_BODY, reward=rules.Advance(axis=1),
                                          endings=(rules.Reach(65, 1.0, axis=1),)),
+        "Traverser-v0": lambda spans: dict(
+            horizon=600, reward=rules.Advance(), endings=(rules.Reach(59, 2.0),),
+            sensors=(rules.ComVelocity(), rules.Orientation(), rules.RelativePositions(),
+                     _blocks_floor(spans))),
         "Carrier-v0": _package(lambda p: rules.Carry(p, 3.0), 500, (rules.Reach(99, 1.0),)),
         "Carrier-v1": _package(rules.CarryToTable, 1000),
         "Pusher-v0": _package(lambda p: rules.Push(p), 500, (rules.Reach(99, 1.0),)),

@@ -1,7 +1,7 @@
-"""Soft terrain and 5x5 robots in scenes against EvoGym 2.0.0's own episodes
-(tests/data/evogym_worlds/README.md): BridgeWalker-v0, CaveCrawler-v0 and Climber-v1 (one object
-mixing fixed and soft voxels) with 3x3 and 5x5 robots, and the eight tasks with boxes, packages
-and beams with 5x5 robots; open loop, to env step 100."""
+"""Large scenes against EvoGym 2.0.0's own episodes (tests/data/evogym_worlds/README.md):
+BridgeWalker-v0, CaveCrawler-v0 and Climber-v1 (one object mixing fixed and soft voxels) and
+Traverser-v0 (27 loose rigid blocks, a scene of 324 points) with 3x3 and 5x5 robots, and the
+eight tasks with boxes, packages and beams with 5x5 robots; open loop, to env step 100."""
 
 from pathlib import Path
 
@@ -22,7 +22,7 @@ BRIDGE_CONTACT_STEP = 26
 
 @pytest.fixture(scope="module")
 def episodes():
-    d = np.load(DATA / "evogym_soft_terrain_openloop.npz")
+    d = np.load(DATA / "evogym_large_scenes_openloop.npz")
     return [{key[len(f"s{k}_"):]: d[key] for key in d.files if key.startswith(f"s{k}_")}
             for k in range(int(d["n"]))]
 
@@ -78,17 +78,17 @@ def test_every_object_follows_evogym_to_1e_9_at_env_step_100(episodes):
         for name, (ours, theirs) in list(rows.items())[1:]:
             shift = np.abs(history[0, last - 1, ours] - scene.positions[ours]).max()
             moved[task.name] = max(moved.get(task.name, 0.0), shift)
-    assert set(SOFT_TASKS) <= set(worst) and len(worst) == 11
+    assert set(SOFT_TASKS) | {"Traverser-v0"} <= set(worst) and len(worst) == 12
     assert max(worst.values()) < 1e-9, worst
     assert 1e-4 < bridge_after < 1e-2             # the known gap, measured (docs/tasks.md)
     # soft terrain gives way: the bridge, the cave's soft voxels and the pipe's walls move
     assert all(moved[name] > 1e-3 for name in SOFT_TASKS), moved
 
 
-def test_soft_terrain_tasks_observe_and_reward_as_evogym(episodes):
+def test_large_scene_tasks_observe_and_reward_as_evogym(episodes):
     """Each env step's reward within 1e-9 of EvoGym's up to step 100 (or the episode's end),
     observations within 1e-8 at the recorded steps, EvoGym's observation width; CaveCrawler's
-    floor and ceiling read its soft voxels where they are."""
+    floor and ceiling read its soft voxels where they are, Traverser's floor its blocks."""
     from voxtaichi.gym import WalkerEnv
 
     checked = set()
@@ -107,7 +107,7 @@ def test_soft_terrain_tasks_observe_and_reward_as_evogym(episodes):
         assert worst_reward < 1e-9, (name, worst_reward)
         assert np.abs(np.stack(observed) - g["obs"][:len(observed)]).max() < 1e-8, name
         checked.add(name)
-    assert checked >= set(SOFT_TASKS)
+    assert checked >= set(SOFT_TASKS) | {"Traverser-v0"}
 
 
 def test_fixed_points_never_move_and_anchor_the_soft_voxels():
