@@ -10,9 +10,11 @@ imported). A task is a ``register(id=..., entry_point='evogym.envs.MODULE:CLASS'
 ``evogym/envs/__init__.py``; its class's constructor loads one world file
 (``EvoWorld.from_json(... 'NAME.json')``) and adds the robot at (x, y)
 (``add_from_array('robot', body, X, Y, ...)``). Tasks whose constructors add other objects
-(Catcher's package and pegs, drawn at random) are left out, with a line saying why, except
-Traverser's rigid blocks, a fixed list in its constructor (``self.blocks``: [x, y, size] of each
-``rigid_{size}x{size}.json``, named ``block_{k}``).
+are read from its constructor: Traverser's rigid blocks, a fixed list (``self.blocks``: [x, y,
+size] of each ``rigid_{size}x{size}.json``, named ``block_{k}``), and Catcher's package and pegs,
+placed at offsets EvoGym draws each episode (``random.randint(lo, hi)``; stored as the bodies at
+offset 0 and the offsets' ranges). Any other task that adds objects is left out, with a line
+saying why.
 
     python -m benchmarks.derive_worlds [--sdist evogym-2.0.0.tar.gz]
 """
@@ -75,6 +77,26 @@ def _blocks(init: str, sim_files: Path) -> dict | None:
     return out
 
 
+def _placed_objects(init: str, sim_files: Path) -> tuple[dict | None, dict | None]:
+    """The objects a constructor places at random offsets (Catcher's: ``package.set_pos(21 +
+    self.offsetx, 41 + self.offsety)``, ...) at offset 0, by name, and the offsets' inclusive
+    ranges {"x": [lo, hi], "y": [lo, hi]}; (None, None) for a constructor that places none."""
+    found = re.findall(r"self\.offset([xy]) = random\.randint\((-?\d+), (-?\d+)\)", init)
+    placed = re.findall(r"(\w+) = WorldObject\.from_json\(os\.path\.join\(self\.DATA_PATH, "
+                        r"'(\w+)\.json'\)\)\s*\1\.set_pos\((\d+)\+self\.offsetx, (\d+)\+self\.offsety\)"
+                        r"\s*\1\.rename\('(\w+)'\)", init)
+    if not found or not placed:
+        return None, None
+    ranges = {axis: [int(lo), int(hi)] for axis, lo, hi in found}
+    out = {}
+    for _var, source, x, y, name in placed:
+        _, _, fixed, bodies = read_evogym_scene(sim_files / f"{source}.json")
+        cells = (next(iter(bodies.values())).cells if bodies else
+                 tuple(tuple(5 * v for v in row) for row in next(iter(fixed.values())).cells))
+        out[name] = PassiveBody(name, cells, int(x), int(y))
+    return out, ranges
+
+
 def derive(envs: Path) -> tuple[dict, dict, list[str]]:
     """The catalogues of fixed worlds and of worlds with passive bodies, and the lines saying
     which tasks were left out and why."""
@@ -83,9 +105,11 @@ def derive(envs: Path) -> tuple[dict, dict, list[str]]:
                             {"source": source, "tasks": {}, "worlds": {}}, [])
     for task, module, cls in tasks(envs):
         init = _class_source((envs / f"{module}.py").read_text(), cls).split("def step")[0]
-        worlds = re.findall(r"from_json\(os\.path\.join\(self\.DATA_PATH, '([^']+)\.json'\)\)", init)
+        worlds = re.findall(r"EvoWorld\.from_json\(os\.path\.join\(self\.DATA_PATH, '([^']+)\.json'\)\)", init)
         robot = re.findall(r"add_from_array\(\s*'robot',\s*[\w.]+,\s*(\d+),\s*(\d+)", init)
         blocks = _blocks(init, envs / "sim_files")
+        placed, offsets = _placed_objects(init, envs / "sim_files")
+        blocks = blocks if placed is None else placed
         if len(worlds) != 1 or len(robot) != 1 or ("add_object" in init and blocks is None):
             skipped.append(f"{task}: its world is more than one file or adds objects")
             continue
@@ -96,8 +120,11 @@ def derive(envs: Path) -> tuple[dict, dict, list[str]]:
             continue
         bodies.update(blocks or {})
         catalogue = scenes if bodies else out
-        catalogue["worlds"][worlds[0]] = world_entry(width, height, objects, bodies)
-        catalogue["tasks"][task] = {"world": worlds[0], "start": [int(robot[0][0]), int(robot[0][1])]}
+        world = worlds[0] if placed is None else task     # a world of its own: its bodies
+        catalogue["worlds"][world] = world_entry(width, height, objects, bodies)
+        catalogue["tasks"][task] = {"world": world, "start": [int(robot[0][0]), int(robot[0][1])]}
+        if offsets:
+            catalogue["tasks"][task]["offsets"] = offsets
     return out, scenes, skipped
 
 

@@ -136,8 +136,10 @@ def test_fixed_points_never_move_and_anchor_the_soft_voxels():
 def test_bad_soft_terrain_gets_one_line():
     with pytest.raises(SceneError, match="a rigid voxel touches a fixed one"):
         PassiveBody("deck", ((5, 1),), 0, 0)
-    with pytest.raises(SceneError, match="has no movable voxels"):
-        PassiveBody("post", ((5, 5),), 0, 0)
+    peg = PassiveBody("peg", ((5, 5, 5),), 0, 3)          # all fixed: Catcher's pegs
+    compiled, _ = peg.compiled()
+    assert peg.held and not peg.anchored and len(compiled.fixed_points) == compiled.n_points == 8
+    assert not compiled.voxel_rigid.any()                  # never clamped as rigid voxels are
     from voxtaichi.scene import soft_terrain
     with pytest.raises(SceneError, match="at most one passive body with fixed voxels"):
         soft_terrain([PassiveBody("a", ((5, 2),), 0, 0), PassiveBody("b", ((5, 2),), 4, 0)])

@@ -243,3 +243,42 @@ def test_shipped_scene_worlds_are_evogyms_world_files():
         assert passive == tuple(scene_order(expected_passive)), task
         checked += 1
     assert checked == 8
+
+
+def test_catcher_observes_and_rewards_as_evogym_and_draws_its_world_from_the_seed(episodes):
+    """Catcher-v0 moves its package and pegs by an offset drawn each episode: with EvoGym's
+    recorded offsets, each env step's reward is within 1e-9 of EvoGym's and the observations
+    within 1e-8; by name, the episode's seed draws the offset (the same seed, the same world)."""
+    import dataclasses
+
+    from voxtaichi.gym import WalkerEnv
+    from voxtaichi.scene import compile_for_task
+    from voxtaichi.tasks.suite import get_task
+
+    task = get_task("Catcher-v0")
+    checked = 0
+    for name, g, *_ in episodes:
+        if name != "Catcher-v0":
+            continue
+        dx, dy = (int(v) for v in g["offsets"])
+        placed = dataclasses.replace(task, passive=tuple(b.moved(dx, dy) for b in task.passive),
+                                     offsets=None)
+        env = WalkerEnv(g["body"], task=placed)
+        obs, _ = env.reset()
+        observed, worst = [obs], 0.0
+        for t in range(len(g["rewards"])):
+            obs, reward, _, _, _ = env.step(g["actions"][t // 5])
+            worst = max(worst, abs(reward - g["rewards"][t]))
+            if t + 1 in CHECKED_STEPS:
+                observed.append(obs)
+        assert worst < 1e-9 and np.abs(np.stack(observed) - g["obs"]).max() < 1e-8
+        checked += 1
+    assert checked == 3
+    (x_lo, x_hi), (y_lo, y_hi) = task.offsets
+    places = {seed: [(b.col, b.row) for b in task.passive_for(seed)] for seed in range(40)}
+    assert places[3] == [(b.col, b.row) for b in task.passive_for(3)]
+    shifts = {(p[0][0] - task.passive[0].col, p[0][1] - task.passive[0].row) for p in places.values()}
+    assert len(shifts) > 10 and all(x_lo <= x <= x_hi and y_lo <= y <= y_hi for x, y in shifts)
+    batch = compile_for_task(np.full((2, 3, 3), 3), task, seeds=[3, 4])
+    package = slice(batch.robot_points[0], batch.robot_points[0] + 6)
+    assert not np.array_equal(batch.positions[0, package], batch.positions[1, package])

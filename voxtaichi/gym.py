@@ -67,6 +67,7 @@ class _TaskBatch:
         from voxtaichi.scene import compile_for_task
 
         task = self.task = get_task(task)
+        self.bodies, self.seeds = bodies, np.zeros(len(bodies), np.int64)
         self.compiled = compile_for_task(bodies, task)
         self.grid = self.compiled.grid
         dims = batch_capacity(self.compiled)
@@ -85,6 +86,8 @@ class _TaskBatch:
     def reset(self, mask: np.ndarray | None = None, seeds=None):
         """Restore every robot (mask None) or those where `mask` is true to the start; `seeds`
         int [N] are the new episodes' seeds (the task's random elements)."""
+        if self.task.offsets is not None and seeds is not None:
+            self._place_worlds(np.ones(len(self.bodies), bool) if mask is None else mask, seeds)
         if mask is None:
             self.sim.reset()
             self.episodes = Episodes(self.task, self._start.copy(), self.n_points, seeds)
@@ -97,6 +100,23 @@ class _TaskBatch:
             value[:len(mask)][mask] = self._initial[name][:len(mask)][mask]
         self.sim.set_state(state)
         self.episodes.restart(mask, self._start, seeds)
+
+    def _place_worlds(self, mask: np.ndarray, seeds) -> None:
+        """Where the task places its passive bodies per episode (Catcher's): the scenes of the
+        robots in `mask` rebuilt for their new episodes' seeds and loaded, the others' state
+        kept."""
+        self.seeds = np.where(mask, np.asarray(seeds, np.int64), self.seeds)
+        from voxtaichi.scene import compile_for_task
+
+        kept = self.sim.get_state()
+        self.compiled = compile_for_task(self.bodies, self.task, seeds=self.seeds)
+        self.sim.load(self.compiled)
+        self._initial = self.sim.get_state()
+        self._start = self.sim.stored()[0].copy()
+        restored = self.sim.get_state()
+        for name, value in restored.items():
+            value[:len(mask)][~mask] = kept[name][:len(mask)][~mask]
+        self.sim.set_state(restored)
 
     def observe(self, obs_dim: int | None = None) -> np.ndarray:
         """The task's observations float64 [N, obs_dim] (default width: the grid's padding)."""

@@ -14,6 +14,7 @@ import functools
 import numpy as np
 
 EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
+FIXED = 5  # EvoGym's fixed voxels: world objects only, never a robot's
 N_MATERIALS = 5
 ACTUATORS = (H_ACT, V_ACT)
 MAX_SIDE = 5  # design spaces with ids: base-5 ids of 5x5 bodies (5**25) still fit an int64

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from voxtaichi.morphology import EMPTY, H_ACT, RIGID, SOFT, V_ACT, validate_body
+from voxtaichi.morphology import EMPTY, FIXED, H_ACT, RIGID, SOFT, V_ACT, validate_body
 from voxtaichi.npy import load_array
 from voxtaichi.physics import constants as c
 
@@ -24,6 +24,7 @@ from voxtaichi.physics import constants as c
 COLORS = {
     EMPTY: (255, 255, 255),
     RIGID: (38, 38, 38),          # 0.15 grey, as EvoGym's rigid and fixed voxels
+    FIXED: (38, 38, 38),
     SOFT: (191, 191, 191),        # 0.75 grey
     H_ACT: (253, 140, 58),        # orange, EvoGym's colour at rest length
     V_ACT: (105, 173, 213),       # teal-blue, EvoGym's colour at rest length
@@ -116,7 +117,7 @@ class Renderer:
         robot = cb.objects == 0
         self.materials = np.concatenate(
             [self.body[cb.voxel_cells[robot, 0], cb.voxel_cells[robot, 1]],
-             *(passive.movable[passive.movable != 0] for passive in self.task.passive)])
+             *(passive.simulated[passive.simulated != 0] for passive in self.task.passive)])
 
     def _draw_terrain(self, draw, to_px, w: int, h: int, ss: int) -> None:
         """The world's fixed voxels in view, filled, with their surface sides as edges."""

@@ -28,10 +28,8 @@ import numpy as np
 
 from voxtaichi.bodies import (ROBOT_START, CompiledBody, compile_body, compile_grid, first_on_terrain,
                               world_cells)
-from voxtaichi.morphology import EMPTY, RIGID, SOFT
+from voxtaichi.morphology import EMPTY, FIXED, RIGID, SOFT
 from voxtaichi.terrain import FixedObject
-
-FIXED = 5  # EvoGym's voxel type of fixed (immovable) voxels
 
 if TYPE_CHECKING:
     from voxtaichi.bodies import Bodies
@@ -60,9 +58,6 @@ class PassiveBody:
         if bad:
             raise SceneError(f"passive body {self.name!r}: materials {bad} are not passive "
                              "(rigid 1, soft 2 and fixed 5 only)")
-        if not np.isin(cells, (RIGID, SOFT)).any():
-            raise SceneError(f"passive body {self.name!r} has no movable voxels (fixed voxels "
-                             "alone are terrain)")
         fixed = np.pad(cells == FIXED, 1)
         rigid = np.argwhere(cells == RIGID)
         if any(fixed[r:r + 3, c:c + 3].any() for r, c in rigid):
@@ -79,19 +74,32 @@ class PassiveBody:
 
     @property
     def anchored(self) -> bool:
-        """Whether fixed voxels hold it (soft terrain)."""
-        return bool((self.grid == FIXED).any())
+        """Whether fixed voxels hold its movable ones (soft terrain)."""
+        grid = self.grid
+        return bool((grid == FIXED).any() and np.isin(grid, (RIGID, SOFT)).any())
 
     @property
-    def movable(self) -> np.ndarray:
-        """int8 [R, C] its material grid without the fixed voxels."""
+    def held(self) -> bool:
+        """Whether all its voxels are fixed: an immovable object placed per episode (Catcher's
+        pegs), simulated with the robot as its own object of fixed points."""
         grid = self.grid
-        return np.where(grid == FIXED, EMPTY, grid).astype(np.int8)
+        return not np.isin(grid, (RIGID, SOFT)).any()
+
+    @property
+    def simulated(self) -> np.ndarray:
+        """int8 [R, C] the voxels the scene simulates: all of them, but for soft terrain its
+        movable ones (its fixed voxels are terrain, `soft_terrain`)."""
+        grid = self.grid
+        return np.where(grid == FIXED, EMPTY, grid).astype(np.int8) if self.anchored else grid
 
     @property
     def occupied(self) -> set[tuple[int, int]]:
-        """World cells (x, y) of its movable voxels (its fixed ones are terrain)."""
-        return set(world_cells(self.movable, (self.col, self.row)))
+        """World cells (x, y) of the voxels the scene simulates."""
+        return set(world_cells(self.simulated, (self.col, self.row)))
+
+    def moved(self, dx: int, dy: int) -> "PassiveBody":
+        """This body placed (dx, dy) cells further."""
+        return replace(self, col=self.col + dx, row=self.row + dy)
 
     def compiled(self) -> tuple[CompiledBody, np.ndarray]:
         """Its movable voxels compiled as EvoGym builds the whole object (points shared with the
@@ -101,6 +109,10 @@ class PassiveBody:
         whole = compile_grid(np.where(grid == FIXED, RIGID, grid).astype(np.int8),
                              (self.col, self.row))
         fixed = np.array([grid[tuple(cell)] == FIXED for cell in whole.voxel_cells], dtype=bool)
+        if self.held:        # fixed voxels: never clamped as rigid ones are, every point fixed
+            return (replace(whole, voxel_rigid=np.zeros_like(whole.voxel_rigid),
+                            fixed_points=np.arange(whole.n_points, dtype=np.int32)),
+                    np.zeros((0, 4), np.int32))
         if not fixed.any():
             return whole, np.zeros((0, 4), np.int32)
         return _without_fixed_voxels(whole, fixed)
@@ -177,12 +189,14 @@ def compile_scene(robot, objects, start: tuple[int, int] = ROBOT_START,
                                  f"{cell}")
             taken[cell] = f"passive body {obj.name!r}"
         parts.append(obj.compiled()[0])
-    return concatenate(parts)
+    anchored = [k for k, obj in enumerate(scene_order(objects), start=1) if obj.anchored]
+    return concatenate(parts, anchored[0] if anchored else -1)
 
 
-def concatenate(parts: list[CompiledBody]) -> CompiledBody:
+def concatenate(parts: list[CompiledBody], anchored: int = -1) -> CompiledBody:
     """One compiled body of `parts` (the first is the robot): indices offset part by part,
-    the passive parts' actuators dropped."""
+    the passive parts' actuators dropped; part `anchored` (if any) is soft terrain, whose
+    terrain's `corner_points` count from its first point."""
     robot = parts[0]
     points = springs = 0
     ends, corners, sides, objects, actuators, fixed = [], [], [], [], [], []
@@ -190,6 +204,7 @@ def concatenate(parts: list[CompiledBody]) -> CompiledBody:
     for k, part in enumerate(parts):
         if part.fixed_points is not None and len(part.fixed_points):
             fixed.append(part.fixed_points + points)
+        if k == anchored:
             anchor_base = points
         ends.append(part.spring_ends + points)
         corners.append(part.voxel_corners + points)
@@ -240,9 +255,10 @@ def check_on_terrain(objects, terrain) -> None:
                              f"{hit}, which holds a fixed voxel")
 
 
-def compile_for_task(bodies, task, min_actuators: int | None = None) -> Bodies:
+def compile_for_task(bodies, task, min_actuators: int | None = None, seeds=None) -> Bodies:
     """The batch a task simulates: each body alone at the task's start cell, or, where the
-    task's world holds passive bodies, each body's scene with them.
+    task's world holds passive bodies, each body's scene with them (where the task places them
+    per episode, as its episode's seed says: `seeds` int [N], default 0 each).
 
     Raises:
         InvalidBodyError or SceneError: naming the first body that cannot start (invalid, on
@@ -252,14 +268,17 @@ def compile_for_task(bodies, task, min_actuators: int | None = None) -> Bodies:
     from voxtaichi.morphology import InvalidBodyError
 
     passive = getattr(task, "passive", ())
-    check_on_terrain(passive, task.terrain)
     if not passive:
         batch = compile_bodies(bodies, min_actuators=min_actuators, start=task.start_cell)
     else:
+        seeds = np.zeros(len(bodies), np.int64) if seeds is None else np.asarray(seeds)
+        worlds = {int(seed): task.passive_for(seed) for seed in np.unique(seeds)}
+        for world in worlds.values():
+            check_on_terrain(world, task.terrain)
         scenes = []
         for i, body in enumerate(bodies):
             try:
-                scenes.append(compile_scene(body, passive, start=task.start_cell,
+                scenes.append(compile_scene(body, worlds[int(seeds[i])], start=task.start_cell,
                                             min_actuators=min_actuators))
             except (InvalidBodyError, SceneError) as err:
                 raise type(err)(f"body {i}: {err}") from None

@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from voxtaichi.morphology import FIXED
 from voxtaichi.scene import PassiveBody, SceneError
 from voxtaichi.terrain import FixedObject, Terrain
 
-FIXED = 5  # EvoGym's voxel type of fixed (immovable) voxels
 EVOGYM_TYPE_NAMES = {0: "empty", 1: "rigid", 2: "soft", 3: "horizontal actuator",
                      4: "vertical actuator", 5: "fixed"}
 
@@ -183,6 +183,13 @@ def scene_world_tasks() -> tuple[str, ...]:
     """EvoGym's tasks whose world file holds passive bodies besides fixed voxels, in EvoGym's
     order (Catcher's and Traverser's constructors add theirs: not among them)."""
     return tuple(_scene_catalogue()["tasks"])
+
+
+def scene_task_offsets(task: str) -> tuple[tuple[int, int], tuple[int, int]] | None:
+    """The inclusive ranges ((x lo, x hi), (y lo, y hi)) of the offsets at which one of
+    ``scene_world_tasks()`` places its passive bodies each episode (Catcher-v0's), or None."""
+    offsets = _scene_catalogue()["tasks"][task].get("offsets")
+    return None if offsets is None else (tuple(offsets["x"]), tuple(offsets["y"]))
 
 
 def scene_task_world(task: str) -> tuple[Terrain, tuple[int, int], tuple[PassiveBody, ...]]:

@@ -277,6 +277,23 @@ class Carry(_Memoryless):
 
 
 @dataclasses.dataclass(frozen=True)
+class Catch(_Memoryless):
+    """Catcher-v0: how much closer the robot's and the package's x came, plus 10 x the
+    package's drop below `thresh` (in voxels)."""
+
+    span: Span
+    thresh: float
+
+    def describe(self) -> str:
+        return f"robot-package x gap closed + 10 x package drop below y = {self.thresh * VOXEL_SIZE:g}"
+
+    def __call__(self, before, after, carry):
+        p0, p1 = before.object_com(self.span), after.object_com(self.span)
+        reward = abs(before.com[:, 0] - p0[:, 0]) - abs(after.com[:, 0] - p1[:, 0])
+        return _below(reward, p1[:, 1], p0[:, 1], self.thresh * VOXEL_SIZE), carry
+
+
+@dataclasses.dataclass(frozen=True)
 class CarryToTable(_Memoryless):
     """Carrier-v1: the robot's approach to cell 40 (EvoGym overwrites the package's term), plus
     10 x the package's drop below 6 voxels (4 once the package passed cell 20)."""

@@ -49,6 +49,9 @@ class EvoGymTask:
         endings: what else ends an episode, applied in order after the unstable penalty.
         passive: the world's passive bodies (`voxtaichi.scene.PassiveBody`, EvoGym's order),
             simulated with each robot; none in the fixed worlds.
+        offsets: where the task moves its passive bodies by an offset drawn each episode
+            (Catcher-v0's), its inclusive ranges ((x lo, x hi), (y lo, y hi)) in cells; the
+            episode's seed draws it (`passive_for`).
     """
 
     name: str
@@ -59,9 +62,21 @@ class EvoGymTask:
     reward: object
     endings: tuple = ()
     passive: tuple = dataclasses.field(default=(), repr=False)
+    offsets: tuple | None = None
     version: int = TASK_VERSION
     action_repeat: int = ACTION_REPEAT
     control_penalty: float = CONTROL_PENALTY
+
+    def passive_for(self, seed: int) -> tuple:
+        """The passive bodies of the episode seeded `seed`: moved by the offset it draws
+        (`numpy.random.default_rng(seed)`, x then y, each uniform over its range) where the
+        task has `offsets`, else `passive`."""
+        if self.offsets is None:
+            return self.passive
+        rng = np.random.default_rng(int(seed))
+        (x_lo, x_hi), (y_lo, y_hi) = self.offsets
+        dx, dy = int(rng.integers(x_lo, x_hi + 1)), int(rng.integers(y_lo, y_hi + 1))
+        return tuple(body.moved(dx, dy) for body in self.passive)
 
     @property
     def needs_origin(self) -> bool:
@@ -200,7 +215,7 @@ def _beam(topple: bool) -> "Callable":
 
 def _soft_floor(task: str, name: str, sight: int, below: bool, span):
     """`rules.Elevations` of a scene's soft terrain `name`: its fixed corners, and its points."""
-    from voxtaichi.scene import FIXED
+    from voxtaichi.morphology import FIXED
     from voxtaichi.terrain import FixedObject
     from voxtaichi.worlds import scene_task_world
 
@@ -230,6 +245,11 @@ def _scene_definitions() -> dict:
                                   for below in (True, False))),
         "Climber-v1": lambda spans: dict(horizon=600, sensors=_BODY, reward=rules.Advance(axis=1),
                                          endings=(rules.Reach(65, 1.0, axis=1),)),
+        "Catcher-v0": lambda spans: dict(
+            horizon=400, reward=rules.Catch(spans["package"], 5.0),
+            sensors=(rules.ObjectOffset("package", spans["package"]), rules.ComVelocity(),
+                     rules.ObjectVelocity("package", spans["package"]),
+                     rules.ObjectOrientation("package", spans["package"]), rules.RelativePositions())),
         "Traverser-v0": lambda spans: dict(
             horizon=600, reward=rules.Advance(), endings=(rules.Reach(59, 2.0),),
             sensors=(rules.ComVelocity(), rules.Orientation(), rules.RelativePositions(),
@@ -252,7 +272,8 @@ def _scene_definitions() -> dict:
 @functools.cache
 def _tasks() -> dict[str, EvoGymTask]:
     from voxtaichi.scene import spans
-    from voxtaichi.worlds import fixed_world_tasks, scene_task_world, scene_world_tasks, task_world
+    from voxtaichi.worlds import (fixed_world_tasks, scene_task_offsets, scene_task_world,
+                                  scene_world_tasks, task_world)
     definitions = _definitions()
     out = {}
     for name in fixed_world_tasks():
@@ -263,6 +284,7 @@ def _tasks() -> dict[str, EvoGymTask]:
         if name in scene_definitions:
             terrain, start, passive = scene_task_world(name)
             out[name] = EvoGymTask(name=name, terrain=terrain, start_cell=start, passive=passive,
+                                   offsets=scene_task_offsets(name),
                                    **scene_definitions[name](spans(passive)))
     return out
 
