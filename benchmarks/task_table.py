@@ -11,6 +11,7 @@ cell, drawn by the project's renderer.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -53,6 +54,11 @@ def parity() -> dict[str, dict]:
                 same += int(run["done_at"][i]) == theirs
         out[name] = dict(positions=pos_err, rewards=rew_err, ended=ended, same_end=same)
     out.update(scene_parity())
+    for name, f in large_scene_parity().items():
+        if name in out:
+            out[name] = {key: max(out[name][key], f[key]) for key in f}
+        else:
+            out[name] = f
     return out
 
 
@@ -73,6 +79,10 @@ def scene_parity() -> dict[str, dict]:
         if name not in task_names():
             continue
         task = get_task(name)
+        if task.offsets is not None:          # Catcher-v0: the episode's recorded offsets
+            dx, dy = (int(v) for v in g["offsets"])
+            task = dataclasses.replace(task, passive=tuple(b.moved(dx, dy) for b in task.passive),
+                                       offsets=None)
         actions = actions_by_cell(g["body"], g["actions"])[None]
         run = voxtaichi.rollout_open_loop(g["body"][None], actions, max_env_steps=100, task=task)
         ref = np.concatenate([g["pos_robot"], *(g[f"pos_{b.name}"] for b in task.passive)],
@@ -84,12 +94,45 @@ def scene_parity() -> dict[str, dict]:
     return out
 
 
+def large_scene_parity() -> dict[str, dict]:
+    """The same figures over the large scenes' episodes (tests/test_large_scenes.py: soft
+    terrain, Traverser's blocks, and 5x5 robots in every scene task): every object's points,
+    the rewards of the task's own env up to env step 100."""
+    from test_large_scenes import CHECKED_STEPS, _evogym_index, _histories
+
+    from voxtaichi.gym import WalkerEnv
+    from voxtaichi.scene import spans
+    from voxtaichi.tasks.suite import get_task
+
+    d = np.load(ROOT / "tests" / "data" / "evogym_large_scenes_openloop.npz")
+    episodes = [{key[len(f"s{k}_"):]: d[key] for key in d.files if key.startswith(f"s{k}_")}
+                for k in range(int(d["n"]))]
+    out = {}
+    for g, (scene, history) in zip(episodes, _histories(episodes)):
+        task = get_task(str(g["task"]))
+        f = out.setdefault(task.name, dict(positions=0.0, rewards=0.0, ended=0, same_end=0))
+        rows = {"robot": (np.arange(scene.n_robot_points), slice(None))}
+        for name, span in spans(task.passive).items():
+            ours = scene.n_robot_points + span.offset + np.arange(span.count)
+            rows[name] = (ours, _evogym_index(scene.positions[ours], g[f"pos_{name}"][0]))
+        for i, t in enumerate(CHECKED_STEPS):
+            for name, (ours, theirs) in rows.items():
+                error = np.abs(history[t - 1, ours].T - g[f"pos_{name}"][i + 1][:, theirs]).max()
+                f["positions"] = max(f["positions"], float(error))
+        env = WalkerEnv(g["body"], task=task)
+        env.reset()
+        for t in range(len(g["rewards"])):
+            _obs, reward, _, _, _ = env.step(g["actions"][t // 5])
+            f["rewards"] = max(f["rewards"], abs(reward - float(g["rewards"][t])))
+    return out
+
+
 def rows(figures: dict[str, dict]) -> list[str]:
     from voxtaichi.tasks.suite import get_task, task_names
 
     head = ("| task | picture | observation (3x3 / 5x5 width) | reward per env step | episode ends "
-            "(besides -3 on an unstable step) | horizon | vs EvoGym, 3x3, to step 100: positions, "
-            "rewards | EvoGym's early ends matched |")
+            "(besides -3 on an unstable step) | horizon | vs EvoGym to step 100 (3x3; scenes 3x3 "
+            "and 5x5): positions, rewards | EvoGym's early ends matched |")
     lines = [head, "|" + "---|" * 8]
     for name in task_names():
         t = get_task(name)
@@ -121,13 +164,16 @@ def pictures() -> None:
             body = SMALL_BODY
         compiled = compile_for_task(body[None], task)
         positions = compiled.positions[0, :compiled.n_points[0]]
-        renderer = Renderer(body, FrameConfig(width=360, height=200, voxel_px=10, ground_px=20),
-                            task)
+        robot = positions[:compiled.robot_points[0]]          # the view follows the robot
+        camera_y = max(0.1, float(robot[:, 1].min()) - 0.6)
+        # tall enough for the objects above the robot (Catcher's package falls from 4 m)
+        rows = int(np.clip((positions[:, 1].max() - camera_y) / VOXEL_SIZE + 3, 20, 50))
+        renderer = Renderer(body, FrameConfig(width=360, height=10 * rows, voxel_px=10,
+                                              ground_px=20), task)
         bounds = task.terrain.arrays().bounds
-        centre = float(np.clip(positions[:, 0].mean(), bounds[0] + 18 * VOXEL_SIZE,
+        centre = float(np.clip(robot[:, 0].mean(), bounds[0] + 18 * VOXEL_SIZE,
                                max(bounds[0] + 18 * VOXEL_SIZE, bounds[2] - 18 * VOXEL_SIZE)))
-        frame = renderer.frame(positions, camera_x=centre, text=(name,),
-                               camera_y=max(0.1, float(positions[:, 1].min()) - 0.6))
+        frame = renderer.frame(positions, camera_x=centre, text=(name,), camera_y=camera_y)
         save_image(frame, PICTURES / f"{name}.png")
 
 
