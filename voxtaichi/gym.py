@@ -86,7 +86,7 @@ class _TaskBatch:
     def reset(self, mask: np.ndarray | None = None, seeds=None):
         """Restore every robot (mask None) or those where `mask` is true to the start; `seeds`
         int [N] are the new episodes' seeds (the task's random elements)."""
-        if self.task.offsets is not None and seeds is not None:
+        if getattr(self.task, "offsets", None) is not None and seeds is not None:
             self._place_worlds(np.ones(len(self.bodies), bool) if mask is None else mask, seeds)
         if mask is None:
             self.sim.reset()
