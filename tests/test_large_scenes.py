@@ -159,3 +159,34 @@ def test_the_soft_terrain_tasks_take_their_order_from_evogym():
         owned = [o for o in task.terrain.objects if o.owner == 1]
         assert len(owned) == 1 and body.anchored
         assert sum(map(sum, owned[0].cells)) == int((body.grid == 5).sum())
+
+
+def test_robots_of_different_tasks_share_one_batch_bit_for_bit():
+    """A flat world, steps, a package and soft terrain in one batch (each robot on its task's
+    world, `Simulator.set_terrain` of several and `load(..., worlds=)`): every robot follows
+    its own task's single-task trajectory bit for bit."""
+    from voxtaichi.bodies import compile_bodies
+
+    names = ("Walker-v0", "UpStepper-v0", "Carrier-v0", "Climber-v1")
+    body = np.array([[3, 4, 3], [1, 2, 1], [3, 0, 4]])
+    rng = np.random.default_rng(5)
+    actions = rng.uniform(0.6, 1.6, (len(names), 6, 7))
+    alone = []
+    for k, name in enumerate(names):
+        task = get_task(name)
+        batch = compile_for_task([body], task)
+        sim = Simulator.for_bodies(batch, max_steps_per_call=30, terrain=task.terrain)
+        sim.set_actions(actions[k:k + 1, :, :sim.n_actions])
+        alone.append(sim.step(30, 5)[0, :, :batch.n_points[0]])
+    scenes = [compile_for_task([body], get_task(name)).compiled[0] for name in names]
+    mixed = compile_bodies(scenes)
+    sim = Simulator.for_bodies(mixed, max_steps_per_call=30,
+                               terrain=[get_task(name).terrain for name in names])
+    sim.load(mixed, worlds=np.arange(len(names)))
+    sim.set_actions(actions[:, :, :sim.n_actions])
+    history = sim.step(30, 5)
+    for k, name in enumerate(names):
+        np.testing.assert_array_equal(history[k, :, :mixed.n_points[k]], alone[k], err_msg=name)
+    assert not np.array_equal(alone[0][-1, :16], alone[1][-1, :16])    # the worlds differ
+    with pytest.raises(ValueError, match="one of the 4 worlds loaded"):
+        sim.load(mixed, worlds=[0, 1, 2, 4])

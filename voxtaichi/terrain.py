@@ -160,4 +160,21 @@ class Terrain:
                              np.array(anchors, dtype=np.int32).reshape(-1, 4)[order])
 
 
+def stack_worlds(worlds: list[TerrainArrays]) -> TerrainArrays:
+    """Several terrains' arrays as one simulator loads them, each robot on one of them: voxels
+    concatenated world after world, and per world its columns' voxel ranges (int32 [W, C + 1],
+    C the widest world's columns; past a world's own columns the ranges are empty) and bounds
+    (float [W, 4])."""
+    width = max(len(w.columns) for w in worlds)
+    offsets = np.cumsum([0] + [len(w.corners) for w in worlds])
+    columns = np.stack([np.pad(w.columns, (0, width - len(w.columns)), mode="edge") + offsets[k]
+                        for k, w in enumerate(worlds)]).astype(np.int32)
+    return TerrainArrays(np.concatenate([w.corners for w in worlds]),
+                         np.concatenate([w.surface for w in worlds]), columns,
+                         np.stack([w.bounds for w in worlds]),
+                         np.concatenate([w.cells for w in worlds]),
+                         np.concatenate([w.owners for w in worlds]),
+                         np.concatenate([w.anchors for w in worlds]))
+
+
 FLAT = Terrain.flat()

@@ -38,7 +38,7 @@ from voxtaichi.physics.formulas import (
 from voxtaichi.physics.simulator import RUNNING, STOPPED, Simulator, _load_body, local_layout
 from voxtaichi.physics.substep import (
     CONTACT_INTS, TerrainArgs, apply_actions, recorded_substep, terrain_corner, terrain_side)
-from voxtaichi.terrain import FLAT, Terrain
+from voxtaichi.terrain import FLAT, Terrain, stack_worlds
 
 STAGES = 4               # RK4
 SERIAL_BELOW = 128       # on the CPU, smaller batches run each phase on the calling thread
@@ -181,10 +181,10 @@ class DiffSimulator:
         # the terrain as fields, not the forward driver's ndarrays: Taichi's checker of taped
         # kernels (ti.ad.Tape(validation=True)) handles field loads only. They are allocated
         # once, with room for terrains of up to TERRAIN_VOXELS voxels and TERRAIN_COLUMNS columns.
-        arrays = self.fast.terrain.arrays(self.np_real)
+        arrays = stack_worlds([self.fast.terrain.arrays(self.np_real)])
         self.terrain_fields = TerrainArgs(*(
-            ti.field(_TAICHI_TYPES[getattr(arrays, name).dtype], (size, *getattr(arrays, name).shape[1:]))
-            for name, size in zip(TerrainArgs._fields, self._terrain_capacity(arrays))))
+            ti.field(_TAICHI_TYPES[getattr(arrays, name).dtype], shape)
+            for name, shape in zip(TerrainArgs._fields, self._terrain_capacity(arrays))))
         self._fill_terrain(arrays)
 
     # ------------------------------------------------------------------ host side
@@ -199,21 +199,25 @@ class DiffSimulator:
             ValueError: for a terrain whose arrays differ in size from the one this simulator
                 was made with (its fields are allocated once: make a DiffSimulator with it).
         """
-        arrays = terrain.arrays(self.np_real)
+        if not isinstance(terrain, Terrain):
+            raise ValueError("the differentiable driver runs one world (a Terrain)")
+        arrays = stack_worlds([terrain.arrays(self.np_real)])
         if len(arrays.corners) > self.terrain_fields.corners.shape[0] or \
-                len(arrays.columns) > self.terrain_fields.columns.shape[0]:
+                arrays.columns.shape[1] > self.terrain_fields.columns.shape[1]:
             raise ValueError(f"a terrain of {len(arrays.corners)} voxels over {len(arrays.columns) - 1} "
                              f"columns exceeds this DiffSimulator's room ({self.terrain_fields.corners.shape[0]}"
-                             f" voxels, {self.terrain_fields.columns.shape[0] - 1} columns): create one "
+                             f" voxels, {self.terrain_fields.columns.shape[1] - 1} columns): create one "
                              "with terrain= set to it")
         self.fast.set_terrain(terrain)
         self._fill_terrain(arrays)
 
     @staticmethod
-    def _terrain_capacity(arrays) -> tuple[int, int, int, int]:
+    def _terrain_capacity(arrays) -> tuple:
+        """The fields' shapes: room for TERRAIN_VOXELS voxels over TERRAIN_COLUMNS columns, or
+        the terrain's own where larger (one world)."""
         voxels = max(len(arrays.corners), TERRAIN_VOXELS)
-        return (voxels, voxels, max(len(arrays.columns), TERRAIN_COLUMNS + 1), len(arrays.bounds),
-                voxels, voxels)
+        return ((voxels, 4, 2), (voxels, 4), (1, max(arrays.columns.shape[1], TERRAIN_COLUMNS + 1)),
+                (1, 4), (voxels,), (voxels, 4))
 
     def _fill_terrain(self, arrays):
         """The terrain's arrays into the fields, padded: voxels beyond its own are never read,
@@ -221,7 +225,7 @@ class DiffSimulator:
         visits the voxels the forward driver visits, in its order."""
         for name, field in zip(TerrainArgs._fields, self.terrain_fields):
             values = getattr(arrays, name)
-            pad = [(0, field.shape[0] - len(values))] + [(0, 0)] * (values.ndim - 1)
+            pad = [(0, size - have) for size, have in zip(field.shape, values.shape)]
             field.from_numpy(np.pad(values, pad, mode="edge" if name == "columns" else "constant"))
 
     def load(self, bodies: Bodies):

@@ -26,7 +26,7 @@ class LocalLayout:
         vec = ti.types.vector
         self.body_type = ti.types.struct(
             n_points=ti.i32, n_springs=ti.i32, n_surface=ti.i32, n_rigid=ti.i32,
-            n_fixed=ti.i32, anchor_base=ti.i32, fixed=vec(n_points, ti.i32),
+            n_fixed=ti.i32, anchor_base=ti.i32, world=ti.i32, fixed=vec(n_points, ti.i32),
             a=vec(n_springs, ti.i32), b=vec(n_springs, ti.i32), rest0=vec(n_springs, real),
             k=vec(n_springs, real), act=mat(n_springs, 2, ti.i32),
             corner=mat(n_voxels, 4, ti.i32), side=mat(n_voxels, 4, ti.i32),

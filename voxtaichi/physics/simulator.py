@@ -20,7 +20,7 @@ from voxtaichi.physics import constants as c
 from voxtaichi.physics.layout import LocalLayout
 from voxtaichi.physics.substep import TerrainArgs, apply_actions, substep
 from voxtaichi.physics.views import SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view, state_view
-from voxtaichi.terrain import FLAT, Terrain
+from voxtaichi.terrain import FLAT, Terrain, stack_worlds
 
 RUNNING, UNSTABLE, STOPPED = 0, 1, 2
 
@@ -32,8 +32,9 @@ VOXEL_CORNERS, VOXEL_SIDES, VOXEL_SURFACE, VOXEL_CELL, VOXEL_SURFACE_LIST = 0, 4
 VOXEL_OBJECT = 15
 VOXEL_INTS = 16
 # A robot's counts (`counts[b]`): points, springs, surface voxels, rigid sides, fixed points
-# (`fixed[b]` lists them) and the first point of the scene's soft terrain (-1: none).
-COUNTS = 6
+# (`fixed[b]` lists them), the first point of the scene's soft terrain (-1: none) and the world
+# (terrain) it is on.
+COUNTS = 7
 
 
 class Simulator:
@@ -50,8 +51,9 @@ class Simulator:
         max_actions: most actuators per robot (default: every voxel one).
         block_dim: robots per block of the kernel's parallel loop on GPUs (default 64); Taichi's
             CPU runtime ignores it (see `cpu_spread`).
-        terrain: the world's fixed voxels (default: Walker-v0's flat ground); `set_terrain`
-            changes it.
+        terrain: the world's fixed voxels (default: Walker-v0's flat ground), or a sequence of
+            worlds (robots of different tasks in one batch: `load`'s `worlds` says whose);
+            `set_terrain` changes it.
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
@@ -105,25 +107,34 @@ class Simulator:
         return sim
 
     # ------------------------------------------------------------------ host side
-    def set_terrain(self, terrain: Terrain):
-        """Load the world's fixed voxels (kept by `load` and `reset`; the kernels are the same
-        for every terrain)."""
+    def set_terrain(self, terrain):
+        """Load the world's fixed voxels, or several worlds' (a sequence of `Terrain`: robots
+        of different tasks in one batch, each on the world `load`'s `worlds` names); kept by
+        `load` and `reset`; the kernels are the same for every terrain."""
         self._check_live()
         if terrain == self.terrain:
             return
-        arrays = terrain.arrays(self.np_real)
+        worlds = (terrain,) if isinstance(terrain, Terrain) else tuple(terrain)
+        if not worlds:
+            raise ValueError("set_terrain needs a terrain, or a sequence of at least one")
+        arrays = stack_worlds([world.arrays(self.np_real) for world in worlds])
         self.terrain_arrays = tuple(
             _ndarray_of(getattr(arrays, name)) for name in TerrainArgs._fields)
-        self.terrain = terrain
+        self.terrain, self.n_worlds = terrain, len(worlds)
 
     def _check_live(self):
         if runtime.generation != self.generation:
             raise RuntimeError("this Simulator's Taichi runtime was re-initialised (another "
                                "precision or arch was requested since); create a new Simulator")
 
-    def load(self, bodies: Bodies):
-        """Put `bodies` in slots 0..len-1 (slots beyond hold no robot) and reset."""
+    def load(self, bodies: Bodies, worlds=None):
+        """Put `bodies` in slots 0..len-1 (slots beyond hold no robot) and reset; `worlds` int
+        [N]: each robot's world among `set_terrain`'s (default: the first)."""
         self._check_live()
+        worlds = np.zeros(bodies.size, np.int32) if worlds is None else np.asarray(worlds, np.int32)
+        if worlds.shape != (bodies.size,) or worlds.min() < 0 or worlds.max() >= self.n_worlds:
+            raise ValueError(f"worlds must give each of the {bodies.size} robots one of the "
+                             f"{self.n_worlds} worlds loaded (set_terrain), got {worlds.tolist()}")
         n_pts, n_spr, n_vox = self.dims
         if bodies.size > self.n or bodies.max_points > n_pts or bodies.max_springs > n_spr \
                 or bodies.max_voxels > n_vox or int(bodies.n_actuators.max()) > self.n_actions:
@@ -138,8 +149,8 @@ class Simulator:
         self.bodies, self.n_loaded = bodies, bodies.size
         counts = np.zeros((self.n, COUNTS), np.int32)
         counts[:bodies.size] = np.stack([bodies.n_points, bodies.n_springs, bodies.n_surface,
-                                         bodies.n_rigid_sides, bodies.n_fixed, bodies.anchor_base],
-                                        axis=1)
+                                         bodies.n_rigid_sides, bodies.n_fixed, bodies.anchor_base,
+                                         worlds], axis=1)
         self.counts.from_numpy(counts)
         self.fixed.from_numpy(fit(bodies.fixed_points, n_pts, -1))
         self.spring_i.from_numpy(fit(np.concatenate([bodies.spring_ends, bodies.spring_actuators],
@@ -311,7 +322,7 @@ def _load_body(b, body: ti.template(), counts: ti.template(), spring_i: ti.templ
                fixed: ti.template()):
     body.n_points, body.n_springs = counts[b, 0], counts[b, 1]
     body.n_surface, body.n_rigid = counts[b, 2], counts[b, 3]
-    body.n_fixed, body.anchor_base = counts[b, 4], counts[b, 5]
+    body.n_fixed, body.anchor_base, body.world = counts[b, 4], counts[b, 5], counts[b, 6]
     for i in range(body.n_fixed):
         body.fixed[i] = fixed[b, i]
     for s in range(body.n_springs):

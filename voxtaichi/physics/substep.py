@@ -10,6 +10,7 @@ length clamps, true velocity, instability check.
 
 The terrain (EvoGym's fixed voxels, `voxtaichi.terrain`) is data: a `TerrainArgs` of the
 kernel's terrain arrays, passed down to `collide` and `point_contact` like the robot structs.
+It may hold several worlds (`voxtaichi.terrain.stack_worlds`); `body.world` picks the robot's.
 """
 
 from typing import NamedTuple
@@ -114,17 +115,16 @@ def hold_fixed_points(body: ti.template(), st: ti.template()):
 
 
 @ti.func
-def terrain_near(terrain: ti.template(), box):
-    """(first, last) terrain voxel that may overlap `box`: those of the columns the box spans,
-    one more on each side against round-off (last < first: none)."""
+def terrain_near(terrain: ti.template(), w, box):
+    """(first, last) voxel of terrain world w that may overlap `box`: those of the columns the
+    box spans, one more on each side against round-off (last < first: none)."""
     lo, hi = 0, -1
-    bounds = ti.static(terrain.bounds)
-    if box[1] <= bounds[3] and box[3] >= bounds[1] and box[2] >= bounds[0] \
-            and box[0] <= bounds[2]:
-        n_cols = terrain.columns.shape[0] - 1
+    if box[1] <= terrain.bounds[w, 3] and box[3] >= terrain.bounds[w, 1] \
+            and box[2] >= terrain.bounds[w, 0] and box[0] <= terrain.bounds[w, 2]:
+        n_cols = terrain.columns.shape[1] - 1
         c_lo = ti.max(ti.cast(ti.floor(box[0] / c.VOXEL_SIZE), ti.i32) - 1, 0)
         c_hi = ti.min(ti.cast(ti.floor(box[2] / c.VOXEL_SIZE), ti.i32) + 1, n_cols - 1)
-        lo, hi = terrain.columns[c_lo], terrain.columns[c_hi + 1] - 1
+        lo, hi = terrain.columns[w, c_lo], terrain.columns[w, c_hi + 1] - 1
     return lo, hi
 
 
@@ -369,7 +369,7 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
         vi = body.surface_voxel[i]
         box_i = ti.Vector([tmp.box[i, 0], tmp.box[i, 1], tmp.box[i, 2], tmp.box[i, 3]])
         # partners of voxel i: the later surface voxels, then the terrain voxels near its box
-        g_lo, g_hi = terrain_near(terrain, box_i)
+        g_lo, g_hi = terrain_near(terrain, body.world, box_i)
         for t in range(i + 1, n_surf + ti.max(0, g_hi - g_lo + 1)):
             on_terrain = t >= n_surf
             vj, g = -1, -1

@@ -49,10 +49,10 @@ def body_view(b, counts, spring_i, spring_f, voxel_i, rigid, fixed) -> View:
     from voxtaichi.physics.simulator import (VOXEL_CELL, VOXEL_CORNERS, VOXEL_OBJECT, VOXEL_SIDES,
                                              VOXEL_SURFACE, VOXEL_SURFACE_LIST)
     lead = (b,)
-    count = [impl.subscript(None, counts, b, k) for k in range(6)]
+    count = [impl.subscript(None, counts, b, k) for k in range(7)]
     return View(
         n_points=count[0], n_springs=count[1], n_surface=count[2], n_rigid=count[3],
-        n_fixed=count[4], anchor_base=count[5], fixed=Rows(fixed, lead),
+        n_fixed=count[4], anchor_base=count[5], world=count[6], fixed=Rows(fixed, lead),
         a=Rows(spring_i, lead, column=0), b=Rows(spring_i, lead, column=1),
         act=Rows(spring_i, lead, shift=2), rest0=Rows(spring_f, lead, column=0),
         k=Rows(spring_f, lead, column=1), corner=Rows(voxel_i, lead, shift=VOXEL_CORNERS),
