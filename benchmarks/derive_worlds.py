@@ -31,6 +31,7 @@ import tarfile
 import tempfile
 from pathlib import Path
 
+from voxtaichi.morphology import FIXED
 from voxtaichi.scene import PassiveBody
 from voxtaichi.worlds import WorldFileError, read_evogym_scene, world_entry
 
@@ -92,7 +93,7 @@ def _placed_objects(init: str, sim_files: Path) -> tuple[dict | None, dict | Non
     for _var, source, x, y, name in placed:
         _, _, fixed, bodies = read_evogym_scene(sim_files / f"{source}.json")
         cells = (next(iter(bodies.values())).cells if bodies else
-                 tuple(tuple(5 * v for v in row) for row in next(iter(fixed.values())).cells))
+                 tuple(tuple(FIXED * v for v in row) for row in next(iter(fixed.values())).cells))
         out[name] = PassiveBody(name, cells, int(x), int(y))
     return out, ranges
 

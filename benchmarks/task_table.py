@@ -98,9 +98,9 @@ def large_scene_parity() -> dict[str, dict]:
     """The same figures over the large scenes' episodes (tests/test_large_scenes.py: soft
     terrain, Traverser's blocks, and 5x5 robots in every scene task): every object's points,
     the rewards of the task's own env up to env step 100."""
+    from conftest import replay_in_env
     from test_large_scenes import CHECKED_STEPS, _evogym_index, _histories
 
-    from voxtaichi.gym import WalkerEnv
     from voxtaichi.scene import spans
     from voxtaichi.tasks.suite import get_task
 
@@ -119,11 +119,7 @@ def large_scene_parity() -> dict[str, dict]:
             for name, (ours, theirs) in rows.items():
                 error = np.abs(history[t - 1, ours].T - g[f"pos_{name}"][i + 1][:, theirs]).max()
                 f["positions"] = max(f["positions"], float(error))
-        env = WalkerEnv(g["body"], task=task)
-        env.reset()
-        for t in range(len(g["rewards"])):
-            _obs, reward, _, _, _ = env.step(g["actions"][t // 5])
-            f["rewards"] = max(f["rewards"], abs(reward - float(g["rewards"][t])))
+        f["rewards"] = max(f["rewards"], replay_in_env(g["body"], task, g)[0])
     return out
 
 

@@ -34,6 +34,29 @@ def actions_by_cell(body, actuator_actions):
     return out
 
 
+SCENE_STEPS = (1, 10, 50, 100)    # the scene fixtures' positions and observations after these
+
+
+def replay_in_env(body, task, episode: dict) -> tuple[float, np.ndarray, list[int]]:
+    """A recorded EvoGym episode (``actions`` per control step of 5 env steps, ``rewards`` per
+    env step) replayed through the task's Gymnasium env: the largest reward difference, the
+    observations at reset and after SCENE_STEPS (as far as the episode goes), and the env
+    steps at which the env said the episode terminated."""
+    from voxtaichi.gym import WalkerEnv
+
+    env = WalkerEnv(body, task=task)
+    obs, _ = env.reset()
+    observed, worst, ends = [obs], 0.0, []
+    for t in range(len(episode["rewards"])):
+        obs, reward, terminated, _, _ = env.step(episode["actions"][t // 5])
+        worst = max(worst, abs(reward - float(episode["rewards"][t])))
+        if t + 1 in SCENE_STEPS:
+            observed.append(obs)
+        if terminated:
+            ends.append(t + 1)
+    return worst, np.stack(observed), ends
+
+
 def open_loop_against_evogym(recorded, prefix: str, ks, **rollout_options):
     """The recorded episodes ``{prefix}{k}`` (``_body``, ``_actions``, ``_steps``, ``_positions``
     [S, 2, P]) run as one batch here; per episode (positions here, EvoGym's), both [S, P, 2] at

@@ -12,8 +12,9 @@ from voxtaichi.physics.simulator import Simulator
 from voxtaichi.scene import PassiveBody, SceneError, compile_for_task, scene_order, spans
 from voxtaichi.tasks.suite import get_task
 
+from conftest import SCENE_STEPS as CHECKED_STEPS, replay_in_env
+
 DATA = Path(__file__).parent / "data"
-CHECKED_STEPS = (1, 10, 50, 100)            # the fixture's positions after these env steps
 SOFT_TASKS = ("BridgeWalker-v0", "CaveCrawler-v0", "Climber-v1")
 # BridgeWalker-v0's long deck span sags onto the ground (its own object) at env step 26 of every
 # recorded episode; from there on it is 2e-3 off EvoGym's (docs/tasks.md): held to 1e-9 before.
@@ -89,23 +90,14 @@ def test_large_scene_tasks_observe_and_reward_as_evogym(episodes):
     """Each env step's reward within 1e-9 of EvoGym's up to step 100 (or the episode's end),
     observations within 1e-8 at the recorded steps, EvoGym's observation width; CaveCrawler's
     floor and ceiling read its soft voxels where they are, Traverser's floor its blocks."""
-    from voxtaichi.gym import WalkerEnv
-
     checked = set()
     for g in episodes:
         name = str(g["task"])
-        env = WalkerEnv(g["body"], task=get_task(name))
-        obs, _ = env.reset()
-        assert obs.shape == g["obs"][0].shape
-        observed, worst_reward = [obs], 0.0
-        for t in range(len(g["rewards"])):
-            obs, reward, terminated, _, _ = env.step(g["actions"][t // 5])
-            worst_reward = max(worst_reward, abs(reward - g["rewards"][t]))
-            if t + 1 in CHECKED_STEPS:
-                observed.append(obs)
-            assert terminated == (t + 1 == g["done_at"]), (name, t)
+        worst_reward, observed, ends = replay_in_env(g["body"], get_task(name), g)
+        assert observed.shape[1:] == g["obs"][0].shape
+        assert ends == ([int(g["done_at"])] if g["done_at"] > 0 else []), name
         assert worst_reward < 1e-9, (name, worst_reward)
-        assert np.abs(np.stack(observed) - g["obs"][:len(observed)]).max() < 1e-8, name
+        assert np.abs(observed - g["obs"][:len(observed)]).max() < 1e-8, name
         checked.add(name)
     assert checked >= set(SOFT_TASKS) | {"Traverser-v0"}
 

@@ -13,13 +13,14 @@ from voxtaichi.scene import PassiveBody, SceneError, compile_scene, scene_order
 from voxtaichi.terrain import FixedObject, Terrain
 from voxtaichi.worlds import WorldFileError, read_evogym_scene
 
+from conftest import SCENE_STEPS as CHECKED_STEPS, replay_in_env
+
 DATA = Path(__file__).parent / "data"
 WORLDS = DATA / "evogym_worlds"
 # the robot's start cell in each task (EvoGym's add_from_array in the task's constructor)
 START = {"Pusher-v0": (1, 1), "Pusher-v1": (13, 1), "Carrier-v0": (1, 1), "Carrier-v1": (1, 4),
          "Thrower-v0": (1, 1), "BeamToppler-v0": (1, 1), "BeamSlider-v0": (1, 1),
          "Lifter-v0": (2, 3), "Catcher-v0": (22, 1)}
-CHECKED_STEPS = (1, 10, 50, 100)            # the fixture's positions after these env steps
 
 
 def _only(path, kind):
@@ -153,7 +154,6 @@ def test_package_tasks_observe_and_reward_as_evogym(episodes):
     """The registered tasks with passive bodies, through their Gymnasium env: each env step's
     reward within 1e-9 of EvoGym's up to step 100, observations within 1e-8 (velocities
     amplify round-off), EvoGym's observation width."""
-    from voxtaichi.gym import WalkerEnv
     from voxtaichi.tasks.suite import get_task, task_names
 
     assert set(SCENE_TASKS) <= set(task_names())
@@ -161,18 +161,12 @@ def test_package_tasks_observe_and_reward_as_evogym(episodes):
     for task, g, *_ in episodes:
         if task not in SCENE_TASKS:
             continue
-        env = WalkerEnv(g["body"], task=get_task(task))
-        obs, _ = env.reset()
-        assert obs.shape == g["obs"][0].shape
-        observed, worst_reward = [obs], 0.0
-        for t in range(100):
-            obs, reward, terminated, _, _ = env.step(g["actions"][t // 5])
-            worst_reward = max(worst_reward, abs(reward - g["rewards"][t]))
-            if t + 1 in CHECKED_STEPS:
-                observed.append(obs)
-            assert not terminated                  # EvoGym's episodes ran the 100 steps
+        assert len(g["rewards"]) == 100
+        worst_reward, observed, ends = replay_in_env(g["body"], get_task(task), g)
+        assert observed.shape[1:] == g["obs"][0].shape
+        assert ends == []                          # EvoGym's episodes ran the 100 steps
         assert worst_reward < 1e-9, (task, worst_reward)
-        assert np.abs(np.stack(observed) - g["obs"]).max() < 1e-8, task
+        assert np.abs(observed - g["obs"]).max() < 1e-8, task
         checked.add(task)
     assert checked == set(SCENE_TASKS)
 
@@ -251,7 +245,6 @@ def test_catcher_observes_and_rewards_as_evogym_and_draws_its_world_from_the_see
     within 1e-8; by name, the episode's seed draws the offset (the same seed, the same world)."""
     import dataclasses
 
-    from voxtaichi.gym import WalkerEnv
     from voxtaichi.scene import compile_for_task
     from voxtaichi.tasks.suite import get_task
 
@@ -263,15 +256,8 @@ def test_catcher_observes_and_rewards_as_evogym_and_draws_its_world_from_the_see
         dx, dy = (int(v) for v in g["offsets"])
         placed = dataclasses.replace(task, passive=tuple(b.moved(dx, dy) for b in task.passive),
                                      offsets=None)
-        env = WalkerEnv(g["body"], task=placed)
-        obs, _ = env.reset()
-        observed, worst = [obs], 0.0
-        for t in range(len(g["rewards"])):
-            obs, reward, _, _, _ = env.step(g["actions"][t // 5])
-            worst = max(worst, abs(reward - g["rewards"][t]))
-            if t + 1 in CHECKED_STEPS:
-                observed.append(obs)
-        assert worst < 1e-9 and np.abs(np.stack(observed) - g["obs"]).max() < 1e-8
+        worst, observed, _ends = replay_in_env(g["body"], placed, g)
+        assert worst < 1e-9 and np.abs(observed - g["obs"]).max() < 1e-8
         checked += 1
     assert checked == 3
     (x_lo, x_hi), (y_lo, y_hi) = task.offsets

@@ -113,7 +113,7 @@ class _TaskBatch:
         self.sim.load(self.compiled)
         self._initial = self.sim.get_state()
         self._start = self.sim.stored()[0].copy()
-        restored = self.sim.get_state()
+        restored = {name: value.copy() for name, value in self._initial.items()}
         for name, value in restored.items():
             value[:len(mask)][~mask] = kept[name][:len(mask)][~mask]
         self.sim.set_state(restored)

@@ -22,6 +22,7 @@ fixed points only and are left out (their forces are round-off: their lengths ne
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -104,7 +105,12 @@ class PassiveBody:
     def compiled(self) -> tuple[CompiledBody, np.ndarray]:
         """Its movable voxels compiled as EvoGym builds the whole object (points shared with the
         fixed voxels included), and int32 [F, 4] the points (-1: none) at the corners of its
-        fixed voxels, row-major; the compiled body's `fixed_points` are those on fixed voxels."""
+        fixed voxels, row-major; the compiled body's `fixed_points` are those on fixed voxels.
+        Compiled once per body (every robot's scene of a batch shares it; read only)."""
+        return self._compiled
+
+    @cached_property
+    def _compiled(self) -> tuple[CompiledBody, np.ndarray]:
         grid = self.grid
         whole = compile_grid(np.where(grid == FIXED, RIGID, grid).astype(np.int8),
                              (self.col, self.row))

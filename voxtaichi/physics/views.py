@@ -46,10 +46,10 @@ class View:
 @compile_time
 def body_view(b, counts, spring_i, spring_f, voxel_i, rigid, fixed) -> View:
     """Robot b's static description (the members of `LocalLayout.body_type`)."""
-    from voxtaichi.physics.simulator import (VOXEL_CELL, VOXEL_CORNERS, VOXEL_OBJECT, VOXEL_SIDES,
-                                             VOXEL_SURFACE, VOXEL_SURFACE_LIST)
+    from voxtaichi.physics.simulator import (COUNTS, VOXEL_CELL, VOXEL_CORNERS, VOXEL_OBJECT,
+                                             VOXEL_SIDES, VOXEL_SURFACE, VOXEL_SURFACE_LIST)
     lead = (b,)
-    count = [impl.subscript(None, counts, b, k) for k in range(7)]
+    count = [impl.subscript(None, counts, b, k) for k in range(COUNTS)]
     return View(
         n_points=count[0], n_springs=count[1], n_surface=count[2], n_rigid=count[3],
         n_fixed=count[4], anchor_base=count[5], world=count[6], fixed=Rows(fixed, lead),

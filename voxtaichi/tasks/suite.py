@@ -215,13 +215,12 @@ def _beam(topple: bool) -> "Callable":
 
 def _soft_floor(task: str, name: str, sight: int, below: bool, span):
     """`rules.Elevations` of a scene's soft terrain `name`: its fixed corners, and its points."""
-    from voxtaichi.morphology import FIXED
-    from voxtaichi.terrain import FixedObject
+    from voxtaichi.scene import soft_terrain
     from voxtaichi.worlds import scene_task_world
 
     body = next(b for b in scene_task_world(task)[2] if b.name == name)
-    fixed = FixedObject(body.col, body.row, tuple(map(tuple, (body.grid == FIXED).astype(int))))
-    return rules.Elevations((name,), sight, below, terrain_points(Terrain((fixed,)).arrays()), (span,))
+    fixed = Terrain(soft_terrain([body]))
+    return rules.Elevations((name,), sight, below, terrain_points(fixed.arrays()), (span,))
 
 
 def _blocks_floor(spans):
