@@ -99,9 +99,8 @@ def large_scene_parity() -> dict[str, dict]:
     terrain, Traverser's blocks, and 5x5 robots in every scene task): every object's points,
     the rewards of the task's own env up to env step 100."""
     from conftest import replay_in_env
-    from test_large_scenes import CHECKED_STEPS, _evogym_index, _histories
+    from test_large_scenes import _histories, episode_errors
 
-    from voxtaichi.scene import spans
     from voxtaichi.tasks.suite import get_task
 
     d = np.load(ROOT / "tests" / "data" / "evogym_large_scenes_openloop.npz")
@@ -111,14 +110,7 @@ def large_scene_parity() -> dict[str, dict]:
     for g, (scene, history) in zip(episodes, _histories(episodes)):
         task = get_task(str(g["task"]))
         f = out.setdefault(task.name, dict(positions=0.0, rewards=0.0, ended=0, same_end=0))
-        rows = {"robot": (np.arange(scene.n_robot_points), slice(None))}
-        for name, span in spans(task.passive).items():
-            ours = scene.n_robot_points + span.offset + np.arange(span.count)
-            rows[name] = (ours, _evogym_index(scene.positions[ours], g[f"pos_{name}"][0]))
-        for i, t in enumerate(CHECKED_STEPS):
-            for name, (ours, theirs) in rows.items():
-                error = np.abs(history[t - 1, ours].T - g[f"pos_{name}"][i + 1][:, theirs]).max()
-                f["positions"] = max(f["positions"], float(error))
+        f["positions"] = max(f["positions"], episode_errors(g, scene, history)[0])
         f["rewards"] = max(f["rewards"], replay_in_env(g["body"], task, g)[0])
     return out
 

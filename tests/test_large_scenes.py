@@ -16,9 +16,12 @@ from conftest import SCENE_STEPS as CHECKED_STEPS, replay_in_env
 
 DATA = Path(__file__).parent / "data"
 SOFT_TASKS = ("BridgeWalker-v0", "CaveCrawler-v0", "Climber-v1")
-# BridgeWalker-v0's long deck span sags onto the ground (its own object) at env step 26 of every
-# recorded episode; from there on it is 2e-3 off EvoGym's (docs/tasks.md): held to 1e-9 before.
+# BridgeWalker-v0's long deck span (cells 30-45, which the robot never reaches) sags onto the
+# bridge's own ground at env step 26, its centre on the joint of two ground voxels. From there on
+# EvoGym's own runs differ with round-off alone (tests/data/evogym_bridge_spread.npz: the bridge
+# built at other x offsets), so the span is held to one of those runs instead of the episode's.
 BRIDGE_CONTACT_STEP = 26
+LONG_SPAN_X = (3.0, 4.6)
 
 
 @pytest.fixture(scope="module")
@@ -56,32 +59,55 @@ def _histories(episodes) -> list:
     return out
 
 
+def _long_span(positions: np.ndarray) -> np.ndarray:
+    """Mask of the bridge points [n, 2] on BridgeWalker-v0's long span, pillars included."""
+    return (positions[:, 0] > LONG_SPAN_X[0] - 1e-9) & (positions[:, 0] < LONG_SPAN_X[1] + 1e-9)
+
+
+def _nearest_evogym_run(ours: np.ndarray, theirs: np.ndarray, step: int) -> float:
+    """Difference of our points [n, 2] from the closest of EvoGym's bridge-alone runs at `step`
+    (`theirs`: the points' indices in EvoGym's bridge object, the same in every run)."""
+    d = np.load(DATA / "evogym_bridge_spread.npz")
+    runs = d["positions"][:, list(d["steps"]).index(step)][:, :, theirs]
+    return min(np.abs(ours - run.T).max() for run in runs)
+
+
+def episode_errors(g: dict, scene, history: np.ndarray) -> tuple[float, dict]:
+    """Worst difference of every object from EvoGym's episode `g` at the checked env steps (up
+    to its end), and how far each passive body moved. BridgeWalker-v0's long span is compared,
+    from its contact with the ground on, with the nearest of EvoGym's own bridge-alone runs."""
+    task = get_task(str(g["task"]))
+    start = {name: g[f"pos_{name}"][0] for name in g["names"]}
+    rows = {"robot": (np.arange(scene.n_robot_points), slice(None))}
+    for name, span in spans(task.passive).items():
+        ours = scene.n_robot_points + span.offset + np.arange(span.count)
+        rows[name] = (ours, _evogym_index(scene.positions[ours], start[name]))
+    last = int(g["done_at"]) if g["done_at"] > 0 else 100
+    worst = 0.0
+    for i, t in enumerate(CHECKED_STEPS):
+        if t > last:
+            break
+        for name, (ours, theirs) in rows.items():
+            error = np.abs(history[t - 1, ours].T - g[f"pos_{name}"][i + 1][:, theirs])
+            if task.name == "BridgeWalker-v0" and name != "robot" and t >= BRIDGE_CONTACT_STEP:
+                span = _long_span(scene.positions[ours])
+                worst = max(worst, _nearest_evogym_run(history[t - 1, ours[span]], theirs[span], t))
+                error = error[:, ~span]
+            worst = max(worst, float(error.max()))
+    moved = {name: float(np.abs(history[last - 1, ours] - scene.positions[ours]).max())
+             for name, (ours, _) in list(rows.items())[1:]}
+    return worst, moved
+
+
 def test_every_object_follows_evogym_to_1e_9_at_env_step_100(episodes):
-    worst, moved, bridge_after = {}, {}, 0.0
+    worst, moved = {}, {}
     for g, (scene, history) in zip(episodes, _histories(episodes)):
-        task = get_task(str(g["task"]))
-        history = history[None]
-        start = {name: g[f"pos_{name}"][0] for name in g["names"]}
-        rows = {"robot": (np.arange(scene.n_robot_points), slice(None))}
-        for name, span in spans(task.passive).items():
-            ours = scene.n_robot_points + span.offset + np.arange(span.count)
-            rows[name] = (ours, _evogym_index(scene.positions[ours], start[name]))
-        last = int(g["done_at"]) if g["done_at"] > 0 else 100
-        for i, t in enumerate(CHECKED_STEPS):
-            if t > last:
-                break
-            for name, (ours, theirs) in rows.items():
-                error = np.abs(history[0, t - 1, ours].T - g[f"pos_{name}"][i + 1][:, theirs]).max()
-                if task.name == "BridgeWalker-v0" and name != "robot" and t >= BRIDGE_CONTACT_STEP:
-                    bridge_after = max(bridge_after, error)
-                    continue
-                worst[task.name] = max(worst.get(task.name, 0.0), error)
-        for name, (ours, theirs) in list(rows.items())[1:]:
-            shift = np.abs(history[0, last - 1, ours] - scene.positions[ours]).max()
-            moved[task.name] = max(moved.get(task.name, 0.0), shift)
+        name = str(g["task"])
+        error, shifts = episode_errors(g, scene, history)
+        worst[name] = max(worst.get(name, 0.0), error)
+        moved[name] = max([moved.get(name, 0.0), *shifts.values()])
     assert set(SOFT_TASKS) | {"Traverser-v0"} <= set(worst) and len(worst) == 12
     assert max(worst.values()) < 1e-9, worst
-    assert 1e-4 < bridge_after < 1e-2             # the known gap, measured (docs/tasks.md)
     # soft terrain gives way: the bridge, the cave's soft voxels and the pipe's walls move
     assert all(moved[name] > 1e-3 for name in SOFT_TASKS), moved
 
