@@ -161,11 +161,6 @@ def test_bad_soft_terrain_gets_one_line():
     from voxtaichi.scene import soft_terrain
     with pytest.raises(SceneError, match="at most one passive body with fixed voxels"):
         soft_terrain([PassiveBody("a", ((5, 2),), 0, 0), PassiveBody("b", ((5, 2),), 4, 0)])
-    from voxtaichi.physics.cache import thread_cache
-    task = get_task("Climber-v1")
-    with pytest.raises(ValueError, match="does not simulate soft terrain"):
-        thread_cache().diff_simulator(compile_for_task([np.full((3, 3), 3)], task), 5,
-                                      terrain=task.terrain)
 
 
 def test_the_soft_terrain_tasks_take_their_order_from_evogym():
@@ -208,3 +203,49 @@ def test_robots_of_different_tasks_share_one_batch_bit_for_bit():
     assert not np.array_equal(alone[0][-1, :16], alone[1][-1, :16])    # the worlds differ
     with pytest.raises(ValueError, match="one of the 4 worlds loaded"):
         sim.load(mixed, worlds=[0, 1, 2, 4])
+
+
+def test_the_differentiable_driver_runs_soft_terrain_and_several_worlds():
+    """A Climber-v1 robot (soft walls: fixed points, a scene too large for local structs) and a
+    Walker-v0 robot in one DiffSimulator, each on its own world: its trajectory is the forward
+    driver's bit for bit, the fixed points never move, and its gradients match central
+    differences over a control step with the walls in contact."""
+    from voxtaichi.bodies import compile_bodies
+    from voxtaichi.physics.diff import DiffSimulator
+
+    names = ("Climber-v1", "Walker-v0")
+    body = np.array([[3, 4, 3], [1, 2, 1], [3, 0, 4]])
+    batch = compile_bodies([compile_for_task([body], get_task(name)).compiled[0] for name in names])
+    sim = DiffSimulator(2, batch.max_points, batch.max_springs, batch.max_voxels, env_steps=5,
+                        max_actions=int(batch.n_actuators.max()),
+                        terrain=[get_task(name).terrain for name in names])
+    sim.load(batch, worlds=[0, 1])
+    assert sim.layout.global_state
+    rng = np.random.default_rng(3)
+    fast = diff = start = sim.initial_state()
+    for _ in range(3):
+        action = rng.uniform(0.6, 1.6, (2, sim.n_actions))
+        a, b = sim.forward_fast(*fast, action), sim.forward(*diff, action)
+        for got, want in zip(b, a):
+            np.testing.assert_array_equal(got, want)
+        fast, diff = (a[0][:, -1], a[1], a[2]), (b[0][:, -1], b[1], b[2])
+    held = sim.held.to_numpy()[0, :batch.n_points[0]] > 0
+    moved = np.abs(fast[0][0, :batch.n_points[0]] - start[0][0, :batch.n_points[0]]).max(axis=1)
+    assert held.sum() == batch.n_fixed[0] and moved[held].max() == 0.0 and moved.max() > 1e-2
+    walls = [k for k, (n, rec) in enumerate(zip(sim.n_rec.to_numpy()[:, 0], sim.rec.to_numpy()[:, 0]))
+             if (rec[:n, 4] >= 0).any()]
+    assert walls                                   # the last segment touched the terrain
+
+    n_pts = sim.dims[0]
+    w_x = rng.normal(size=(2, sim.env_steps, n_pts, 2))
+    w_v, w_vt = rng.normal(size=(2, 2, n_pts, 2)) * 1e-3
+
+    def loss(a):
+        x_env, v_end, vt_end, _ = sim.forward(*fast, a)
+        return np.sum(w_x * x_env) + np.sum(w_v * v_end) + np.sum(w_vt * vt_end)
+
+    grad = sim.vjp(*fast, action, w_x, w_v, w_vt)[3]
+    direction = rng.normal(size=action.shape)
+    eps = 1e-6
+    fd = (loss(action + eps * direction) - loss(action - eps * direction)) / (2 * eps)
+    assert abs(np.sum(grad * direction) - fd) <= 1e-4 * abs(fd), (np.sum(grad * direction), fd)

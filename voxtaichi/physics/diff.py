@@ -17,7 +17,11 @@ What is differentiated and what is taken as given (discrete decisions, no gradie
     differentiable. The rigid-side clamp is sequential (Gauss-Seidel over rigid sides): every
     step writes its two endpoints to slots of their own, so the chain is taped exactly;
   * EvoGym's instability test (and non-finite states) stop a robot, as in the forward driver;
-    later substeps copy its state.
+    later substeps copy its state;
+  * soft terrain's fixed points never move (their gradient flows only to their own input).
+
+Scenes, soft terrain and several worlds per batch run as in the forward driver; robots of more
+than RECORD_LOCAL_POINTS points are recorded on views of global fields (`physics.views`).
 
 Memory: one segment's slots (about 16 KB per robot and substep in f64, gradients included)
 serve every segment; a long horizon keeps only segment-boundary states (`voxtaichi.autograd`)
@@ -38,14 +42,18 @@ from voxtaichi.physics.formulas import (
 from voxtaichi.physics.simulator import RUNNING, STOPPED, Simulator, _load_body, local_layout
 from voxtaichi.physics.substep import (
     CONTACT_INTS, TerrainArgs, apply_actions, recorded_substep, terrain_corner, terrain_side)
+from voxtaichi.physics.views import (SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view,
+                                     state_view)
 from voxtaichi.terrain import FLAT, Terrain, stack_worlds
 
 STAGES = 4               # RK4
+RECORD_LOCAL_POINTS = 64  # larger robots are recorded on views (`DiffSimulator._record`)
 SERIAL_BELOW = 128       # on the CPU, smaller batches run each phase on the calling thread
 
 
 _TAICHI_TYPES = {np.dtype(np.int32): ti.i32, np.dtype(np.float32): ti.f32, np.dtype(np.float64): ti.f64}
-TERRAIN_VOXELS, TERRAIN_COLUMNS = 1024, 512  # the differentiable driver's room for a terrain
+# the differentiable driver's room for its worlds: voxels, columns of one world, worlds
+TERRAIN_VOXELS, TERRAIN_COLUMNS, TERRAIN_WORLDS = 1024, 512, 8
 
 
 @contextlib.contextmanager
@@ -95,8 +103,8 @@ def contact_capacity(max_points: int) -> int:
 
 @ti.data_oriented
 class DiffSimulator:
-    """Differentiable EvoGym physics for a padded batch of robots on one terrain, one segment
-    at a time.
+    """Differentiable EvoGym physics for a padded batch of robots (scenes of any task, each on
+    its world), one segment at a time.
 
     A segment is `env_steps` env steps driven by one action per robot (the paper's control step:
     `voxtaichi.tasks.walker.ACTION_REPEAT` env steps). Robot state between segments is
@@ -110,8 +118,8 @@ class DiffSimulator:
         env_steps: env steps per segment.
         max_contacts: most contacts one robot may have in one substep (more raise an error;
             default ``contact_capacity(max_points)``).
-        terrain: the world's fixed voxels (default: Walker-v0's flat ground); `set_terrain`
-            changes it.
+        terrain: the world's fixed voxels (default: Walker-v0's flat ground), or several
+            worlds (a sequence of `Terrain`, as for `Simulator`); `set_terrain` changes it.
     """
 
     def __init__(self, n_robots: int, max_points: int, max_springs: int, max_voxels: int,
@@ -142,6 +150,7 @@ class DiffSimulator:
         # static description: the forward driver's packed arrays, as fields
         self.counts = ti.field(ti.i32, (n, self.fast.counts.shape[1]))
         self.fixed = ti.field(ti.i32, (n, n_pts))
+        self.held = ti.field(ti.i32, (n, n_pts))       # 1 for EvoGym's fixed points
         self.spring_i = ti.field(ti.i32, (n, n_spr, 4))
         self.spring_f = ti.field(real, (n, n_spr, 2))
         self.voxel_i = ti.field(ti.i32, (n, n_vox, self.fast.voxel_i.shape[2]))
@@ -178,10 +187,18 @@ class DiffSimulator:
         # CPU threads pay only for large batches: waking them costs more than a phase's work
         self.serial = arch == "cpu" and n_robots < SERIAL_BELOW
         self._record_untaped = ti.ad.no_grad(self._record)     # discrete decisions: no adjoint
+        # robots of more than RECORD_LOCAL_POINTS points are recorded on views of global fields:
+        # local structs that large, with their contact list, take LLVM minutes to compile
+        self.record_on_views = max_points > RECORD_LOCAL_POINTS
+        g = (n, n_pts, n_spr, n_vox) if self.record_on_views else (1, 1, 1, 1)
+        self.rec_state = (ti.field(real, (g[0], 4, g[1], 2)), ti.field(real, (g[0], g[2], 2)))
+        self.rec_scratch = (ti.field(real, (g[0], len(SCRATCH_POINTS), g[1], 2)),
+                            ti.field(real, (g[0], len(SCRATCH_SPRINGS), g[2], 2)),
+                            ti.field(real, (g[0], g[3], 4)), ti.field(ti.i64, (g[0], g[3])))
         # the terrain as fields, not the forward driver's ndarrays: Taichi's checker of taped
         # kernels (ti.ad.Tape(validation=True)) handles field loads only. They are allocated
         # once, with room for terrains of up to TERRAIN_VOXELS voxels and TERRAIN_COLUMNS columns.
-        arrays = stack_worlds([self.fast.terrain.arrays(self.np_real)])
+        arrays = self._stacked(terrain)
         self.terrain_fields = TerrainArgs(*(
             ti.field(_TAICHI_TYPES[getattr(arrays, name).dtype], shape)
             for name, shape in zip(TerrainArgs._fields, self._terrain_capacity(arrays))))
@@ -192,32 +209,37 @@ class DiffSimulator:
     def terrain(self) -> Terrain:
         return self.fast.terrain
 
-    def set_terrain(self, terrain: Terrain):
-        """Load the world's fixed voxels into both drivers.
+    def set_terrain(self, terrain):
+        """Load the world's fixed voxels, or several worlds' (a sequence of `Terrain`), into both
+        drivers.
 
         Raises:
-            ValueError: for a terrain whose arrays differ in size from the one this simulator
-                was made with (its fields are allocated once: make a DiffSimulator with it).
+            ValueError: for worlds larger than this simulator's room for them (its fields are
+                allocated once: make a DiffSimulator with them).
         """
-        if not isinstance(terrain, Terrain):
-            raise ValueError("the differentiable driver runs one world (a Terrain)")
-        arrays = stack_worlds([terrain.arrays(self.np_real)])
-        if len(arrays.corners) > self.terrain_fields.corners.shape[0] or \
-                arrays.columns.shape[1] > self.terrain_fields.columns.shape[1]:
-            raise ValueError(f"a terrain of {len(arrays.corners)} voxels over {len(arrays.columns) - 1} "
-                             f"columns exceeds this DiffSimulator's room ({self.terrain_fields.corners.shape[0]}"
-                             f" voxels, {self.terrain_fields.columns.shape[1] - 1} columns): create one "
-                             "with terrain= set to it")
+        arrays = self._stacked(terrain)
+        room = self.terrain_fields.corners.shape[0], *self.terrain_fields.columns.shape
+        if len(arrays.corners) > room[0] or arrays.columns.shape[0] > room[1] \
+                or arrays.columns.shape[1] > room[2]:
+            raise ValueError(f"{arrays.columns.shape[0]} worlds of {len(arrays.corners)} voxels over "
+                             f"{arrays.columns.shape[1] - 1} columns exceed this DiffSimulator's room "
+                             f"({room[1]} worlds, {room[0]} voxels, {room[2] - 1} columns): create "
+                             "one with terrain= set to them")
         self.fast.set_terrain(terrain)
         self._fill_terrain(arrays)
 
+    def _stacked(self, terrain):
+        worlds = (terrain,) if isinstance(terrain, Terrain) else tuple(terrain)
+        return stack_worlds([world.arrays(self.np_real) for world in worlds])
+
     @staticmethod
     def _terrain_capacity(arrays) -> tuple:
-        """The fields' shapes: room for TERRAIN_VOXELS voxels over TERRAIN_COLUMNS columns, or
-        the terrain's own where larger (one world)."""
+        """The fields' shapes: room for TERRAIN_VOXELS voxels, TERRAIN_WORLDS worlds of
+        TERRAIN_COLUMNS columns each, or the worlds' own sizes where larger."""
         voxels = max(len(arrays.corners), TERRAIN_VOXELS)
-        return ((voxels, 4, 2), (voxels, 4), (1, max(arrays.columns.shape[1], TERRAIN_COLUMNS + 1)),
-                (1, 4), (voxels,), (voxels, 4))
+        worlds = max(arrays.columns.shape[0], TERRAIN_WORLDS)
+        return ((voxels, 4, 2), (voxels, 4), (worlds, max(arrays.columns.shape[1], TERRAIN_COLUMNS + 1)),
+                (worlds, 4), (voxels,), (voxels, 4))
 
     def _fill_terrain(self, arrays):
         """The terrain's arrays into the fields, padded: voxels beyond its own are never read,
@@ -228,16 +250,18 @@ class DiffSimulator:
             pad = [(0, size - have) for size, have in zip(field.shape, values.shape)]
             field.from_numpy(np.pad(values, pad, mode="edge" if name == "columns" else "constant"))
 
-    def load(self, bodies: Bodies):
-        """Put `bodies` in slots 0..len-1 (the forward driver's packing, mirrored in fields)."""
+    def load(self, bodies: Bodies, worlds=None):
+        """Put `bodies` in slots 0..len-1 (the forward driver's packing, mirrored in fields);
+        `worlds` int [N]: each robot's world among `set_terrain`'s (default: the first)."""
         self._check_live()
-        if bodies.n_fixed.any():
-            raise ValueError("the differentiable driver does not simulate soft terrain (a "
-                             "scene's fixed points); use the forward Simulator for this task")
-        self.fast.load(bodies)
+        self.fast.load(bodies, worlds)
         self.bodies, self.n_loaded = bodies, bodies.size
         for name in ("counts", "spring_i", "spring_f", "voxel_i", "rigid", "fixed"):
             getattr(self, name).from_numpy(getattr(self.fast, name).to_numpy())
+        held = np.zeros(self.held.shape, np.int32)
+        for b, (points, n_fixed) in enumerate(zip(bodies.fixed_points, bodies.n_fixed)):
+            held[b, points[:n_fixed]] = 1
+        self.held.from_numpy(held)
         src, last = rigid_chain(bodies, self.n, self.dims[0], self.chain_src.shape[1])
         self.chain_src.from_numpy(src)
         self.chain_last.from_numpy(last)
@@ -308,6 +332,9 @@ class DiffSimulator:
         self.fast.set_actions(action[:nl])
         x_env = self.fast.step(self.env_steps, self.env_steps)
         state = self.fast.state.to_numpy()[:nl]
+        # robots run on views integrate their padding points too: report them as `forward` does
+        padding = np.arange(self.dims[0])[None, :] >= self.bodies.n_points[:, None]
+        state = np.where(padding[:, None, :, None], 0.0, state)
         completed = np.arange(self.env_steps)[None, :] < self.fast.status_and_time()[1][:, None]
         return x_env, state[:, 1], state[:, 3], completed
 
@@ -400,40 +427,55 @@ class DiffSimulator:
 
     @ti.kernel
     def _record(self):
-        """The forward driver's own substeps on robot-local state, listing every substep's
-        contacts and which substeps run (a robot stops after the substep EvoGym reports
-        unstable, as in `Simulator.step`)."""
+        """The forward driver's own substeps, listing every substep's contacts and which
+        substeps run (a robot stops after the substep EvoGym reports unstable, as in
+        `Simulator.step`): on robot-local structs, or on views of global fields for robots too
+        large for them (as the forward driver runs them)."""
         terrain = ti.static(self.terrain_fields)
         ti.loop_config(serialize=self.serial)
         for b in range(self.n):
             run = self.running[b]
             self.run[0, b] = run
-            body = self.layout.body_type()
-            st = self.layout.state_type()
-            tmp = self.layout.scratch_type()
-            if run > 0:
-                _load_body(b, body, self.counts, self.spring_i, self.spring_f, self.voxel_i, self.rigid,
-                           self.fixed)
-                for p in range(body.n_points):
-                    for d in ti.static(range(2)):
-                        st.x[p, d], st.v[p, d] = self.x_in[b, p][d], self.v_in[b, p][d]
-                        st.x_prev[p, d], st.v_true[p, d] = self.x_in[b, p][d], self.vt_in[b, p][d]
-                act = ti.Vector.zero(self.layout.real, self.layout.n_voxels)
-                for a in range(self.n_actions):
-                    act[a] = self.action[b, a]
-                for s in range(body.n_springs):
-                    st.goal[s] = body.rest0[s]
-                apply_actions(body, st, act)
-            for t in range(self.n_substeps):
+            if ti.static(self.record_on_views):
+                n_pts = ti.static(self.dims[0])
+                self._record_robot(
+                    b, run, body_view(b, self.counts, self.spring_i, self.spring_f, self.voxel_i,
+                                      self.rigid, self.fixed),
+                    state_view(b, *self.rec_state, n_pts), scratch_view(b, *self.rec_scratch, n_pts),
+                    terrain)
+            else:
+                body = self.layout.body_type()
+                st = self.layout.state_type()
+                tmp = self.layout.scratch_type()
                 if run > 0:
-                    rec = self.record_type(n=0)
-                    if recorded_substep(body, st, tmp, rec, terrain):
-                        run = 0
-                    self.n_rec[t, b] = rec.n
-                    for r in range(ti.min(rec.n, self.max_contacts)):
-                        for j in ti.static(range(CONTACT_INTS)):
-                            self.rec[t, b, r][j] = rec.ids[r, j]
-                self.run[t + 1, b] = run
+                    _load_body(b, body, self.counts, self.spring_i, self.spring_f, self.voxel_i,
+                               self.rigid, self.fixed)
+                self._record_robot(b, run, body, st, tmp, terrain)
+
+    @ti.func
+    def _record_robot(self, b, run, body: ti.template(), st: ti.template(), tmp: ti.template(),
+                      terrain: ti.template()):
+        if run > 0:
+            for p in range(body.n_points):
+                for d in ti.static(range(2)):
+                    st.x[p, d], st.v[p, d] = self.x_in[b, p][d], self.v_in[b, p][d]
+                    st.x_prev[p, d], st.v_true[p, d] = self.x_in[b, p][d], self.vt_in[b, p][d]
+            act = ti.Vector.zero(self.layout.real, self.layout.n_voxels)
+            for a in range(self.n_actions):
+                act[a] = self.action[b, a]
+            for s in range(body.n_springs):
+                st.goal[s] = body.rest0[s]
+            apply_actions(body, st, act)
+        for t in range(self.n_substeps):
+            if run > 0:
+                rec = self.record_type(n=0)
+                if recorded_substep(body, st, tmp, rec, terrain):
+                    run = 0
+                self.n_rec[t, b] = rec.n
+                for r in range(ti.min(rec.n, self.max_contacts)):
+                    for j in ti.static(range(CONTACT_INTS)):
+                        self.rec[t, b, r][j] = rec.ids[r, j]
+            self.run[t + 1, b] = run
 
     @ti.func
     def _stage_state(self, t, stage: ti.template(), b, p):
@@ -519,6 +561,8 @@ class DiffSimulator:
                 slot = self.chain_last[b, p]
                 if slot >= 0:
                     x_new = self.rig[t, b, slot // 2, slot % 2]
+                if self.held[b, p] > 0:                # EvoGym's fixed points never move
+                    x_new = self.x[t, b, p]
                 if self.run[t, b] > 0:
                     self.x[t + 1, b, p] = x_new
                     self.vt[t + 1, b, p] = (x_new - self.x[t, b, p]) / c.DT
@@ -548,23 +592,32 @@ class DiffSimulator:
             v_new = self.v[t, b, p]
             if self.run[t, b] > 0:
                 v_new = self.v[t, b, p] + sv / 6.0
+            if self.held[b, p] > 0:                    # as substep.hold_fixed_points
+                self.x_rk[t, b, p] = self.x[t, b, p]
+                v_new = ti.Vector([0.0, 0.0])
             self.v[t + 1, b, p] = v_new
 
     @ti.func
     def _contact(self, t, b, ids, terrain: ti.template()):
-        """Add one recorded contact's forces (see `substep.record_contact` for `ids`)."""
+        """Add one recorded contact's forces (see `substep.record_contact` for `ids`). A terrain
+        corner or side reads its place from the terrain (as the forward driver does), and its
+        points that are soft terrain's fixed points take their share of the forces."""
         zero = ti.Vector([0.0, 0.0])
         p, ia, ib, repeat = ids[0], ids[2], ids[3], ids[5]
         xp, vp = zero, zero
         if p >= 0:
             xp, vp = self.x[t, b, p], self.vt[t, b, p]
-        else:
+        if ids[1] >= 0:
             xp = terrain_corner(terrain, ids[1] // 4, ids[1] % 4)
         ea, eb, va, vb = zero, zero, zero, zero
-        if ia >= 0:
-            ea, eb, va, vb = self.x[t, b, ia], self.x[t, b, ib], self.vt[t, b, ia], self.vt[t, b, ib]
-        else:
+        if ids[4] >= 0:
             ea, eb, _surface, _ka, _kb = terrain_side(terrain, ids[4] // 4, ids[4] % 4)
+        else:
+            ea, eb = self.x[t, b, ia], self.x[t, b, ib]
+        if ia >= 0:
+            va = self.vt[t, b, ia]
+        if ib >= 0:
+            vb = self.vt[t, b, ib]
         to_p, to_a, to_b, fr = contact_forces(xp, vp, ea, eb, va, vb, line_distance(xp, ea, eb))
         for rep in ti.static(range(2)):
             if rep < repeat:
@@ -572,11 +625,13 @@ class DiffSimulator:
                     self.contact[t, b, p] += to_p
                 if ia >= 0:
                     self.contact[t, b, ia] += -to_a
+                if ib >= 0:
                     self.contact[t, b, ib] += -to_b
                 if p >= 0:
                     self.contact[t, b, p] += fr
                 if ia >= 0:
                     self.contact[t, b, ia] += -fr / 2.0
+                if ib >= 0:
                     self.contact[t, b, ib] += -fr / 2.0
 
     @ti.func

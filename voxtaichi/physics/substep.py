@@ -551,9 +551,11 @@ CONTACT_INTS = 6         # a recorded contact: see record_contact
 @ti.func
 def record_contact(rec: ti.template(), p, terrain_point, ia, ib, terrain_side_id, repeat):
     """Append a contact to rec.ids (rec.n counts past the capacity, so overflow is visible):
-    (robot point p, or -1 and terrain point 4 * voxel + corner; reference side endpoints ia, ib,
-    or -1, -1 and terrain side 4 * voxel + side; repeat count). Identifiers only: positions,
-    depth and forces are re-evaluated from them."""
+    (point p or -1, terrain corner 4 * voxel + corner or negative; reference side endpoints ia,
+    ib, each -1 unless a point, terrain side 4 * voxel + side or negative; repeat count). A
+    terrain corner or side takes its place from the terrain, its points (soft terrain's fixed
+    points, else -1) their forces. Identifiers only: positions, depth and forces are
+    re-evaluated from them."""
     if rec.n < rec.ids.n:
         rec.ids[rec.n, 0], rec.ids[rec.n, 1] = p, terrain_point
         rec.ids[rec.n, 2], rec.ids[rec.n, 3] = ia, ib
