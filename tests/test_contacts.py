@@ -17,8 +17,8 @@ MAX_CONTACTS = 64
 nd = ti.types.ndarray()
 
 
-def _contacts_kernel(layout):
-    record_type = ti.types.struct(n=ti.i32, ids=ti.types.matrix(MAX_CONTACTS, CONTACT_INTS, ti.i32))
+def _contacts_kernel(layout, max_contacts=MAX_CONTACTS):
+    record_type = ti.types.struct(n=ti.i32, ids=ti.types.matrix(max_contacts, CONTACT_INTS, ti.i32))
 
     @ti.kernel
     def contacts(robot: nd, counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd, rigid: nd,
@@ -39,7 +39,7 @@ def _contacts_kernel(layout):
                 crowded[m, variant] = ti.cast(collide_pairs(body, st, tmp, rec, variant == 0,
                                                             terrain), ti.i32)
                 n_rec[m, variant] = rec.n
-                for r in range(ti.min(rec.n, MAX_CONTACTS)):
+                for r in range(ti.min(rec.n, max_contacts)):
                     for j in ti.static(range(CONTACT_INTS)):
                         ids[m, variant, r, j] = rec.ids[r, j]
                 for p in range(body.n_points):
@@ -69,23 +69,23 @@ def _recorded_states(grids, actions, every=1):
     return sim, np.concatenate(states), np.concatenate(robots).astype(np.int32)
 
 
-def _compare(sim, states, robots):
+def _compare(sim, states, robots, max_contacts=MAX_CONTACTS):
     m, n_pts = len(states), sim.dims[0]
     n_rec = np.zeros((m, 2), np.int32)
-    ids = np.zeros((m, 2, MAX_CONTACTS, CONTACT_INTS), np.int32)
+    ids = np.zeros((m, 2, max_contacts, CONTACT_INTS), np.int32)
     force = np.zeros((m, 2, n_pts, 2), sim.np_real)
     crowded = np.zeros((m, 2), np.int32)
-    _contacts_kernel(sim.layout)(robots, sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i,
-                                 sim.rigid, sim.fixed, states, n_rec, ids, force, crowded,
-                                 *sim.terrain_arrays)
-    assert n_rec.max() <= MAX_CONTACTS
+    _contacts_kernel(sim.layout, max_contacts)(
+        robots, sim.counts, sim.spring_i, sim.spring_f, sim.voxel_i, sim.rigid, sim.fixed, states,
+        n_rec, ids, force, crowded, *sim.terrain_arrays)
+    assert n_rec.max() <= max_contacts
     np.testing.assert_array_equal(n_rec[:, 0], n_rec[:, 1])
     np.testing.assert_array_equal(ids[:, 0], ids[:, 1])
     np.testing.assert_array_equal(crowded[:, 0], crowded[:, 1])
     # bit for bit, signs of zero included
     np.testing.assert_array_equal(force[:, 0].view(np.uint64 if force.itemsize == 8 else np.uint32),
                                   force[:, 1].view(np.uint64 if force.itemsize == 8 else np.uint32))
-    valid = np.arange(MAX_CONTACTS)[None, :] < n_rec[:, :1]
+    valid = np.arange(max_contacts)[None, :] < n_rec[:, :1]
     contacts = ids[:, 0][valid]
     return contacts, crowded[:, 0]
 
@@ -124,6 +124,27 @@ def test_broad_phase_finds_the_same_contacts_under_bang_bang_actions():
     oracle = np.load(DATA / "oracle_unstable.npz")
     _, crowded = _compare(*_recorded_states(oracle["body"][None], oracle["actions"][None]))
     assert crowded.any()
+
+
+def test_broad_phase_blocks_find_the_same_contacts_on_large_bodies():
+    """5x5 bodies (EvoGym's sampling), whose broad phase also skips blocks of points and of
+    surface voxels by their boxes: the same contacts, in the same order, under bang-bang
+    actions and on jittered copies of those states."""
+    from voxtaichi.morphology import sample_bodies
+
+    rng = np.random.default_rng(8)
+    grids = sample_bodies((5, 5), 32, rng)
+    actions = np.where(rng.random((len(grids), 16, 25)) < 0.5, 0.6, 1.6)
+    sim, states, robots = _recorded_states(grids, actions, every=2)
+    assert sim.dims[0] > 24 and sim.dims[2] > 16           # both kinds of block at work
+    contacts, _ = _compare(sim, states, robots, max_contacts=512)
+    assert (contacts[:, 2] >= 0).sum() > 20
+    jittered = np.concatenate([states] * 2)
+    for k, scale in enumerate((0.005, 0.02)):
+        part = jittered[k * len(states):(k + 1) * len(states), 0]
+        part += rng.normal(0.0, scale, part.shape)
+    contacts, crowded = _compare(sim, jittered, np.tile(robots, 2), max_contacts=512)
+    assert ((contacts[:, 0] >= 0) & (contacts[:, 2] >= 0)).sum() > 500
 
 
 @pytest.mark.parametrize("precision", ["f32"])

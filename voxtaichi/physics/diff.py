@@ -39,6 +39,7 @@ from voxtaichi.physics import constants as c
 from voxtaichi.physics.formulas import (
     clamp_correction, contact_forces, driven_goal, line_distance, point_force,
     relaxed_rest_length, spring_force)
+from voxtaichi.physics.layout import voxel_blocks
 from voxtaichi.physics.simulator import RUNNING, STOPPED, Simulator, _load_body, local_layout
 from voxtaichi.physics.substep import (
     CONTACT_INTS, TerrainArgs, apply_actions, recorded_substep, terrain_corner, terrain_side)
@@ -194,7 +195,8 @@ class DiffSimulator:
         self.rec_state = (ti.field(real, (g[0], 4, g[1], 2)), ti.field(real, (g[0], g[2], 2)))
         self.rec_scratch = (ti.field(real, (g[0], len(SCRATCH_POINTS), g[1], 2)),
                             ti.field(real, (g[0], len(SCRATCH_SPRINGS), g[2], 2)),
-                            ti.field(real, (g[0], g[3], 4)), ti.field(ti.i64, (g[0], g[3])))
+                            ti.field(real, (g[0], g[3], 4)), ti.field(ti.i64, (g[0], g[3])),
+                            ti.field(real, (g[0], voxel_blocks(g[3]), 4)))
         # the terrain as fields, not the forward driver's ndarrays: Taichi's checker of taped
         # kernels (ti.ad.Tape(validation=True)) handles field loads only. They are allocated
         # once, with room for terrains of up to TERRAIN_VOXELS voxels and TERRAIN_COLUMNS columns.
@@ -441,7 +443,8 @@ class DiffSimulator:
                 self._record_robot(
                     b, run, body_view(b, self.counts, self.spring_i, self.spring_f, self.voxel_i,
                                       self.rigid, self.fixed),
-                    state_view(b, *self.rec_state, n_pts), scratch_view(b, *self.rec_scratch, n_pts),
+                    state_view(b, *self.rec_state, n_pts),
+                    scratch_view(b, *self.rec_scratch, n_pts, ti.static(self.dims[2])),
                     terrain)
             else:
                 body = self.layout.body_type()

@@ -7,6 +7,17 @@ arrays that never alias global fields.
 
 import taichi as ti
 
+# points, and surface voxels, per block of the contact broad phase (`substep.collide_pairs`)
+POINT_BLOCK = VOXEL_BLOCK = 8
+
+
+def point_blocks(n_points: int) -> int:
+    return (n_points + POINT_BLOCK - 1) // POINT_BLOCK
+
+
+def voxel_blocks(n_voxels: int) -> int:
+    return (n_voxels + VOXEL_BLOCK - 1) // VOXEL_BLOCK
+
 
 # Robots of more points than this run on views of the global arrays (`voxtaichi.physics.views`):
 # local structs of a few hundred points take LLVM minutes to compile.
@@ -41,4 +52,6 @@ class LocalLayout:
             xs=mat(n_points, 2, real), vs=mat(n_points, 2, real), sum_x=mat(n_points, 2, real),
             sum_v=mat(n_points, 2, real), accel=mat(n_points, 2, real),
             spring_f=mat(n_springs, 2, real), spring_corr=mat(n_springs, 2, real),
-            box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64))
+            box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64),
+            point_box=mat(point_blocks(n_points), 4, real),
+            voxel_block_box=mat(voxel_blocks(n_voxels), 4, real))

@@ -17,7 +17,7 @@ import taichi as ti
 from voxtaichi import runtime
 from voxtaichi.bodies import Bodies
 from voxtaichi.physics import constants as c
-from voxtaichi.physics.layout import LocalLayout
+from voxtaichi.physics.layout import LocalLayout, voxel_blocks
 from voxtaichi.physics.substep import TerrainArgs, apply_actions, substep
 from voxtaichi.physics.views import SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view, state_view
 from voxtaichi.terrain import FLAT, Terrain, stack_worlds
@@ -94,7 +94,8 @@ class Simulator:
         m = (n, n_pts, n_spr, n_vox) if self.layout.global_state else (1, 1, 1, 1)
         self.scratch = (runtime.ndarray(real, (m[0], len(SCRATCH_POINTS), m[1], 2)),
                         runtime.ndarray(real, (m[0], len(SCRATCH_SPRINGS), m[2], 2)),
-                        runtime.ndarray(real, (m[0], m[3], 4)), runtime.ndarray(ti.i64, (m[0], m[3])))
+                        runtime.ndarray(real, (m[0], m[3], 4)), runtime.ndarray(ti.i64, (m[0], m[3])),
+                        runtime.ndarray(real, (m[0], voxel_blocks(m[3]), 4)))
         self.terrain = None
         self.set_terrain(terrain)
 
@@ -368,7 +369,7 @@ def _save_state(b, body: ti.template(), st: ti.template(), state: ti.template(),
 def _advance(first: ti.i32, n_env_steps: ti.i32, action_repeat: ti.i32, spread: ti.i32,
              layout: ti.template(), counts: nd, spring_i: nd, spring_f: nd, voxel_i: nd,
              rigid: nd, fixed: nd, state: nd, spring_state: nd, stored_state: nd, status: nd,
-             action: nd, history: nd, s_points: nd, s_springs: nd, s_boxes: nd, s_near: nd,
+             action: nd, history: nd, s_points: nd, s_springs: nd, s_boxes: nd, s_near: nd, s_blocks: nd,
              t_corners: nd, t_surface: nd, t_columns: nd, t_bounds: nd, t_owners: nd,
              t_anchors: nd):
     """Env steps first .. first + n_env_steps - 1 of a `Simulator.step` call (its action k
@@ -386,8 +387,8 @@ def _advance(first: ti.i32, n_env_steps: ti.i32, action_repeat: ti.i32, spread: 
                     _run_robot(b, first, n_env_steps, action_repeat, layout,
                                body_view(b, counts, spring_i, spring_f, voxel_i, rigid, fixed),
                                state_view(b, state, spring_state, layout.n_points),
-                               scratch_view(b, s_points, s_springs, s_boxes, s_near,
-                                            layout.n_points),
+                               scratch_view(b, s_points, s_springs, s_boxes, s_near, s_blocks,
+                                            layout.n_points, layout.n_voxels),
                                stored_state, status, action, history, terrain)
                 else:
                     body = layout.body_type()

@@ -18,6 +18,9 @@ from typing import NamedTuple
 import taichi as ti
 
 from voxtaichi.physics import constants as c
+from voxtaichi.physics import layout
+from voxtaichi.physics.layout import POINT_BLOCK, VOXEL_BLOCK
+from voxtaichi.physics.views import Rows
 from voxtaichi.physics.formulas import (
     boxes_overlap, clamp_correction, contact_forces, driven_goal, free_point_force, line_distance,
     plane_force, point_in_voxel, relaxed_rest_length, segments_intersect, spring_force,
@@ -361,69 +364,99 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
         for d in ti.static(range(4)):
             tmp.box[i, d] = box[d]
     if ti.static(broad_phase and use_point_masks(st)):
+        if ti.static(use_point_blocks(st)):
+            point_block_boxes(body, st, tmp)
         for j in range(n_surf):            # the points that may lie in j, its corners excepted
-            tmp.near[j] = (near_points(body, st, row4(tmp.box, j))
+            tmp.near[j] = (near_points(body, st, tmp, row4(tmp.box, j))
                            & ~corner_bits(body, body.surface_voxel[j]))
+    if ti.static(broad_phase and voxel_blocks(tmp) > 0):
+        voxel_block_boxes(body, tmp)
     crowding = 0
     for i in range(n_surf):
         vi = body.surface_voxel[i]
         box_i = ti.Vector([tmp.box[i, 0], tmp.box[i, 1], tmp.box[i, 2], tmp.box[i, 3]])
         # partners of voxel i: the later surface voxels, then the terrain voxels near its box
         g_lo, g_hi = terrain_near(terrain, body.world, box_i)
-        for t in range(i + 1, n_surf + ti.max(0, g_hi - g_lo + 1)):
-            on_terrain = t >= n_surf
-            vj, g = -1, -1
-            box_j = ti.Vector([0.0, 0.0, 0.0, 0.0])
-            if on_terrain:
-                g = g_lo + t - n_surf
-                box_j = terrain_box(terrain, g)
-            else:
-                vj = body.surface_voxel[t]
-                box_j = ti.Vector([tmp.box[t, 0], tmp.box[t, 1], tmp.box[t, 2], tmp.box[t, 3]])
-            if boxes_overlap(box_i, box_j):
-                # one object's pair (EvoGym visits both orders: self contacts count twice; soft
-                # terrain and its own fixed voxels are one object), or a pair of two objects of
-                # the scene, or of a voxel and the terrain (once)
-                own = False
-                if on_terrain:
-                    own = terrain.owners[g] == body.obj[vi]
+        end = n_surf + ti.max(0, g_hi - g_lo + 1)
+        if ti.static(broad_phase and voxel_blocks(tmp) > 0):
+            t = i + 1                      # the same partners, in order, less whole blocks of
+            while t < end:                 # surface voxels whose box misses voxel i's
+                if t < n_surf and t % VOXEL_BLOCK == 0 and not boxes_overlap(
+                        box_i, row4(tmp.voxel_block_box, t // VOXEL_BLOCK)):
+                    t = ti.min(t + VOXEL_BLOCK, n_surf)
                 else:
-                    own = body.obj[vi] == body.obj[vj]
-                if own and not on_terrain and body.obj[vi] == 0 and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
-                                                  or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
-                    crowding += 2                 # the robot's ordered pairs (i, j) and (j, i)
-                # broad phase: skip the pair when none of its corner tests below can pass
-                visit = True
-                if ti.static(broad_phase and use_point_masks(st)):
-                    if not on_terrain:
-                        visit = ((tmp.near[t] & corner_bits(body, vi))
-                                 | (tmp.near[i] & corner_bits(body, vj))) != 0
-                # corners of i inside j, then corners of j inside i; robot-robot contacts are
-                # applied twice since EvoGym visits both orders of the pair
-                for direction in range(2 if visit else 0):
-                    for k in range(4):
-                        main_v, main_g, ref_v, ref_g, ref_box = vi, -1, vj, g, box_j
-                        if direction == 1:
-                            main_v, main_g, ref_v, ref_g, ref_box = vj, g, vi, -1, box_i
-                        p = -1
-                        x = ti.Vector([0.0, 0.0])
-                        if main_v >= 0:
-                            p = body.corner[main_v, k]
-                            x = row(st.x, p)
-                        else:
-                            x = terrain_corner(terrain, main_g, k)
-                            p = terrain_point(body, terrain, main_g, k)
-                        if near_box(x, ref_box):
-                            shared = False            # a corner of both voxels is not tested
-                            if p >= 0:
-                                if ref_v >= 0:
-                                    shared = is_corner_of(body, p, ref_v)
-                                else:
-                                    shared = is_terrain_corner(body, terrain, p, ref_g)
-                            if not shared:
-                                point_contact(body, st, tmp, rec, terrain, p, x, main_v, k,
-                                              main_g, ref_v, ref_g, 2 if own else 1)
+                    crowding += collide_pair(body, st, tmp, rec, broad_phase, terrain, i, vi,
+                                             box_i, t, g_lo)
+                    t += 1
+        else:
+            for t in range(i + 1, end):
+                crowding += collide_pair(body, st, tmp, rec, broad_phase, terrain, i, vi, box_i,
+                                         t, g_lo)
     return crowding > n_robot_surf
+
+
+@ti.func
+def collide_pair(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
+                 broad_phase: ti.template(), terrain: ti.template(), i, vi, box_i, t, g_lo):
+    """Surface voxel i (voxel vi, box box_i) against partner t: the later surface voxel t, or
+    for t >= n_surface terrain voxel g_lo + t - n_surface. Returns the pair's count towards
+    EvoGym's crowding test."""
+    n_surf = body.n_surface
+    crowding = 0
+    on_terrain = t >= n_surf
+    vj, g = -1, -1
+    box_j = ti.Vector([0.0, 0.0, 0.0, 0.0])
+    if on_terrain:
+        g = g_lo + t - n_surf
+        box_j = terrain_box(terrain, g)
+    else:
+        vj = body.surface_voxel[t]
+        box_j = ti.Vector([tmp.box[t, 0], tmp.box[t, 1], tmp.box[t, 2], tmp.box[t, 3]])
+    if boxes_overlap(box_i, box_j):
+        # one object's pair (EvoGym visits both orders: self contacts count twice; soft
+        # terrain and its own fixed voxels are one object), or a pair of two objects of
+        # the scene, or of a voxel and the terrain (once)
+        own = False
+        if on_terrain:
+            own = terrain.owners[g] == body.obj[vi]
+        else:
+            own = body.obj[vi] == body.obj[vj]
+        if own and not on_terrain and body.obj[vi] == 0 and (
+                ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
+                or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
+            crowding = 2                  # the robot's ordered pairs (i, j) and (j, i)
+        # broad phase: skip the pair when none of its corner tests below can pass
+        visit = True
+        if ti.static(broad_phase and use_point_masks(st)):
+            if not on_terrain:
+                visit = ((tmp.near[t] & corner_bits(body, vi))
+                         | (tmp.near[i] & corner_bits(body, vj))) != 0
+        # corners of i inside j, then corners of j inside i; robot-robot contacts are
+        # applied twice since EvoGym visits both orders of the pair
+        for direction in range(2 if visit else 0):
+            for k in range(4):
+                main_v, main_g, ref_v, ref_g, ref_box = vi, -1, vj, g, box_j
+                if direction == 1:
+                    main_v, main_g, ref_v, ref_g, ref_box = vj, g, vi, -1, box_i
+                p = -1
+                x = ti.Vector([0.0, 0.0])
+                if main_v >= 0:
+                    p = body.corner[main_v, k]
+                    x = row(st.x, p)
+                else:
+                    x = terrain_corner(terrain, main_g, k)
+                    p = terrain_point(body, terrain, main_g, k)
+                if near_box(x, ref_box):
+                    shared = False            # a corner of both voxels is not tested
+                    if p >= 0:
+                        if ref_v >= 0:
+                            shared = is_corner_of(body, p, ref_v)
+                        else:
+                            shared = is_terrain_corner(body, terrain, p, ref_g)
+                    if not shared:
+                        point_contact(body, st, tmp, rec, terrain, p, x, main_v, k,
+                                      main_g, ref_v, ref_g, 2 if own else 1)
+    return crowding
 
 
 MASK_POINTS = 64        # robots of at most this many points use point bit masks in `collide`
@@ -446,13 +479,63 @@ def corner_bits(body: ti.template(), v):
             | (one << body.corner[v, 3]))
 
 
+def voxel_blocks(tmp) -> int:
+    """Blocks of VOXEL_BLOCK consecutive surface voxels (compile time; 0: none). Scenes too
+    large for local structs (`physics.views`: a scene's objects hold consecutive surface
+    voxels) skip a block whose box misses a voxel's; on robots of up to 10x10 it did not pay."""
+    return layout.voxel_blocks(tmp.box.n) if isinstance(tmp.box, Rows) else 0
+
+
 @ti.func
-def near_points(body: ti.template(), st: ti.template(), box):
-    """Bit mask of the robot points that pass `near_box` for `box`."""
+def voxel_block_boxes(body: ti.template(), tmp: ti.template()):
+    """Box of each block of VOXEL_BLOCK consecutive surface voxels (`tmp.box`)."""
+    for k in range(ti.static(voxel_blocks(tmp))):
+        box = ti.Vector([ti.math.inf, ti.math.inf, -ti.math.inf, -ti.math.inf])
+        for j in range(k * VOXEL_BLOCK, ti.min(k * VOXEL_BLOCK + VOXEL_BLOCK, body.n_surface)):
+            box = ti.Vector([ti.min(box[0], tmp.box[j, 0]), ti.min(box[1], tmp.box[j, 1]),
+                             ti.max(box[2], tmp.box[j, 2]), ti.max(box[3], tmp.box[j, 3])])
+        for d in ti.static(range(4)):
+            tmp.voxel_block_box[k, d] = box[d]
+
+
+def use_point_blocks(st) -> bool:
+    """Robots of more than 3 blocks of points test a block's box before its points."""
+    return st.x.n > 3 * POINT_BLOCK
+
+
+def point_blocks(st) -> int:
+    return layout.point_blocks(st.x.n)
+
+
+@ti.func
+def point_block_boxes(body: ti.template(), st: ti.template(), tmp: ti.template()):
+    """Box of each block of POINT_BLOCK consecutive points (neighbours in the body, mostly)."""
+    for k in range(ti.static(point_blocks(st))):
+        lo = ti.Vector([ti.math.inf, ti.math.inf])
+        hi = -lo
+        for p in range(k * POINT_BLOCK, ti.min(k * POINT_BLOCK + POINT_BLOCK, body.n_points)):
+            x = row(st.x, p)
+            lo, hi = ti.min(lo, x), ti.max(hi, x)
+        tmp.point_box[k, 0], tmp.point_box[k, 1] = lo[0], lo[1]
+        tmp.point_box[k, 2], tmp.point_box[k, 3] = hi[0], hi[1]
+
+
+@ti.func
+def near_points(body: ti.template(), st: ti.template(), tmp: ti.template(), box):
+    """Bit mask of the robot points that pass `near_box` for `box`. Large robots skip the
+    blocks of points whose box no point passing it could lie in."""
     bits = ti.cast(0, ti.i64)
-    for p in range(body.n_points):
-        if near_box(row(st.x, p), box):
-            bits |= ti.cast(1, ti.i64) << p
+    if ti.static(use_point_blocks(st)):
+        for k in range(ti.static(point_blocks(st))):
+            if not (tmp.point_box[k, 0] > box[2] + BOX_MARGIN or tmp.point_box[k, 2] < box[0] - BOX_MARGIN
+                    or tmp.point_box[k, 1] > box[3] + BOX_MARGIN or tmp.point_box[k, 3] < box[1] - BOX_MARGIN):
+                for p in range(k * POINT_BLOCK, ti.min(k * POINT_BLOCK + POINT_BLOCK, body.n_points)):
+                    if near_box(row(st.x, p), box):
+                        bits |= ti.cast(1, ti.i64) << p
+    else:
+        for p in range(body.n_points):
+            if near_box(row(st.x, p), box):
+                bits |= ti.cast(1, ti.i64) << p
     return bits
 
 

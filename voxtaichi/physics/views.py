@@ -75,10 +75,11 @@ SCRATCH_SPRINGS = ("spring_f", "spring_corr")
 
 
 @compile_time
-def scratch_view(b, points, springs, boxes, near, n_points: int) -> View:
+def scratch_view(b, points, springs, boxes, near, block_boxes, n_points: int, n_voxels: int) -> View:
     """Robot b's per-substep intermediates (the members of `LocalLayout.scratch_type`), in
-    global arrays [N, 7, P, 2] (`SCRATCH_POINTS`), [N, 2, S, 2] (`SCRATCH_SPRINGS`), [N, V, 4]
-    and [N, V]."""
+    global arrays [N, 7, P, 2] (`SCRATCH_POINTS`), [N, 2, S, 2] (`SCRATCH_SPRINGS`), [N, V, 4],
+    [N, V] and [N, blocks of V, 4]."""
     members = {name: Rows(points, (b, k), n_points) for k, name in enumerate(SCRATCH_POINTS)}
     members.update({name: Rows(springs, (b, k)) for k, name in enumerate(SCRATCH_SPRINGS)})
-    return View(box=Rows(boxes, (b,)), near=Rows(near, (b,)), **members)
+    return View(box=Rows(boxes, (b,), n_voxels), near=Rows(near, (b,)),
+                voxel_block_box=Rows(block_boxes, (b,)), **members)
