@@ -54,4 +54,4 @@ class LocalLayout:
             spring_f=mat(n_springs, 2, real), spring_corr=mat(n_springs, 2, real),
             box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64),
             point_box=mat(point_blocks(n_points), 4, real),
-            voxel_block_box=mat(voxel_blocks(n_voxels), 4, real))
+            voxel_block_box=mat(voxel_blocks(n_voxels), 4, real), lowest_after=vec(n_voxels, real))

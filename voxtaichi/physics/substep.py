@@ -371,6 +371,11 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                            & ~corner_bits(body, body.surface_voxel[j]))
     if ti.static(broad_phase and voxel_blocks(tmp) > 0):
         voxel_block_boxes(body, tmp)
+    if ti.static(broad_phase and use_height_cutoff(st, tmp)):
+        lowest = ti.math.inf               # the lowest box bottom of surface voxels t.. on
+        for k in range(n_surf):
+            lowest = ti.min(lowest, tmp.box[n_surf - 1 - k, 1])
+            tmp.lowest_after[n_surf - 1 - k] = lowest
     crowding = 0
     for i in range(n_surf):
         vi = body.surface_voxel[i]
@@ -388,6 +393,15 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                     crowding += collide_pair(body, st, tmp, rec, broad_phase, terrain, i, vi,
                                              box_i, t, g_lo)
                     t += 1
+        elif ti.static(broad_phase and use_height_cutoff(st, tmp)):
+            for t in range(i + 1, n_surf):     # the same partners, in order, until every later
+                if tmp.lowest_after[t] > box_i[3]:    # surface voxel lies above voxel i
+                    break
+                crowding += collide_pair(body, st, tmp, rec, broad_phase, terrain, i, vi, box_i,
+                                         t, g_lo)
+            for t in range(n_surf, end):
+                crowding += collide_pair(body, st, tmp, rec, broad_phase, terrain, i, vi, box_i,
+                                         t, g_lo)
         else:
             for t in range(i + 1, end):
                 crowding += collide_pair(body, st, tmp, rec, broad_phase, terrain, i, vi, box_i,
@@ -496,6 +510,13 @@ def voxel_block_boxes(body: ti.template(), tmp: ti.template()):
                              ti.max(box[2], tmp.box[j, 2]), ti.max(box[3], tmp.box[j, 3])])
         for d in ti.static(range(4)):
             tmp.voxel_block_box[k, d] = box[d]
+
+
+def use_height_cutoff(st, tmp) -> bool:
+    """Robots of more than 3 blocks of points on local structs stop a voxel's partner search
+    once every later surface voxel's box lies above its own (a robot's surface voxels run from
+    its bottom row up)."""
+    return use_point_blocks(st) and voxel_blocks(tmp) == 0
 
 
 def use_point_blocks(st) -> bool:
