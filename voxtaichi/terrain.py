@@ -160,6 +160,15 @@ class Terrain:
                              np.array(anchors, dtype=np.int32).reshape(-1, 4)[order])
 
 
+def world_arrays(terrain, dtype=np.float64) -> TerrainArrays:
+    """The arrays a simulator loads for `terrain`: one `Terrain`, or a sequence of them (robots of
+    different tasks in one batch), stacked by `stack_worlds`."""
+    worlds = (terrain,) if isinstance(terrain, Terrain) else tuple(terrain)
+    if not worlds:
+        raise ValueError("set_terrain needs a terrain, or a sequence of at least one")
+    return stack_worlds([world.arrays(dtype) for world in worlds])
+
+
 def stack_worlds(worlds: list[TerrainArrays]) -> TerrainArrays:
     """Several terrains' arrays as one simulator loads them, each robot on one of them: voxels
     concatenated world after world, and per world its columns' voxel ranges (int32 [W, C + 1],

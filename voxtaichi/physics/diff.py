@@ -45,7 +45,7 @@ from voxtaichi.physics.substep import (
     CONTACT_INTS, TerrainArgs, apply_actions, recorded_substep, terrain_corner, terrain_side)
 from voxtaichi.physics.views import (SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view,
                                      state_view)
-from voxtaichi.terrain import FLAT, Terrain, stack_worlds
+from voxtaichi.terrain import FLAT, Terrain, world_arrays
 
 STAGES = 4               # RK4
 RECORD_LOCAL_POINTS = 64  # larger robots are recorded on views (`DiffSimulator._record`)
@@ -200,7 +200,7 @@ class DiffSimulator:
         # the terrain as fields, not the forward driver's ndarrays: Taichi's checker of taped
         # kernels (ti.ad.Tape(validation=True)) handles field loads only. They are allocated
         # once, with room for terrains of up to TERRAIN_VOXELS voxels and TERRAIN_COLUMNS columns.
-        arrays = self._stacked(terrain)
+        arrays = world_arrays(terrain, self.np_real)
         self.terrain_fields = TerrainArgs(*(
             ti.field(_TAICHI_TYPES[getattr(arrays, name).dtype], shape)
             for name, shape in zip(TerrainArgs._fields, self._terrain_capacity(arrays))))
@@ -219,7 +219,7 @@ class DiffSimulator:
             ValueError: for worlds larger than this simulator's room for them (its fields are
                 allocated once: make a DiffSimulator with them).
         """
-        arrays = self._stacked(terrain)
+        arrays = world_arrays(terrain, self.np_real)
         room = self.terrain_fields.corners.shape[0], *self.terrain_fields.columns.shape
         if len(arrays.corners) > room[0] or arrays.columns.shape[0] > room[1] \
                 or arrays.columns.shape[1] > room[2]:
@@ -229,10 +229,6 @@ class DiffSimulator:
                              "one with terrain= set to them")
         self.fast.set_terrain(terrain)
         self._fill_terrain(arrays)
-
-    def _stacked(self, terrain):
-        worlds = (terrain,) if isinstance(terrain, Terrain) else tuple(terrain)
-        return stack_worlds([world.arrays(self.np_real) for world in worlds])
 
     @staticmethod
     def _terrain_capacity(arrays) -> tuple:

@@ -20,7 +20,7 @@ from voxtaichi.physics import constants as c
 from voxtaichi.physics.layout import LocalLayout, voxel_blocks
 from voxtaichi.physics.substep import TerrainArgs, apply_actions, substep
 from voxtaichi.physics.views import SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view, state_view
-from voxtaichi.terrain import FLAT, Terrain, stack_worlds
+from voxtaichi.terrain import FLAT, Terrain, world_arrays
 
 RUNNING, UNSTABLE, STOPPED = 0, 1, 2
 
@@ -115,13 +115,10 @@ class Simulator:
         self._check_live()
         if terrain == self.terrain:
             return
-        worlds = (terrain,) if isinstance(terrain, Terrain) else tuple(terrain)
-        if not worlds:
-            raise ValueError("set_terrain needs a terrain, or a sequence of at least one")
-        arrays = stack_worlds([world.arrays(self.np_real) for world in worlds])
+        arrays = world_arrays(terrain, self.np_real)
         self.terrain_arrays = tuple(
             _ndarray_of(getattr(arrays, name)) for name in TerrainArgs._fields)
-        self.terrain, self.n_worlds = terrain, len(worlds)
+        self.terrain, self.n_worlds = terrain, len(arrays.bounds)
 
     def _check_live(self):
         if runtime.generation != self.generation:
