@@ -126,17 +126,19 @@ def test_broad_phase_finds_the_same_contacts_under_bang_bang_actions():
     assert crowded.any()
 
 
-def test_broad_phase_blocks_find_the_same_contacts_on_large_bodies():
-    """5x5 bodies (EvoGym's sampling), whose broad phase also skips blocks of points and of
-    surface voxels by their boxes: the same contacts, in the same order, under bang-bang
-    actions and on jittered copies of those states."""
+def test_broad_phase_finds_the_same_contacts_on_large_bodies():
+    """5x5 bodies (EvoGym's sampling), whose broad phase tests each overlapping pair's own
+    corners (`substep.near_corners`) and stops a voxel's partner search by height: the same
+    contacts, in the same order, under bang-bang actions and on jittered copies of those
+    states."""
     from voxtaichi.morphology import sample_bodies
+    from voxtaichi.physics.substep import BIT_POINTS, MASK_POINTS
 
     rng = np.random.default_rng(8)
     grids = sample_bodies((5, 5), 32, rng)
     actions = np.where(rng.random((len(grids), 16, 25)) < 0.5, 0.6, 1.6)
     sim, states, robots = _recorded_states(grids, actions, every=2)
-    assert sim.dims[0] > 24 and sim.dims[2] > 16           # both kinds of block at work
+    assert MASK_POINTS < sim.dims[0] <= BIT_POINTS           # pairs' corner masks at work
     contacts, _ = _compare(sim, states, robots, max_contacts=512)
     assert (contacts[:, 2] >= 0).sum() > 20
     jittered = np.concatenate([states] * 2)

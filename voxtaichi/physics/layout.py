@@ -7,12 +7,8 @@ arrays that never alias global fields.
 
 import taichi as ti
 
-# points, and surface voxels, per block of the contact broad phase (`substep.collide_pairs`)
-POINT_BLOCK = VOXEL_BLOCK = 8
-
-
-def point_blocks(n_points: int) -> int:
-    return (n_points + POINT_BLOCK - 1) // POINT_BLOCK
+# surface voxels per block of the contact broad phase of large scenes (`substep.collide_pairs`)
+VOXEL_BLOCK = 8
 
 
 def voxel_blocks(n_voxels: int) -> int:
@@ -53,5 +49,4 @@ class LocalLayout:
             sum_v=mat(n_points, 2, real), accel=mat(n_points, 2, real),
             spring_f=mat(n_springs, 2, real), spring_corr=mat(n_springs, 2, real),
             box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64),
-            point_box=mat(point_blocks(n_points), 4, real),
             voxel_block_box=mat(voxel_blocks(n_voxels), 4, real), lowest_after=vec(n_voxels, real))

@@ -19,7 +19,7 @@ import taichi as ti
 
 from voxtaichi.physics import constants as c
 from voxtaichi.physics import layout
-from voxtaichi.physics.layout import POINT_BLOCK, VOXEL_BLOCK
+from voxtaichi.physics.layout import VOXEL_BLOCK
 from voxtaichi.physics.views import Rows
 from voxtaichi.physics.formulas import (
     boxes_overlap, clamp_correction, contact_forces, driven_goal, free_point_force, line_distance,
@@ -348,9 +348,10 @@ def collide(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.
 def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), rec: ti.template(),
                   broad_phase: ti.template(), terrain: ti.template()) -> bool:
     """`collide`, with or without (`broad_phase`, compile time) its broad phase: robot-robot
-    pairs none of whose corner tests can pass are skipped, from bit masks of the points near
-    each surface voxel's box (`near_points`). The contacts found, their order and the forces
-    are the same either way (tests/test_contacts.py)."""
+    pairs none of whose corner tests can pass are skipped, by bit masks of the points near
+    each surface voxel's box (`near_points`, small robots) or of the pair's own corners near
+    the other's box (`near_corners`, larger ones). The contacts found, their order and the
+    forces are the same either way (tests/test_contacts.py)."""
     n_surf = body.n_surface
     for p in range(ti.static(st.x.n)):
         set_row(tmp.contact, p, ti.Vector([0.0, 0.0]))
@@ -364,10 +365,8 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
         for d in ti.static(range(4)):
             tmp.box[i, d] = box[d]
     if ti.static(broad_phase and use_point_masks(st)):
-        if ti.static(use_point_blocks(st)):
-            point_block_boxes(body, st, tmp)
         for j in range(n_surf):            # the points that may lie in j, its corners excepted
-            tmp.near[j] = (near_points(body, st, tmp, row4(tmp.box, j))
+            tmp.near[j] = (near_points(body, st, row4(tmp.box, j))
                            & ~corner_bits(body, body.surface_voxel[j]))
     if ti.static(broad_phase and voxel_blocks(tmp) > 0):
         voxel_block_boxes(body, tmp)
@@ -445,6 +444,9 @@ def collide_pair(body: ti.template(), st: ti.template(), tmp: ti.template(), rec
             if not on_terrain:
                 visit = ((tmp.near[t] & corner_bits(body, vi))
                          | (tmp.near[i] & corner_bits(body, vj))) != 0
+        elif ti.static(broad_phase and use_corner_masks(st)):
+            if not on_terrain:
+                visit = near_corners(body, st, vi, vj, box_i, box_j) != 0
         # corners of i inside j, then corners of j inside i; robot-robot contacts are
         # applied twice since EvoGym visits both orders of the pair
         for direction in range(2 if visit else 0):
@@ -473,11 +475,20 @@ def collide_pair(body: ti.template(), st: ti.template(), tmp: ti.template(), rec
     return crowding
 
 
-MASK_POINTS = 64        # robots of at most this many points use point bit masks in `collide`
+# Broad phase of `collide` by robot size: robots of at most MASK_POINTS points mask each surface
+# voxel's near points once per substep (one vectorized scan of the points per voxel); larger
+# ones, up to BIT_POINTS, test each overlapping pair's own corners (work per pair, not per
+# point and voxel). docs/tasks.md gives the instruction counts of each.
+MASK_POINTS = 24
+BIT_POINTS = 64         # points a bit mask (i64) holds
 
 
 def use_point_masks(st) -> bool:
     return st.x.n <= MASK_POINTS
+
+
+def use_corner_masks(st) -> bool:
+    return MASK_POINTS < st.x.n <= BIT_POINTS
 
 
 @ti.func
@@ -513,51 +524,35 @@ def voxel_block_boxes(body: ti.template(), tmp: ti.template()):
 
 
 def use_height_cutoff(st, tmp) -> bool:
-    """Robots of more than 3 blocks of points on local structs stop a voxel's partner search
+    """Robots of more than MASK_POINTS points on local structs stop a voxel's partner search
     once every later surface voxel's box lies above its own (a robot's surface voxels run from
     its bottom row up)."""
-    return use_point_blocks(st) and voxel_blocks(tmp) == 0
-
-
-def use_point_blocks(st) -> bool:
-    """Robots of more than 3 blocks of points test a block's box before its points."""
-    return st.x.n > 3 * POINT_BLOCK
-
-
-def point_blocks(st) -> int:
-    return layout.point_blocks(st.x.n)
+    return st.x.n > MASK_POINTS and voxel_blocks(tmp) == 0
 
 
 @ti.func
-def point_block_boxes(body: ti.template(), st: ti.template(), tmp: ti.template()):
-    """Box of each block of POINT_BLOCK consecutive points (neighbours in the body, mostly)."""
-    for k in range(ti.static(point_blocks(st))):
-        lo = ti.Vector([ti.math.inf, ti.math.inf])
-        hi = -lo
-        for p in range(k * POINT_BLOCK, ti.min(k * POINT_BLOCK + POINT_BLOCK, body.n_points)):
-            x = row(st.x, p)
-            lo, hi = ti.min(lo, x), ti.max(hi, x)
-        tmp.point_box[k, 0], tmp.point_box[k, 1] = lo[0], lo[1]
-        tmp.point_box[k, 2], tmp.point_box[k, 3] = hi[0], hi[1]
-
-
-@ti.func
-def near_points(body: ti.template(), st: ti.template(), tmp: ti.template(), box):
-    """Bit mask of the robot points that pass `near_box` for `box`. Large robots skip the
-    blocks of points whose box no point passing it could lie in."""
+def near_points(body: ti.template(), st: ti.template(), box):
+    """Bit mask of the robot points that pass `near_box` for `box`: every point slot is tested
+    (a compile-time count: vectorized), the padding masked off."""
     bits = ti.cast(0, ti.i64)
-    if ti.static(use_point_blocks(st)):
-        for k in range(ti.static(point_blocks(st))):
-            if not (tmp.point_box[k, 0] > box[2] + BOX_MARGIN or tmp.point_box[k, 2] < box[0] - BOX_MARGIN
-                    or tmp.point_box[k, 1] > box[3] + BOX_MARGIN or tmp.point_box[k, 3] < box[1] - BOX_MARGIN):
-                for p in range(k * POINT_BLOCK, ti.min(k * POINT_BLOCK + POINT_BLOCK, body.n_points)):
-                    if near_box(row(st.x, p), box):
-                        bits |= ti.cast(1, ti.i64) << p
-    else:
-        for p in range(body.n_points):
-            if near_box(row(st.x, p), box):
-                bits |= ti.cast(1, ti.i64) << p
-    return bits
+    for p in range(ti.static(st.x.n)):
+        if near_box(row(st.x, p), box):
+            bits |= ti.cast(1, ti.i64) << p
+    return bits & ((ti.cast(1, ti.i64) << body.n_points) - 1)
+
+
+@ti.func
+def near_corners(body: ti.template(), st: ti.template(), vi, vj, box_i, box_j):
+    """Bit mask of the corners of robot voxel vi that pass `near_box` for box_j and of vj's
+    that pass it for box_i, their shared corners excepted: the pair's corner tests that may
+    pass, as `near_points` masks give them."""
+    one = ti.cast(1, ti.i64)
+    bits = ti.cast(0, ti.i64)
+    for k in ti.static(range(4)):
+        pi, pj = body.corner[vi, k], body.corner[vj, k]
+        bits |= ti.select(near_box(row(st.x, pi), box_j), one << pi, 0)
+        bits |= ti.select(near_box(row(st.x, pj), box_i), one << pj, 0)
+    return bits & ~(corner_bits(body, vi) & corner_bits(body, vj))
 
 
 @ti.func
