@@ -83,9 +83,13 @@ def analyze_replay_check(study: Optional[Path] = typer.Option(None, help="a stud
 
 @app.command("findings")
 def analyze_findings(study: list[str] = typer.Option(..., metavar="LABEL=DIR", help="LABEL=DIR: an `analyze all` output "
-                                                      "directory (repeat, one per column)")):
-    """The paper's findings beside each study's, as a markdown table (docs/reproduction.md)."""
+                                                      "directory (repeat, one per column)"),
+                     figures: Path = typer.Option(None, help="also draw one figure per analysis "
+                                                  "into this directory, one panel per study")):
+    """The paper's findings beside each study's, as a markdown table (docs/reproduction.md);
+    with --figures, the same studies side by side in one figure per analysis (docs/generality.md)."""
     from analysis.findings import findings_table
+    from analysis.findings_figures import plot_findings
     studies = {}
     for item in study:
         label, sep, directory = item.partition("=")
@@ -94,6 +98,9 @@ def analyze_findings(study: list[str] = typer.Option(..., metavar="LABEL=DIR", h
         studies[label] = Path(directory)
     try:
         typer.echo(findings_table(studies))
+        if figures is not None:
+            for path in plot_findings(studies, figures):
+                typer.echo(f"wrote {path}", err=True)
     except user_errors() as err:
         fail(str(err))
 

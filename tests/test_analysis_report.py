@@ -525,6 +525,34 @@ def test_findings_table_reads_each_study_from_its_json(study, tmp_path):
         findings_table({"x": tmp_path / "missing"})
 
 
+def test_findings_figures_put_each_study_in_its_own_panel(study, tmp_path, monkeypatch):
+    """One figure per analysis, one panel per study: a study's panel is drawn from its JSON (the
+    ranking's curves, the landscape's histogram), a study without the analysis says so."""
+    from analysis import findings_figures
+    root = study[0]
+    drawn, save = {}, figures.save
+
+    def recording_save(fig, path):
+        drawn[Path(path).name] = fig
+        return save(fig, path)
+    monkeypatch.setattr(figures, "save", recording_save)
+    paths = findings_figures.plot_findings({"fake": root / "out", "empty": tmp_path}, tmp_path / "figures")
+    assert [p.name for p in paths] == [f"{name}.png" for name, _, _ in findings_figures.PANELS]
+    assert all(p.exists() for p in paths)
+    ranking = json.loads((root / "out" / "ranking.json").read_text())
+    fake, empty = drawn["ranking.png"].axes
+    curves = [line for line in fake.get_lines() if len(line.get_xdata()) > 2]
+    assert len(curves) == sum(v is not None for v in ranking["spearman"].values())
+    assert [t.get_text() for t in empty.texts] == ["no ranking analysis"] and not empty.axison
+    counts = json.loads((root / "out" / "distribution.json").read_text())["histogram"]["counts"]
+    fake = drawn["distribution.png"].axes[0]
+    assert np.array_equal(fake.patches[0].get_data().values, counts)
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "ruggedness.json").write_text("{}")
+    with pytest.raises(ValueError, match="ruggedness.json: not an `analyze ruggedness` output"):
+        findings_figures.plot_findings({"bad": tmp_path / "bad"}, tmp_path / "figures")
+
+
 def test_findings_table_reads_a_landscape_without_functional_bodies(tmp_path):
     """A landscape trained too briefly has no body above -4.4: its distribution finding says so
     instead of failing on the missing functional statistics."""
