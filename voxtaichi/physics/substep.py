@@ -364,17 +364,19 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                         corner(body, st, v, 3))
         for d in ti.static(range(4)):
             tmp.box[i, d] = box[d]
+        if ti.static(broad_phase and use_bit_masks(st)):
+            tmp.corners[i] = corner_bits(body, v)
     if ti.static(broad_phase and use_point_masks(st)):
         for j in range(n_surf):            # the points that may lie in j, its corners excepted
-            tmp.near[j] = (near_points(body, st, row4(tmp.box, j))
-                           & ~corner_bits(body, body.surface_voxel[j]))
+            tmp.near[j] = near_points(body, st, row4(tmp.box, j)) & ~tmp.corners[j]
     if ti.static(broad_phase and voxel_blocks(tmp) > 0):
         voxel_block_boxes(body, tmp)
     if ti.static(broad_phase and use_height_cutoff(st, tmp)):
-        lowest = ti.math.inf               # the lowest box bottom of surface voxels t.. on
-        for k in range(n_surf):
-            lowest = ti.min(lowest, tmp.box[n_surf - 1 - k, 1])
-            tmp.lowest_after[n_surf - 1 - k] = lowest
+        highest = -ti.math.inf             # the highest box top of surface voxels t.. on
+        for k in range(n_surf):            # (a box not finite: +inf, no cutoff above it)
+            top = tmp.box[n_surf - 1 - k, 3]
+            highest = ti.select(top == top, ti.max(highest, top), ti.math.inf)
+            tmp.highest_after[n_surf - 1 - k] = highest
     crowding = 0
     for i in range(n_surf):
         vi = body.surface_voxel[i]
@@ -394,7 +396,7 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                     t += 1
         elif ti.static(broad_phase and use_height_cutoff(st, tmp)):
             for t in range(i + 1, n_surf):     # the same partners, in order, until every later
-                if tmp.lowest_after[t] > box_i[3]:    # surface voxel lies above voxel i
+                if tmp.highest_after[t] < box_i[1]:   # surface voxel lies below voxel i
                     break
                 crowding += collide_pair(body, st, tmp, rec, broad_phase, terrain, i, vi, box_i,
                                          t, g_lo)
@@ -442,11 +444,10 @@ def collide_pair(body: ti.template(), st: ti.template(), tmp: ti.template(), rec
         visit = True
         if ti.static(broad_phase and use_point_masks(st)):
             if not on_terrain:
-                visit = ((tmp.near[t] & corner_bits(body, vi))
-                         | (tmp.near[i] & corner_bits(body, vj))) != 0
+                visit = ((tmp.near[t] & tmp.corners[i]) | (tmp.near[i] & tmp.corners[t])) != 0
         elif ti.static(broad_phase and use_corner_masks(st)):
             if not on_terrain:
-                visit = near_corners(body, st, vi, vj, box_i, box_j) != 0
+                visit = near_corners(body, st, tmp, i, t, vi, vj, box_i, box_j) != 0
         # corners of i inside j, then corners of j inside i; robot-robot contacts are
         # applied twice since EvoGym visits both orders of the pair
         for direction in range(2 if visit else 0):
@@ -487,6 +488,10 @@ def use_point_masks(st) -> bool:
     return st.x.n <= MASK_POINTS
 
 
+def use_bit_masks(st) -> bool:
+    return st.x.n <= BIT_POINTS
+
+
 def use_corner_masks(st) -> bool:
     return MASK_POINTS < st.x.n <= BIT_POINTS
 
@@ -524,10 +529,11 @@ def voxel_block_boxes(body: ti.template(), tmp: ti.template()):
 
 
 def use_height_cutoff(st, tmp) -> bool:
-    """Robots of more than MASK_POINTS points on local structs stop a voxel's partner search
-    once every later surface voxel's box lies above its own (a robot's surface voxels run from
-    its bottom row up)."""
-    return st.x.n > MASK_POINTS and voxel_blocks(tmp) == 0
+    """Robots on local structs stop a voxel's partner search once every later surface voxel's
+    box lies below its own (a robot's surface voxels run row-major from its top row down, so
+    that is two rows on; a scene's passive bodies come after the robot's, and the bound holds
+    whatever the order)."""
+    return voxel_blocks(tmp) == 0
 
 
 @ti.func
@@ -542,7 +548,8 @@ def near_points(body: ti.template(), st: ti.template(), box):
 
 
 @ti.func
-def near_corners(body: ti.template(), st: ti.template(), vi, vj, box_i, box_j):
+def near_corners(body: ti.template(), st: ti.template(), tmp: ti.template(), i, t, vi, vj, box_i,
+                 box_j):
     """Bit mask of the corners of robot voxel vi that pass `near_box` for box_j and of vj's
     that pass it for box_i, their shared corners excepted: the pair's corner tests that may
     pass, as `near_points` masks give them."""
@@ -552,7 +559,7 @@ def near_corners(body: ti.template(), st: ti.template(), vi, vj, box_i, box_j):
         pi, pj = body.corner[vi, k], body.corner[vj, k]
         bits |= ti.select(near_box(row(st.x, pi), box_j), one << pi, 0)
         bits |= ti.select(near_box(row(st.x, pj), box_i), one << pj, 0)
-    return bits & ~(corner_bits(body, vi) & corner_bits(body, vj))
+    return bits & ~(tmp.corners[i] & tmp.corners[t])
 
 
 @ti.func
