@@ -9,6 +9,12 @@ other machines could join. It does not when multi-node clusters are switched off
 processes and from ``ray_constants`` by this one). ``loopback_only()`` switches them off while the
 project's local instance runs, and for a driver joining a cluster whose address is a loopback one;
 a cluster at any other address is left exactly as Ray handles it.
+
+Ray's dashboard process also asks the cloud metadata services which cloud it runs on
+(169.254.169.254 and metadata.google.internal, over HTTP) each time a head starts, whether usage
+stats are on or off (ray 2.61, ``UsageStatsHead.run``). Its requests honour the proxy variables,
+so ``loopback_only()`` points them at a closed loopback port, where they fail at once; Ray's own
+connections, all to loopback addresses, bypass that proxy (``no_proxy``).
 """
 
 from __future__ import annotations
@@ -20,9 +26,15 @@ from typing import Iterator
 
 LOOPBACK_IP = "127.0.0.1"
 CLUSTERS_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # Ray's switch for multi-node clusters
+CLOSED_PROXY = f"http://{LOOPBACK_IP}:9"           # the discard port: nothing listens there
+# what Ray's processes see inside `loopback_only()`: no multi-node clusters, and HTTP to anything
+# but loopback sent to the closed proxy
+LOOPBACK_ENV = {CLUSTERS_ENV: "0",
+                **{name: CLOSED_PROXY for name in ("http_proxy", "https_proxy", "HTTP_PROXY", "HTTPS_PROXY")},
+                **{name: f"{LOOPBACK_IP},localhost,::1" for name in ("no_proxy", "NO_PROXY")}}
 # a head of a cluster of this machine alone, every server on loopback (docs/cluster.md)
-LOOPBACK_HEAD = (f"{CLUSTERS_ENV}=0 ray start --head --node-ip-address {LOOPBACK_IP} "
-                 "--include-dashboard=false --port PORT")
+LOOPBACK_HEAD = (" ".join(f"{k}={v}" for k, v in LOOPBACK_ENV.items() if k.islower() or k == CLUSTERS_ENV)
+                 + f" ray start --head --node-ip-address {LOOPBACK_IP} --include-dashboard=false --port PORT")
 
 
 def is_loopback_address(address: str | None) -> bool:
@@ -52,17 +64,20 @@ def is_loopback_ip(ip: str) -> bool:
 @contextlib.contextmanager
 def loopback_only() -> Iterator[None]:
     """Ray started or joined inside this block runs on 127.0.0.1: this process, and the processes
-    it starts, see multi-node clusters switched off; both are restored on leaving."""
+    it starts, see multi-node clusters switched off and `LOOPBACK_ENV`'s proxy; both are restored
+    on leaving."""
     from ray._private import ray_constants
 
-    before_env, before_flag = os.environ.get(CLUSTERS_ENV), ray_constants.ENABLE_RAY_CLUSTER
-    os.environ[CLUSTERS_ENV] = "0"
+    before_env = {name: os.environ.get(name) for name in LOOPBACK_ENV}
+    before_flag = ray_constants.ENABLE_RAY_CLUSTER
+    os.environ.update(LOOPBACK_ENV)
     ray_constants.ENABLE_RAY_CLUSTER = False
     try:
         yield
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = before_flag
-        if before_env is None:
-            os.environ.pop(CLUSTERS_ENV, None)
-        else:
-            os.environ[CLUSTERS_ENV] = before_env
+        for name, value in before_env.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value

@@ -34,6 +34,23 @@ def test_socket_addresses_are_told_from_others(ip, loopback):
     assert is_loopback_ip(ip) is loopback
 
 
+def test_inside_loopback_only_http_to_anything_but_loopback_goes_to_a_closed_loopback_port(monkeypatch):
+    """What keeps Ray's dashboard from asking the cloud metadata services (see evo.ray_loopback):
+    the proxy `requests` picks for their URLs is on loopback, none for loopback URLs, and the
+    environment is the user's again afterwards."""
+    import requests
+
+    from evo.ray_loopback import CLOSED_PROXY, loopback_only
+    monkeypatch.setenv("https_proxy", "http://proxy.example:3128")
+    monkeypatch.delenv("http_proxy", raising=False)
+    with loopback_only():
+        for url in ("http://169.254.169.254/latest/meta-data/", "http://metadata.google.internal/v1"):
+            assert requests.utils.get_environ_proxies(url)["http"] == CLOSED_PROXY
+        assert is_loopback_address(CLOSED_PROXY.split("//")[1])
+        assert "http" not in requests.utils.get_environ_proxies("http://127.0.0.1:8265/api")
+    assert os.environ["https_proxy"] == "http://proxy.example:3128" and "http_proxy" not in os.environ
+
+
 def _watch(command, env, roots=()) -> tuple[set, str]:
     """Runs cli.py with ``command``, collecting the TCP sockets of it, its descendants and the
     processes ``roots`` every 0.2 s until it ends. Returns (sockets, stderr)."""
