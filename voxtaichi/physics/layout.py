@@ -49,4 +49,5 @@ class LocalLayout:
             sum_v=mat(n_points, 2, real), accel=mat(n_points, 2, real),
             spring_f=mat(n_springs, 2, real), spring_corr=mat(n_springs, 2, real),
             box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64),
-            voxel_block_box=mat(voxel_blocks(n_voxels), 4, real), highest_after=vec(n_voxels, real), corners=vec(n_voxels, ti.i64))
+            voxel_block_box=mat(voxel_blocks(n_voxels), 4, real),
+            highest_after=vec(n_voxels, real), corners=vec(n_voxels, ti.i64))
