@@ -78,19 +78,30 @@ def plot_fitness_change(numbers: dict, path) -> Path:
     return figures.save(fig, path)
 
 
+def counterfactual_window(numbers: dict) -> int:
+    """The moving-average window of a counterfactual analysis's accuracy curves."""
+    return smoothing_window(max(e["n_generations"] for e in numbers["algorithms"].values()))
+
+
+def counterfactual_curves(ax, numbers: dict, key: str, window: int) -> None:
+    """Each algorithm's accuracy per generation (`key`: "accuracy" or "accuracy_body"), as a
+    `window`-generation moving average, its mean in the legend."""
+    for algorithm, entry in numbers["algorithms"].items():
+        curve = np.asarray(entry[key], float)
+        x = np.arange(1, len(curve) + 1)
+        mean = entry[f"mean_{key}"]
+        ax.plot(x, moving_average(curve, window), color=figures.color(algorithm),
+                label=f"{figures.label(algorithm)} (mean {mean:.2f})" if mean is not None else figures.label(algorithm))
+
+
 def plot_counterfactual(numbers: dict, path, window: int | None = None) -> Path:
     if window is None:
-        window = smoothing_window(max(e["n_generations"] for e in numbers["algorithms"].values()))
+        window = counterfactual_window(numbers)
     plt = figures.pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     for ax, key, title in ((axes[0], "accuracy", "all new offspring (body and brain mutants)"),
                            (axes[1], "accuracy_body", "body-mutation offspring")):
-        for algorithm, entry in numbers["algorithms"].items():
-            curve = np.asarray(entry[key], float)
-            x = np.arange(1, len(curve) + 1)
-            mean = entry[f"mean_{key}"]
-            ax.plot(x, moving_average(curve, window), color=figures.color(algorithm),
-                    label=f"{figures.label(algorithm)} (mean {mean:.2f})" if mean is not None else figures.label(algorithm))
+        counterfactual_curves(ax, numbers, key, window)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("generation")
         ax.set_ylim(-0.02, 1.02)

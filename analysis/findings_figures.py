@@ -15,11 +15,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from analysis import figures
+from analysis import coopt_figures, figures
 from evo.coopt.algorithms import CO_OPTIMIZERS
 
 SUBSETS = {"top_100": "all bodies", "top_50": "top 50%", "top_5": "top 5%", "top_1": "top 1%"}
-SMOOTHING = 50          # generations in the running mean of the counterfactual curves
 
 
 def _ranking(ax, n: dict) -> None:
@@ -47,8 +46,9 @@ def _ruggedness(ax, n: dict) -> None:
            xlabel=f"{n['n_local_maxima']} local maxima of {n['n_bodies']:,} bodies")
 
 
-def _per_algorithm_bars(ax, values: dict, ylabel: str) -> None:
-    names = [a for a in CO_OPTIMIZERS if a in values]
+def _per_algorithm_bars(ax, values: dict, ylabel: str, order=CO_OPTIMIZERS) -> None:
+    """One bar per algorithm (or group) of `values`, in `order`, in its colour."""
+    names = [a for a in order if a in values]
     ax.bar([figures.label(a) for a in names], [values[a] for a in names],
            color=[figures.color(a) for a in names])
     ax.set(ylabel=ylabel)
@@ -89,15 +89,10 @@ def _fitness_change(ax, n: dict) -> None:
 
 
 def _counterfactual(ax, n: dict) -> None:
-    for a in CO_OPTIMIZERS:
-        if a in n["algorithms"]:
-            accuracy = np.asarray(n["algorithms"][a]["accuracy"], dtype=float)
-            window = min(SMOOTHING, len(accuracy))
-            smooth = np.convolve(accuracy, np.ones(window) / window, mode="valid")
-            ax.plot(np.arange(window, len(accuracy) + 1), smooth, color=figures.color(a),
-                    label=f"{figures.label(a)} (mean {n['algorithms'][a]['mean_accuracy']:.2f})")
+    window = coopt_figures.counterfactual_window(n)
+    coopt_figures.counterfactual_curves(ax, n, "accuracy", window)
     ax.axhline(0.5, ls=":", color="0.5")
-    ax.set(xlabel="generation", ylabel=f"selection accuracy (running mean of {SMOOTHING})")
+    ax.set(xlabel="generation", ylabel=f"selection accuracy\n({window}-generation moving average)")
     ax.legend(fontsize=7)
 
 
@@ -114,10 +109,8 @@ def _coop_vs_control(ax, n: dict) -> None:
 
 
 def _robustness(ax, n: dict) -> None:
-    names = [g for g in (*CO_OPTIMIZERS, "control-only") if g in n["groups"]]
-    ax.bar([figures.label(g) for g in names], [n["groups"][g]["mean_upward_bias"] for g in names],
-           color=[figures.color(g) for g in names])
-    ax.set(ylabel="mean upward bias of stored fitness")
+    _per_algorithm_bars(ax, {g: entry["mean_upward_bias"] for g, entry in n["groups"].items()},
+                        "mean upward bias of stored fitness", order=(*CO_OPTIMIZERS, "control-only"))
 
 
 # (analysis file, figure title, panel)

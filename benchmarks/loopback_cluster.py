@@ -32,9 +32,9 @@ def _host(workers: int) -> None:
     """The host process: starts the cluster, answers "add" with a new worker node, ends at EOF."""
     from ray.cluster_utils import Cluster
 
-    from evo.ray_loopback import LOOPBACK_ENV, LOOPBACK_IP
+    from evo.ray_loopback import LOOPBACK_IP, PROXY_ENV
 
-    os.environ.update(LOOPBACK_ENV)          # the head's dashboard asks no cloud metadata service
+    os.environ.update(PROXY_ENV)             # the head's dashboard asks no cloud metadata service
     cluster = Cluster(shutdown_at_exit=True)
     cluster.add_node(num_cpus=0, node_ip_address=LOOPBACK_IP, include_dashboard=False)
     for _ in range(workers):

@@ -27,13 +27,15 @@ from typing import Iterator
 LOOPBACK_IP = "127.0.0.1"
 CLUSTERS_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # Ray's switch for multi-node clusters
 CLOSED_PROXY = f"http://{LOOPBACK_IP}:9"           # the discard port: nothing listens there
-# what Ray's processes see inside `loopback_only()`: no multi-node clusters, and HTTP to anything
-# but loopback sent to the closed proxy
-LOOPBACK_ENV = {CLUSTERS_ENV: "0",
-                **{name: CLOSED_PROXY for name in ("http_proxy", "https_proxy", "HTTP_PROXY", "HTTPS_PROXY")},
-                **{name: f"{LOOPBACK_IP},localhost,::1" for name in ("no_proxy", "NO_PROXY")}}
+# HTTP to anything but loopback sent to the closed proxy (the variables in both cases, as
+# programs read one or the other)
+PROXY_ENV = {**{name: CLOSED_PROXY for name in ("http_proxy", "https_proxy")},
+             "no_proxy": f"{LOOPBACK_IP},localhost,::1"}
+PROXY_ENV |= {name.upper(): value for name, value in PROXY_ENV.items()}
+# what Ray's processes see inside `loopback_only()`: no multi-node clusters, and the closed proxy
+LOOPBACK_ENV = {CLUSTERS_ENV: "0", **PROXY_ENV}
 # a head of a cluster of this machine alone, every server on loopback (docs/cluster.md)
-LOOPBACK_HEAD = (" ".join(f"{k}={v}" for k, v in LOOPBACK_ENV.items() if k.islower() or k == CLUSTERS_ENV)
+LOOPBACK_HEAD = (f"{CLUSTERS_ENV}=0 " + " ".join(f"{k}={v}" for k, v in PROXY_ENV.items() if k.islower())
                  + f" ray start --head --node-ip-address {LOOPBACK_IP} --include-dashboard=false --port PORT")
 
 
