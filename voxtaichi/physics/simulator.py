@@ -18,7 +18,7 @@ from voxtaichi import runtime
 from voxtaichi.bodies import Bodies
 from voxtaichi.physics import constants as c
 from voxtaichi.physics.layout import LocalLayout, voxel_blocks
-from voxtaichi.physics.substep import TerrainArgs, apply_actions, substep
+from voxtaichi.physics.substep import TerrainArgs, apply_actions, far_pairs, substep, use_far_masks
 from voxtaichi.physics.views import SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view, state_view
 from voxtaichi.terrain import FLAT, Terrain, world_arrays
 
@@ -338,6 +338,8 @@ def _load_body(b, body: ti.template(), counts: ti.template(), spring_i: ti.templ
         body.obj[v] = voxel_i[b, v, VOXEL_OBJECT]
     for i in range(body.n_rigid):
         body.rigid[i] = rigid[b, i]
+    if ti.static(use_far_masks(body)):
+        far_pairs(body)
 
 
 @ti.func

@@ -350,8 +350,9 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
     """`collide`, with or without (`broad_phase`, compile time) its broad phase: robot-robot
     pairs none of whose corner tests can pass are skipped, by bit masks of the points near
     each surface voxel's box (`near_points`, small robots) or of the pair's own corners near
-    the other's box (`near_corners`, larger ones). The contacts found, their order and the
-    forces are the same either way (tests/test_contacts.py)."""
+    the other's box (`near_corners`, larger ones), and the crowding test's pairs are read off
+    `body.far`. The contacts found, their order, the forces and the crowding test are the same
+    either way (tests/test_contacts.py)."""
     n_surf = body.n_surface
     for p in range(ti.static(st.x.n)):
         set_row(tmp.contact, p, ti.Vector([0.0, 0.0]))
@@ -366,6 +367,11 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
             tmp.box[i, d] = box[d]
         if ti.static(broad_phase and use_bit_masks(st)):
             tmp.corners[i] = corner_bits(body, v)
+        if ti.static(broad_phase and use_corner_masks(st)):
+            for k in ti.static(range(4)):     # what near_corners reads, side by side
+                x = corner(body, st, v, k)
+                tmp.corner_x[i, k], tmp.corner_y[i, k] = x[0], x[1]
+                tmp.corner_bit[i, k] = ti.cast(1, ti.i64) << body.corner[v, k]
     if ti.static(broad_phase and use_point_masks(st)):
         for j in range(n_surf):            # the points that may lie in j, its corners excepted
             tmp.near[j] = near_points(body, st, row4(tmp.box, j)) & ~tmp.corners[j]
@@ -436,10 +442,13 @@ def collide_pair(body: ti.template(), st: ti.template(), tmp: ti.template(), rec
             own = terrain.owners[g] == body.obj[vi]
         else:
             own = body.obj[vi] == body.obj[vj]
-        if own and not on_terrain and body.obj[vi] == 0 and (
-                ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
-                or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2):
-            crowding = 2                  # the robot's ordered pairs (i, j) and (j, i)
+        if not on_terrain:                # the robot's ordered pairs (i, j) and (j, i)
+            far = False
+            if ti.static(broad_phase and use_far_masks(body)):
+                far = ((body.far[i] >> t) & 1) != 0
+            else:
+                far = crowding_pair(body, vi, vj)
+            crowding = 2 if far else 0
         # broad phase: skip the pair when none of its corner tests below can pass
         visit = True
         if ti.static(broad_phase and use_point_masks(st)):
@@ -447,7 +456,7 @@ def collide_pair(body: ti.template(), st: ti.template(), tmp: ti.template(), rec
                 visit = ((tmp.near[t] & tmp.corners[i]) | (tmp.near[i] & tmp.corners[t])) != 0
         elif ti.static(broad_phase and use_corner_masks(st)):
             if not on_terrain:
-                visit = near_corners(body, st, tmp, i, t, vi, vj, box_i, box_j) != 0
+                visit = near_corners(tmp, i, t, box_i, box_j) != 0
         # corners of i inside j, then corners of j inside i; robot-robot contacts are
         # applied twice since EvoGym visits both orders of the pair
         for direction in range(2 if visit else 0):
@@ -490,6 +499,33 @@ def use_point_masks(st) -> bool:
 
 def use_bit_masks(st) -> bool:
     return st.x.n <= BIT_POINTS
+
+
+def use_far_masks(body) -> bool:
+    """Robots on local structs of at most 64 voxels read the crowding test's pairs off
+    `body.far` (`far_pairs`), computed once per load of the body."""
+    return hasattr(body, "far") and body.far.n <= BIT_POINTS
+
+
+@ti.func
+def crowding_pair(body: ti.template(), vi, vj) -> bool:
+    """Voxels vi and vj count towards EvoGym's crowding test when their boxes overlap: both
+    the robot's, and not neighbours."""
+    return (body.obj[vi] == 0 and body.obj[vj] == 0
+            and (ti.abs(body.cell[vi, 0] - body.cell[vj, 0]) >= 2
+                 or ti.abs(body.cell[vi, 1] - body.cell[vj, 1]) >= 2))
+
+
+@ti.func
+def far_pairs(body: ti.template()):
+    """body.far[i]: bit mask of the surface voxels t for which surface voxels i and t are a
+    `crowding_pair`."""
+    for i in range(body.n_surface):
+        bits = ti.cast(0, ti.i64)
+        for t in range(body.n_surface):
+            pair = crowding_pair(body, body.surface_voxel[i], body.surface_voxel[t])
+            bits |= ti.select(pair, ti.cast(1, ti.i64) << t, 0)
+        body.far[i] = bits
 
 
 def use_corner_masks(st) -> bool:
@@ -548,18 +584,25 @@ def near_points(body: ti.template(), st: ti.template(), box):
 
 
 @ti.func
-def near_corners(body: ti.template(), st: ti.template(), tmp: ti.template(), i, t, vi, vj, box_i,
-                 box_j):
-    """Bit mask of the corners of robot voxel vi that pass `near_box` for box_j and of vj's
+def near_corners(tmp: ti.template(), i, t, box_i, box_j):
+    """Bit mask of the corners of surface voxel i that pass `near_box` for box_j and of t's
     that pass it for box_i, their shared corners excepted: the pair's corner tests that may
-    pass, as `near_points` masks give them."""
-    one = ti.cast(1, ti.i64)
+    pass, as `near_points` masks give them. Read from the corners' own copies (side by side,
+    no index into the points) and tested without short circuits (`near_point`)."""
     bits = ti.cast(0, ti.i64)
     for k in ti.static(range(4)):
-        pi, pj = body.corner[vi, k], body.corner[vj, k]
-        bits |= ti.select(near_box(row(st.x, pi), box_j), one << pi, 0)
-        bits |= ti.select(near_box(row(st.x, pj), box_i), one << pj, 0)
+        bits |= ti.select(near_point(tmp.corner_x[i, k], tmp.corner_y[i, k], box_j),
+                          tmp.corner_bit[i, k], 0)
+        bits |= ti.select(near_point(tmp.corner_x[t, k], tmp.corner_y[t, k], box_i),
+                          tmp.corner_bit[t, k], 0)
     return bits & ~(tmp.corners[i] & tmp.corners[t])
+
+
+@ti.func
+def near_point(x, y, box):
+    """`near_box` of the point (x, y), its four comparisons all evaluated."""
+    return ((box[0] - BOX_MARGIN <= x) & (x <= box[2] + BOX_MARGIN) & (box[1] - BOX_MARGIN <= y)
+            & (y <= box[3] + BOX_MARGIN))
 
 
 @ti.func
