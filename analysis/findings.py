@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable
 
 from analysis.figures import label
+from analysis.landscape_stats import subset_label
 from analysis.robustness import top_ties_text
 from analysis.stats import p_text, probability_text
 from evo.coopt.algorithms import CO_OPTIMIZERS
@@ -35,9 +36,9 @@ def _per_algorithm(numbers: dict, key: str, fmt: str = "{}") -> str:
 
 def _ranking(n: dict) -> str:
     start, why = n["stays_above_0_9_from"], n.get("no_curve_reason", {})
-    subsets = {"top_100": "all", "top_5": "top 5%", "top_1": "top 1%"}
-    parts = [f"{name}: {why[k]}" if why.get(k) else f"{name} {'never' if start[k] is None else start[k]}"
-             for k, name in subsets.items()]
+    parts = [f"{subset_label(k)}: {why[k]}" if why.get(k)
+             else f"{subset_label(k)} {'never' if start[k] is None else start[k]}"
+             for k in ("top_100", "top_5", "top_1")]
     return f"Spearman ≥ 0.9 from generation: {', '.join(parts)} (of {n['n_generations']})"
 
 

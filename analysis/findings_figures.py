@@ -10,21 +10,20 @@ panel that says so.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 from analysis import coopt_figures, figures
+from analysis.landscape_stats import subset_label
 from evo.coopt.algorithms import CO_OPTIMIZERS
-
-SUBSETS = {"top_100": "all bodies", "top_50": "top 50%", "top_5": "top 5%", "top_1": "top 1%"}
 
 
 def _ranking(ax, n: dict) -> None:
     for key, values in n["spearman"].items():
         if values is not None:
-            ax.plot(np.arange(1, len(values) + 1), values, label=SUBSETS.get(key, key))
+            ax.plot(np.arange(1, len(values) + 1), values, label=subset_label(key))
     ax.axhline(0.9, ls=":", color="0.5")
     ax.set(xlabel="trainer generation", ylabel="Spearman ρ with the final ranking")
     ax.legend(fontsize=7)

@@ -24,6 +24,11 @@ def _key(fraction: float) -> str:
     return f"top_{fraction * 100:g}"
 
 
+def subset_label(key: str) -> str:
+    """A `ranking_numbers` key in words: "all bodies", "top 5%", ..."""
+    return "all bodies" if key == _key(1.0) else f"top {key.split('_')[1]}%"
+
+
 def threshold(values, share: float) -> float:
     """min + share * (max - min) over the finite values."""
     v = np.asarray(values, np.float64)

@@ -585,7 +585,7 @@ def test_findings_ranking_names_groups_too_small_for_a_curve(tmp_path):
     numbers = {"n_generations": 300, "stays_above_0_9_from": {"top_100": 164, "top_5": None, "top_1": None},
                "no_curve_reason": {"top_100": None, "top_5": None, "top_1": "too few bodies (n < 10)"}}
     row = _finding(tmp_path, "ranking", numbers, "Ranking")
-    assert "all 164, top 5% never, top 1%: too few bodies (n < 10) (of 300)" in row
+    assert "all bodies 164, top 5% never, top 1%: too few bodies (n < 10) (of 300)" in row
 
 
 def test_findings_coop_vs_control_prints_predictive_probabilities(tmp_path):
