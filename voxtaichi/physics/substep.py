@@ -371,7 +371,7 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
             for k in ti.static(range(4)):     # what near_corners reads, side by side
                 x = corner(body, st, v, k)
                 tmp.corner_x[i, k], tmp.corner_y[i, k] = x[0], x[1]
-                tmp.corner_bit[i, k] = ti.cast(1, ti.i64) << body.corner[v, k]
+                tmp.corner_bit[i, k] = corner_bit(body, v, k)
     if ti.static(broad_phase and use_point_masks(st)):
         for j in range(n_surf):            # the points that may lie in j, its corners excepted
             tmp.near[j] = near_points(body, st, row4(tmp.box, j)) & ~tmp.corners[j]
@@ -538,11 +538,16 @@ def row4(m: ti.template(), i):
 
 
 @ti.func
+def corner_bit(body: ti.template(), v, k):
+    """Bit mask of corner k of voxel v."""
+    return ti.cast(1, ti.i64) << body.corner[v, k]
+
+
+@ti.func
 def corner_bits(body: ti.template(), v):
     """Bit mask of voxel v's four corner points."""
-    one = ti.cast(1, ti.i64)
-    return ((one << body.corner[v, 0]) | (one << body.corner[v, 1]) | (one << body.corner[v, 2])
-            | (one << body.corner[v, 3]))
+    return (corner_bit(body, v, 0) | corner_bit(body, v, 1) | corner_bit(body, v, 2)
+            | corner_bit(body, v, 3))
 
 
 def voxel_blocks(tmp) -> int:
@@ -588,21 +593,14 @@ def near_corners(tmp: ti.template(), i, t, box_i, box_j):
     """Bit mask of the corners of surface voxel i that pass `near_box` for box_j and of t's
     that pass it for box_i, their shared corners excepted: the pair's corner tests that may
     pass, as `near_points` masks give them. Read from the corners' own copies (side by side,
-    no index into the points) and tested without short circuits (`near_point`)."""
+    no index into the points)."""
     bits = ti.cast(0, ti.i64)
     for k in ti.static(range(4)):
-        bits |= ti.select(near_point(tmp.corner_x[i, k], tmp.corner_y[i, k], box_j),
-                          tmp.corner_bit[i, k], 0)
-        bits |= ti.select(near_point(tmp.corner_x[t, k], tmp.corner_y[t, k], box_i),
-                          tmp.corner_bit[t, k], 0)
+        xi = ti.Vector([tmp.corner_x[i, k], tmp.corner_y[i, k]])
+        xt = ti.Vector([tmp.corner_x[t, k], tmp.corner_y[t, k]])
+        bits |= ti.select(near_box(xi, box_j), tmp.corner_bit[i, k], 0)
+        bits |= ti.select(near_box(xt, box_i), tmp.corner_bit[t, k], 0)
     return bits & ~(tmp.corners[i] & tmp.corners[t])
-
-
-@ti.func
-def near_point(x, y, box):
-    """`near_box` of the point (x, y), its four comparisons all evaluated."""
-    return ((box[0] - BOX_MARGIN <= x) & (x <= box[2] + BOX_MARGIN) & (box[1] - BOX_MARGIN <= y)
-            & (y <= box[3] + BOX_MARGIN))
 
 
 @ti.func
