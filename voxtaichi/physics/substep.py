@@ -316,12 +316,30 @@ def is_corner_of(body: ti.template(), p, v) -> bool:
             or body.corner[v, 3] == p)
 
 
+# `near_box`'s box, for the order of its comparisons (which stop at the first that fails):
+# surface voxels run row-major from the robot's top row down, so in a pair the later voxel lies
+# below or to the right of the earlier one
+ANY_BOX = 0        # any point against any box: x before y
+LATER_BOX = 1      # an earlier voxel's corner against a later voxel's box: top and left first
+EARLIER_BOX = 2    # a later voxel's corner against an earlier voxel's box: bottom and right first
+
+
 @ti.func
-def near_box(x, box) -> bool:
+def near_box(x, box, box_of: ti.template() = ANY_BOX) -> bool:
     """Cheap pre-filter of the inside test: x lies in the box grown by BOX_MARGIN. A point
-    farther out is outside the voxel by a margin no round-off can bridge."""
-    return (box[0] - BOX_MARGIN <= x[0] and x[0] <= box[2] + BOX_MARGIN
-            and box[1] - BOX_MARGIN <= x[1] and x[1] <= box[3] + BOX_MARGIN)
+    farther out is outside the voxel by a margin no round-off can bridge. `box_of` (compile
+    time) orders the comparisons so that the likeliest to fail comes first."""
+    near = False
+    if ti.static(box_of == ANY_BOX):
+        near = (box[0] - BOX_MARGIN <= x[0] and x[0] <= box[2] + BOX_MARGIN
+                and box[1] - BOX_MARGIN <= x[1] and x[1] <= box[3] + BOX_MARGIN)
+    elif ti.static(box_of == LATER_BOX):
+        near = (x[1] <= box[3] + BOX_MARGIN and box[0] - BOX_MARGIN <= x[0]
+                and x[0] <= box[2] + BOX_MARGIN and box[1] - BOX_MARGIN <= x[1])
+    else:
+        near = (box[1] - BOX_MARGIN <= x[1] and x[0] <= box[2] + BOX_MARGIN
+                and box[0] - BOX_MARGIN <= x[0] and x[1] <= box[3] + BOX_MARGIN)
+    return near
 
 
 def recording(rec) -> bool:
@@ -591,16 +609,21 @@ def near_points(body: ti.template(), st: ti.template(), box):
 @ti.func
 def near_corners(tmp: ti.template(), i, t, box_i, box_j):
     """Bit mask of the corners of surface voxel i that pass `near_box` for box_j and of t's
-    that pass it for box_i, their shared corners excepted: the pair's corner tests that may
-    pass, as `near_points` masks give them. Read from the corners' own copies (side by side,
-    no index into the points)."""
+    that pass it for box_i, their shared corners excepted (and not tested): the pair's corner
+    tests that may pass, as `near_points` masks give them. Read from the corners' own copies
+    (side by side, no index into the points)."""
+    shared = tmp.corners[i] & tmp.corners[t]
     bits = ti.cast(0, ti.i64)
-    for k in ti.static(range(4)):
-        xi = ti.Vector([tmp.corner_x[i, k], tmp.corner_y[i, k]])
-        xt = ti.Vector([tmp.corner_x[t, k], tmp.corner_y[t, k]])
-        bits |= ti.select(near_box(xi, box_j), tmp.corner_bit[i, k], 0)
-        bits |= ti.select(near_box(xt, box_i), tmp.corner_bit[t, k], 0)
-    return bits & ~(tmp.corners[i] & tmp.corners[t])
+    for k in ti.static(range(4)):          # nested ifs: fewer instructions than one `and`
+        bit_i = tmp.corner_bit[i, k]
+        if (bit_i & shared) == 0:
+            if near_box(ti.Vector([tmp.corner_x[i, k], tmp.corner_y[i, k]]), box_j, LATER_BOX):
+                bits |= bit_i
+        bit_t = tmp.corner_bit[t, k]
+        if (bit_t & shared) == 0:
+            if near_box(ti.Vector([tmp.corner_x[t, k], tmp.corner_y[t, k]]), box_i, EARLIER_BOX):
+                bits |= bit_t
+    return bits
 
 
 @ti.func
