@@ -39,8 +39,8 @@ class LocalLayout:
             corner=mat(n_voxels, 4, ti.i32), side=mat(n_voxels, 4, ti.i32),
             surf=mat(n_voxels, 4, ti.i32), cell=mat(n_voxels, 2, ti.i32),
             surface_voxel=vec(n_voxels, ti.i32), obj=vec(n_voxels, ti.i32),
-            far=vec(n_voxels, ti.i64),
-            rigid=vec(4 * n_voxels, ti.i32))
+            far=vec(n_voxels, ti.i64), surface_corners=vec(n_voxels, ti.i64),
+            surface_corner_bit=mat(n_voxels, 4, ti.i64), rigid=vec(4 * n_voxels, ti.i32))
         self.state_type = ti.types.struct(
             x=mat(n_points, 2, real), v=mat(n_points, 2, real), x_prev=mat(n_points, 2, real),
             v_true=mat(n_points, 2, real), rest=vec(n_springs, real), goal=vec(n_springs, real))
@@ -51,6 +51,5 @@ class LocalLayout:
             spring_f=mat(n_springs, 2, real), spring_corr=mat(n_springs, 2, real),
             box=mat(n_voxels, 4, real), near=vec(n_voxels, ti.i64),
             voxel_block_box=mat(voxel_blocks(n_voxels), 4, real),
-            highest_after=vec(n_voxels, real), corners=vec(n_voxels, ti.i64),
-            corner_x=mat(n_voxels, 4, real), corner_y=mat(n_voxels, 4, real),
-            corner_bit=mat(n_voxels, 4, ti.i64))
+            highest_after=vec(n_voxels, real),
+            corner_x=mat(n_voxels, 4, real), corner_y=mat(n_voxels, 4, real))

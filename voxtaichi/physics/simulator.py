@@ -18,7 +18,8 @@ from voxtaichi import runtime
 from voxtaichi.bodies import Bodies
 from voxtaichi.physics import constants as c
 from voxtaichi.physics.layout import LocalLayout, voxel_blocks
-from voxtaichi.physics.substep import TerrainArgs, apply_actions, far_pairs, substep, use_far_masks
+from voxtaichi.physics.substep import (TerrainArgs, apply_actions, corner_masks, far_pairs, substep,
+                                      use_body_corner_masks, use_far_masks)
 from voxtaichi.physics.views import SCRATCH_POINTS, SCRATCH_SPRINGS, body_view, scratch_view, state_view
 from voxtaichi.terrain import FLAT, Terrain, world_arrays
 
@@ -340,6 +341,8 @@ def _load_body(b, body: ti.template(), counts: ti.template(), spring_i: ti.templ
         body.rigid[i] = rigid[b, i]
     if ti.static(use_far_masks(body)):
         far_pairs(body)
+    if ti.static(use_body_corner_masks(body)):
+        corner_masks(body)
 
 
 @ti.func

@@ -383,16 +383,13 @@ def collide_pairs(body: ti.template(), st: ti.template(), tmp: ti.template(), re
                         corner(body, st, v, 3))
         for d in ti.static(range(4)):
             tmp.box[i, d] = box[d]
-        if ti.static(broad_phase and use_bit_masks(st)):
-            tmp.corners[i] = corner_bits(body, v)
         if ti.static(broad_phase and use_corner_masks(st)):
             for k in ti.static(range(4)):     # what near_corners reads, side by side
                 x = corner(body, st, v, k)
                 tmp.corner_x[i, k], tmp.corner_y[i, k] = x[0], x[1]
-                tmp.corner_bit[i, k] = corner_bit(body, v, k)
     if ti.static(broad_phase and use_point_masks(st)):
         for j in range(n_surf):            # the points that may lie in j, its corners excepted
-            tmp.near[j] = near_points(body, st, row4(tmp.box, j)) & ~tmp.corners[j]
+            tmp.near[j] = near_points(body, st, row4(tmp.box, j)) & ~body.surface_corners[j]
     if ti.static(broad_phase and voxel_blocks(tmp) > 0):
         voxel_block_boxes(body, tmp)
     if ti.static(broad_phase and use_height_cutoff(st, tmp)):
@@ -471,10 +468,11 @@ def collide_pair(body: ti.template(), st: ti.template(), tmp: ti.template(), rec
         visit = True
         if ti.static(broad_phase and use_point_masks(st)):
             if not on_terrain:
-                visit = ((tmp.near[t] & tmp.corners[i]) | (tmp.near[i] & tmp.corners[t])) != 0
+                visit = ((tmp.near[t] & body.surface_corners[i])
+                         | (tmp.near[i] & body.surface_corners[t])) != 0
         elif ti.static(broad_phase and use_corner_masks(st)):
             if not on_terrain:
-                visit = near_corners(tmp, i, t, box_i, box_j) != 0
+                visit = near_corners(body, tmp, i, t, box_i, box_j) != 0
         # corners of i inside j, then corners of j inside i; robot-robot contacts are
         # applied twice since EvoGym visits both orders of the pair
         for direction in range(2 if visit else 0):
@@ -515,10 +513,6 @@ def use_point_masks(st) -> bool:
     return st.x.n <= MASK_POINTS
 
 
-def use_bit_masks(st) -> bool:
-    return st.x.n <= BIT_POINTS
-
-
 def use_far_masks(body) -> bool:
     """Robots on local structs of at most 64 voxels read the crowding test's pairs off
     `body.far` (`far_pairs`), computed once per load of the body."""
@@ -544,6 +538,24 @@ def far_pairs(body: ti.template()):
             pair = crowding_pair(body, body.surface_voxel[i], body.surface_voxel[t])
             bits |= ti.select(pair, ti.cast(1, ti.i64) << t, 0)
         body.far[i] = bits
+
+
+def use_body_corner_masks(body) -> bool:
+    """Robots on local structs of at most BIT_POINTS points (`body.fixed` has a slot per
+    point) read their surface voxels' corner bits off the body (`corner_masks`), computed once
+    per load of the body."""
+    return hasattr(body, "surface_corners") and body.fixed.n <= BIT_POINTS
+
+
+@ti.func
+def corner_masks(body: ti.template()):
+    """body.surface_corners[i]: bit mask of surface voxel i's four corner points;
+    body.surface_corner_bit[i, k]: its corner k's."""
+    for i in range(body.n_surface):
+        v = body.surface_voxel[i]
+        body.surface_corners[i] = corner_bits(body, v)
+        for k in ti.static(range(4)):
+            body.surface_corner_bit[i, k] = corner_bit(body, v, k)
 
 
 def use_corner_masks(st) -> bool:
@@ -607,19 +619,19 @@ def near_points(body: ti.template(), st: ti.template(), box):
 
 
 @ti.func
-def near_corners(tmp: ti.template(), i, t, box_i, box_j):
+def near_corners(body: ti.template(), tmp: ti.template(), i, t, box_i, box_j):
     """Bit mask of the corners of surface voxel i that pass `near_box` for box_j and of t's
     that pass it for box_i, their shared corners excepted (and not tested): the pair's corner
     tests that may pass, as `near_points` masks give them. Read from the corners' own copies
-    (side by side, no index into the points)."""
-    shared = tmp.corners[i] & tmp.corners[t]
+    (side by side, no index into the points) and their bits off the body (`corner_masks`)."""
+    shared = body.surface_corners[i] & body.surface_corners[t]
     bits = ti.cast(0, ti.i64)
     for k in ti.static(range(4)):          # nested ifs: fewer instructions than one `and`
-        bit_i = tmp.corner_bit[i, k]
+        bit_i = body.surface_corner_bit[i, k]
         if (bit_i & shared) == 0:
             if near_box(ti.Vector([tmp.corner_x[i, k], tmp.corner_y[i, k]]), box_j, LATER_BOX):
                 bits |= bit_i
-        bit_t = tmp.corner_bit[t, k]
+        bit_t = body.surface_corner_bit[t, k]
         if (bit_t & shared) == 0:
             if near_box(ti.Vector([tmp.corner_x[t, k], tmp.corner_y[t, k]]), box_i, EARLIER_BOX):
                 bits |= bit_t
