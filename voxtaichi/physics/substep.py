@@ -553,9 +553,12 @@ def corner_masks(body: ti.template()):
     body.surface_corner_bit[i, k]: its corner k's."""
     for i in range(body.n_surface):
         v = body.surface_voxel[i]
-        body.surface_corners[i] = corner_bits(body, v)
+        bits = ti.cast(0, ti.i64)
         for k in ti.static(range(4)):
-            body.surface_corner_bit[i, k] = corner_bit(body, v, k)
+            bit = corner_bit(body, v, k)
+            body.surface_corner_bit[i, k] = bit
+            bits |= bit
+        body.surface_corners[i] = bits
 
 
 def use_corner_masks(st) -> bool:
@@ -571,13 +574,6 @@ def row4(m: ti.template(), i):
 def corner_bit(body: ti.template(), v, k):
     """Bit mask of corner k of voxel v."""
     return ti.cast(1, ti.i64) << body.corner[v, k]
-
-
-@ti.func
-def corner_bits(body: ti.template(), v):
-    """Bit mask of voxel v's four corner points."""
-    return (corner_bit(body, v, 0) | corner_bit(body, v, 1) | corner_bit(body, v, 2)
-            | corner_bit(body, v, 3))
 
 
 def voxel_blocks(tmp) -> int:
