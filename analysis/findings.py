@@ -58,7 +58,8 @@ def _ruggedness(n: dict) -> str:
 
 
 def _threshold(n: dict) -> str:
-    return f"{n['near_optimal_threshold']:.2f}; {n['n_near_optimal']} bodies"
+    count = n["n_near_optimal"]
+    return f"{n['near_optimal_threshold']:.2f}; {count} {'body' if count == 1 else 'bodies'}"
 
 
 def _updated(n: dict) -> str:

@@ -71,9 +71,9 @@ DERIVATIONS = {
         f"--runs {P}/afpo-es-3 --runs {P}/afpo-grad-3-runs-0-1 --runs {P}/afpo-grad-3-runs-2-3"],
     # studies/2x2-tasks/README.md: the landscape analyses of a task study whose co-optimizers
     # still run
-    "2x2-ObstacleTraverser-v1/landscape-analysis": [
-        f"analyze {a} --landscape studies/2x2-ObstacleTraverser-v1/landscape"
-        for a in ("ranking", "distribution", "ruggedness")],
+    **{p.relative_to(STUDIES).as_posix(): [f"analyze {a} --landscape {p.parent.relative_to(ROOT).as_posix()}/landscape"
+                                           for a in ("ranking", "distribution", "ruggedness")]
+       for p in sorted(STUDIES.glob("*/landscape-analysis"))},
     # docs/reproduction.md (the 2x3 probe)
     "2x3/probe-analysis": ["analyze ranking --landscape studies/2x3/landscape-probe-20gen"],
     # studies/2x2-trainers/run.sh
