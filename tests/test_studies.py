@@ -53,6 +53,12 @@ def _study_analysis(grid: str) -> list[str]:
     return [f"analyze all --landscape {s}/landscape {_runs(_glob(f'{s}/coopt-*') + ' ' + bodies)}"]
 
 
+def _landscape_analyses(study: str) -> list[str]:
+    """studies/2x2-tasks/README.md: the landscape analyses of studies/STUDY alone, for a study
+    whose co-optimizers still run."""
+    return [f"analyze {a} --landscape studies/{study}/landscape" for a in ("ranking", "distribution", "ruggedness")]
+
+
 # Each committed analysis folder (relative to studies/) and the commands that wrote it, copied
 # from where the study says (each is given --out last, the folder re-derived into); a callable:
 # commands needing a look at the records first.
@@ -69,10 +75,8 @@ DERIVATIONS = {
     "learning-pilot/analysis-learning": [
         f"analyze learning --landscape {S}/landscape --runs {P}/afpo --runs {P}/afpo-es-1 "
         f"--runs {P}/afpo-es-3 --runs {P}/afpo-grad-3-runs-0-1 --runs {P}/afpo-grad-3-runs-2-3"],
-    # studies/2x2-tasks/README.md: the landscape analyses of a task study whose co-optimizers
-    # still run
-    **{p.relative_to(STUDIES).as_posix(): [f"analyze {a} --landscape {p.parent.relative_to(ROOT).as_posix()}/landscape"
-                                           for a in ("ranking", "distribution", "ruggedness")]
+    # studies/2x2-tasks/README.md: a task study's landscape analyses while its co-optimizers run
+    **{f"{p.parent.name}/landscape-analysis": _landscape_analyses(p.parent.name)
        for p in sorted(STUDIES.glob("*/landscape-analysis"))},
     # docs/reproduction.md (the 2x3 probe)
     "2x3/probe-analysis": ["analyze ranking --landscape studies/2x3/landscape-probe-20gen"],
