@@ -9,11 +9,14 @@ import numpy as np
 
 from analysis.stats import significance_stars
 from evo.coopt.algorithms import ALGORITHMS
+from voxtaichi.tasks.base import CONTROL_PENALTY
 
 # one name and one colour per algorithm in every figure, from its spec
 LABELS = {name: spec.label for name, spec in ALGORITHMS.items()}
 COLORS = {name: spec.color for name, spec in ALGORITHMS.items()}
-FITNESS = "fitness (reward; -5 = does not move)"
+# every task: its horizon sets what standing still scores (-5 on Walker-v0, -10 over 1,000 env
+# steps), which the distribution figure marks (analysis.stats.walks_from)
+FITNESS = f"fitness (episode reward - {CONTROL_PENALTY:g} per control step)"
 
 
 def pyplot():

@@ -132,6 +132,51 @@ def load(directory) -> Landscape:
     return Landscape.from_frame(frame, records.read_manifest(directory) or {}, directory)
 
 
+SCREEN_COLUMNS = ("task", "morphology_id", "fitness")
+"""What a gait screen's CSV holds (`cli.py screen --out`, `benchmarks.screen_tasks --out`)."""
+
+
+def load_screen(path, grid: str, task: str) -> Landscape:
+    """A gait screen's CSV as a landscape of one task: each body's best open-loop gait as its
+    fitness, to set a trained landscape against a controller without training (`analyze compare`).
+
+    Args:
+        path: the CSV; its rows of other tasks are left out.
+        grid: the bodies' grid (the CSV's ids are read in it).
+        task: the task whose rows are read, by EvoGym's name.
+
+    Raises:
+        ValueError: if the file lacks a column of ``SCREEN_COLUMNS``, has no row of the task, or
+            names a body twice or one that is not viable.
+    """
+    from voxtaichi.morphology import bodies_from_ids, count_materials, is_viable
+
+    try:
+        frame = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: not a readable gait screen ({err})") from None
+    missing = [c for c in SCREEN_COLUMNS if c not in frame]
+    if missing:
+        raise ValueError(f"{path}: a gait screen needs columns {list(SCREEN_COLUMNS)}, this one "
+                         f"lacks {missing} (`cli.py screen --out` writes them)")
+    rows = frame[frame["task"] == task]
+    if rows.empty:
+        raise ValueError(f"{path}: no screened body of {task} (it holds "
+                         f"{sorted(frame['task'].unique())})")
+    ids = rows["morphology_id"].to_numpy(np.int64)
+    if len(np.unique(ids)) != len(ids):
+        raise ValueError(f"{path}: {task} screens some bodies twice")
+    bodies = bodies_from_ids(ids, grid)
+    if not is_viable(bodies).all():
+        raise ValueError(f"{path}: ids that are not viable {grid} bodies, e.g. "
+                         f"{ids[~is_viable(bodies)][:5].tolist()}")
+    counts = count_materials(bodies)
+    table = pd.DataFrame({"morphology_id": ids, "grid": grid, "n_active": counts["n_active"],
+                          "n_passive": counts["n_passive"],
+                          "best_fitness": rows["fitness"].to_numpy(np.float64)})
+    return Landscape.from_frame(table, {"kind": "screen", "task": {"name": task}})
+
+
 @dataclass
 class Update:
     """The landscape update: T and where each value came from.

@@ -2,7 +2,8 @@
 
 Used to compare controller trainers (e.g. the paper's AFPO against PGPE, or two versions of a
 trainer) at the same budget: per body the gain ``b - a`` of the second landscape's fitness over
-the first's, and the Spearman correlation of the two, over every body and over the best 10%.
+the first's, and the Spearman correlation of the two, over every body and over the best 10%;
+or a trainer against the best open-loop gait of each body (a gait screen), which needs none.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ import numpy as np
 from scipy import stats
 
 from analysis import figures
-from analysis.landscape import load
+from analysis.landscape import Landscape, load, load_screen
 from analysis.result import Result
 from analysis.stats import top_fraction_rows
+from evo.landscape import records
 
 TOP_FRACTION = 0.1
 MIN_RANKED = 5  # fewer bodies give no rank correlation worth quoting (two always give +-1)
@@ -82,7 +84,7 @@ def plot_comparison(a, b, numbers: dict, labels: tuple[str, str], path) -> Path:
     left.set_ylabel(f"{labels[1]}")
     left.set_title(f"Spearman {_rho(numbers, 'spearman_all')} (all), "
                    f"{_rho(numbers, 'spearman_top_union')} (top)", fontsize=10)
-    left.legend(fontsize=8, loc="upper left")
+    left.legend(fontsize=8, loc="best")
     gain = b - a
     right.hist(gain, bins=40, color="#0072B2")
     right.axvline(0, color="k", lw=0.8)
@@ -97,29 +99,63 @@ def plot_comparison(a, b, numbers: dict, labels: tuple[str, str], path) -> Path:
     return figures.save(fig, path)
 
 
+def _load_pair(path_a, path_b) -> tuple[Landscape, Landscape]:
+    """The two sides: landscape directories, or one of them a gait screen's CSV, read in the
+    other's grid and task."""
+    is_screen = [Path(p).is_file() for p in (path_a, path_b)]
+    if all(is_screen):
+        raise ValueError(f"{path_a} and {path_b} are both files: compare a gait screen with a "
+                         "landscape directory")
+    if is_screen[0]:
+        b = load(path_b)
+        return load_screen(path_a, b.grid, b.task["name"]), b
+    a = load(path_a)
+    return a, load_screen(path_b, a.grid, a.task["name"]) if is_screen[1] else load(path_b)
+
+
+def _values(land: Landscape, updated: bool) -> tuple[np.ndarray, str]:
+    """What a side compares: T where asked (a gait screen has none: its own values), else the
+    fitness as swept; and the name of that column."""
+    if land.manifest.get("kind") == "screen":
+        return land.initial, "screen"
+    if not updated:
+        return land.initial, "best_fitness"
+    if not land.is_updated:
+        raise ValueError(f"{land.directory}: no updated fitness (T) to compare; give the "
+                         "`landscape update` directory, or leave out --updated")
+    return land.updated, records.UPDATED
+
+
 def compare_landscapes(dir_a, dir_b, out_dir, labels: tuple[str, str] | None = None,
-                       name: str = "compare", common: bool = False) -> Result:
+                       name: str = "compare", common: bool = False, updated: bool = False) -> Result:
     """Compares two landscape directories of the same bodies; writes NAME.json and NAME.png.
+
+    Either side may be a gait screen's CSV instead (`cli.py screen --out`): its rows of the
+    other side's task, each body's best open-loop gait, say what no training reaches.
 
     ``common`` compares the bodies both hold instead (e.g. a replicate sweep of a selection
     against the whole landscape); the JSON then says so (``"bodies": "common"``).
+    ``updated`` compares T, each body's best known fitness, of updated landscapes (``landscape
+    update``) instead of their fitness as swept; the JSON's ``"fitness"`` names each side's.
 
     Raises:
         ValueError: if the two hold different bodies (without ``common``) or grids, fewer than
             three common bodies, or non-finite fitness.
     """
-    a, b = load(dir_a), load(dir_b)
+    a, b = _load_pair(dir_a, dir_b)
     labels = labels or (Path(dir_a).name, Path(dir_b).name)
     ids = np.intersect1d(a.ids, b.ids) if common else a.ids
     if a.grid != b.grid or (not common and not np.array_equal(a.ids, b.ids)) or len(ids) < 3:
         raise ValueError(f"{dir_a} and {dir_b} hold different bodies ({len(a.ids):,} {a.grid} "
                          f"against {len(b.ids):,} {b.grid}, {len(ids):,} in common); compare "
                          "landscapes of one selection" + ("" if common else ", or pass --common"))
-    fitness_a, fitness_b = a.initial[a.index_of(ids)], b.initial[b.index_of(ids)]
-    for land, fitness in ((a, fitness_a), (b, fitness_b)):
+    (values_a, column_a), (values_b, column_b) = _values(a, updated), _values(b, updated)
+    fitness_a, fitness_b = values_a[a.index_of(ids)], values_b[b.index_of(ids)]
+    for path, fitness, column in ((dir_a, fitness_a, column_a), (dir_b, fitness_b, column_b)):
         if not np.isfinite(fitness).all():
-            raise ValueError(f"{land.directory}: non-finite best_fitness; cannot rank it")
+            raise ValueError(f"{path}: non-finite {column}; cannot rank it")
     numbers = {"labels": list(labels), "bodies": "common" if common else "all",
+               "fitness": [column_a, column_b],
                **compare_numbers(ids, fitness_a, fitness_b)}
     figure = plot_comparison(fitness_a, fitness_b, numbers, labels, Path(out_dir) / f"{name}.png")
     summary = (f"{labels[1]} against {labels[0]} on {numbers['n_bodies']} bodies: median gain "

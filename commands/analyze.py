@@ -106,21 +106,25 @@ def analyze_findings(study: list[str] = typer.Option(..., metavar="LABEL=DIR", h
 
 
 @app.command("compare")
-def analyze_compare(a: Path = typer.Option(..., help="the first landscape directory (the baseline)"),
+def analyze_compare(a: Path = typer.Option(..., help="the first landscape directory (the baseline), "
+                                           "or a gait screen's CSV (`screen --out`)"),
                     b: Path = typer.Option(..., help="the second landscape of the same bodies"),
                     labels: str = typer.Option("", help="LABEL_A,LABEL_B for the figure (default: "
                                                "the directory names)"),
                     name: str = typer.Option("compare", help="stem of the JSON and PNG files"),
                     out: Path = typer.Option(Path("runs/analysis"), help="output directory"),
                     common: bool = typer.Option(False, help="compare the bodies both hold (e.g. "
-                                                "a replicate sweep of some of the bodies)")):
-    """Two landscapes of the same bodies (e.g. two trainers): gain per body, rank agreement."""
+                                                "a replicate sweep of some of the bodies)"),
+                    updated: bool = typer.Option(False, help="compare T (`landscape update` "
+                                                 "directories) instead of the fitness as swept")):
+    """Two landscapes of the same bodies (e.g. two trainers, or a trainer against each body's
+    best open-loop gait): gain per body, rank agreement."""
     from analysis.landscape_compare import compare_landscapes
     pair = tuple(labels.split(",")) if labels else None
     if pair is not None and len(pair) != 2:
         fail(f"--labels must be two comma-separated names; got {labels!r}")
     try:
-        result = compare_landscapes(a, b, out, labels=pair, name=name, common=common)
+        result = compare_landscapes(a, b, out, labels=pair, name=name, common=common, updated=updated)
     except user_errors() as err:
         fail(str(err))
     typer.echo(result.summary)

@@ -175,6 +175,7 @@ def screen(grid: str = typer.Option("3x3"),
     typer.echo(f"{len(table):,} bodies: median best-gait fitness {table.fitness.median():.4f}")
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
+        table.insert(0, "task", checked_task(task))     # what `analyze compare` reads it as
         table.to_csv(out)
         typer.echo(f"wrote {out}")
 

@@ -206,3 +206,64 @@ def test_compare_on_common_bodies_takes_each_bodys_own_values(land_dir, tmp_path
     assert n["share_improved"] == pytest.approx(np.mean(np.arange(len(rows)) % 2 == 1))
     assert n["max_gain"] == pytest.approx(1.0) and n["min_gain"] == 0.0
     assert n["spearman_top_by_a"]["n"] < 5 and n["spearman_top_by_a"]["rho"] is None  # too few
+
+
+def _screen_csv(path, rows):
+    pd.DataFrame(rows, columns=["task", "morphology_id", "fitness"]).to_csv(path, index=False)
+    return path
+
+
+def test_compare_reads_a_gait_screen_of_the_landscapes_task(land_dir, tmp_path):
+    """A gait screen against a trained landscape: the screen's rows of the landscape's task
+    (Walker-v0 for records from before tasks were recorded), in its grid."""
+    from analysis.landscape_compare import compare_landscapes
+    frame = records.load_landscape(land_dir, columns=["morphology_id", "best_fitness"])
+    ids, trained = frame.morphology_id.to_numpy(), frame.best_fitness.to_numpy()
+    gait = trained - np.where(np.arange(len(ids)) % 2 == 0, 0.5, -0.25)   # half the bodies better
+    screen = _screen_csv(tmp_path / "screen.csv",
+                         [("Walker-v0", i, g) for i, g in zip(ids, gait)]
+                         + [("Jumper-v0", i, 0.0) for i in ids])            # another task's rows
+    n = compare_landscapes(screen, land_dir, tmp_path / "out", labels=("gaits", "trained")).numbers
+    assert n["n_bodies"] == len(ids) and n["share_improved"] == pytest.approx(0.5)
+    assert n["max_gain"] == pytest.approx(0.5) and n["min_gain"] == pytest.approx(-0.25)
+    assert n["a"]["best"] == pytest.approx(gait.max()) and n["b"]["best"] == pytest.approx(trained.max())
+    flipped = compare_landscapes(land_dir, screen, tmp_path / "out").numbers   # either side
+    assert flipped["median_gain"] == pytest.approx(-n["median_gain"])
+    part = _screen_csv(tmp_path / "part.csv", [("Walker-v0", i, 1e-3 * i) for i in ids[::2]])
+    with pytest.raises(ValueError, match="or pass --common"):
+        compare_landscapes(part, land_dir, tmp_path / "out")
+    assert compare_landscapes(part, land_dir, tmp_path / "out", common=True).numbers["n_bodies"] == len(ids[::2])
+
+
+def test_compare_of_t_reads_the_updated_fitness(land_dir, tmp_path):
+    from analysis.landscape_compare import compare_landscapes
+    land = ls.load(land_dir)
+    raised = land.initial + np.where(np.arange(len(land)) % 3 == 0, 1.0, 0.0)   # T: a third raised
+    updated = tmp_path / "updated"
+    ls.write_updated_landscape(land, ls.Update(raised, np.full(len(land), "initial", object),
+                                               np.full(len(land), -1), np.full(len(land), -1),
+                                               raised > land.initial), updated)
+    screen = _screen_csv(tmp_path / "screen.csv", [("Walker-v0", i, f) for i, f in zip(land.ids, land.initial)])
+    swept = compare_landscapes(screen, updated, tmp_path / "out").numbers
+    assert swept["fitness"] == ["screen", "best_fitness"] and swept["max_gain"] == 0.0
+    t = compare_landscapes(screen, updated, tmp_path / "out", updated=True).numbers
+    assert t["fitness"] == ["screen", "updated_fitness"] and t["share_improved"] == pytest.approx(np.mean(raised > land.initial))
+    with pytest.raises(ValueError, match="no updated fitness"):
+        compare_landscapes(screen, land_dir, tmp_path / "out", updated=True)
+
+
+@pytest.mark.parametrize("rows, columns, message", [
+    ([("Jumper-v0", 93, 0.0)], None, r"no screened body of Walker-v0 \(it holds \['Jumper-v0'\]\)"),
+    ([("Walker-v0", 93, 0.0)], ["morphology_id", "fitness"], r"lacks \['task'\]"),
+    ([("Walker-v0", 93, 0.0), ("Walker-v0", 93, 1.0)], None, "screens some bodies twice"),
+    ([("Walker-v0", 0, 0.0)], None, "not viable 2x2 bodies, e.g. \\[0\\]"),
+])
+def test_a_gait_screen_that_does_not_fit_is_refused_by_name(land_dir, tmp_path, rows, columns, message):
+    from analysis.landscape_compare import compare_landscapes
+    path = _screen_csv(tmp_path / "s.csv", rows)
+    if columns:
+        pd.read_csv(path)[columns].to_csv(path, index=False)
+    with pytest.raises(ValueError, match=message):
+        compare_landscapes(path, land_dir, tmp_path / "out")
+    with pytest.raises(ValueError, match="both files"):
+        compare_landscapes(path, path, tmp_path / "out")

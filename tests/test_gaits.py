@@ -52,5 +52,6 @@ def test_screen_cli_ranks_and_writes_csv(tmp_path):
     table = pd.read_csv(tmp_path / "s.csv")
     assert sorted(table.morphology_id) == [93, 1462953]
     assert table.fitness.is_monotonic_decreasing and list(table["rank"]) == [1, 2]
+    assert list(table.task) == ["Walker-v0"] * 2             # what `analyze compare` reads it as
     bad = _cli("screen", "--ids", str(ids), "--sample", "5")
     assert bad.returncode == 2 and "exceeds" in bad.stderr and "Traceback" not in bad.stderr
