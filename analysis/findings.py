@@ -188,9 +188,9 @@ def findings_table(studies: dict[str, Path]) -> str:
     Args:
         studies: column label -> an `analyze all --out` directory.
     """
-    for label, directory in studies.items():
+    for study, directory in studies.items():
         if not Path(directory).is_dir():
-            raise ValueError(f"{directory}: no such analysis directory (study {label!r})")
+            raise ValueError(f"{directory}: no such analysis directory (study {study!r})")
     header = ["finding", "paper (3x3)", *studies]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for finding, paper, name, read in FINDINGS:

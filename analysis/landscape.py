@@ -136,7 +136,7 @@ SCREEN_COLUMNS = ("task", "morphology_id", "fitness")
 """What a gait screen's CSV holds (`cli.py screen --out`, `benchmarks.screen_tasks --out`)."""
 
 
-def load_screen(path, grid: str, task: str) -> Landscape:
+def load_screen(path, grid: str, task: str, column: str = "fitness") -> Landscape:
     """A gait screen's CSV as a landscape of one task: each body's best open-loop gait as its
     fitness, to set a trained landscape against a controller without training (`analyze compare`).
 
@@ -144,10 +144,12 @@ def load_screen(path, grid: str, task: str) -> Landscape:
         path: the CSV; its rows of other tasks are left out.
         grid: the bodies' grid (the CSV's ids are read in it).
         task: the task whose rows are read, by EvoGym's name.
+        column: the value read as the body's fitness: "fitness" (the best gait's), or
+            "robust_fitness" (its median under perturbations, `screen --perturbations N`).
 
     Raises:
-        ValueError: if the file lacks a column of ``SCREEN_COLUMNS``, has no row of the task, or
-            names a body twice or one that is not viable.
+        ValueError: if the file lacks a column of ``SCREEN_COLUMNS`` or ``column``, has no row
+            of the task, or names a body twice or one that is not viable.
     """
     from voxtaichi.morphology import bodies_from_ids, count_materials, is_viable
 
@@ -159,6 +161,8 @@ def load_screen(path, grid: str, task: str) -> Landscape:
     if missing:
         raise ValueError(f"{path}: a gait screen needs columns {list(SCREEN_COLUMNS)}, this one "
                          f"lacks {missing} (`cli.py screen --out` writes them)")
+    if column not in frame:
+        raise ValueError(f"{path}: no {column} column (`cli.py screen --perturbations N` writes it)")
     rows = frame[frame["task"] == task]
     if rows.empty:
         raise ValueError(f"{path}: no screened body of {task} (it holds "
@@ -173,8 +177,8 @@ def load_screen(path, grid: str, task: str) -> Landscape:
     counts = count_materials(bodies)
     table = pd.DataFrame({"morphology_id": ids, "grid": grid, "n_active": counts["n_active"],
                           "n_passive": counts["n_passive"],
-                          "best_fitness": rows["fitness"].to_numpy(np.float64)})
-    return Landscape.from_frame(table, {"kind": "screen", "task": {"name": task}})
+                          "best_fitness": rows[column].to_numpy(np.float64)})
+    return Landscape.from_frame(table, {"kind": "screen", "column": column, "task": {"name": task}})
 
 
 @dataclass

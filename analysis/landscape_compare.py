@@ -99,25 +99,28 @@ def plot_comparison(a, b, numbers: dict, labels: tuple[str, str], path) -> Path:
     return figures.save(fig, path)
 
 
-def _load_pair(path_a, path_b) -> tuple[Landscape, Landscape]:
+def _load_pair(path_a, path_b, screen_column: str) -> tuple[Landscape, Landscape]:
     """The two sides: landscape directories, or one of them a gait screen's CSV, read in the
     other's grid and task."""
     is_screen = [Path(p).is_file() for p in (path_a, path_b)]
     if all(is_screen):
         raise ValueError(f"{path_a} and {path_b} are both files: compare a gait screen with a "
                          "landscape directory")
+    if not any(is_screen) and screen_column != "fitness":
+        raise ValueError("--robust reads a gait screen's robust_fitness; neither side is a screen")
     if is_screen[0]:
         b = load(path_b)
-        return load_screen(path_a, b.grid, b.task["name"]), b
+        return load_screen(path_a, b.grid, b.task["name"], screen_column), b
     a = load(path_a)
-    return a, load_screen(path_b, a.grid, a.task["name"]) if is_screen[1] else load(path_b)
+    return a, (load_screen(path_b, a.grid, a.task["name"], screen_column) if is_screen[1]
+               else load(path_b))
 
 
 def _values(land: Landscape, updated: bool) -> tuple[np.ndarray, str]:
     """What a side compares: T where asked (a gait screen has none: its own values), else the
     fitness as swept; and the name of that column."""
     if land.manifest.get("kind") == "screen":
-        return land.initial, "screen"
+        return land.initial, f"screen {land.manifest['column']}"
     if not updated:
         return land.initial, "best_fitness"
     if not land.is_updated:
@@ -127,7 +130,8 @@ def _values(land: Landscape, updated: bool) -> tuple[np.ndarray, str]:
 
 
 def compare_landscapes(dir_a, dir_b, out_dir, labels: tuple[str, str] | None = None,
-                       name: str = "compare", common: bool = False, updated: bool = False) -> Result:
+                       name: str = "compare", common: bool = False, updated: bool = False,
+                       robust: bool = False) -> Result:
     """Compares two landscape directories of the same bodies; writes NAME.json and NAME.png.
 
     Either side may be a gait screen's CSV instead (`cli.py screen --out`): its rows of the
@@ -136,13 +140,14 @@ def compare_landscapes(dir_a, dir_b, out_dir, labels: tuple[str, str] | None = N
     ``common`` compares the bodies both hold instead (e.g. a replicate sweep of a selection
     against the whole landscape); the JSON then says so (``"bodies": "common"``).
     ``updated`` compares T, each body's best known fitness, of updated landscapes (``landscape
-    update``) instead of their fitness as swept; the JSON's ``"fitness"`` names each side's.
+    update``) instead of their fitness as swept; ``robust`` a gait screen's median under
+    perturbations instead of its screened value. The JSON's ``"fitness"`` names each side's.
 
     Raises:
         ValueError: if the two hold different bodies (without ``common``) or grids, fewer than
             three common bodies, or non-finite fitness.
     """
-    a, b = _load_pair(dir_a, dir_b)
+    a, b = _load_pair(dir_a, dir_b, "robust_fitness" if robust else "fitness")
     labels = labels or (Path(dir_a).name, Path(dir_b).name)
     ids = np.intersect1d(a.ids, b.ids) if common else a.ids
     if a.grid != b.grid or (not common and not np.array_equal(a.ids, b.ids)) or len(ids) < 3:

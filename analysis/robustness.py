@@ -16,7 +16,6 @@ Unlike the other analyses it runs the simulator (``voxtaichi.evaluate_mlp``, f64
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +26,11 @@ from analysis.landscape import COOPTIMIZERS, Landscape, top_positions
 from analysis.landscape_stats import NEAR_OPTIMAL, threshold
 from analysis.stats import walks_from
 from analysis.result import Result
+from voxtaichi import perturbation
+from voxtaichi.perturbation import perturbed
 
-RELATIVE_PERTURBATION = 1e-12
-N_PERTURBATIONS = 16
+RELATIVE_PERTURBATION = perturbation.RELATIVE
+N_PERTURBATIONS = perturbation.COUNT
 TOP_BODIES = 5
 GROUPS = (*COOPTIMIZERS, "control-only")
 
@@ -39,9 +40,9 @@ def perturbed_fitness(body_ids, grid: str, weights: np.ndarray, n: int = N_PERTU
                       task: str = "Walker-v0") -> np.ndarray:
     """float64 (M, n + 1): column 0 each controller re-evaluated as stored, then n perturbed.
 
-    Each controller's perturbations come from a stream keyed by the seed and the controller's
-    own bits, so its values do not depend on which others are evaluated beside it. All
-    M * (n + 1) episodes go to the simulator in one batch.
+    Each controller's perturbations are `voxtaichi.perturbation.perturbed`'s, so its values do
+    not depend on which others are evaluated beside it. All M * (n + 1) episodes go to the
+    simulator in one batch.
     """
     import voxtaichi
     from voxtaichi.morphology import bodies_from_ids
@@ -50,9 +51,7 @@ def perturbed_fitness(body_ids, grid: str, weights: np.ndarray, n: int = N_PERTU
     m, w = weights.shape
     batch = np.repeat(weights[:, None, :], n + 1, axis=1)
     for i in range(m):
-        key = int.from_bytes(hashlib.sha256(weights[i].tobytes()).digest()[:8], "little")
-        noise = np.random.default_rng([seed, key]).standard_normal((n, w))
-        batch[i, 1:] = weights[i] * (1.0 + scale * noise)
+        batch[i, 1:] = perturbed(weights[i], n, scale, seed)
     bodies = bodies_from_ids(np.repeat(np.asarray(body_ids, np.int64), n + 1), grid)
     fitness = voxtaichi.evaluate_mlp(bodies, batch.reshape(m * (n + 1), w), task=task)["fitness"]
     return np.asarray(fitness, np.float64).reshape(m, n + 1)

@@ -116,7 +116,10 @@ def analyze_compare(a: Path = typer.Option(..., help="the first landscape direct
                     common: bool = typer.Option(False, help="compare the bodies both hold (e.g. "
                                                 "a replicate sweep of some of the bodies)"),
                     updated: bool = typer.Option(False, help="compare T (`landscape update` "
-                                                 "directories) instead of the fitness as swept")):
+                                                 "directories) instead of the fitness as swept"),
+                    robust: bool = typer.Option(False, help="a gait screen's median under "
+                                                "perturbations (`screen --perturbations N`) "
+                                                "instead of its screened value")):
     """Two landscapes of the same bodies (e.g. two trainers, or a trainer against each body's
     best open-loop gait): gain per body, rank agreement."""
     from analysis.landscape_compare import compare_landscapes
@@ -124,7 +127,8 @@ def analyze_compare(a: Path = typer.Option(..., help="the first landscape direct
     if pair is not None and len(pair) != 2:
         fail(f"--labels must be two comma-separated names; got {labels!r}")
     try:
-        result = compare_landscapes(a, b, out, labels=pair, name=name, common=common, updated=updated)
+        result = compare_landscapes(a, b, out, labels=pair, name=name, common=common, updated=updated,
+                                    robust=robust)
     except user_errors() as err:
         fail(str(err))
     typer.echo(result.summary)

@@ -148,6 +148,9 @@ def screen(grid: str = typer.Option("3x3"),
            top: int = typer.Option(15, min=0, help="print this many best bodies"),
            batch_size: int = typer.Option(1024, min=1), precision: Precision = precision_option(),
            arch: Arch = arch_option(),
+           perturbations: int = typer.Option(0, min=0, help="also re-run each body's best gait "
+                                             "under this many round-off perturbations (1e-12) of "
+                                             "its actions: their median (robust_fitness) and range"),
            out: Optional[Path] = typer.Option(None, help="write every body's result here (CSV)")):
     """Rank bodies by their best of 12 open-loop gaits.
 
@@ -157,7 +160,7 @@ def screen(grid: str = typer.Option("3x3"),
     pick promising bodies for `grad compare` when no landscape has been swept.
     """
     from evo.landscape.sweep import SweepConfig, select_ids
-    from voxtaichi.gaits import rank_screen, screen_gaits
+    from voxtaichi.gaits import perturbed_gaits, rank_screen, screen_gaits
     from voxtaichi.morphology import bodies_from_ids
     try:
         if sample is None:
@@ -168,10 +171,16 @@ def screen(grid: str = typer.Option("3x3"),
         note(f"screening ({runtime.compile_note()}) ...")
         result = screen_gaits(bodies, batch_size=batch_size, precision=precision.value,
                               arch=arch.value, progress=True, task=checked_task(task))
+        robust = None
+        if perturbations:
+            note(f"re-running each body's best gait under {perturbations} perturbations ...")
+            robust = perturbed_gaits(bodies, result["gait"], perturbations, batch_size=batch_size,
+                                     precision=precision.value, arch=arch.value, task=task)
     except user_errors() as err:
         fail(str(err))
-    table = rank_screen(chosen, bodies, result)
-    typer.echo(table.head(top).to_string(index_names=False))
+    table = rank_screen(chosen, bodies, result, perturbed_fitness=robust)
+    if top:
+        typer.echo(table.head(top).to_string(index_names=False))
     typer.echo(f"{len(table):,} bodies: median best-gait fitness {table.fitness.median():.4f}")
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -245,9 +245,9 @@ def test_compare_of_t_reads_the_updated_fitness(land_dir, tmp_path):
                                                raised > land.initial), updated)
     screen = _screen_csv(tmp_path / "screen.csv", [("Walker-v0", i, f) for i, f in zip(land.ids, land.initial)])
     swept = compare_landscapes(screen, updated, tmp_path / "out").numbers
-    assert swept["fitness"] == ["screen", "best_fitness"] and swept["max_gain"] == 0.0
+    assert swept["fitness"] == ["screen fitness", "best_fitness"] and swept["max_gain"] == 0.0
     t = compare_landscapes(screen, updated, tmp_path / "out", updated=True).numbers
-    assert t["fitness"] == ["screen", "updated_fitness"] and t["share_improved"] == pytest.approx(np.mean(raised > land.initial))
+    assert t["fitness"] == ["screen fitness", "updated_fitness"] and t["share_improved"] == pytest.approx(np.mean(raised > land.initial))
     with pytest.raises(ValueError, match="no updated fitness"):
         compare_landscapes(screen, land_dir, tmp_path / "out", updated=True)
 
@@ -267,3 +267,22 @@ def test_a_gait_screen_that_does_not_fit_is_refused_by_name(land_dir, tmp_path, 
         compare_landscapes(path, land_dir, tmp_path / "out")
     with pytest.raises(ValueError, match="both files"):
         compare_landscapes(path, path, tmp_path / "out")
+
+
+def test_compare_with_robust_reads_the_screens_median_under_perturbations(land_dir, tmp_path):
+    from analysis.landscape_compare import compare_landscapes
+    land = ls.load(land_dir)
+    spread = 0.1 * (np.arange(len(land)) % 3)
+    screened = pd.DataFrame({"task": "Walker-v0", "morphology_id": land.ids, "fitness": land.initial + 1.0 + spread,
+                             "robust_fitness": land.initial - 1.0 - spread})   # lucky draws: medians lower
+    screen = tmp_path / "robust.csv"
+    screened.to_csv(screen, index=False)
+    plain = compare_landscapes(screen, land_dir, tmp_path / "out").numbers
+    robust = compare_landscapes(screen, land_dir, tmp_path / "out", robust=True).numbers
+    assert plain["median_gain"] == pytest.approx(-1.1) and robust["median_gain"] == pytest.approx(1.1)
+    assert robust["fitness"] == ["screen robust_fitness", "best_fitness"]
+    screened.drop(columns="robust_fitness").to_csv(screen, index=False)
+    with pytest.raises(ValueError, match="no robust_fitness column"):
+        compare_landscapes(screen, land_dir, tmp_path / "out", robust=True)
+    with pytest.raises(ValueError, match="neither side is a screen"):
+        compare_landscapes(land_dir, land_dir, tmp_path / "out", robust=True)

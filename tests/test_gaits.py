@@ -5,7 +5,8 @@ import pytest
 
 import voxtaichi
 from test_cli import _cli
-from voxtaichi.gaits import gait_family, screen_gaits, travelling_wave
+from voxtaichi.gaits import gait_family, perturbed_gaits, screen_gaits, travelling_wave
+from voxtaichi.perturbation import perturbed
 
 BODIES = np.array([[[3, 3, 3], [3, 0, 3], [3, 0, 3]],
                    [[0, 4, 4], [3, 3, 0], [1, 0, 0]],
@@ -43,6 +44,29 @@ def test_screen_takes_each_bodys_best_gait_independent_of_batch_size():
     np.testing.assert_array_equal(one_by_one["all"], whole["all"])
 
 
+def test_perturbed_gaits_rerun_each_bodys_gait_independent_of_batch_size():
+    screened = screen_gaits(BODIES, periods=(4, 8))
+    exact = perturbed_gaits(BODIES, screened["gait"], n=2, scale=0.0, periods=(4, 8))
+    np.testing.assert_array_equal(exact, np.repeat(screened["fitness"][:, None], 2, axis=1))
+    moved = perturbed_gaits(BODIES, screened["gait"], n=3, periods=(4, 8))
+    assert moved.shape == (3, 3) and np.all(np.isfinite(moved))
+    assert not np.array_equal(moved, np.repeat(screened["fitness"][:, None], 3, axis=1))
+    np.testing.assert_array_equal(perturbed_gaits(BODIES, screened["gait"], n=3, periods=(4, 8),
+                                                  batch_size=1), moved)
+    np.testing.assert_array_equal(perturbed_gaits(BODIES[1:], screened["gait"][1:], n=3,
+                                                  periods=(4, 8)), moved[1:])   # not the batch's
+
+
+def test_perturbations_are_relative_and_keyed_by_the_values():
+    values = np.array([[1.0, 0.0], [-2.0, 3.0]])
+    draws = perturbed(values, n=4, scale=1e-3)
+    assert draws.shape == (4, 2, 2) and np.all(draws[:, 0, 1] == 0.0)       # zeros stay zero
+    assert 0 < np.abs(draws[:, values != 0] / values[values != 0] - 1).max() < 1e-2   # relative
+    np.testing.assert_array_equal(perturbed(values, n=4, scale=1e-3), draws)
+    assert not np.array_equal(perturbed(values, n=4, scale=1e-3, seed=1), draws)
+    assert not np.array_equal(perturbed(values + 1, n=4, scale=1e-3) - 1, draws)
+
+
 def test_screen_cli_ranks_and_writes_csv(tmp_path):
     ids = tmp_path / "ids.txt"
     ids.write_text("1462953\n93\n")
@@ -53,5 +77,12 @@ def test_screen_cli_ranks_and_writes_csv(tmp_path):
     assert sorted(table.morphology_id) == [93, 1462953]
     assert table.fitness.is_monotonic_decreasing and list(table["rank"]) == [1, 2]
     assert list(table.task) == ["Walker-v0"] * 2             # what `analyze compare` reads it as
+    assert "robust_fitness" not in table
+    result = _cli("screen", "--ids", str(ids), "--sample", "0", "--perturbations", "3",
+                  "--out", str(tmp_path / "r.csv"))
+    assert result.returncode == 0, result.stderr
+    robust = pd.read_csv(tmp_path / "r.csv")
+    assert robust.fitness.tolist() == table.fitness.tolist()
+    assert (robust.perturbed_low <= robust.robust_fitness).all() and (robust.robust_fitness <= robust.perturbed_high).all()
     bad = _cli("screen", "--ids", str(ids), "--sample", "5")
     assert bad.returncode == 2 and "exceeds" in bad.stderr and "Traceback" not in bad.stderr

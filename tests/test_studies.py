@@ -81,11 +81,15 @@ DERIVATIONS = {
     # studies/2x2-tasks/README.md: the trainer against open-loop gaits, as swept and T
     "2x2-tasks/trainer-vs-gaits": [
         command for task, s in (("Walker-v0", S), ("ObstacleTraverser-v1", "studies/2x2-ObstacleTraverser-v1"))
+        for g in [f"studies/2x2-tasks/robust-gaits/{task}.csv"]
         for command in (
-            f"analyze compare --a studies/2x2-tasks/screen.csv --b {s}/landscape "
+            f'analyze compare --a {g} --b {s}/landscape '
             f'--labels "best of 12 open-loop gaits,paper\'s trainer (as swept)" --name swept-{task}',
-            f"analyze compare --a studies/2x2-tasks/screen.csv --b {s}/landscape-updated --updated "
-            f'--labels "best of 12 open-loop gaits,T (the best any run found)" --name T-{task}')],
+            f'analyze compare --a {g} --b {s}/landscape-updated --updated '
+            f'--labels "best of 12 open-loop gaits,T (the best any run found)" --name T-{task}',
+            f'analyze compare --a {g} --b {s}/landscape-updated --updated --robust '
+            f'--labels "best gait\'s median under perturbations,T (the best any run found)" '
+            f'--name robust-T-{task}')],
     # docs/reproduction.md (the 2x3 probe)
     "2x3/probe-analysis": ["analyze ranking --landscape studies/2x3/landscape-probe-20gen"],
     # studies/2x2-trainers/run.sh

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from voxtaichi.perturbation import COUNT, RELATIVE, perturbed
 from voxtaichi.physics.constants import ACTION_HIGH, ACTION_LOW
 
 
@@ -72,13 +73,10 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
         (the best gait's episode length: shorter than the horizon where the task ended it).
     """
     from voxtaichi.rollout import rollout_open_loop
-    from voxtaichi.tasks.base import protocol
-    from voxtaichi.tasks.suite import get_task
 
     bodies = np.asarray(bodies)
     family = gait_family(periods)
-    task = get_task(task)
-    n_ctrl = -(-task.horizon // protocol(task)[0])
+    task, n_ctrl = _task_and_control_steps(task)
     fitness = np.empty((len(bodies), len(family)))
     env_steps = np.empty((len(bodies), len(family)), np.int64)
     tasks = [(g, start) for g in range(len(family)) for start in range(0, len(bodies), batch_size)]
@@ -98,18 +96,60 @@ def screen_gaits(bodies, periods=GAIT_PERIODS, batch_size: int = 1024, precision
                 env_steps=env_steps[rows, best])
 
 
-def rank_screen(morphology_ids, bodies, screened: dict, periods=GAIT_PERIODS):
+def _task_and_control_steps(task):
+    """The task and the control steps of its full horizon."""
+    from voxtaichi.tasks.base import protocol
+    from voxtaichi.tasks.suite import get_task
+
+    task = get_task(task)
+    return task, -(-task.horizon // protocol(task)[0])
+
+
+def perturbed_gaits(bodies, gaits, n: int = COUNT, scale: float = RELATIVE, seed: int = 0,
+                    periods=GAIT_PERIODS, batch_size: int = 1024, precision: str = "f64",
+                    arch: str = "cpu", task="Walker-v0") -> np.ndarray:
+    """float64 [N, n]: each body's gait re-run under n round-off perturbations of its actions.
+
+    Whether a screened value is the body's or a lucky draw of a chaotic episode (the
+    perturbations are `voxtaichi.perturbation.perturbed`'s, keyed by the actions, so bodies
+    sharing a gait share them). Does not depend on `batch_size`.
+
+    Args:
+        bodies: int [N, R, C] material grids.
+        gaits: int [N] each body's gait, an index into `gait_family(periods)` (e.g. the
+            screen's best, `screen_gaits(...)["gait"]`).
+    """
+    from voxtaichi.rollout import rollout_open_loop
+
+    bodies, gaits = np.asarray(bodies), np.asarray(gaits, np.int64)
+    family = gait_family(periods)
+    task, n_ctrl = _task_and_control_steps(task)
+    fitness = np.empty((len(bodies), n))
+    per_batch = max(1, batch_size // max(n, 1))
+    for start in range(0, len(bodies) if n else 0, per_batch):
+        chunk = np.arange(start, min(start + per_batch, len(bodies)))
+        actions = np.concatenate([perturbed(travelling_wave(bodies.shape[1:], n_ctrl, **family[gaits[i]]),
+                                            n, scale, seed) for i in chunk])
+        out = rollout_open_loop(np.repeat(bodies[chunk], n, axis=0), actions, precision=precision,
+                                arch=arch, task=task)
+        fitness[chunk] = np.asarray(out["fitness"], np.float64).reshape(len(chunk), n)
+    return fitness
+
+
+def rank_screen(morphology_ids, bodies, screened: dict, periods=GAIT_PERIODS, perturbed_fitness=None):
     """The gait screen as a ranking: one row per body, best first (ties: lower id first).
 
     Args:
         morphology_ids: int [N] ids of `bodies`.
         bodies: int [N, R, C] material grids.
         screened: what `screen_gaits(bodies, periods)` returned.
+        perturbed_fitness: optionally float [N, n], `perturbed_gaits` of the best gaits.
 
     Returns:
         pandas DataFrame indexed by rank (1 = best) with columns morphology_id, body (CLI
         text), fitness (best over the gaits) and gait (its parameters, e.g.
-        "period=4 direction=1 axis=col").
+        "period=4 direction=1 axis=col"); with `perturbed_fitness`, also robust_fitness (the
+        median under the perturbations), perturbed_low and perturbed_high.
     """
     import pandas as pd
 
@@ -120,6 +160,10 @@ def rank_screen(morphology_ids, bodies, screened: dict, periods=GAIT_PERIODS):
         morphology_id=np.asarray(morphology_ids, np.int64),
         body=[format_body(b) for b in bodies], fitness=screened["fitness"],
         gait=[" ".join(f"{k}={v}" for k, v in family[g].items()) for g in screened["gait"]]))
+    if perturbed_fitness is not None:
+        values = np.asarray(perturbed_fitness, np.float64)
+        table = table.assign(robust_fitness=np.median(values, axis=1), perturbed_low=values.min(axis=1),
+                             perturbed_high=values.max(axis=1))
     table = table.sort_values(["fitness", "morphology_id"], ascending=[False, True],
                               ignore_index=True)
     table.index = pd.RangeIndex(1, len(table) + 1, name="rank")
