@@ -23,6 +23,7 @@ COOPTIMIZERS = CO_OPTIMIZERS
 """Algorithms whose observed fitness updates the landscape (not the two treatments)."""
 
 UPDATE_COLUMNS = ("update_algorithm", "update_run", "update_source")
+MEASURES = {"robust": "by its median under perturbations", "screen": "by its best open-loop gait"}
 _SCALARS = ["morphology_id", "grid", "n_active", "n_passive", "best_fitness"]
 
 
@@ -74,6 +75,12 @@ class Landscape:
     @property
     def is_updated(self) -> bool:
         return self.updated is not None
+
+    @property
+    def measure(self) -> str:
+        """What its ``initial`` values are, in the analyses' words: "as swept", or the median
+        of a robust landscape (`landscape robust`), or a gait screen's value."""
+        return MEASURES.get(self.manifest.get("kind"), "as swept")
 
     def __len__(self) -> int:
         return len(self.ids)

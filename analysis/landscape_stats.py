@@ -244,7 +244,7 @@ def actuators_text(decide: dict) -> str:
     return text[:1].upper() + text[1:] + "."
 
 
-def plot_distribution(numbers: dict, path) -> Path:
+def plot_distribution(numbers: dict, path, measure: str = "as swept") -> Path:
     plt = figures.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
     edges, counts = np.asarray(numbers["histogram"]["edges"]), np.asarray(numbers["histogram"]["counts"])
@@ -259,7 +259,7 @@ def plot_distribution(numbers: dict, path) -> Path:
     ax.axvline(numbers["max"], color="#CC79A7", lw=1.2, ls=":", label=f"best body {numbers['max']:.2f}")
     ax.set_xlabel(figures.FITNESS)
     ax.set_ylabel("number of bodies")
-    ax.set_title(f"Fitness of all {numbers['n_bodies']:,} bodies (as swept)")
+    ax.set_title(f"Fitness of all {numbers['n_bodies']:,} bodies ({measure})")
     ax.legend(fontsize=8)
     fig.tight_layout()
     return figures.save(fig, path)
@@ -299,24 +299,25 @@ def distribution(landscape: Landscape, out_dir) -> Result:
     f, a, p = landscape.initial, landscape.n_active, landscape.n_passive
     numbers = distribution_numbers(f, a, p, nonfunctional_below=walks_from(landscape.task))
     out_dir = Path(out_dir)
-    paths = [plot_distribution(numbers, out_dir / "distribution.png"),
+    paths = [plot_distribution(numbers, out_dir / "distribution.png", landscape.measure),
              plot_by_actuators(f, a, p, numbers, out_dir / "distribution-by-actuators.png")]
     func = numbers["functional"]
     rest = {0: "none moves more", 1: f"the one that does has {func.get('mean', 0):.2f}"}.get(
         func["count"], f"the rest have mean {func.get('mean', 0):.2f} and median {func.get('median', 0):.2f}")
-    summary = (f"Fitness of every body as swept: {numbers['n_nonfunctional']:,} of {numbers['n_bodies']:,} "
+    summary = (f"Fitness of every body {landscape.measure}: {numbers['n_nonfunctional']:,} of {numbers['n_bodies']:,} "
                f"hardly move (below {numbers['nonfunctional_below']}); {rest}; the best is {numbers['max']:.2f}. "
                + actuators_text(numbers["actuators_decide"]))
     return Result("distribution", numbers, paths, summary)
 
 
 # -------------------------------------------------------------------------------- ruggedness
-def ruggedness_numbers(g: mgraph.MorphologyGraph, fitness) -> tuple[dict, dict]:
+def ruggedness_numbers(g: mgraph.MorphologyGraph, fitness, measure: str = "as swept") -> tuple[dict, dict]:
     """Local maxima and mean BFS distances on the morphology graph.
 
     Args:
         g: the grid's graph.
         fitness: float (N,) in node order.
+        measure: what the fitness is (`Landscape.measure`), as the numbers and figure say.
 
     Returns:
         (numbers, distances): numbers has the keys of issue 12 (``n_local_maxima``,
@@ -342,7 +343,7 @@ def ruggedness_numbers(g: mgraph.MorphologyGraph, fitness) -> tuple[dict, dict]:
 
     best = np.flatnonzero(glob)
     numbers = {"n_bodies": g.n_nodes, "n_edges_directed": g.n_edges,
-               "mean_degree": float(g.n_edges / max(g.n_nodes, 1)), "fitness": "initial (as swept)",
+               "mean_degree": float(g.n_edges / max(g.n_nodes, 1)), "fitness": f"initial ({measure})",
                "min": float(fmin), "max": float(fmax),
                "global_max_ids": g.ids[best].tolist(),
                "n_local_maxima": int(lm.sum()),
@@ -358,7 +359,7 @@ def ruggedness_numbers(g: mgraph.MorphologyGraph, fitness) -> tuple[dict, dict]:
     return numbers, distances
 
 
-def plot_ruggedness(numbers: dict, path) -> Path:
+def plot_ruggedness(numbers: dict, path, measure: str = "as swept") -> Path:
     plt = figures.pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
     titles = {"nearest_local_max": (f"nearest local maximum ({numbers['n_local_maxima']:,})",
@@ -381,7 +382,7 @@ def plot_ruggedness(numbers: dict, path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("bodies (%)")
     fig.suptitle(f"Distance of every body to landmarks of the landscape ({numbers['n_bodies']:,} bodies, "
-                 f"fitness as swept; near-optimal local maxima: fitness >= "
+                 f"fitness {measure}; near-optimal local maxima: fitness >= "
                  f"{numbers['near_optimal_local_max_threshold']:.2f})", fontsize=9)
     fig.tight_layout()
     return figures.save(fig, path)
@@ -403,8 +404,8 @@ def complete_graph(landscape: Landscape, cache_dir=None) -> mgraph.MorphologyGra
 
 def ruggedness(landscape: Landscape, out_dir, cache_dir=None) -> Result:
     g = complete_graph(landscape, cache_dir)
-    numbers, _ = ruggedness_numbers(g, landscape.initial)
-    path = plot_ruggedness(numbers, Path(out_dir) / "ruggedness.png")
+    numbers, _ = ruggedness_numbers(g, landscape.initial, landscape.measure)
+    path = plot_ruggedness(numbers, Path(out_dir) / "ruggedness.png", landscape.measure)
     summary = (f"The morphology graph ({numbers['n_bodies']:,} bodies, one-cell edits) has "
                f"{numbers['n_local_maxima']:,} local maxima; a body is on average "
                f"{numbers['mean_distance_to_nearest_local_max']:.2f} edits from the nearest, "

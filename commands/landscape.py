@@ -1,4 +1,4 @@
-"""The `landscape` group: merge, import, verify, best, export, update."""
+"""The `landscape` group: merge, import, verify, best, export, update, robust."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import typer
 
 from commands.common import TYPER, fail, note, user_errors
 
-app = typer.Typer(**TYPER, help="Landscape directories: import, export, verify, best, update.")
+app = typer.Typer(**TYPER, help="Landscape directories: import, export, verify, best, update, robust.")
 
 
 @app.command("merge")
@@ -117,3 +117,25 @@ def landscape_update(landscape: Path = typer.Option(..., help="the swept landsca
     typer.echo(f"updated {manifest['n_updated']:,} of {manifest['n_morphologies']:,} bodies ({by or 'none'}); "
                f"wrote {out}")
 
+
+
+@app.command("robust")
+def landscape_robust(directory: Path = typer.Option(..., "--dir", help="landscape swept with --save-controllers"),
+                     out: Path = typer.Option(..., help="new landscape directory (or one to resume)"),
+                     perturbations: int = typer.Option(16, min=1, help="re-runs of each controller, "
+                                                       "its weights perturbed by 1e-12")):
+    """Write a landscape of medians: each body's stored controller re-run under round-off
+    perturbations, the median as its fitness (the swept value and the spread kept beside it).
+
+    A swept value is the best of thousands of chaotic draws; the median says what the body's
+    controller does. Resumable: rerun after a stop and it goes on from its last chunk.
+    """
+    from analysis.robust_landscape import write_robust_landscape
+    note(f"re-running every stored controller {perturbations + 1} times (17 episodes a body at "
+         "the default) ...")
+    try:
+        manifest = write_robust_landscape(directory, out, n=perturbations, log=note)
+    except user_errors() as err:
+        fail(str(err))
+    typer.echo(f"{manifest['n_morphologies']:,} bodies; largest |re-run - stored| of the unperturbed "
+               f"controllers written now: {manifest['max_reevaluation_difference']:.3g}; wrote {out}")

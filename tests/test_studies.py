@@ -59,6 +59,15 @@ def _landscape_analyses(study: str) -> list[str]:
     return [f"analyze {a} --landscape studies/{study}/landscape" for a in ("ranking", "distribution", "ruggedness")]
 
 
+def _robust_landscape_analyses(study: str) -> list[str]:
+    """studies/2x2-tasks/README.md: studies/STUDY's landscape of medians (`landscape robust`)
+    against its sweep, and its distribution and ruggedness."""
+    s = f"studies/{study}"
+    return [f'analyze compare --a {s}/landscape --b {s}/landscape-robust '
+            f'--labels "as swept,median under perturbations" --name robust-vs-swept',
+            *(f"analyze {a} --landscape {s}/landscape-robust" for a in ("distribution", "ruggedness"))]
+
+
 # Each committed analysis folder (relative to studies/) and the commands that wrote it, copied
 # from where the study says (each is given --out last, the folder re-derived into); a callable:
 # commands needing a look at the records first.
@@ -90,6 +99,9 @@ DERIVATIONS = {
             f'analyze compare --a {g} --b {s}/landscape-updated --updated --robust '
             f'--labels "best gait\'s median under perturbations,T (the best any run found)" '
             f'--name robust-T-{task}')],
+    # studies/2x2-tasks/README.md: a study's landscape of medians
+    **{f"{p.parent.name}/landscape-robust-analysis": _robust_landscape_analyses(p.parent.name)
+       for p in sorted(STUDIES.glob("*/landscape-robust-analysis"))},
     # docs/reproduction.md (the 2x3 probe)
     "2x3/probe-analysis": ["analyze ranking --landscape studies/2x3/landscape-probe-20gen"],
     # studies/2x2-trainers/run.sh
@@ -161,3 +173,19 @@ def test_the_studys_commands_reproduce_every_committed_number(folder, tmp_path, 
     for name in sorted(written):
         assert_same_numbers(json.loads((out / name).read_text()),
                             json.loads((committed / name).read_text()), f"{folder}/{name}")
+
+
+@pytest.mark.parametrize("study", sorted(p.parent.name for p in STUDIES.glob("*/landscape-robust")))
+def test_a_committed_landscape_of_medians_reproduces_its_first_chunk(study):
+    """The one record here that the studies' scripts do not write: `landscape robust`'s
+    (studies/2x2-tasks/README.md). Its first chunk re-run from the sweep's controllers, exactly."""
+    from analysis.robust_landscape import robust_chunk
+    from evo.landscape import records
+    robust = STUDIES / study / "landscape-robust"
+    manifest = records.read_manifest(robust)
+    lo, hi, path = records.chunk_files(ROOT / manifest["source"]["landscape"])[0]
+    source = records.read_chunks([path], records.check_chunk(path).names)
+    got, difference = robust_chunk(source, manifest["grid"], manifest["task"]["name"],
+                                   manifest["perturbation"]["n"], manifest["perturbation"]["relative"])
+    want = records.read_chunks([robust / records.chunk_name(lo, hi)], got.column_names)
+    assert difference == 0.0 and got.equals(want)
