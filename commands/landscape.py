@@ -118,7 +118,6 @@ def landscape_update(landscape: Path = typer.Option(..., help="the swept landsca
                f"wrote {out}")
 
 
-
 @app.command("robust")
 def landscape_robust(directory: Path = typer.Option(..., "--dir", help="landscape swept with --save-controllers"),
                      out: Path = typer.Option(..., help="new landscape directory (or one to resume)"),
@@ -131,8 +130,7 @@ def landscape_robust(directory: Path = typer.Option(..., "--dir", help="landscap
     controller does. Resumable: rerun after a stop and it goes on from its last chunk.
     """
     from analysis.robust_landscape import write_robust_landscape
-    note(f"re-running every stored controller {perturbations + 1} times (17 episodes a body at "
-         "the default) ...")
+    note(f"re-running every stored controller {perturbations + 1} times ...")
     try:
         manifest = write_robust_landscape(directory, out, n=perturbations, log=note)
     except user_errors() as err:

@@ -70,5 +70,7 @@ def test_cli_writes_it_and_compare_reads_it(swept, tmp_path):
     assert "6 bodies; largest |re-run - stored| of the unperturbed controllers written now: 0" in done.stdout
     compared = _cli("analyze", "compare", "--a", str(swept), "--b", str(tmp_path / "r"), "--out", str(tmp_path / "c"))
     assert compared.returncode == 0 and "on 6 bodies" in compared.stdout, compared.stderr
+    described = _cli("analyze", "distribution", "--landscape", str(tmp_path / "r"), "--out", str(tmp_path / "d"))
+    assert described.stdout.startswith("Fitness of every body by its median under perturbations:"), described.stderr
     refused = _cli("landscape", "robust", "--dir", str(tmp_path / "r"), "--out", str(tmp_path / "x"))
     assert refused.returncode == 2 and "give the swept one" in refused.stderr and "Traceback" not in refused.stderr
