@@ -23,6 +23,16 @@ step() { [[ $STEPS == *" $1 "* ]]; }
 if step landscape; then
     job $S landscape sweep $G $SWEEP --out $S/landscape
 fi
+# 1b. The landscape of medians: each stored controller re-run under round-off perturbations (17
+#     episodes a body), and its analyses beside the sweep's (studies/2x2-tasks/README.md).
+if step landscape; then
+    job $S landscape-robust landscape robust --dir $S/landscape --out $S/landscape-robust
+    job $S landscape-robust-analysis analyze compare --a $S/landscape --b $S/landscape-robust \
+        --labels "as swept,median under perturbations" --name robust-vs-swept --out $S/landscape-robust-analysis
+    for a in distribution ruggedness; do
+        job $S landscape-robust-analysis analyze $a --landscape $S/landscape-robust --out $S/landscape-robust-analysis
+    done
+fi
 # 2. The three co-optimizers at the paper's settings (population 20, one random individual per
 #    generation), fewer runs and generations.
 #    The three run side by side: a generation's controllers and task run in serial Python
@@ -37,8 +47,9 @@ fi
 if step morph-only; then
     job $S coopt-morph-only coopt morph-only --landscape $S/landscape $G --out $S/coopt-morph-only
 fi
-# 4. The updated landscape T (rebuilt each time: seconds, and identical files when the runs
-#    are unchanged), and control-only runs on its five best bodies.
+# 4. The updated landscape T (rebuilt each time: seconds, and the same values when the runs are
+#    unchanged; the Parquet files' bytes also name the pyarrow that wrote them), and control-only
+#    runs on its five best bodies.
 if step control-only || step analysis; then
     RUNS_DIRS="--runs $S/coopt-afpo --runs $S/coopt-mip --runs $S/coopt-map-elites"
     rm -rf $S/landscape-updated
