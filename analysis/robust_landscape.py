@@ -69,9 +69,10 @@ def write_robust_landscape(directory, out_dir, n: int = N_PERTURBATIONS,
     """Writes (or resumes) the robust landscape of a swept `directory` into `out_dir`.
 
     Returns:
-        The manifest, with ``max_reevaluation_difference``: the largest |re-run - stored| of the
-        unperturbed controllers of the chunks written now (0 where the sweep's machine, arch and
-        precision are matched: every stored value reproduces).
+        The manifest, with ``n_chunks_written`` (0: it was complete) and
+        ``max_reevaluation_difference``: the largest |re-run - stored| of the unperturbed
+        controllers of those chunks (0 where the sweep's arch and precision are matched: every
+        stored value reproduces).
 
     Raises:
         LandscapeFileError: if the source holds no controllers, or out_dir holds anything but a
@@ -91,7 +92,7 @@ def write_robust_landscape(directory, out_dir, n: int = N_PERTURBATIONS,
                 f"{out_dir}: a landscape of another source or other perturbations; write this one "
                 "into a new directory")
         done = {(lo, hi) for lo, hi, _ in records.chunk_files(out_dir)}
-        task, worst = manifest["task"]["name"], 0.0
+        task, worst, written = manifest["task"]["name"], 0.0, 0
         chunks = records.chunk_files(directory)
         for k, (lo, hi, path) in enumerate(chunks, 1):
             if (lo, hi) in done:
@@ -99,7 +100,7 @@ def write_robust_landscape(directory, out_dir, n: int = N_PERTURBATIONS,
             table = records.read_chunks([path], records.check_chunk(path).names)
             table, difference = robust_chunk(table, manifest["grid"], task, n, scale)
             records.write_table_atomic(table, out_dir / records.chunk_name(lo, hi))
-            worst = max(worst, difference)
+            worst, written = max(worst, difference), written + 1
             if log:
                 log(f"chunk {k} of {len(chunks)}: bodies {lo}..{hi - 1}")
-    return {**manifest, "max_reevaluation_difference": worst}
+    return {**manifest, "n_chunks_written": written, "max_reevaluation_difference": worst}

@@ -135,5 +135,8 @@ def landscape_robust(directory: Path = typer.Option(..., "--dir", help="landscap
         manifest = write_robust_landscape(directory, out, n=perturbations, log=note)
     except user_errors() as err:
         fail(str(err))
+    if not manifest["n_chunks_written"]:
+        typer.echo(f"{out}: complete already ({manifest['n_morphologies']:,} bodies)")
+        return
     typer.echo(f"{manifest['n_morphologies']:,} bodies; largest |re-run - stored| of the unperturbed "
                f"controllers written now: {manifest['max_reevaluation_difference']:.3g}; wrote {out}")

@@ -42,7 +42,7 @@ def test_medians_resume_and_do_not_depend_on_the_batch(swept, tmp_path, monkeypa
     first = records.chunk_files(tmp_path / "r")[0][2]
     first.unlink()                                       # killed before its first chunk landed
     monkeypatch.setattr(robust_landscape, "BATCH_BODIES", 1)
-    robust_landscape.write_robust_landscape(swept, tmp_path / "r", n=3)
+    assert robust_landscape.write_robust_landscape(swept, tmp_path / "r", n=3)["n_chunks_written"] == 1
     again = records.load_landscape(tmp_path / "r")
     assert again.drop(columns=records.TRAJECTORY).equals(whole.drop(columns=records.TRAJECTORY))
     fresh = tmp_path / "fresh"
@@ -72,5 +72,7 @@ def test_cli_writes_it_and_compare_reads_it(swept, tmp_path):
     assert compared.returncode == 0 and "on 6 bodies" in compared.stdout, compared.stderr
     described = _cli("analyze", "distribution", "--landscape", str(tmp_path / "r"), "--out", str(tmp_path / "d"))
     assert described.stdout.startswith("Fitness of every body by its median under perturbations:"), described.stderr
+    again = _cli("landscape", "robust", "--dir", str(swept), "--out", str(tmp_path / "r"), "--perturbations", "2")
+    assert again.returncode == 0 and "complete already (6 bodies)" in again.stdout, again.stderr
     refused = _cli("landscape", "robust", "--dir", str(tmp_path / "r"), "--out", str(tmp_path / "x"))
     assert refused.returncode == 2 and "give the swept one" in refused.stderr and "Traceback" not in refused.stderr
