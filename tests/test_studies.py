@@ -98,7 +98,10 @@ DERIVATIONS = {
             f'--labels "best of 12 open-loop gaits,T (the best any run found)" --name T-{task}',
             f'analyze compare --a {g} --b {s}/landscape-updated --updated --robust '
             f'--labels "best gait\'s median under perturbations,T (the best any run found)" '
-            f'--name robust-T-{task}')],
+            f'--name robust-T-{task}',
+            f'analyze compare --a {g} --b {s}/landscape-robust --robust '
+            f'--labels "best gait\'s median under perturbations,trainer\'s median under perturbations" '
+            f'--name robust-both-{task}')],
     # studies/2x2-tasks/README.md: a study's landscape of medians
     **{f"{p.parent.name}/landscape-robust-analysis": _robust_landscape_analyses(p.parent.name)
        for p in sorted(STUDIES.glob("*/landscape-robust-analysis"))},
