@@ -174,6 +174,10 @@ def load_screen(path, grid: str, task: str, column: str = "fitness") -> Landscap
     if rows.empty:
         raise ValueError(f"{path}: no screened body of {task} (it holds "
                          f"{sorted(frame['task'].unique())})")
+    for name, kind in (("morphology_id", "i"), (column, "f")):
+        if rows[name].dtype.kind not in ("i" + kind):
+            raise ValueError(f"{path}: {name} holds values that are not numbers, e.g. "
+                             f"{rows[name].iloc[0]!r}")
     ids = rows["morphology_id"].to_numpy(np.int64)
     if len(np.unique(ids)) != len(ids):
         raise ValueError(f"{path}: {task} screens some bodies twice")

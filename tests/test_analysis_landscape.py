@@ -257,6 +257,8 @@ def test_compare_of_t_reads_the_updated_fitness(land_dir, tmp_path):
     ([("Walker-v0", 93, 0.0)], ["morphology_id", "fitness"], r"lacks \['task'\]"),
     ([("Walker-v0", 93, 0.0), ("Walker-v0", 93, 1.0)], None, "screens some bodies twice"),
     ([("Walker-v0", 0, 0.0)], None, "not viable 2x2 bodies, e.g. \\[0\\]"),
+    ([("Walker-v0", 93, "abc")], None, "fitness holds values that are not numbers, e.g. 'abc'"),
+    ([("Walker-v0", "x93", 1.0)], None, "morphology_id holds values that are not numbers"),
 ])
 def test_a_gait_screen_that_does_not_fit_is_refused_by_name(land_dir, tmp_path, rows, columns, message):
     from analysis.landscape_compare import compare_landscapes
