@@ -38,6 +38,10 @@ def robust_manifest(directory, n: int, scale: float) -> dict:
     if records.WEIGHTS not in records.column_names(directory):
         raise records.LandscapeFileError(f"{directory}: no stored controllers (sweep with "
                                          "--save-controllers)")
+    expected = landscape.manifest.get("n_morphologies", len(landscape))
+    if len(landscape) < expected:
+        raise records.LandscapeFileError(f"{directory}: {len(landscape):,} of {expected:,} bodies "
+                                         "swept; finish the sweep first")
     return {"kind": "robust", "grid": landscape.grid, "task": landscape.task,
             "n_morphologies": len(landscape),
             "perturbation": {"n": n, "relative": scale, "seed": 0},

@@ -58,6 +58,10 @@ def test_what_cannot_be_made_robust_is_refused_by_name(swept, tmp_path):
         robust_landscape.write_robust_landscape(tmp_path / "r", tmp_path / "b")
     with pytest.raises(records.LandscapeFileError, match="other perturbations"):
         robust_landscape.write_robust_landscape(swept, tmp_path / "r", n=3)
+    shutil.copytree(swept, tmp_path / "half")
+    records.chunk_files(tmp_path / "half")[-1][2].unlink()     # a sweep still running
+    with pytest.raises(records.LandscapeFileError, match="4 of 6 bodies swept; finish the sweep first"):
+        robust_landscape.write_robust_landscape(tmp_path / "half", tmp_path / "c")
     shutil.copytree(swept, tmp_path / "not-empty")
     (tmp_path / "not-empty" / records.MANIFEST).unlink()
     with pytest.raises(records.LandscapeFileError, match="holds no landscape"):
