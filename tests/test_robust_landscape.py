@@ -38,6 +38,7 @@ def test_medians_resume_and_do_not_depend_on_the_batch(swept, tmp_path, monkeypa
     robust_landscape.write_robust_landscape(swept, tmp_path / "r", n=3)
     whole = records.load_landscape(tmp_path / "r")
     assert (whole.perturbed_low <= whole.best_fitness).all() and (whole.best_fitness <= whole.perturbed_high).all()
+    assert (whole.perturbed_low < whole.perturbed_high).all()       # the perturbations move every episode
     assert records.WEIGHTS not in whole and load(tmp_path / "r").task["name"] == "Walker-v0"
     first = records.chunk_files(tmp_path / "r")[0][2]
     first.unlink()                                       # killed before its first chunk landed
