@@ -59,6 +59,13 @@ def _landscape_analyses(study: str) -> list[str]:
     return [f"analyze {a} --landscape studies/{study}/landscape" for a in ("ranking", "distribution", "ruggedness")]
 
 
+def _task_studies() -> list[tuple[str, str]]:
+    """studies/2x2-tasks/run.sh's STUDIES: (task, study folder) of the generality study."""
+    script = (STUDIES / "2x2-tasks" / "run.sh").read_text()
+    listed = script.split('STUDIES="', 1)[1].split('"', 1)[0].split()
+    return [tuple(item.split("=", 1)) for item in listed]
+
+
 def _robust_landscape_analyses(study: str) -> list[str]:
     """studies/2x2-tasks/README.md: studies/STUDY's landscape of medians (`landscape robust`)
     against its sweep, and its distribution and ruggedness."""
@@ -87,9 +94,10 @@ DERIVATIONS = {
     # studies/2x2-tasks/README.md: a task study's landscape analyses while its co-optimizers run
     **{f"{p.parent.name}/landscape-analysis": _landscape_analyses(p.parent.name)
        for p in sorted(STUDIES.glob("*/landscape-analysis"))},
-    # studies/2x2-tasks/README.md: the trainer against open-loop gaits, as swept and T
+    # studies/2x2-tasks/run.sh: the trainer against open-loop gaits, for every complete study
     "2x2-tasks/trainer-vs-gaits": [
-        command for task, s in (("Walker-v0", S), ("ObstacleTraverser-v1", "studies/2x2-ObstacleTraverser-v1"))
+        command for task, s in _task_studies() if (ROOT / s / "landscape-robust").is_dir()
+        and (ROOT / s / "landscape-updated").is_dir()
         for g in [f"studies/2x2-tasks/robust-gaits/{task}.csv"]
         for command in (
             f'analyze compare --a {g} --b {s}/landscape '
@@ -180,8 +188,8 @@ def test_the_studys_commands_reproduce_every_committed_number(folder, tmp_path, 
 
 @pytest.mark.parametrize("study", sorted(p.parent.name for p in STUDIES.glob("*/landscape-robust")))
 def test_a_committed_landscape_of_medians_reproduces_its_first_chunk(study):
-    """The one record here that the studies' scripts do not write: `landscape robust`'s
-    (studies/2x2-tasks/README.md). Its first chunk re-run from the sweep's controllers, exactly."""
+    """A record too costly to rederive whole here (17 episodes a body): `landscape robust`'s
+    (studies/study.sh step 1b). Its first chunk re-run from the sweep's controllers, exactly."""
     from analysis.robust_landscape import robust_chunk
     from evo.landscape import records
     robust = STUDIES / study / "landscape-robust"
@@ -192,3 +200,14 @@ def test_a_committed_landscape_of_medians_reproduces_its_first_chunk(study):
                                    manifest["perturbation"]["n"], manifest["perturbation"]["relative"])
     want = records.read_chunks([robust / records.chunk_name(lo, hi)], got.column_names)
     assert difference == 0.0 and got.equals(want)
+
+
+def test_the_committed_findings_table_is_the_one_the_analyses_give(monkeypatch):
+    """studies/2x2-tasks/findings.md: run.sh's `analyze findings` over every study whose
+    `analyze all` has run (docs/generality.md quotes it)."""
+    monkeypatch.chdir(ROOT)                  # run.sh's relative paths
+    studies = " ".join(f"--study {task}={s}/analysis" for task, s in _task_studies()
+                       if (ROOT / s / "analysis" / "report.json").is_file())
+    result = CliRunner().invoke(cli.app, shlex.split(f"analyze findings {studies}"))
+    assert result.exit_code == 0, result.output
+    assert result.stdout == (STUDIES / "2x2-tasks" / "findings.md").read_text()

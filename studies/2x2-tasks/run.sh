@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# The generality study's comparisons across its tasks (README.md): each task's gait screen under
+# round-off perturbations, then, for every study whose landscape of medians and T exist, the
+# trainer against the gaits (trainer-vs-gaits/), and the findings table of the studies whose
+# `analyze all` has run (findings.md, figures in docs/generality/). Seconds, after the screens
+# (2 to 3 minutes a task, each written once).
+set -eu
+cd "$(dirname "$0")/../.."
+source studies/jobs.sh
+T=studies/2x2-tasks O=studies/2x2-tasks/trainer-vs-gaits
+STUDIES="Walker-v0=studies/2x2 ObstacleTraverser-v1=studies/2x2-ObstacleTraverser-v1
+         BidirectionalWalker-v0=studies/2x2-BidirectionalWalker-v0"
+FINDINGS=""
+for study in $STUDIES; do
+    task=${study%%=*} S=${study#*=} G=$T/robust-gaits/${study%%=*}.csv
+    [ -f $G ] || job $T robust-gaits screen --grid 2x2 --task $task --sample 0 --perturbations 16 --top 0 --out $G
+    if [ -d $S/landscape-robust ] && [ -d $S/landscape-updated ]; then
+        job $T trainer-vs-gaits analyze compare --a $G --b $S/landscape \
+            --labels "best of 12 open-loop gaits,paper's trainer (as swept)" --name swept-$task --out $O
+        job $T trainer-vs-gaits analyze compare --a $G --b $S/landscape-updated --updated \
+            --labels "best of 12 open-loop gaits,T (the best any run found)" --name T-$task --out $O
+        job $T trainer-vs-gaits analyze compare --a $G --b $S/landscape-updated --updated --robust \
+            --labels "best gait's median under perturbations,T (the best any run found)" --name robust-T-$task --out $O
+        job $T trainer-vs-gaits analyze compare --a $G --b $S/landscape-robust --robust \
+            --labels "best gait's median under perturbations,trainer's median under perturbations" \
+            --name robust-both-$task --out $O
+    fi
+    [ -f $S/analysis/report.json ] && FINDINGS="$FINDINGS --study $task=$S/analysis"
+done
+nice -n "$NICE" "$PY" cli.py analyze findings $FINDINGS --figures docs/generality > $T/findings.md
+echo "wrote $O and $T/findings.md"
