@@ -108,7 +108,8 @@ def analyze_findings(study: list[str] = typer.Option(..., metavar="LABEL=DIR", h
 @app.command("compare")
 def analyze_compare(a: Path = typer.Option(..., help="the first landscape directory (the baseline), "
                                            "or a gait screen's CSV (`screen --out`)"),
-                    b: Path = typer.Option(..., help="the second landscape of the same bodies"),
+                    b: Path = typer.Option(..., help="the second landscape of the same bodies "
+                                           "(either side may be the gait screen)"),
                     labels: str = typer.Option("", help="LABEL_A,LABEL_B for the figure (default: "
                                                "the directory names)"),
                     name: str = typer.Option("compare", help="stem of the JSON and PNG files"),
