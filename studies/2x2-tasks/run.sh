@@ -3,7 +3,7 @@
 # round-off perturbations, then, for every study whose landscape of medians and T exist, the
 # trainer against the gaits (trainer-vs-gaits/), and the findings table of the studies whose
 # `analyze all` has run (findings.md, figures in docs/generality/). Seconds, after the screens
-# (2 to 3 minutes a task, each written once).
+# (35 to 80 s a task on a 2-core machine, each written once).
 set -eu
 cd "$(dirname "$0")/../.."
 source studies/jobs.sh
