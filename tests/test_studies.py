@@ -60,10 +60,12 @@ def _landscape_analyses(study: str) -> list[str]:
 
 
 def _task_studies() -> list[tuple[str, str]]:
-    """studies/2x2-tasks/run.sh's STUDIES: (task, study folder) of the generality study."""
+    """studies/2x2-tasks/run.sh's complete studies: (task, study folder) of each of its STUDIES
+    whose `analyze all` has run and whose landscape of medians exists."""
     script = (STUDIES / "2x2-tasks" / "run.sh").read_text()
-    listed = script.split('STUDIES="', 1)[1].split('"', 1)[0].split()
-    return [tuple(item.split("=", 1)) for item in listed]
+    listed = [item.split("=", 1) for item in script.split('STUDIES="', 1)[1].split('"', 1)[0].split()]
+    return [(task, s) for task, s in listed
+            if (ROOT / s / "analysis" / "report.json").is_file() and (ROOT / s / "landscape-robust").is_dir()]
 
 
 def _robust_landscape_analyses(study: str) -> list[str]:
@@ -96,8 +98,7 @@ DERIVATIONS = {
        for p in sorted(STUDIES.glob("*/landscape-analysis"))},
     # studies/2x2-tasks/run.sh: the trainer against open-loop gaits, for every complete study
     "2x2-tasks/trainer-vs-gaits": [
-        command for task, s in _task_studies() if (ROOT / s / "landscape-robust").is_dir()
-        and (ROOT / s / "landscape-updated").is_dir()
+        command for task, s in _task_studies()
         for g in [f"studies/2x2-tasks/robust-gaits/{task}.csv"]
         for command in (
             f'analyze compare --a {g} --b {s}/landscape '
@@ -203,11 +204,10 @@ def test_a_committed_landscape_of_medians_reproduces_its_first_chunk(study):
 
 
 def test_the_committed_findings_table_is_the_one_the_analyses_give(monkeypatch):
-    """studies/2x2-tasks/findings.md: run.sh's `analyze findings` over every study whose
-    `analyze all` has run (docs/generality.md quotes it)."""
+    """studies/2x2-tasks/findings.md: run.sh's `analyze findings` over its complete studies
+    (docs/generality.md quotes it)."""
     monkeypatch.chdir(ROOT)                  # run.sh's relative paths
-    studies = " ".join(f"--study {task}={s}/analysis" for task, s in _task_studies()
-                       if (ROOT / s / "analysis" / "report.json").is_file())
+    studies = " ".join(f"--study {task}={s}/analysis" for task, s in _task_studies())
     result = CliRunner().invoke(cli.app, shlex.split(f"analyze findings {studies}"))
     assert result.exit_code == 0, result.output
     assert result.stdout == (STUDIES / "2x2-tasks" / "findings.md").read_text()
