@@ -69,7 +69,7 @@ def _task_studies() -> list[tuple[str, str]]:
 
 
 def _robust_landscape_analyses(study: str) -> list[str]:
-    """studies/2x2-tasks/README.md: studies/STUDY's landscape of medians (`landscape robust`)
+    """studies/study.sh step 1b: studies/STUDY's landscape of medians (`landscape robust`)
     against its sweep, and its distribution and ruggedness."""
     s = f"studies/{study}"
     return [f'analyze compare --a {s}/landscape --b {s}/landscape-robust '
@@ -111,7 +111,7 @@ DERIVATIONS = {
             f'analyze compare --a {g} --b {s}/landscape-robust --robust '
             f'--labels "best gait\'s median under perturbations,trainer\'s median under perturbations" '
             f'--name robust-both-{task}')],
-    # studies/2x2-tasks/README.md: a study's landscape of medians
+    # studies/study.sh step 1b: a study's landscape of medians
     **{f"{p.parent.name}/landscape-robust-analysis": _robust_landscape_analyses(p.parent.name)
        for p in sorted(STUDIES.glob("*/landscape-robust-analysis"))},
     # docs/reproduction.md (the 2x3 probe)
