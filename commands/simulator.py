@@ -168,9 +168,10 @@ def screen(grid: str = typer.Option("3x3"),
         config = SweepConfig(grid=grid, seed=seed, ids=ids_from_file(ids, grid), sample=sample or None)
         chosen = select_ids(config)
         bodies = bodies_from_ids(chosen, config.grid)
+        task = checked_task(task)
         note(f"screening ({runtime.compile_note()}) ...")
         result = screen_gaits(bodies, batch_size=batch_size, precision=precision.value,
-                              arch=arch.value, progress=True, task=checked_task(task))
+                              arch=arch.value, progress=True, task=task)
         robust = None
         if perturbations:
             note(f"re-running each body's best gait under {perturbations} perturbations ...")
@@ -184,7 +185,7 @@ def screen(grid: str = typer.Option("3x3"),
     typer.echo(f"{len(table):,} bodies: median best-gait fitness {table.fitness.median():.4f}")
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        table.insert(0, "task", checked_task(task))     # what `analyze compare` reads it as
+        table.insert(0, "task", task)     # what `analyze compare` reads it as
         table.to_csv(out)
         typer.echo(f"wrote {out}")
 

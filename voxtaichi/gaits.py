@@ -124,12 +124,13 @@ def perturbed_gaits(bodies, gaits, n: int = COUNT, scale: float = RELATIVE, seed
     bodies, gaits = np.asarray(bodies), np.asarray(gaits, np.int64)
     family = gait_family(periods)
     task, n_ctrl = _task_and_control_steps(task)
+    waves = {int(g): perturbed(travelling_wave(bodies.shape[1:], n_ctrl, **family[g]), n, scale, seed)
+             for g in np.unique(gaits)}                  # one set of perturbed actions a gait
     fitness = np.empty((len(bodies), n))
     per_batch = max(1, batch_size // max(n, 1))
     for start in range(0, len(bodies) if n else 0, per_batch):
         chunk = np.arange(start, min(start + per_batch, len(bodies)))
-        actions = np.concatenate([perturbed(travelling_wave(bodies.shape[1:], n_ctrl, **family[gaits[i]]),
-                                            n, scale, seed) for i in chunk])
+        actions = np.concatenate([waves[int(gaits[i])] for i in chunk])
         out = rollout_open_loop(np.repeat(bodies[chunk], n, axis=0), actions, precision=precision,
                                 arch=arch, task=task)
         fitness[chunk] = np.asarray(out["fitness"], np.float64).reshape(len(chunk), n)
